@@ -1,0 +1,259 @@
+//! The dataset file: CSV with a header naming every column.
+//!
+//! ```text
+//! episode,step,<state names>,action,reward,<next_ + state names>,terminated,truncated
+//! 0,0,-1.52,0.031,1,-1,-1.49,0.032,0,0
+//! ```
+//!
+//! `action` is the action's index in the domain's action set; `terminated`
+//! and `truncated` are `0`/`1` (or `true`/`false`). Reading validates every
+//! field and reports the file and line of the first problem.
+
+use std::path::{Path, PathBuf};
+
+use rbms_core::{Dataset, DatasetError, Task, Transition};
+
+use crate::atomic::write_atomically;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetFileError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: the file is empty (expected a header line)")]
+    Empty { path: PathBuf },
+    #[error("{path}: line 1: the header does not match the domain: expected `{expected}`, found `{found}`")]
+    Header {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
+    #[error("{path}: the file has a header but no transitions")]
+    NoRows { path: PathBuf },
+    #[error("{path}: line {line}: expected {expected} columns, found {found}")]
+    Columns {
+        path: PathBuf,
+        line: u64,
+        expected: usize,
+        found: usize,
+    },
+    #[error("{path}: line {line}: column `{column}`: {problem}")]
+    Field {
+        path: PathBuf,
+        line: u64,
+        column: String,
+        problem: String,
+    },
+    #[error("{path}: line {line}: {source}")]
+    Malformed {
+        path: PathBuf,
+        line: u64,
+        source: csv::Error,
+    },
+}
+
+/// The header for a task: the column names, in order.
+pub fn header(task: &dyn Task) -> Vec<String> {
+    let names = &task.state_space().names;
+    let mut h = vec!["episode".to_string(), "step".to_string()];
+    h.extend(names.iter().cloned());
+    h.push("action".into());
+    h.push("reward".into());
+    h.extend(names.iter().map(|n| format!("next_{n}")));
+    h.push("terminated".into());
+    h.push("truncated".into());
+    h
+}
+
+/// Write a dataset (atomically).
+pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> anyhow::Result<()> {
+    write_atomically(path, |w| {
+        writeln!(w, "{}", header(task).join(","))?;
+        for t in data.iter() {
+            write!(w, "{},{}", t.episode, t.step)?;
+            for v in t.state {
+                // `{}` on f64 prints the shortest string that round-trips.
+                write!(w, ",{v}")?;
+            }
+            write!(w, ",{},{}", t.action, t.reward)?;
+            for v in t.next_state {
+                write!(w, ",{v}")?;
+            }
+            writeln!(w, ",{},{}", t.terminated as u8, t.truncated as u8)?;
+        }
+        Ok(())
+    })
+}
+
+/// Read and validate a dataset for `task`.
+pub fn read(path: &Path, task: &dyn Task) -> Result<Dataset, DatasetFileError> {
+    let p = || path.to_path_buf();
+    let file =
+        std::fs::File::open(path).map_err(|source| DatasetFileError::Io { path: p(), source })?;
+    parse(path, file, task)
+}
+
+/// Parse dataset CSV from any reader; `path` is only used in messages.
+pub fn parse(
+    path: &Path,
+    input: impl std::io::Read,
+    task: &dyn Task,
+) -> Result<Dataset, DatasetFileError> {
+    let p = || path.to_path_buf();
+    let expected = header(task);
+    let dim = task.state_dim();
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(input);
+    let mut records = reader.records();
+    let head = match records.next() {
+        None => return Err(DatasetFileError::Empty { path: p() }),
+        Some(Err(source)) => {
+            return Err(DatasetFileError::Malformed {
+                path: p(),
+                line: 1,
+                source,
+            })
+        }
+        Some(Ok(r)) => r,
+    };
+    let found: Vec<&str> = head.iter().map(str::trim).collect();
+    if found != expected {
+        return Err(DatasetFileError::Header {
+            path: p(),
+            expected: expected.join(","),
+            found: found.join(","),
+        });
+    }
+    let mut data = Dataset::new(dim, task.actions().len());
+    let mut state = vec![0.0; dim];
+    let mut next = vec![0.0; dim];
+    for record in records {
+        let record = record.map_err(|source| DatasetFileError::Malformed {
+            path: p(),
+            line: source.position().map_or(0, |q| q.line()),
+            source,
+        })?;
+        let line = record.position().map_or(0, |q| q.line());
+        if record.len() != expected.len() {
+            return Err(DatasetFileError::Columns {
+                path: p(),
+                line,
+                expected: expected.len(),
+                found: record.len(),
+            });
+        }
+        let field = |i: usize, problem: String| DatasetFileError::Field {
+            path: p(),
+            line,
+            column: expected[i].clone(),
+            problem,
+        };
+        let integer = |i: usize| -> Result<u64, DatasetFileError> {
+            let s = record[i].trim();
+            s.parse::<u64>()
+                .map_err(|_| field(i, format!("`{s}` is not a non-negative integer")))
+        };
+        let real = |i: usize| -> Result<f64, DatasetFileError> {
+            let s = record[i].trim();
+            let v = s
+                .parse::<f64>()
+                .map_err(|_| field(i, format!("`{s}` is not a number")))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(field(i, format!("`{s}` is not finite")))
+            }
+        };
+        let flag = |i: usize| -> Result<bool, DatasetFileError> {
+            match record[i].trim() {
+                "0" | "false" => Ok(false),
+                "1" | "true" => Ok(true),
+                s => Err(field(i, format!("`{s}` is not 0/1"))),
+            }
+        };
+        let episode = integer(0)?;
+        let step = integer(1)?;
+        for d in 0..dim {
+            state[d] = real(2 + d)?;
+            next[d] = real(4 + dim + d)?;
+        }
+        let action = integer(2 + dim)?;
+        let reward = real(3 + dim)?;
+        let terminated = flag(4 + 2 * dim)?;
+        let truncated = flag(5 + 2 * dim)?;
+        let too_big = |i: usize, v: u64| field(i, format!("{v} is too large"));
+        let t = Transition {
+            episode: u32::try_from(episode).map_err(|_| too_big(0, episode))?,
+            step: u32::try_from(step).map_err(|_| too_big(1, step))?,
+            state: &state,
+            action: usize::try_from(action).unwrap_or(usize::MAX),
+            reward,
+            next_state: &next,
+            terminated,
+            truncated,
+        };
+        data.push(t).map_err(|e| match e {
+            DatasetError::Action { action, actions, .. } => field(
+                2 + dim,
+                format!("action index {action} is out of range (the domain has {actions} actions: 0..{})", actions - 1),
+            ),
+            other => field(0, other.to_string()),
+        })?;
+    }
+    if data.is_empty() {
+        return Err(DatasetFileError::NoRows { path: p() });
+    }
+    Ok(data)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rbms_core::domains::mountain_car::{MountainCar, MountainCarConfig};
+
+    fn car() -> MountainCar {
+        MountainCar::new(MountainCarConfig::default()).unwrap()
+    }
+
+    fn err(text: &str) -> String {
+        parse(Path::new("d.csv"), text.as_bytes(), &car())
+            .unwrap_err()
+            .to_string()
+    }
+
+    const HEAD: &str = "episode,step,x,v,action,reward,next_x,next_v,terminated,truncated\n";
+
+    #[test]
+    fn round_trip_and_errors() {
+        let ok = format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n0,1,-0.49,0.011,0,-1,-0.48,0.009,false,true\n");
+        let d = parse(Path::new("d.csv"), ok.as_bytes(), &car()).unwrap();
+        assert_eq!(d.len(), 2);
+        assert!(d.get(1).truncated);
+        assert!(err("").contains("empty"));
+        assert!(err(HEAD).contains("no transitions"));
+        assert!(err("episode,step,x,action\n").contains("header"));
+        let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49\n"));
+        assert!(e.contains("line 2") && e.contains("columns"), "{e}");
+        let e = err(&format!("{HEAD}0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n"));
+        assert!(e.contains("line 2") && e.contains("`v`"), "{e}");
+        let e = err(&format!(
+            "{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n0,0,NaN,0.01,1,-1,-0.49,0.011,0,0\n"
+        ));
+        assert!(
+            e.contains("line 3") && e.contains("`x`") && e.contains("finite"),
+            "{e}"
+        );
+        let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,inf,0.011,0,0\n"));
+        assert!(e.contains("next_x"), "{e}");
+        let e = err(&format!("{HEAD}0,0,-0.5,0.01,2,-1,-0.49,0.011,0,0\n"));
+        assert!(e.contains("out of range") && e.contains("`action`"), "{e}");
+        let e = err(&format!("{HEAD}0,0,-0.5,0.01,-1,-1,-0.49,0.011,0,0\n"));
+        assert!(e.contains("`action`"), "{e}");
+        let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,2,0\n"));
+        assert!(e.contains("terminated"), "{e}");
+    }
+}

@@ -1,0 +1,100 @@
+//! The domains the CLI knows, built from a name and `--set key=value`
+//! overrides of the domain's config struct.
+
+use anyhow::{bail, Context, Result};
+use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+use rbms_core::Domain;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+/// Domain names accepted by `--domain`.
+pub const DOMAINS: &[&str] = &["mountain-car"];
+
+/// A domain together with the effective configuration it was built from.
+pub struct BuiltDomain {
+    pub domain: Box<dyn Domain>,
+    /// The full effective config (defaults plus overrides), for model files.
+    pub config: serde_json::Value,
+}
+
+/// Parse `key=value` pairs into a TOML table; values are TOML literals
+/// (numbers, booleans, quoted strings) or, failing that, bare strings.
+pub fn parse_sets(sets: &[String]) -> Result<toml::Table> {
+    let mut table = toml::Table::new();
+    for s in sets {
+        let Some((key, value)) = s.split_once('=') else {
+            bail!("--set `{s}`: expected key=value");
+        };
+        let key = key.trim();
+        if key.is_empty() {
+            bail!("--set `{s}`: the key is empty");
+        }
+        let value = value.trim();
+        let parsed = format!("v = {value}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        if table.insert(key.to_string(), parsed).is_some() {
+            bail!("--set `{key}` is given twice");
+        }
+    }
+    Ok(table)
+}
+
+/// Deserialise a config struct from overrides: unknown keys and wrong types
+/// are errors naming the key.
+pub fn config_from<T: DeserializeOwned + Serialize>(
+    domain: &str,
+    table: toml::Table,
+) -> Result<(T, serde_json::Value)> {
+    let cfg: T = T::deserialize(toml::Value::Table(table))
+        .with_context(|| format!("bad --set for domain `{domain}`"))?;
+    let json = serde_json::to_value(&cfg)?;
+    Ok((cfg, json))
+}
+
+pub fn build(name: &str, sets: &[String]) -> Result<BuiltDomain> {
+    let table = parse_sets(sets)?;
+    match name {
+        "mountain-car" => {
+            let (cfg, config) = config_from::<MountainCarConfig>(name, table)?;
+            let domain =
+                MountainCarDomain::new(cfg).context("bad --set for domain `mountain-car`")?;
+            Ok(BuiltDomain {
+                domain: Box::new(domain),
+                config,
+            })
+        }
+        other => bail!("unknown domain `{other}` (known: {})", DOMAINS.join(", ")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sets_parse_and_errors_name_the_key() {
+        let d = build("mountain-car", &["rock=0.005".into(), "horizon=200".into()]).unwrap();
+        assert_eq!(d.domain.task().horizon(), 200);
+        assert_eq!(d.config["rock"], 0.005);
+        let e = format!(
+            "{:#}",
+            build("mountain-car", &["rok=1".into()]).err().unwrap()
+        );
+        assert!(e.contains("rok"), "{e}");
+        let e = format!(
+            "{:#}",
+            build("mountain-car", &["rock=abc".into()]).err().unwrap()
+        );
+        assert!(e.contains("rock") || e.contains("abc"), "{e}");
+        let e = format!(
+            "{:#}",
+            build("mountain-car", &["rock=-1".into()]).err().unwrap()
+        );
+        assert!(e.contains("rock"), "{e}");
+        assert!(build("pendulum", &[]).is_err());
+        assert!(parse_sets(&["novalue".into()]).is_err());
+    }
+}

@@ -1,0 +1,167 @@
+//! The model file: JSON naming the domain, the model class, the parameters
+//! by name, how they were fitted and from which data.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use rbms_core::task::check_params;
+use rbms_core::Domain;
+use serde::{Deserialize, Serialize};
+
+use crate::atomic::write_atomically;
+
+pub const FORMAT: &str = "rbms-model/1";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    pub format: String,
+    pub domain: String,
+    /// The effective domain config the model was fitted under.
+    pub domain_config: serde_json::Value,
+    pub model_class: String,
+    /// Parameter values by name.
+    pub parameters: BTreeMap<String, f64>,
+    /// `ml`, `ml-trimmed`, `rbms`, ...
+    pub method: String,
+    /// Method-specific numbers (residual, evaluations, ...).
+    pub fit: serde_json::Value,
+    pub data: DataSource,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataSource {
+    pub path: String,
+    pub transitions: usize,
+    pub episodes: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelFileError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a valid model file: {source}")]
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
+    #[error("{path}: unsupported format `{found}` (expected `{FORMAT}`)")]
+    Format { path: PathBuf, found: String },
+    #[error("{path}: the model is for domain `{found}`, not `{expected}`")]
+    Domain {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
+    #[error("{path}: the model class is `{found}`, domain `{domain}` uses `{expected}`")]
+    Class {
+        path: PathBuf,
+        domain: String,
+        expected: String,
+        found: String,
+    },
+    #[error("{path}: parameter `{name}` is missing")]
+    Missing { path: PathBuf, name: String },
+    #[error("{path}: unknown parameter `{name}` for model class `{class}`")]
+    Extra {
+        path: PathBuf,
+        name: String,
+        class: String,
+    },
+    #[error("{path}: {source}")]
+    Param {
+        path: PathBuf,
+        source: rbms_core::task::ParamError,
+    },
+}
+
+impl ModelFile {
+    /// The parameter vector in the class's order, checked against `domain`.
+    pub fn theta(&self, path: &Path, domain: &dyn Domain) -> Result<Vec<f64>, ModelFileError> {
+        let p = || path.to_path_buf();
+        if self.format != FORMAT {
+            return Err(ModelFileError::Format {
+                path: p(),
+                found: self.format.clone(),
+            });
+        }
+        if self.domain != domain.name() {
+            return Err(ModelFileError::Domain {
+                path: p(),
+                expected: domain.name().into(),
+                found: self.domain.clone(),
+            });
+        }
+        let class = domain.model_class();
+        if self.model_class != class.name() {
+            return Err(ModelFileError::Class {
+                path: p(),
+                domain: domain.name().into(),
+                expected: class.name().into(),
+                found: self.model_class.clone(),
+            });
+        }
+        if let Some(name) = self
+            .parameters
+            .keys()
+            .find(|k| !class.params().iter().any(|s| &s.name == *k))
+        {
+            return Err(ModelFileError::Extra {
+                path: p(),
+                name: name.clone(),
+                class: class.name().into(),
+            });
+        }
+        let theta = class
+            .params()
+            .iter()
+            .map(|s| {
+                self.parameters
+                    .get(&s.name)
+                    .copied()
+                    .ok_or_else(|| ModelFileError::Missing {
+                        path: p(),
+                        name: s.name.clone(),
+                    })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        check_params(class, &theta)
+            .map_err(|source| ModelFileError::Param { path: p(), source })?;
+        Ok(theta)
+    }
+
+    pub fn read(path: &Path) -> Result<Self, ModelFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ModelFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|source| ModelFileError::Json {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+
+    pub fn write(&self, path: &Path) -> Result<()> {
+        write_atomically(path, |w| {
+            serde_json::to_writer_pretty(&mut *w, self)?;
+            writeln!(w)?;
+            Ok(())
+        })
+    }
+}
+
+/// Parameters by name, from a class's vector.
+pub fn named(domain: &dyn Domain, theta: &[f64]) -> BTreeMap<String, f64> {
+    domain
+        .model_class()
+        .params()
+        .iter()
+        .map(|s| s.name.clone())
+        .zip(theta.iter().copied())
+        .collect()
+}

@@ -1,0 +1,43 @@
+//! Planner throughput in interpolated backups per second: mountain car on
+//! its 500 x 250 grid, 2 actions, T = 500 (the paper's setting), on one
+//! thread and on all threads. Discretisation (successor computation) is
+//! measured separately.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+use rbms_core::planner::ValueIteration;
+use rbms_core::task::Bound;
+use rbms_core::Domain;
+
+fn planning(c: &mut Criterion) {
+    let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
+    let vi = ValueIteration::new(d.grid(), d.task()).unwrap();
+    let theta = [-0.0025, 3.0];
+    let model = Bound {
+        class: d.model_class(),
+        theta: &theta,
+    };
+    let successors = vi.successors(d.task(), &model);
+
+    let mut g = c.benchmark_group("planning");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(vi.backups(2)));
+    for threads in [1, rayon::current_num_threads()] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        g.bench_function(
+            format!("mountain_car_500x250_T500_solve/{threads}_threads"),
+            |b| b.iter(|| pool.install(|| vi.solve(d.task(), &successors))),
+        );
+    }
+    g.throughput(Throughput::Elements((vi.grid().len() * 2) as u64));
+    g.bench_function("mountain_car_500x250_successors", |b| {
+        b.iter(|| vi.successors(d.task(), &model))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, planning);
+criterion_main!(benches);

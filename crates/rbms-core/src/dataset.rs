@@ -1,0 +1,293 @@
+//! Batch data: episodes of transitions `(s, a, r, s', terminated, truncated)`
+//! stored as flat, column-wise arrays (one allocation per column, not one per
+//! state), which is what the fits, MFMC and the tabular counts stream over.
+
+/// What went wrong when adding a transition. `index` is the transition's
+/// position in the dataset, which file readers map back to a line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DatasetError {
+    #[error("transition {index}: expected a state of dimension {expected}, got {got}")]
+    Dimension {
+        index: usize,
+        expected: usize,
+        got: usize,
+    },
+    #[error("transition {index}: {field} is not finite ({value})")]
+    NonFinite {
+        index: usize,
+        field: String,
+        value: f64,
+    },
+    #[error("transition {index}: action index {action} is out of range (the domain has {actions} actions)")]
+    Action {
+        index: usize,
+        action: usize,
+        actions: usize,
+    },
+    #[error("the dataset has no transitions")]
+    Empty,
+}
+
+/// One transition, borrowed from a [`Dataset`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition<'a> {
+    pub episode: u32,
+    pub step: u32,
+    pub state: &'a [f64],
+    pub action: usize,
+    pub reward: f64,
+    pub next_state: &'a [f64],
+    pub terminated: bool,
+    pub truncated: bool,
+}
+
+/// A set of transitions over a state of fixed dimension.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dataset {
+    dim: usize,
+    actions: usize,
+    episode: Vec<u32>,
+    step: Vec<u32>,
+    states: Vec<f64>,
+    action: Vec<u16>,
+    reward: Vec<f64>,
+    next_states: Vec<f64>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+impl Dataset {
+    /// An empty dataset for states of dimension `dim` and `actions` actions.
+    pub fn new(dim: usize, actions: usize) -> Self {
+        Self {
+            dim,
+            actions,
+            episode: Vec::new(),
+            step: Vec::new(),
+            states: Vec::new(),
+            action: Vec::new(),
+            reward: Vec::new(),
+            next_states: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    pub fn action_count(&self) -> usize {
+        self.actions
+    }
+
+    pub fn len(&self) -> usize {
+        self.reward.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.reward.is_empty()
+    }
+
+    /// Number of distinct episode ids.
+    pub fn episode_count(&self) -> usize {
+        let mut ids = self.episode.clone();
+        ids.sort_unstable();
+        ids.dedup();
+        ids.len()
+    }
+
+    /// Append one transition after validating it; on error nothing is added.
+    pub fn push(&mut self, t: Transition<'_>) -> Result<(), DatasetError> {
+        let index = self.len();
+        for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
+            if s.len() != self.dim {
+                return Err(DatasetError::Dimension {
+                    index,
+                    expected: self.dim,
+                    got: s.len(),
+                });
+            }
+            if let Some((d, &v)) = s.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                return Err(DatasetError::NonFinite {
+                    index,
+                    field: format!("{name}[{d}]"),
+                    value: v,
+                });
+            }
+        }
+        if !t.reward.is_finite() {
+            return Err(DatasetError::NonFinite {
+                index,
+                field: "reward".into(),
+                value: t.reward,
+            });
+        }
+        if t.action >= self.actions {
+            return Err(DatasetError::Action {
+                index,
+                action: t.action,
+                actions: self.actions,
+            });
+        }
+        self.episode.push(t.episode);
+        self.step.push(t.step);
+        self.states.extend_from_slice(t.state);
+        self.action.push(t.action as u16);
+        self.reward.push(t.reward);
+        self.next_states.extend_from_slice(t.next_state);
+        self.terminated.push(t.terminated);
+        self.truncated.push(t.truncated);
+        Ok(())
+    }
+
+    /// Append every transition of `other` (same dimension and actions).
+    pub fn extend(&mut self, other: &Dataset) {
+        assert_eq!((self.dim, self.actions), (other.dim, other.actions));
+        self.episode.extend_from_slice(&other.episode);
+        self.step.extend_from_slice(&other.step);
+        self.states.extend_from_slice(&other.states);
+        self.action.extend_from_slice(&other.action);
+        self.reward.extend_from_slice(&other.reward);
+        self.next_states.extend_from_slice(&other.next_states);
+        self.terminated.extend_from_slice(&other.terminated);
+        self.truncated.extend_from_slice(&other.truncated);
+    }
+
+    pub fn get(&self, i: usize) -> Transition<'_> {
+        Transition {
+            episode: self.episode[i],
+            step: self.step[i],
+            state: self.state(i),
+            action: self.action[i] as usize,
+            reward: self.reward[i],
+            next_state: self.next_state(i),
+            terminated: self.terminated[i],
+            truncated: self.truncated[i],
+        }
+    }
+
+    pub fn iter(&self) -> impl ExactSizeIterator<Item = Transition<'_>> + '_ {
+        (0..self.len()).map(|i| self.get(i))
+    }
+
+    pub fn state(&self, i: usize) -> &[f64] {
+        &self.states[i * self.dim..(i + 1) * self.dim]
+    }
+
+    pub fn next_state(&self, i: usize) -> &[f64] {
+        &self.next_states[i * self.dim..(i + 1) * self.dim]
+    }
+
+    pub fn action(&self, i: usize) -> usize {
+        self.action[i] as usize
+    }
+
+    pub fn reward(&self, i: usize) -> f64 {
+        self.reward[i]
+    }
+
+    pub fn terminated(&self, i: usize) -> bool {
+        self.terminated[i]
+    }
+
+    /// All states, row-major `len() x dim()`.
+    pub fn states(&self) -> &[f64] {
+        &self.states
+    }
+
+    /// All next states, row-major `len() x dim()`.
+    pub fn next_states(&self) -> &[f64] {
+        &self.next_states
+    }
+
+    /// The transitions for which `keep` holds, in order.
+    pub fn filter(&self, mut keep: impl FnMut(&Transition<'_>) -> bool) -> Dataset {
+        let mut out = Dataset::new(self.dim, self.actions);
+        for t in self.iter() {
+            if keep(&t) {
+                out.push(t)
+                    .expect("a valid dataset's transitions stay valid");
+            }
+        }
+        out
+    }
+
+    /// The first `n` episodes (by order of appearance), for data-size sweeps.
+    pub fn first_episodes(&self, n: usize) -> Dataset {
+        let mut seen = 0usize;
+        let mut last = None;
+        self.filter(|t| {
+            if last != Some(t.episode) {
+                last = Some(t.episode);
+                seen += 1;
+            }
+            seen <= n
+        })
+    }
+
+    /// Error unless the dataset has at least one transition.
+    pub fn require_nonempty(&self) -> Result<(), DatasetError> {
+        if self.is_empty() {
+            Err(DatasetError::Empty)
+        } else {
+            Ok(())
+        }
+    }
+}
+
+/// A state-dimension filter such as "only transitions with `x >= -pi/2`".
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StateAtLeast {
+    pub dim: usize,
+    pub min: f64,
+}
+
+impl StateAtLeast {
+    pub fn apply(&self, data: &Dataset) -> Dataset {
+        data.filter(|t| t.state[self.dim] >= self.min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t<'a>(ep: u32, s: &'a [f64], a: usize, s2: &'a [f64]) -> Transition<'a> {
+        Transition {
+            episode: ep,
+            step: 0,
+            state: s,
+            action: a,
+            reward: -1.0,
+            next_state: s2,
+            terminated: false,
+            truncated: false,
+        }
+    }
+
+    #[test]
+    fn push_validates_and_filters() {
+        let mut d = Dataset::new(2, 2);
+        d.push(t(0, &[0.0, 1.0], 1, &[0.5, 1.0])).unwrap();
+        d.push(t(1, &[-2.0, 1.0], 0, &[0.5, 1.0])).unwrap();
+        assert!(matches!(
+            d.push(t(0, &[0.0], 0, &[0.0, 0.0])),
+            Err(DatasetError::Dimension { index: 2, .. })
+        ));
+        assert!(matches!(
+            d.push(t(0, &[0.0, f64::NAN], 0, &[0.0, 0.0])),
+            Err(DatasetError::NonFinite { .. })
+        ));
+        assert!(matches!(
+            d.push(t(0, &[0.0, 0.0], 2, &[0.0, 0.0])),
+            Err(DatasetError::Action { action: 2, .. })
+        ));
+        assert_eq!(d.len(), 2);
+        let kept = StateAtLeast { dim: 0, min: -1.0 }.apply(&d);
+        assert_eq!(kept.len(), 1);
+        assert_eq!(kept.state(0), &[0.0, 1.0]);
+        assert_eq!(d.first_episodes(1).len(), 1);
+        assert_eq!(d.episode_count(), 2);
+    }
+}

@@ -1,0 +1,345 @@
+//! Maximum-likelihood fitting of a deterministic model class (the paper's
+//! Eq. 6 under Gaussian noise): least squares of predicted against observed
+//! next states over every transition of a dataset.
+//!
+//! Each state dimension's residual is divided by the standard deviation of
+//! that dimension's observed change `s'_d - s_d`, so dimensions with very
+//! different scales (position and velocity) weigh alike. The problem is
+//! solved by Levenberg-Marquardt (the `levenberg-marquardt` crate) in an
+//! unbounded coordinate `u` with `theta = from_unit((1 + sin u) / 2)`, which
+//! keeps every iterate in the parameter box (linear or log scale), from
+//! several starts: the box centre and seeded random points.
+
+use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
+use nalgebra::{DMatrix, DVector, Dyn, Owned};
+use rand::Rng;
+use rayon::prelude::*;
+
+use crate::config::{check, ConfigError};
+use crate::dataset::Dataset;
+use crate::rng::{rng_for, Stream};
+use crate::task::{ModelClass, ParamSpec};
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FitError {
+    #[error("cannot fit on an empty dataset")]
+    Empty,
+    #[error("the dataset has states of dimension {got}, the model class predicts {expected}")]
+    Dimension { expected: usize, got: usize },
+    #[error("no start of the fit reached a finite residual (the model diverges on this data)")]
+    Diverged,
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+/// Settings of the ML fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MlFit {
+    /// Number of starts (the box centre first, then random points).
+    pub starts: usize,
+    /// Seed for the random starts.
+    pub seed: u64,
+    /// Residual evaluations allowed per start.
+    pub max_evaluations: usize,
+}
+
+impl Default for MlFit {
+    fn default() -> Self {
+        Self {
+            starts: 6,
+            seed: 0,
+            max_evaluations: 400,
+        }
+    }
+}
+
+/// One start of the fit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitStart {
+    pub initial: Vec<f64>,
+    pub theta: Vec<f64>,
+    /// Mean squared scaled residual at `theta` (infinite if it diverged).
+    pub mse: f64,
+    pub evaluations: usize,
+}
+
+/// The best start's parameters and the residual they leave.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitResult {
+    pub theta: Vec<f64>,
+    /// Mean squared scaled residual per state dimension and transition.
+    pub mse: f64,
+    /// The per-dimension scales the residuals were divided by.
+    pub scales: Vec<f64>,
+    pub transitions: usize,
+    pub starts: Vec<FitStart>,
+}
+
+impl MlFit {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.starts >= 1, "starts", "must be >= 1")?;
+        check(self.max_evaluations >= 2, "max_evaluations", "must be >= 2")
+    }
+
+    pub fn fit(&self, class: &dyn ModelClass, data: &Dataset) -> Result<FitResult, FitError> {
+        self.validate()?;
+        if data.is_empty() {
+            return Err(FitError::Empty);
+        }
+        let specs = class.params();
+        let mut probe = vec![0.0; data.dim()];
+        // The class's state dimension is whatever it writes; check on one row.
+        class.predict(&center(specs), data.state(0), data.action(0), &mut probe);
+        let scales = delta_scales(data);
+        let mut rng = rng_for(self.seed, Stream::Fit, 0);
+        let initials: Vec<Vec<f64>> = (0..self.starts)
+            .map(|i| {
+                specs
+                    .iter()
+                    .map(|p| p.from_unit(if i == 0 { 0.5 } else { rng.random::<f64>() }))
+                    .collect()
+            })
+            .collect();
+        let problem = Residuals {
+            class,
+            data,
+            scales: &scales,
+        };
+        let starts: Vec<FitStart> = initials
+            .into_par_iter()
+            .map(|initial| problem.solve(initial, self.max_evaluations))
+            .collect();
+        let best = starts
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.mse.is_finite())
+            .min_by(|a, b| a.1.mse.total_cmp(&b.1.mse).then(a.0.cmp(&b.0)))
+            .map(|(i, _)| i)
+            .ok_or(FitError::Diverged)?;
+        Ok(FitResult {
+            theta: starts[best].theta.clone(),
+            mse: starts[best].mse,
+            scales,
+            transitions: data.len(),
+            starts,
+        })
+    }
+}
+
+fn center(specs: &[ParamSpec]) -> Vec<f64> {
+    specs.iter().map(|p| p.from_unit(0.5)).collect()
+}
+
+/// Standard deviation of `s'_d - s_d` per dimension (1 where it is 0).
+fn delta_scales(data: &Dataset) -> Vec<f64> {
+    let (n, d) = (data.len() as f64, data.dim());
+    let mut sum = vec![0.0; d];
+    let mut sq = vec![0.0; d];
+    for i in 0..data.len() {
+        for k in 0..d {
+            let delta = data.next_state(i)[k] - data.state(i)[k];
+            sum[k] += delta;
+            sq[k] += delta * delta;
+        }
+    }
+    (0..d)
+        .map(|k| {
+            let mean = sum[k] / n;
+            let sd = (sq[k] / n - mean * mean).max(0.0).sqrt();
+            if sd > 0.0 && sd.is_finite() {
+                sd
+            } else {
+                1.0
+            }
+        })
+        .collect()
+}
+
+/// `u -> theta`: the sine transform into the box.
+fn theta_of(specs: &[ParamSpec], u: &[f64]) -> Vec<f64> {
+    specs
+        .iter()
+        .zip(u)
+        .map(|(p, &u)| p.from_unit(0.5 * (1.0 + u.sin())))
+        .collect()
+}
+
+/// `theta -> u` (the principal branch).
+fn u_of(specs: &[ParamSpec], theta: &[f64]) -> Vec<f64> {
+    specs
+        .iter()
+        .zip(theta)
+        .map(|(p, &t)| (2.0 * p.to_unit(t).clamp(0.0, 1.0) - 1.0).asin())
+        .collect()
+}
+
+#[derive(Clone, Copy)]
+struct Residuals<'a> {
+    class: &'a dyn ModelClass,
+    data: &'a Dataset,
+    scales: &'a [f64],
+}
+
+impl Residuals<'_> {
+    /// Scaled residuals at `theta`, in transition-major order; `None` if any
+    /// prediction is not finite.
+    fn at(&self, theta: &[f64]) -> Option<Vec<f64>> {
+        let d = self.data.dim();
+        let mut r = vec![0.0; self.data.len() * d];
+        let ok = r.par_chunks_mut(d * 4096).enumerate().all(|(c, chunk)| {
+            let mut pred = vec![0.0; d];
+            for (j, row) in chunk.chunks_mut(d).enumerate() {
+                let i = c * 4096 + j;
+                self.class
+                    .predict(theta, self.data.state(i), self.data.action(i), &mut pred);
+                let obs = self.data.next_state(i);
+                for k in 0..d {
+                    row[k] = (pred[k] - obs[k]) / self.scales[k];
+                }
+            }
+            chunk.iter().all(|v| v.is_finite())
+        });
+        ok.then_some(r)
+    }
+
+    fn solve(&self, initial: Vec<f64>, max_evaluations: usize) -> FitStart {
+        let specs = self.class.params();
+        let problem = LmProblem {
+            residuals: *self,
+            u: DVector::from_vec(u_of(specs, &initial)),
+        };
+        let (problem, report) = LevenbergMarquardt::new()
+            .with_patience(max_evaluations.div_ceil(specs.len() + 1).max(1))
+            .minimize(problem);
+        let theta = theta_of(specs, problem.u.as_slice());
+        let mse = match self.at(&theta) {
+            Some(r) => r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64,
+            None => f64::INFINITY,
+        };
+        FitStart {
+            initial,
+            theta,
+            mse,
+            evaluations: report.number_of_evaluations,
+        }
+    }
+}
+
+struct LmProblem<'a> {
+    residuals: Residuals<'a>,
+    u: DVector<f64>,
+}
+
+impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
+    type ResidualStorage = Owned<f64, Dyn>;
+    type JacobianStorage = Owned<f64, Dyn, Dyn>;
+    type ParameterStorage = Owned<f64, Dyn>;
+
+    fn set_params(&mut self, u: &DVector<f64>) {
+        self.u.copy_from(u);
+    }
+
+    fn params(&self) -> DVector<f64> {
+        self.u.clone()
+    }
+
+    fn residuals(&self) -> Option<DVector<f64>> {
+        let theta = theta_of(self.residuals.class.params(), self.u.as_slice());
+        self.residuals.at(&theta).map(DVector::from_vec)
+    }
+
+    /// Central differences in `u`: model classes are black boxes (and clip).
+    fn jacobian(&self) -> Option<DMatrix<f64>> {
+        let specs = self.residuals.class.params();
+        let n = specs.len();
+        let h = 1e-6;
+        let mut cols = Vec::with_capacity(n);
+        for j in 0..n {
+            let mut up = self.u.as_slice().to_vec();
+            let mut dn = up.clone();
+            up[j] += h;
+            dn[j] -= h;
+            let ru = self.residuals.at(&theta_of(specs, &up))?;
+            let rd = self.residuals.at(&theta_of(specs, &dn))?;
+            cols.push(
+                ru.iter()
+                    .zip(&rd)
+                    .map(|(a, b)| (a - b) / (2.0 * h))
+                    .collect::<Vec<_>>(),
+            );
+        }
+        let m = cols[0].len();
+        Some(DMatrix::from_fn(m, n, |i, j| cols[j][i]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Transition;
+    use crate::task::ParamSpec;
+
+    /// `s' = s + theta0 * a + theta1 * s^2`, a toy class with a known optimum.
+    struct Quadratic(Vec<ParamSpec>);
+
+    impl ModelClass for Quadratic {
+        fn name(&self) -> &str {
+            "quadratic"
+        }
+        fn params(&self) -> &[ParamSpec] {
+            &self.0
+        }
+        fn predict(&self, t: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+            next[0] = s[0] + t[0] * (a as f64 - 0.5) + t[1] * s[0] * s[0];
+        }
+    }
+
+    #[test]
+    fn recovers_the_parameters_of_a_well_specified_class() {
+        let class = Quadratic(vec![
+            ParamSpec::new("gain", 0.01, 10.0, true),
+            ParamSpec::new("curv", -1.0, 1.0, false),
+        ]);
+        let truth = [0.3, -0.2];
+        let mut data = Dataset::new(1, 2);
+        let mut next = [0.0];
+        for i in 0..200 {
+            let s = [-1.0 + i as f64 / 100.0];
+            class.predict(&truth, &s, i % 2, &mut next);
+            data.push(Transition {
+                episode: 0,
+                step: i as u32,
+                state: &s,
+                action: i % 2,
+                reward: 0.0,
+                next_state: &next,
+                terminated: false,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let fit = MlFit::default().fit(&class, &data).unwrap();
+        assert!(
+            (fit.theta[0] - 0.3).abs() < 1e-6 && (fit.theta[1] + 0.2).abs() < 1e-6,
+            "{:?}",
+            fit.theta
+        );
+        assert!(fit.mse < 1e-12);
+        assert_eq!(fit.starts.len(), 6);
+        assert!(matches!(
+            MlFit::default().fit(&class, &Dataset::new(1, 2)),
+            Err(FitError::Empty)
+        ));
+    }
+
+    #[test]
+    fn transforms_stay_in_the_box() {
+        let specs = [ParamSpec::new("m", 0.05, 20.0, true)];
+        for &u in &[-100.0, -1.0, 0.0, 2.0, 1e6] {
+            let t = theta_of(&specs, &[u])[0];
+            assert!((0.05..=20.0).contains(&t));
+        }
+        let u = u_of(&specs, &[3.0]);
+        assert!((theta_of(&specs, &u)[0] - 3.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,319 @@
+//! Uniform grids over 2 to 4 of a state's dimensions, with multilinear
+//! interpolation. Nodes are numbered row-major, the last axis fastest.
+
+use crate::config::{check, ConfigError};
+
+/// One grid axis: state dimension `dim` sampled at `points` evenly spaced
+/// values from `lo` to `hi` inclusive.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Axis {
+    pub dim: usize,
+    pub lo: f64,
+    pub hi: f64,
+    pub points: usize,
+}
+
+/// The planning grid: its axes, plus `fill`, a full state used for the
+/// dimensions the grid does not cover (e.g. the cart position in cart-pole,
+/// which the pole's dynamics and the reward ignore).
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridSpec {
+    pub axes: Vec<Axis>,
+    pub fill: Vec<f64>,
+}
+
+/// Planning dimensions supported by the planner.
+pub const GRID_DIMS: std::ops::RangeInclusive<usize> = 2..=4;
+
+impl GridSpec {
+    pub fn new(axes: Vec<Axis>, fill: Vec<f64>) -> Self {
+        Self { axes, fill }
+    }
+
+    pub fn validate(&self, state_dim: usize) -> Result<(), ConfigError> {
+        check(
+            GRID_DIMS.contains(&self.axes.len()),
+            "grid",
+            "the planner grid needs 2 to 4 axes",
+        )?;
+        check(
+            self.fill.len() == state_dim,
+            "grid.fill",
+            "must have the state's dimension",
+        )?;
+        for (i, a) in self.axes.iter().enumerate() {
+            check(
+                a.dim < state_dim,
+                "grid.axes.dim",
+                "names a dimension the state does not have",
+            )?;
+            check(
+                self.axes[..i].iter().all(|b| b.dim != a.dim),
+                "grid.axes.dim",
+                "a state dimension appears twice",
+            )?;
+            check(
+                a.lo.is_finite() && a.hi.is_finite() && a.lo < a.hi,
+                "grid.axes",
+                "bounds must be finite with lo < hi",
+            )?;
+            check(a.points >= 2, "grid.axes.points", "must be >= 2")?;
+        }
+        let total = self
+            .axes
+            .iter()
+            .try_fold(1usize, |acc, a| acc.checked_mul(a.points));
+        check(
+            total.is_some_and(|n| n < u32::MAX as usize / 2),
+            "grid",
+            "too many nodes",
+        )?;
+        Ok(())
+    }
+}
+
+/// A validated grid with precomputed strides.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grid {
+    spec: GridSpec,
+    strides: Vec<usize>,
+    step: Vec<f64>,
+    len: usize,
+}
+
+impl Grid {
+    pub fn new(spec: GridSpec, state_dim: usize) -> Result<Self, ConfigError> {
+        spec.validate(state_dim)?;
+        let d = spec.axes.len();
+        let mut strides = vec![1usize; d];
+        for j in (0..d - 1).rev() {
+            strides[j] = strides[j + 1] * spec.axes[j + 1].points;
+        }
+        let len = strides[0] * spec.axes[0].points;
+        let step = spec
+            .axes
+            .iter()
+            .map(|a| (a.hi - a.lo) / (a.points - 1) as f64)
+            .collect();
+        Ok(Self {
+            spec,
+            strides,
+            step,
+            len,
+        })
+    }
+
+    pub fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    pub fn axes(&self) -> &[Axis] {
+        &self.spec.axes
+    }
+
+    pub fn dims(&self) -> usize {
+        self.spec.axes.len()
+    }
+
+    pub fn strides(&self) -> &[usize] {
+        &self.strides
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The full state at node `n` (grid coordinates over `fill`).
+    pub fn node_state(&self, mut n: usize, out: &mut [f64]) {
+        out.copy_from_slice(&self.spec.fill);
+        for (j, a) in self.spec.axes.iter().enumerate() {
+            let k = n / self.strides[j];
+            n -= k * self.strides[j];
+            out[a.dim] = a.lo + k as f64 * self.step[j];
+        }
+    }
+
+    /// The interpolation cell of `s` (clamped to the grid's box): the index
+    /// of its lowest corner and the fractional position along each axis.
+    #[inline]
+    pub fn locate(&self, s: &[f64], frac: &mut [f32]) -> u32 {
+        let mut base = 0usize;
+        for (j, a) in self.spec.axes.iter().enumerate() {
+            let u = ((s[a.dim] - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
+            // NaN clamps to NaN; treat it as the lower edge rather than index garbage.
+            let u = if u.is_nan() { 0.0 } else { u };
+            let k = (u.floor() as usize).min(a.points - 2);
+            base += k * self.strides[j];
+            frac[j] = (u - k as f64) as f32;
+        }
+        base as u32
+    }
+
+    /// The node nearest to `s` (clamped to the box).
+    pub fn nearest(&self, s: &[f64]) -> usize {
+        let mut n = 0usize;
+        for (j, a) in self.spec.axes.iter().enumerate() {
+            let u = ((s[a.dim] - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
+            let u = if u.is_nan() { 0.0 } else { u };
+            n += (u.round() as usize) * self.strides[j];
+        }
+        n
+    }
+
+    /// Offsets of the `2^D` corners of a cell from its lowest corner; bit `j`
+    /// of the corner number selects the upper node along axis `j`.
+    pub fn corner_offsets<const D: usize>(&self) -> [usize; 16] {
+        let mut offs = [0usize; 16];
+        for (c, o) in offs.iter_mut().enumerate().take(1 << D) {
+            *o = (0..D)
+                .filter(|j| c >> j & 1 == 1)
+                .map(|j| self.strides[j])
+                .sum();
+        }
+        offs
+    }
+
+    /// Multilinear interpolation of node values `v` at state `s`.
+    pub fn interpolate(&self, v: &[f32], s: &[f64]) -> f32 {
+        let mut frac = [0f32; 4];
+        let base = self.locate(s, &mut frac) as usize;
+        match self.dims() {
+            2 => multilinear::<2>(v, base, &self.corner_offsets::<2>(), &frac),
+            3 => multilinear::<3>(v, base, &self.corner_offsets::<3>(), &frac),
+            4 => multilinear::<4>(v, base, &self.corner_offsets::<4>(), &frac),
+            _ => unreachable!("validated: 2 to 4 axes"),
+        }
+    }
+}
+
+/// Multilinear interpolation in a cell: gather the `2^D` corners, then fold
+/// them pairwise along the highest axis first. `D` is a constant so the
+/// loops unroll in the planner's hot path.
+#[inline(always)]
+pub fn multilinear<const D: usize>(
+    v: &[f32],
+    base: usize,
+    offs: &[usize; 16],
+    frac: &[f32],
+) -> f32 {
+    let mut c = [0f32; 16];
+    for k in 0..(1 << D) {
+        c[k] = unsafe { *v.get_unchecked(base + offs[k]) };
+    }
+    for j in (0..D).rev() {
+        let t = frac[j];
+        for k in 0..(1 << j) {
+            c[k] += t * (c[k | 1 << j] - c[k]);
+        }
+    }
+    c[0]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid3() -> Grid {
+        Grid::new(
+            GridSpec::new(
+                vec![
+                    Axis {
+                        dim: 1,
+                        lo: 0.0,
+                        hi: 1.0,
+                        points: 3,
+                    },
+                    Axis {
+                        dim: 2,
+                        lo: -1.0,
+                        hi: 1.0,
+                        points: 5,
+                    },
+                    Axis {
+                        dim: 3,
+                        lo: 0.0,
+                        hi: 2.0,
+                        points: 4,
+                    },
+                ],
+                vec![7.0, 0.0, 0.0, 0.0],
+            ),
+            4,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn node_states_round_trip_through_nearest() {
+        let g = grid3();
+        let mut s = [0.0; 4];
+        for n in 0..g.len() {
+            g.node_state(n, &mut s);
+            assert_eq!(s[0], 7.0);
+            assert_eq!(g.nearest(&s), n);
+        }
+    }
+
+    #[test]
+    fn interpolation_is_exact_for_multilinear_functions() {
+        let g = grid3();
+        let f = |s: &[f64]| 1.0 + 2.0 * s[1] - 3.0 * s[2] + 0.5 * s[3] + s[1] * s[2] * s[3];
+        let mut s = [0.0; 4];
+        let v: Vec<f32> = (0..g.len())
+            .map(|n| {
+                g.node_state(n, &mut s);
+                f(&s) as f32
+            })
+            .collect();
+        for &p in &[
+            [0.0, 0.3, -0.2, 1.7],
+            [0.0, 1.0, 1.0, 2.0],
+            [0.0, 0.0, -1.0, 0.0],
+            [0.0, 0.51, 0.77, 0.01],
+        ] {
+            assert!((g.interpolate(&v, &p) as f64 - f(&p)).abs() < 1e-5, "{p:?}");
+        }
+        // Outside the box: clamped to the boundary.
+        assert!(
+            (g.interpolate(&v, &[0.0, 2.0, 0.0, 1.0]) as f64 - f(&[0.0, 1.0, 0.0, 1.0])).abs()
+                < 1e-5
+        );
+    }
+
+    #[test]
+    fn rejects_bad_specs() {
+        let bad = GridSpec::new(
+            vec![Axis {
+                dim: 0,
+                lo: 0.0,
+                hi: 1.0,
+                points: 3,
+            }],
+            vec![0.0],
+        );
+        assert!(Grid::new(bad, 1).is_err());
+        let dup = GridSpec::new(
+            vec![
+                Axis {
+                    dim: 0,
+                    lo: 0.0,
+                    hi: 1.0,
+                    points: 3,
+                },
+                Axis {
+                    dim: 0,
+                    lo: 0.0,
+                    hi: 1.0,
+                    points: 3,
+                },
+            ],
+            vec![0.0],
+        );
+        assert!(Grid::new(dup, 1).unwrap_err().to_string().contains("twice"));
+    }
+}

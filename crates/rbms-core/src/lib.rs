@@ -1,0 +1,23 @@
+//! `rbms-core`: the numeric core of rbms (Reward Based Model Search).
+//!
+//! Everything here is pure computation over in-memory data: no files, no
+//! printing, no global state. See `ARCHITECTURE.md` at the repository root
+//! for the map of modules and their invariants.
+
+pub mod config;
+pub mod dataset;
+pub mod distance;
+pub mod domains;
+pub mod fit;
+pub mod grid;
+pub mod planner;
+pub mod rng;
+pub mod rollout;
+pub mod stats;
+pub mod task;
+
+pub use config::ConfigError;
+pub use dataset::{Dataset, DatasetError, Transition};
+pub use domains::Domain;
+pub use rng::SimRng;
+pub use task::{ActionSet, Dynamics, ModelClass, ParamSpec, Policy, StateSpace, Task, TrueSystem};

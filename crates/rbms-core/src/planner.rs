@@ -1,0 +1,513 @@
+//! Finely discretised finite-horizon value iteration (the paper's planner).
+//!
+//! A model is discretised once: for every (grid node, action) pair its
+//! successor is computed and stored as an interpolation cell ([`Successors`]).
+//! Backward induction then runs `T - 1` undiscounted sweeps
+//!
+//! ```text
+//! V_0 = 0,   V_{k+1}(n) = R(n) + max_a E[V_k(succ(n, a))]   (non-terminal n)
+//! ```
+//!
+//! where `E` is multilinear interpolation for a deterministic model, or an
+//! expectation over a sparse successor list for a stochastic (tabular) one:
+//! the sweep is one function, generic over how a row's expectation is read.
+//! Successors outside the grid are clamped to it; terminal successors and
+//! terminal nodes have value 0. Stationary iteration is not used because it
+//! diverges with positive rewards.
+//!
+//! The resulting [`Plan`] keeps `V_{T-1}`, the value with `T - 1` steps to
+//! go, and acts by a one-step lookahead with it (a stationary policy: the
+//! same value function at every time step). Ties break toward the lowest
+//! action index.
+
+use rayon::prelude::*;
+
+use crate::config::{check, ConfigError};
+use crate::grid::{multilinear, Grid, GridSpec};
+use crate::task::{Dynamics, Policy, Task};
+
+/// Nodes per parallel work item: large enough to amortise scheduling, small
+/// enough to balance two to a few dozen cores.
+const CHUNK: usize = 2048;
+
+/// How a row `(node, action)` reads the expected next value.
+pub trait Backup: Sync {
+    /// `E[V_k(succ)]` for row `row = node * actions + action`, where `v`
+    /// holds `V_k` and `k` is the number of steps remaining after the move.
+    fn expected(&self, row: usize, v: &[f32], k: usize) -> f32;
+}
+
+/// The interpolation cell of one successor: lowest corner and fractions.
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+pub struct Cell<const D: usize> {
+    base: u32,
+    frac: [f32; D],
+}
+
+impl<const D: usize> Default for Cell<D> {
+    fn default() -> Self {
+        Self {
+            base: 0,
+            frac: [0.0; D],
+        }
+    }
+}
+
+/// Interpolation cells of a deterministic model's successors, one per row.
+///
+/// Terminal successors point at a block of zeros appended after the grid's
+/// nodes in the value vector (see [`zero_padding`]), so the hot loop has no
+/// branch for them.
+pub struct InterpolatedSuccessors<const D: usize> {
+    cells: Vec<Cell<D>>,
+    offs: [usize; 16],
+}
+
+impl<const D: usize> Backup for InterpolatedSuccessors<D> {
+    #[inline(always)]
+    fn expected(&self, row: usize, v: &[f32], _k: usize) -> f32 {
+        let c = &self.cells[row];
+        multilinear::<D>(v, c.base as usize, &self.offs, &c.frac)
+    }
+}
+
+/// Zeros kept after the nodes of a value vector: enough that every corner
+/// of a cell based at index `len` reads a zero.
+fn zero_padding(grid: &Grid) -> usize {
+    grid.strides().iter().sum::<usize>() + 1
+}
+
+/// A discretised deterministic model, one variant per grid dimension so the
+/// interpolation kernel is specialised.
+pub enum Successors {
+    D2(InterpolatedSuccessors<2>),
+    D3(InterpolatedSuccessors<3>),
+    D4(InterpolatedSuccessors<4>),
+}
+
+/// The value-iteration planner over one grid and horizon.
+#[derive(Clone, Debug)]
+pub struct ValueIteration {
+    grid: Grid,
+    horizon: usize,
+}
+
+impl ValueIteration {
+    pub fn new(spec: GridSpec, task: &dyn Task) -> Result<Self, ConfigError> {
+        let horizon = task.horizon();
+        check(horizon >= 1, "horizon", "must be >= 1")?;
+        Ok(Self {
+            grid: Grid::new(spec, task.state_dim())?,
+            horizon,
+        })
+    }
+
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// Number of backups one `solve` performs (sweeps x nodes x actions).
+    pub fn backups(&self, actions: usize) -> u64 {
+        (self.horizon.saturating_sub(1) * self.grid.len() * actions) as u64
+    }
+
+    /// Discretise `model`: the successor of every (node, action), once.
+    pub fn successors(&self, task: &dyn Task, model: &dyn Dynamics) -> Successors {
+        match self.grid.dims() {
+            2 => Successors::D2(self.interpolated::<2>(task, model)),
+            3 => Successors::D3(self.interpolated::<3>(task, model)),
+            4 => Successors::D4(self.interpolated::<4>(task, model)),
+            _ => unreachable!("validated: 2 to 4 axes"),
+        }
+    }
+
+    fn interpolated<const D: usize>(
+        &self,
+        task: &dyn Task,
+        model: &dyn Dynamics,
+    ) -> InterpolatedSuccessors<D> {
+        let actions = task.actions().len();
+        let dim = task.state_dim();
+        let rows = self.grid.len() * actions;
+        let zeros = self.grid.len() as u32;
+        let mut cells = vec![Cell::<D>::default(); rows];
+        cells
+            .par_chunks_mut(CHUNK * actions)
+            .enumerate()
+            .for_each(|(c, cells)| {
+                let mut s = vec![0.0; dim];
+                let mut next = vec![0.0; dim];
+                for (i, cell) in cells.iter_mut().enumerate() {
+                    let row = c * CHUNK * actions + i;
+                    self.grid.node_state(row / actions, &mut s);
+                    model.step(&s, row % actions, &mut next);
+                    if task.is_terminal(&next) {
+                        cell.base = zeros;
+                    } else {
+                        cell.base = self.grid.locate(&next, &mut cell.frac);
+                    }
+                }
+            });
+        InterpolatedSuccessors {
+            cells,
+            offs: self.grid.corner_offsets::<D>(),
+        }
+    }
+
+    /// Backward induction over precomputed successors.
+    pub fn solve(&self, task: &dyn Task, successors: &Successors) -> Plan {
+        match successors {
+            Successors::D2(s) => self.solve_with(task, s),
+            Successors::D3(s) => self.solve_with(task, s),
+            Successors::D4(s) => self.solve_with(task, s),
+        }
+    }
+
+    /// Discretise and solve in one call.
+    pub fn plan(&self, task: &dyn Task, model: &dyn Dynamics) -> Plan {
+        self.solve(task, &self.successors(task, model))
+    }
+
+    /// The one backward-induction loop, for any [`Backup`].
+    pub fn solve_with<B: Backup>(&self, task: &dyn Task, backup: &B) -> Plan {
+        let actions = task.actions().len();
+        let n = self.grid.len();
+        // Per node: its reward, or NaN for terminal nodes (value always 0).
+        let mut reward = vec![0f32; n];
+        reward
+            .par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, chunk)| {
+                let mut s = vec![0.0; task.state_dim()];
+                for (i, r) in chunk.iter_mut().enumerate() {
+                    self.grid.node_state(c * CHUNK + i, &mut s);
+                    *r = if task.is_terminal(&s) {
+                        f32::NAN
+                    } else {
+                        task.reward(&s) as f32
+                    };
+                }
+            });
+        let mut v = vec![0f32; n + zero_padding(&self.grid)];
+        let mut next = v.clone();
+        for k in 0..self.horizon.saturating_sub(1) {
+            next[..n]
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .for_each(|(c, out)| match actions {
+                    // The common two-action case with the action loop unrolled.
+                    2 => sweep_chunk::<B, 2>(backup, c * CHUNK, &reward, &v, out, 2, k),
+                    _ => sweep_chunk::<B, 0>(backup, c * CHUNK, &reward, &v, out, actions, k),
+                });
+            std::mem::swap(&mut v, &mut next);
+        }
+        v.truncate(n);
+        Plan {
+            grid: self.grid.clone(),
+            values: v,
+        }
+    }
+}
+
+/// One sweep over the nodes `start..start + out.len()`. Not inlined into
+/// the parallel closure on purpose: as a function of its own, its reference
+/// arguments carry no-alias information, so the successor table's fields
+/// stay in registers while `out` is written. `A` is the action count when
+/// known at compile time, 0 otherwise.
+#[inline(never)]
+fn sweep_chunk<B: Backup, const A: usize>(
+    backup: &B,
+    start: usize,
+    reward: &[f32],
+    v: &[f32],
+    out: &mut [f32],
+    actions: usize,
+    k: usize,
+) {
+    let actions = if A > 0 { A } else { actions };
+    for (i, o) in out.iter_mut().enumerate() {
+        let node = start + i;
+        let r = reward[node];
+        *o = if r.is_nan() {
+            0.0
+        } else {
+            let row = node * actions;
+            let mut best = backup.expected(row, v, k);
+            for a in 1..actions {
+                let q = backup.expected(row + a, v, k);
+                if q > best {
+                    best = q;
+                }
+            }
+            r + best
+        };
+    }
+}
+
+/// A solved plan: `V_{T-1}` on the grid.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    grid: Grid,
+    values: Vec<f32>,
+}
+
+impl Plan {
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// `V_{T-1}` at every node.
+    pub fn values(&self) -> &[f32] {
+        &self.values
+    }
+
+    /// `V_{T-1}` interpolated at a continuous state.
+    pub fn value_at(&self, s: &[f64]) -> f64 {
+        self.grid.interpolate(&self.values, s) as f64
+    }
+
+    /// The greedy policy of this plan through `model` (one-step lookahead).
+    pub fn policy<'a>(
+        &'a self,
+        task: &'a dyn Task,
+        model: &'a dyn Dynamics,
+    ) -> LookaheadPolicy<'a> {
+        LookaheadPolicy {
+            plan: self,
+            task,
+            model,
+        }
+    }
+}
+
+/// Acts on a continuous state by `argmax_a V(f(s, a))`, with the model
+/// the plan was made for; terminal successors count as 0; ties go to the
+/// lowest action index.
+pub struct LookaheadPolicy<'a> {
+    plan: &'a Plan,
+    task: &'a dyn Task,
+    model: &'a dyn Dynamics,
+}
+
+impl Policy for LookaheadPolicy<'_> {
+    fn act(&self, s: &[f64]) -> usize {
+        let mut next = vec![0.0; s.len()];
+        let mut best = (0, f64::NEG_INFINITY);
+        for a in 0..self.task.actions().len() {
+            self.model.step(s, a, &mut next);
+            let q = if self.task.is_terminal(&next) {
+                0.0
+            } else {
+                self.plan.value_at(&next)
+            };
+            if q > best.1 {
+                best = (a, q);
+            }
+        }
+        best.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Axis;
+    use crate::rng::SimRng;
+    use crate::task::{ActionSet, StateSpace};
+
+    /// A 2-D toy: move along a lattice; the goal is `x >= 1`. Rewards vary
+    /// with the state so that ties are rare and values are informative.
+    struct Toy {
+        space: StateSpace,
+        actions: ActionSet,
+        horizon: usize,
+        step: [f64; 2],
+        exact: bool,
+    }
+
+    impl Toy {
+        fn new(horizon: usize, exact: bool) -> Self {
+            Self {
+                space: StateSpace::new(&["x", "y"], &[0.0, 0.0], &[1.0, 1.0]),
+                actions: ActionSet::new(vec![0.0, 1.0, 2.0]),
+                horizon,
+                step: [0.25, 0.5],
+                exact,
+            }
+        }
+    }
+
+    impl Task for Toy {
+        fn state_space(&self) -> &StateSpace {
+            &self.space
+        }
+        fn actions(&self) -> &ActionSet {
+            &self.actions
+        }
+        fn reward(&self, s: &[f64]) -> f64 {
+            -1.0 + 0.3 * s[1] - 0.2 * s[0] * s[1]
+        }
+        fn reward_bounds(&self) -> (f64, f64) {
+            (-1.0, -0.7)
+        }
+        fn is_terminal(&self, s: &[f64]) -> bool {
+            s[0] >= 1.0
+        }
+        fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
+            s.fill(0.0);
+        }
+        fn horizon(&self) -> usize {
+            self.horizon
+        }
+    }
+
+    impl Dynamics for Toy {
+        fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
+            // Action 0: right; 1: up (wrapping); 2: stay. Off-lattice moves
+            // when `exact` is false, to exercise interpolation.
+            let jitter = if self.exact { 0.0 } else { 0.07 };
+            match a {
+                0 => {
+                    next[0] = s[0] + self.step[0] - jitter;
+                    next[1] = s[1] + jitter;
+                }
+                1 => {
+                    next[0] = s[0] + jitter;
+                    next[1] = if s[1] + self.step[1] > 1.0 {
+                        0.0
+                    } else {
+                        s[1] + self.step[1]
+                    };
+                }
+                _ => next.copy_from_slice(s),
+            }
+        }
+    }
+
+    fn toy_grid() -> GridSpec {
+        GridSpec::new(
+            vec![
+                Axis {
+                    dim: 0,
+                    lo: 0.0,
+                    hi: 1.0,
+                    points: 5,
+                },
+                Axis {
+                    dim: 1,
+                    lo: 0.0,
+                    hi: 1.0,
+                    points: 3,
+                },
+            ],
+            vec![0.0, 0.0],
+        )
+    }
+
+    /// Brute force 1: on lattice-exact dynamics, the value of a node is the
+    /// best return over every action sequence, by enumeration.
+    fn enumerate(task: &Toy, s: &[f64], steps: usize) -> f64 {
+        if task.is_terminal(s) || steps == 0 {
+            return 0.0;
+        }
+        let mut best = f64::NEG_INFINITY;
+        let mut next = [0.0; 2];
+        for a in 0..3 {
+            task.step(s, a, &mut next);
+            best = best.max(enumerate(task, &next, steps - 1));
+        }
+        task.reward(s) + best
+    }
+
+    #[test]
+    fn backward_induction_equals_enumeration_on_exact_lattice() {
+        let toy = Toy::new(6, true);
+        let vi = ValueIteration::new(toy_grid(), &toy).unwrap();
+        let plan = vi.plan(&toy, &toy);
+        let mut s = [0.0; 2];
+        for n in 0..vi.grid().len() {
+            vi.grid().node_state(n, &mut s);
+            let want = enumerate(&toy, &s, toy.horizon - 1);
+            assert!(
+                (plan.values()[n] as f64 - want).abs() < 1e-5,
+                "node {n}: {} vs {want}",
+                plan.values()[n]
+            );
+        }
+    }
+
+    /// Brute force 2: a direct, allocation-heavy transcription of the
+    /// recursion with interpolation weights computed from scratch.
+    fn naive_values(task: &Toy, grid: &Grid, sweeps: usize) -> Vec<f64> {
+        let axes = grid.axes();
+        let interp = |v: &[f64], s: &[f64]| -> f64 {
+            let mut total = 0.0;
+            for c in 0..4usize {
+                let mut w = 1.0;
+                let mut idx = [0usize; 2];
+                for j in 0..2 {
+                    let h = (axes[j].hi - axes[j].lo) / (axes[j].points - 1) as f64;
+                    let u = ((s[j] - axes[j].lo) / h).clamp(0.0, (axes[j].points - 1) as f64);
+                    let k = (u.floor() as usize).min(axes[j].points - 2);
+                    let t = u - k as f64;
+                    let up = c >> j & 1 == 1;
+                    idx[j] = k + up as usize;
+                    w *= if up { t } else { 1.0 - t };
+                }
+                total += w * v[idx[0] * axes[1].points + idx[1]];
+            }
+            total
+        };
+        let mut v = vec![0.0; grid.len()];
+        let mut s = [0.0; 2];
+        let mut next = [0.0; 2];
+        for _ in 0..sweeps {
+            let mut new = vec![0.0; grid.len()];
+            for (n, out) in new.iter_mut().enumerate() {
+                grid.node_state(n, &mut s);
+                if task.is_terminal(&s) {
+                    continue;
+                }
+                let best = (0..3)
+                    .map(|a| {
+                        task.step(&s, a, &mut next);
+                        if task.is_terminal(&next) {
+                            0.0
+                        } else {
+                            interp(&v, &next)
+                        }
+                    })
+                    .fold(f64::NEG_INFINITY, f64::max);
+                *out = task.reward(&s) + best;
+            }
+            v = new;
+        }
+        v
+    }
+
+    #[test]
+    fn fast_path_matches_naive_interpolating_recursion() {
+        let toy = Toy::new(9, false);
+        let vi = ValueIteration::new(toy_grid(), &toy).unwrap();
+        let plan = vi.plan(&toy, &toy);
+        let want = naive_values(&toy, vi.grid(), toy.horizon - 1);
+        for (n, (&a, &b)) in plan.values().iter().zip(&want).enumerate() {
+            assert!((a as f64 - b).abs() < 1e-4, "node {n}: {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn ties_break_to_the_lowest_action() {
+        // With horizon 1 every value is 0: all actions tie.
+        let toy = Toy::new(1, true);
+        let vi = ValueIteration::new(toy_grid(), &toy).unwrap();
+        let plan = vi.plan(&toy, &toy);
+        assert_eq!(plan.policy(&toy, &toy).act(&[0.3, 0.3]), 0);
+        assert_eq!(vi.backups(3), 0);
+    }
+}
