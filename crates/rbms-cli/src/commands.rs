@@ -1,14 +1,19 @@
 //! Command-line interface: argument types and one function per command.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use rbms_core::fit::{FitResult, MlFit};
+use indicatif::{ProgressBar, ProgressStyle};
+use rbms_core::fit::MlFit;
+use rbms_core::mfmc::{sparsity, Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+use rbms_core::pipeline::{self, MlData, RbmsSettings, Strategy};
 use rbms_core::planner::ValueIteration;
-use rbms_core::rollout::{collect, evaluate, Evaluation};
+use rbms_core::rollout::{collect, Evaluation};
+use rbms_core::search::{CompassSearch, GradientAscent, RbmsConfig};
 use rbms_core::task::Bound;
-use rbms_core::{Dataset, Domain, Dynamics};
+use rbms_core::{Domain, Dynamics};
 use serde::Serialize;
 
 use crate::dataset_file;
@@ -34,6 +39,8 @@ enum Command {
     Fit(FitArgs),
     /// Plan with a model and measure the policy's return on the true system.
     Evaluate(EvaluateArgs),
+    /// Estimate a model's policy return from a dataset by MFMC, with diagnostics.
+    Mfmc(MfmcCmdArgs),
     /// Quick demonstration: collect, fit ML, evaluate ML against the true model.
     Demo(DemoArgs),
 }
@@ -78,6 +85,8 @@ enum FitMethod {
     Ml,
     /// Least squares on the domain's relevant region only.
     MlTrimmed,
+    /// Reward Based Model Search, started from the ML fit.
+    Rbms,
 }
 
 impl FitMethod {
@@ -85,8 +94,55 @@ impl FitMethod {
         match self {
             FitMethod::Ml => "ml",
             FitMethod::MlTrimmed => "ml-trimmed",
+            FitMethod::Rbms => "rbms",
         }
     }
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum SearchKind {
+    /// Finite-difference gradient ascent (the paper's).
+    Gradient,
+    /// Compass (pattern) search.
+    Compass,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum OnExhausted {
+    /// Fail with an error.
+    Fail,
+    /// End the episode at the worst reward for the remaining steps (reported).
+    Pessimistic,
+}
+
+/// MFMC settings shared by `fit --method rbms` and `mfmc`.
+#[derive(Args, Debug, Clone)]
+struct MfmcArgs {
+    /// Number of MFMC artificial episodes `p`.
+    #[arg(long = "episodes-p", default_value_t = 10)]
+    episodes_p: usize,
+    /// Seed of the MFMC start states.
+    #[arg(long = "mfmc-seed", default_value_t = 0)]
+    mfmc_seed: u64,
+}
+
+/// RBMS search settings.
+#[derive(Args, Debug, Clone)]
+struct SearchArgs {
+    /// Search strategy.
+    #[arg(long, value_enum, default_value = "gradient")]
+    search: SearchKind,
+    /// Random restarts in addition to the ML start.
+    #[arg(long, default_value_t = 4)]
+    restarts: usize,
+    /// Objective evaluations for the whole search.
+    #[arg(long, default_value_t = 200)]
+    budget: usize,
+    /// What MFMC does when the data run out during the search.
+    #[arg(long = "on-exhausted", value_enum, default_value = "pessimistic")]
+    on_exhausted: OnExhausted,
+    #[command(flatten)]
+    mfmc: MfmcArgs,
 }
 
 #[derive(Args, Debug)]
@@ -101,9 +157,14 @@ struct FitArgs {
     /// Number of least-squares starts.
     #[arg(long, default_value_t = 6)]
     starts: usize,
-    /// Seed of the random starts.
+    /// Seed of the random least-squares starts and RBMS restarts.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    #[command(flatten)]
+    rbms: SearchArgs,
+    /// Do not show a progress bar.
+    #[arg(long)]
+    quiet: bool,
     /// Output model file (JSON).
     #[arg(long)]
     out: PathBuf,
@@ -124,6 +185,28 @@ struct EvaluateArgs {
     /// Seed of the evaluation rollouts (independent of the data's).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    #[command(flatten)]
+    output: OutputArgs,
+}
+
+#[derive(Args, Debug)]
+struct MfmcCmdArgs {
+    #[command(flatten)]
+    domain: DomainArgs,
+    /// Dataset file (CSV).
+    #[arg(long)]
+    data: PathBuf,
+    /// A model file, or `true` for the true-model planner's policy.
+    #[arg(long)]
+    model: String,
+    #[command(flatten)]
+    mfmc: MfmcArgs,
+    /// What MFMC does when the data run out.
+    #[arg(long = "on-exhausted", value_enum, default_value = "fail")]
+    on_exhausted: OnExhausted,
+    /// Also estimate the data's k-sparsity alpha_{pT} from this many random probes per action (0: skip).
+    #[arg(long = "sparsity-probes", default_value_t = 0)]
+    sparsity_probes: usize,
     #[command(flatten)]
     output: OutputArgs,
 }
@@ -150,6 +233,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Collect(a) => cmd_collect(a),
         Command::Fit(a) => cmd_fit(a),
         Command::Evaluate(a) => cmd_evaluate(a),
+        Command::Mfmc(a) => cmd_mfmc(a),
         Command::Demo(a) => cmd_demo(a),
     }
 }
@@ -206,52 +290,130 @@ fn cmd_collect(a: CollectArgs) -> Result<()> {
     }
 }
 
-/// Fit ML (or trimmed ML) to `data` for `d`.
-fn fit_ml(
-    d: &dyn Domain,
-    data: &Dataset,
-    method: FitMethod,
-    starts: usize,
-    seed: u64,
-) -> Result<FitResult> {
-    let data = match method {
-        FitMethod::Ml => data.clone(),
-        FitMethod::MlTrimmed => {
-            let Some(region) = d.relevant_region() else {
-                bail!(
-                    "domain `{}` defines no relevant region for ml-trimmed",
-                    d.name()
-                );
-            };
-            region.apply(data)
+impl OnExhausted {
+    fn rule(self) -> Exhaustion {
+        match self {
+            OnExhausted::Fail => Exhaustion::Fail,
+            OnExhausted::Pessimistic => Exhaustion::Pessimistic,
         }
-    };
-    if data.is_empty() {
-        bail!("no transitions left to fit (the trimmed dataset is empty)");
     }
-    let fit = MlFit {
-        starts,
-        seed,
-        ..MlFit::default()
-    };
-    Ok(fit.fit(d.model_class(), &data)?)
+}
+
+impl SearchArgs {
+    fn settings(&self, starts: usize, seed: u64) -> RbmsSettings {
+        RbmsSettings {
+            strategy: match self.search {
+                SearchKind::Gradient => Strategy::Gradient(GradientAscent::default()),
+                SearchKind::Compass => Strategy::Compass(CompassSearch::default()),
+            },
+            search: RbmsConfig {
+                restarts: self.restarts,
+                budget: self.budget,
+                seed,
+            },
+            mfmc: MfmcConfig {
+                episodes: self.mfmc.episodes_p,
+                on_exhausted: self.on_exhausted.rule(),
+                seed: self.mfmc.mfmc_seed,
+                trace: false,
+            },
+            ml: MlFit {
+                starts,
+                seed,
+                ..MlFit::default()
+            },
+        }
+    }
+}
+
+fn ml_data(method: FitMethod) -> MlData {
+    if method == FitMethod::MlTrimmed {
+        MlData::Trimmed
+    } else {
+        MlData::All
+    }
 }
 
 #[derive(Serialize)]
-struct FitReport<'a> {
-    method: &'a str,
-    parameters: std::collections::BTreeMap<String, f64>,
-    mse: f64,
-    transitions: usize,
+struct FitReport {
+    method: &'static str,
+    parameters: BTreeMap<String, f64>,
+    /// Method-specific details (residual; for RBMS the search and its trace).
+    fit: serde_json::Value,
     out: String,
+}
+
+fn progress_bar(budget: usize, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(budget as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{msg} [{bar:30}] {pos}/{len} evaluations, {elapsed} elapsed, ETA {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_message("RBMS search");
+    bar
 }
 
 fn cmd_fit(a: FitArgs) -> Result<()> {
     let built = build(&a.domain)?;
     let d = built.domain.as_ref();
     let data = dataset_file::read(&a.data, d.task())?;
-    let fit = fit_ml(d, &data, a.method, a.starts, a.seed)?;
-    let parameters = model_file::named(d, &fit.theta);
+    let (theta, fit) = match a.method {
+        FitMethod::Ml | FitMethod::MlTrimmed => {
+            let ml = MlFit {
+                starts: a.starts,
+                seed: a.seed,
+                ..MlFit::default()
+            };
+            let fit = pipeline::fit_ml(d, &data, ml_data(a.method), &ml)?;
+            let info = serde_json::json!({
+                "mse": fit.mse,
+                "transitions": fit.transitions,
+                "residual_scales": fit.scales,
+                "starts": a.starts,
+                "seed": a.seed,
+            });
+            (fit.theta, info)
+        }
+        FitMethod::Rbms => {
+            let settings = a.rbms.settings(a.starts, a.seed);
+            let bar = progress_bar(settings.search.budget, a.quiet || a.output.json);
+            let started = std::time::Instant::now();
+            let out =
+                pipeline::fit_rbms(d, &data, &settings, &|used| bar.set_position(used as u64))?;
+            bar.finish_and_clear();
+            let s = &out.search;
+            let trace: Vec<serde_json::Value> = s
+                .trace
+                .iter()
+                .map(|t| serde_json::json!({"start": t.start, "theta": model_file::named(d, &t.theta), "J": t.value}))
+                .collect();
+            let info = serde_json::json!({
+                "J": s.best.value,
+                "J_ml": s.first_start.value,
+                "ml_parameters": model_file::named(d, &out.ml.theta),
+                "ml_mse": out.ml.mse,
+                "search": match a.rbms.search { SearchKind::Gradient => "gradient", SearchKind::Compass => "compass" },
+                "restarts": a.rbms.restarts,
+                "budget": a.rbms.budget,
+                "evaluations": s.evaluations,
+                "failed_evaluations": s.failed_evaluations,
+                "episodes_p": a.rbms.mfmc.episodes_p,
+                "mfmc_seed": a.rbms.mfmc.mfmc_seed,
+                "mfmc": s.best.estimate.as_ref().map(mfmc_json),
+                "seed": a.seed,
+                "wall_seconds": if a.output.json { None } else { Some(started.elapsed().as_secs_f64()) },
+                "trace": trace,
+            });
+            (s.best.theta.clone(), info)
+        }
+    };
+    let parameters = model_file::named(d, &theta);
     let model = ModelFile {
         format: model_file::FORMAT.into(),
         domain: d.name().into(),
@@ -259,13 +421,7 @@ fn cmd_fit(a: FitArgs) -> Result<()> {
         model_class: d.model_class().name().into(),
         parameters: parameters.clone(),
         method: a.method.name().into(),
-        fit: serde_json::json!({
-            "mse": fit.mse,
-            "transitions": fit.transitions,
-            "residual_scales": fit.scales,
-            "starts": a.starts,
-            "seed": a.seed,
-        }),
+        fit: fit.clone(),
         data: DataSource {
             path: a.data.display().to_string(),
             transitions: data.len(),
@@ -276,48 +432,53 @@ fn cmd_fit(a: FitArgs) -> Result<()> {
     let report = FitReport {
         method: a.method.name(),
         parameters,
-        mse: fit.mse,
-        transitions: fit.transitions,
+        fit,
         out: a.out.display().to_string(),
     };
     if a.output.json {
-        print_json(&report)
-    } else {
-        let params: Vec<String> = report
-            .parameters
-            .iter()
-            .map(|(k, v)| format!("{k} = {v:.6}"))
-            .collect();
-        println!(
+        return print_json(&report);
+    }
+    let params: Vec<String> = report
+        .parameters
+        .iter()
+        .map(|(k, v)| format!("{k} = {v:.6}"))
+        .collect();
+    match a.method {
+        FitMethod::Rbms => println!(
+            "rbms: {}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {}",
+            params.join(", "),
+            fmt_opt(report.fit["J"].as_f64()),
+            fmt_opt(report.fit["J_ml"].as_f64()),
+            report.fit["evaluations"],
+            report.fit["failed_evaluations"],
+            report.out
+        ),
+        _ => println!(
             "{}: {}  (mean squared scaled residual {:.4e} over {} transitions) -> {}",
             report.method,
             params.join(", "),
-            report.mse,
-            report.transitions,
+            report.fit["mse"].as_f64().unwrap_or(f64::NAN),
+            report.fit["transitions"],
             report.out
-        );
-        Ok(())
+        ),
     }
+    Ok(())
 }
 
-/// Plan with `model` on the domain's grid and evaluate the greedy policy.
-fn plan_and_evaluate(
-    d: &dyn Domain,
-    model: &dyn Dynamics,
-    rollouts: usize,
-    seed: u64,
-) -> Result<Evaluation> {
-    if rollouts == 0 {
-        bail!("--rollouts must be at least 1");
-    }
-    let vi = ValueIteration::new(d.grid(), d.task())?;
-    let plan = vi.plan(d.task(), model);
-    Ok(evaluate(
-        d.system(),
-        &plan.policy(d.task(), model),
-        rollouts,
-        seed,
-    ))
+fn fmt_opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "failed".to_string(), |v| format!("{v:.2}"))
+}
+
+fn mfmc_json(e: &rbms_core::mfmc::MfmcEstimate) -> serde_json::Value {
+    serde_json::json!({
+        "mean_return": e.mean_return,
+        "standard_error": e.standard_error,
+        "returns": e.returns,
+        "mean_match_distance": e.mean_match_distance,
+        "max_match_distance": e.max_match_distance,
+        "transitions_used": e.transitions_used,
+        "exhausted_episodes": e.exhausted_episodes,
+    })
 }
 
 #[derive(Serialize)]
@@ -345,25 +506,31 @@ impl EvaluateReport {
     }
 }
 
-fn true_dynamics(d: &dyn Domain) -> Result<&dyn Dynamics> {
-    d.true_dynamics()
-        .with_context(|| format!("domain `{}` has no true-model planner", d.name()))
+/// The model named by `--model`: `true` or a model file; the closure gets
+/// the dynamics to plan with.
+fn with_model<T>(
+    d: &dyn Domain,
+    model: &str,
+    f: impl FnOnce(&dyn Dynamics) -> Result<T>,
+) -> Result<T> {
+    if model == "true" {
+        f(pipeline::true_model(d)?)
+    } else {
+        let path = Path::new(model);
+        let theta = ModelFile::read(path)?.theta(path, d)?;
+        f(&Bound {
+            class: d.model_class(),
+            theta: &theta,
+        })
+    }
 }
 
 fn cmd_evaluate(a: EvaluateArgs) -> Result<()> {
     let built = build(&a.domain)?;
     let d = built.domain.as_ref();
-    let eval = if a.model == "true" {
-        plan_and_evaluate(d, true_dynamics(d)?, a.rollouts, a.seed)?
-    } else {
-        let path = Path::new(&a.model);
-        let theta = ModelFile::read(path)?.theta(path, d)?;
-        let model = Bound {
-            class: d.model_class(),
-            theta: &theta,
-        };
-        plan_and_evaluate(d, &model, a.rollouts, a.seed)?
-    };
+    let eval = with_model(d, &a.model, |m| {
+        Ok(pipeline::plan_and_evaluate(d, m, a.rollouts, a.seed)?)
+    })?;
     let report = EvaluateReport::new(a.model.clone(), &eval, a.seed);
     if a.output.json {
         print_json(&report)
@@ -376,10 +543,68 @@ fn cmd_evaluate(a: EvaluateArgs) -> Result<()> {
     }
 }
 
+fn cmd_mfmc(a: MfmcCmdArgs) -> Result<()> {
+    let built = build(&a.domain)?;
+    let d = built.domain.as_ref();
+    let data = dataset_file::read(&a.data, d.task())?;
+    let task = d.task();
+    let config = MfmcConfig {
+        episodes: a.mfmc.episodes_p,
+        on_exhausted: a.on_exhausted.rule(),
+        seed: a.mfmc.mfmc_seed,
+        trace: false,
+    };
+    let index = MfmcIndex::new(&data, task, d.distance())?;
+    let estimator = MfmcEstimator::new(task, &data, &index, config)?;
+    let estimate = with_model(d, &a.model, |m| {
+        let plan = ValueIteration::new(d.grid(), task)?.plan(task, m);
+        Ok(estimator.estimate(&plan.policy(task, m))?)
+    })?;
+    let alpha = if a.sparsity_probes > 0 {
+        let k = a.mfmc.episodes_p * task.horizon();
+        Some(sparsity(
+            &data,
+            task,
+            &d.distance(),
+            k,
+            a.sparsity_probes,
+            a.mfmc.mfmc_seed,
+        )?)
+    } else {
+        None
+    };
+    let mut report = mfmc_json(&estimate);
+    report["model"] = serde_json::json!(a.model);
+    report["episodes_p"] = serde_json::json!(a.mfmc.episodes_p);
+    report["dataset_transitions"] = serde_json::json!(data.len());
+    report["sparsity_alpha_pT"] = serde_json::json!(alpha);
+    if a.output.json {
+        return print_json(&report);
+    }
+    println!(
+        "{}: MFMC estimate {:.2} +- {:.2} over p = {} episodes; {} transitions used of {}; match distance mean {:.4}, max {:.4}{}{}",
+        a.model,
+        estimate.mean_return,
+        estimate.standard_error,
+        a.mfmc.episodes_p,
+        estimate.transitions_used,
+        data.len(),
+        estimate.mean_match_distance,
+        estimate.max_match_distance,
+        if estimate.exhausted_episodes > 0 {
+            format!("; {} episodes ran out of data (pessimistic fill)", estimate.exhausted_episodes)
+        } else {
+            String::new()
+        },
+        alpha.map_or_else(String::new, |v| format!("; sparsity alpha_pT ~ {v:.4}"))
+    );
+    Ok(())
+}
+
 #[derive(Serialize)]
 struct DemoRow {
     method: String,
-    parameters: Option<std::collections::BTreeMap<String, f64>>,
+    parameters: Option<BTreeMap<String, f64>>,
     mean_return: f64,
     standard_error: f64,
 }
@@ -398,7 +623,7 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         a.seed,
     );
     let mut rows = Vec::new();
-    let truth = plan_and_evaluate(d, true_dynamics(d)?, a.rollouts, a.seed)?;
+    let truth = pipeline::plan_and_evaluate(d, pipeline::true_model(d)?, a.rollouts, a.seed)?;
     rows.push(DemoRow {
         method: "true-model".into(),
         parameters: None,
@@ -410,12 +635,16 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         methods.push(FitMethod::MlTrimmed);
     }
     for m in methods {
-        let fit = fit_ml(d, &data, m, MlFit::default().starts, a.seed)?;
+        let ml = MlFit {
+            seed: a.seed,
+            ..MlFit::default()
+        };
+        let fit = pipeline::fit_ml(d, &data, ml_data(m), &ml)?;
         let model = Bound {
             class: d.model_class(),
             theta: &fit.theta,
         };
-        let e = plan_and_evaluate(d, &model, a.rollouts, a.seed)?;
+        let e = pipeline::plan_and_evaluate(d, &model, a.rollouts, a.seed)?;
         rows.push(DemoRow {
             method: m.name().into(),
             parameters: Some(model_file::named(d, &fit.theta)),

@@ -10,9 +10,13 @@ pub mod distance;
 pub mod domains;
 pub mod fit;
 pub mod grid;
+pub mod kdtree;
+pub mod mfmc;
+pub mod pipeline;
 pub mod planner;
 pub mod rng;
 pub mod rollout;
+pub mod search;
 pub mod stats;
 pub mod task;
 

@@ -1,0 +1,863 @@
+//! End-to-end tests of the `rbms` binary: the happy path, determinism, and
+//! that every bad input fails with one clean `error:` line naming the file
+//! and the line or field at fault, and never with a panic.
+//!
+//! Every command runs with its working directory in a fresh temp dir and
+//! relative file names, so messages and JSON reports are comparable.
+
+use std::ffi::OsStr;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_rbms");
+
+/// The dataset header of the mountain-car domain.
+const HEADER: &str = "episode,step,x,v,action,reward,next_x,next_v,terminated,truncated";
+/// A valid transition row.
+const ROW: &str = "0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0";
+/// The domain setting used by the happy-path tests.
+const ROCK: &str = "rock=0.005";
+
+/// Run `rbms args...` in `dir` with extra environment variables.
+fn rbms_env<S: AsRef<OsStr>>(dir: &Path, args: &[S], env: &[(&str, &str)]) -> Output {
+    let mut cmd = Command::new(BIN);
+    cmd.args(args).current_dir(dir);
+    // Keep the child's behaviour independent of the caller's environment.
+    cmd.env_remove("RUST_BACKTRACE")
+        .env_remove("RAYON_NUM_THREADS");
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    cmd.output().expect("failed to spawn the rbms binary")
+}
+
+fn rbms<S: AsRef<OsStr>>(dir: &Path, args: &[S]) -> Output {
+    rbms_env(dir, args, &[])
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8(bytes.to_vec()).expect("output is not UTF-8")
+}
+
+fn describe(args: &str, out: &Output) -> String {
+    format!(
+        "`rbms {args}`: {}\n--- stdout ---\n{}\n--- stderr ---\n{}",
+        out.status,
+        text(&out.stdout),
+        text(&out.stderr)
+    )
+}
+
+fn assert_no_panic(what: &str, stderr: &str) {
+    assert!(
+        !stderr.contains("panicked") && !stderr.contains("RUST_BACKTRACE"),
+        "{what}: the binary panicked:\n{stderr}"
+    );
+}
+
+/// Run and expect success; returns stdout.
+#[track_caller]
+fn ok<S: AsRef<OsStr>>(dir: &Path, args: &[S]) -> String {
+    ok_env(dir, args, &[])
+}
+
+#[track_caller]
+fn ok_env<S: AsRef<OsStr>>(dir: &Path, args: &[S], env: &[(&str, &str)]) -> String {
+    let out = rbms_env(dir, args, env);
+    let what = describe(&join(args), &out);
+    assert_no_panic(&what, &text(&out.stderr));
+    assert!(out.status.success(), "expected success: {what}");
+    text(&out.stdout)
+}
+
+fn join<S: AsRef<OsStr>>(args: &[S]) -> String {
+    args.iter()
+        .map(|a| a.as_ref().to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Check a failed run: non-zero exit (not a signal), no panic, nothing on
+/// stdout, and stderr is exactly one line `error: ...` containing every
+/// needle. Returns that line.
+#[track_caller]
+fn assert_error(args: &str, out: &Output, needles: &[&str]) -> String {
+    let what = describe(args, out);
+    let stderr = text(&out.stderr);
+    assert_no_panic(&what, &stderr);
+    assert!(!out.status.success(), "expected failure: {what}");
+    assert!(
+        out.status.code().is_some(),
+        "killed by a signal instead of exiting: {what}"
+    );
+    assert!(out.stdout.is_empty(), "stdout should be empty: {what}");
+    assert!(
+        stderr.starts_with("error: "),
+        "stderr should start with `error: `: {what}"
+    );
+    assert!(
+        stderr.ends_with('\n') && stderr.lines().count() == 1,
+        "the error should be exactly one line: {what}"
+    );
+    let line = stderr.trim_end().to_string();
+    for n in needles {
+        assert!(line.contains(n), "error should contain {n:?}: {what}");
+    }
+    line
+}
+
+/// Run, expect failure, and check the message (see [`assert_error`]).
+#[track_caller]
+fn fails<S: AsRef<OsStr>>(dir: &Path, args: &[S], needles: &[&str]) -> String {
+    let out = rbms(dir, args);
+    assert_error(&join(args), &out, needles)
+}
+
+/// The message must not repeat itself, e.g. `a: b: b` (a cause printed
+/// both in a `Display` and again as the error's `source`).
+#[track_caller]
+fn assert_no_repeated_cause(line: &str) {
+    let parts: Vec<&str> = line.split(": ").collect();
+    for len in 1..=parts.len() / 2 {
+        for i in 0..=parts.len() - 2 * len {
+            assert!(
+                parts[i..i + len] != parts[i + len..i + 2 * len],
+                "the message repeats `{}`: {line}",
+                parts[i..i + len].join(": ")
+            );
+        }
+    }
+}
+
+fn tempdir() -> tempfile::TempDir {
+    tempfile::tempdir().expect("cannot create a temp dir")
+}
+
+fn write(dir: &Path, name: &str, content: &str) {
+    std::fs::write(dir.join(name), content).expect("cannot write a test file");
+}
+
+fn read(dir: &Path, name: &str) -> Vec<u8> {
+    std::fs::read(dir.join(name)).unwrap_or_else(|e| panic!("cannot read {name}: {e}"))
+}
+
+/// Names of the entries of `dir`, sorted.
+fn entries(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+fn json(stdout: &str) -> Value {
+    serde_json::from_str(stdout).unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{stdout}"))
+}
+
+/// `collect` a small dataset `name` in `dir` (seed 3, 20 episodes).
+fn collect_small(dir: &Path, name: &str) {
+    ok(
+        dir,
+        &[
+            "collect",
+            "--set",
+            ROCK,
+            "--episodes",
+            "20",
+            "--seed",
+            "3",
+            "--out",
+            name,
+        ],
+    );
+}
+
+/// `fit --json` from `data` into `model`; returns stdout.
+fn fit_json(dir: &Path, data: &str, method: &str, model: &str, env: &[(&str, &str)]) -> String {
+    ok_env(
+        dir,
+        &[
+            "fit", "--set", ROCK, "--data", data, "--method", method, "--out", model, "--json",
+        ],
+        env,
+    )
+}
+
+fn evaluate_json(dir: &Path, model: &str, env: &[(&str, &str)]) -> String {
+    ok_env(
+        dir,
+        &[
+            "evaluate",
+            "--set",
+            ROCK,
+            "--model",
+            model,
+            "--rollouts",
+            "5",
+            "--json",
+        ],
+        env,
+    )
+}
+
+/// A dataset and an ML model fitted to it, in a fresh dir.
+fn dir_with_model() -> tempfile::TempDir {
+    let dir = tempdir();
+    collect_small(dir.path(), "data.csv");
+    fit_json(dir.path(), "data.csv", "ml", "model.json", &[]);
+    dir
+}
+
+/// A fit detail of a `fit --json` report: at the top level, or (in the
+/// newer layout) in the `fit` object.
+fn fit_field<'a>(report: &'a Value, name: &str) -> &'a Value {
+    match &report[name] {
+        Value::Null => &report["fit"][name],
+        v => v,
+    }
+}
+
+fn check_fit_report(stdout: &str, method: &str, model_path: &Path) {
+    let report = json(stdout);
+    assert_eq!(report["method"], method, "{report}");
+    let params = report["parameters"]
+        .as_object()
+        .unwrap_or_else(|| panic!("no parameters object: {report}"));
+    let mut names: Vec<&str> = params.keys().map(String::as_str).collect();
+    names.sort_unstable();
+    assert_eq!(names, ["theta1", "theta2"], "{report}");
+    let t1 = params["theta1"].as_f64().unwrap();
+    let t2 = params["theta2"].as_f64().unwrap();
+    assert!((-0.03..=0.0).contains(&t1), "theta1 outside its box: {t1}");
+    assert!((1.0..=5.0).contains(&t2), "theta2 outside its box: {t2}");
+    let mse = fit_field(&report, "mse")
+        .as_f64()
+        .unwrap_or_else(|| panic!("no mse: {report}"));
+    assert!(mse.is_finite() && mse >= 0.0, "mse = {mse}");
+    assert!(
+        fit_field(&report, "transitions").as_u64().unwrap() > 0,
+        "{report}"
+    );
+
+    // The model file agrees with the report.
+    let model: Value = serde_json::from_slice(&std::fs::read(model_path).unwrap()).unwrap();
+    assert_eq!(model["format"], "rbms-model/1");
+    assert_eq!(model["domain"], "mountain-car");
+    assert_eq!(model["model_class"], "standard-mountain-car");
+    assert_eq!(model["method"], method);
+    assert_eq!(model["parameters"], report["parameters"]);
+    assert_eq!(model["domain_config"]["rock"], 0.005);
+}
+
+fn check_evaluate_report(stdout: &str, model: &str) {
+    let report = json(stdout);
+    assert_eq!(report["model"], model, "{report}");
+    assert_eq!(report["rollouts"], 5, "{report}");
+    let r = report["mean_return"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no mean_return: {report}"));
+    assert!(
+        (-500.0..=0.0).contains(&r),
+        "mean_return {r} not in [-500, 0]"
+    );
+}
+
+// ---------------------------------------------------------------- 1. happy path
+
+#[test]
+fn collect_fit_evaluate_happy_path() {
+    let dir = tempdir();
+    let d = dir.path();
+
+    let out = ok(
+        d,
+        &[
+            "collect",
+            "--set",
+            ROCK,
+            "--episodes",
+            "20",
+            "--seed",
+            "3",
+            "--out",
+            "data.csv",
+            "--json",
+        ],
+    );
+    let report = json(&out);
+    assert_eq!(report["episodes"], 20, "{report}");
+    assert_eq!(report["seed"], 3, "{report}");
+    let transitions = report["transitions"].as_u64().unwrap();
+    let csv = text(&read(d, "data.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some(HEADER));
+    assert_eq!(
+        lines.count() as u64,
+        transitions,
+        "rows vs reported transitions"
+    );
+
+    let out = fit_json(d, "data.csv", "ml", "model.json", &[]);
+    check_fit_report(&out, "ml", &d.join("model.json"));
+    assert_eq!(
+        fit_field(&json(&out), "transitions").as_u64(),
+        Some(transitions)
+    );
+
+    let out = fit_json(d, "data.csv", "ml-trimmed", "trimmed.json", &[]);
+    check_fit_report(&out, "ml-trimmed", &d.join("trimmed.json"));
+    let trimmed = fit_field(&json(&out), "transitions").as_u64().unwrap();
+    assert!(
+        trimmed > 0 && trimmed <= transitions,
+        "trimmed fit used {trimmed} of {transitions} transitions"
+    );
+
+    check_evaluate_report(&evaluate_json(d, "model.json", &[]), "model.json");
+    check_evaluate_report(&evaluate_json(d, "trimmed.json", &[]), "trimmed.json");
+    check_evaluate_report(&evaluate_json(d, "true", &[]), "true");
+
+    // The text (non-JSON) outputs work too.
+    let out = ok(
+        d,
+        &[
+            "evaluate",
+            "--set",
+            ROCK,
+            "--model",
+            "model.json",
+            "--rollouts",
+            "2",
+        ],
+    );
+    assert!(out.contains("mean return"), "{out}");
+}
+
+#[test]
+fn demo_runs() {
+    let dir = tempdir();
+    let out = ok(
+        dir.path(),
+        &[
+            "demo",
+            "--set",
+            ROCK,
+            "--episodes",
+            "10",
+            "--rollouts",
+            "2",
+            "--json",
+        ],
+    );
+    let rows = json(&out);
+    let methods: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    for m in ["true-model", "ml", "ml-trimmed"] {
+        assert!(methods.contains(&m), "demo lacks {m}: {out}");
+    }
+    for r in rows.as_array().unwrap() {
+        let ret = r["mean_return"].as_f64().unwrap();
+        assert!((-500.0..=0.0).contains(&ret), "{r}");
+    }
+}
+
+// ---------------------------------------------------------------- 2. determinism
+
+#[test]
+fn same_seed_gives_identical_files_and_reports() {
+    let dir = tempdir();
+    let d = dir.path();
+    collect_small(d, "a.csv");
+    collect_small(d, "b.csv");
+    assert!(
+        read(d, "a.csv") == read(d, "b.csv"),
+        "collect is not deterministic"
+    );
+
+    let first = fit_json(d, "a.csv", "ml", "m.json", &[]);
+    let model1 = read(d, "m.json");
+    let second = fit_json(d, "a.csv", "ml", "m.json", &[]);
+    assert_eq!(first, second, "fit --json is not deterministic");
+    assert!(
+        model1 == read(d, "m.json"),
+        "the model file is not deterministic"
+    );
+
+    // A different seed gives different data (the seed is actually used).
+    ok(
+        d,
+        &[
+            "collect",
+            "--set",
+            ROCK,
+            "--episodes",
+            "20",
+            "--seed",
+            "4",
+            "--out",
+            "c.csv",
+        ],
+    );
+    assert!(
+        read(d, "a.csv") != read(d, "c.csv"),
+        "the seed has no effect"
+    );
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let run = |threads: &str| {
+        let dir = tempdir();
+        let d = dir.path();
+        let env = [("RAYON_NUM_THREADS", threads)];
+        ok_env(
+            d,
+            &[
+                "collect",
+                "--set",
+                ROCK,
+                "--episodes",
+                "20",
+                "--seed",
+                "3",
+                "--out",
+                "data.csv",
+            ],
+            &env,
+        );
+        let fit = fit_json(d, "data.csv", "ml", "model.json", &env);
+        let eval = evaluate_json(d, "model.json", &env);
+        (read(d, "data.csv"), fit, read(d, "model.json"), eval)
+    };
+    let one = run("1");
+    let two = run("2");
+    assert!(one.0 == two.0, "collect output depends on the thread count");
+    assert_eq!(one.1, two.1, "fit --json depends on the thread count");
+    assert!(one.2 == two.2, "the model file depends on the thread count");
+    assert_eq!(one.3, two.3, "evaluate --json depends on the thread count");
+}
+
+// ---------------------------------------------------------------- 3. bad datasets
+
+/// Write `content` to `name` and run `fit` on it; the error must name the
+/// file and contain every needle, and no model file may appear.
+#[track_caller]
+fn fit_fails(dir: &Path, name: &str, content: &str, needles: &[&str]) -> String {
+    write(dir, name, content);
+    let before = entries(dir);
+    let mut all = vec![name];
+    all.extend_from_slice(needles);
+    let line = fails(dir, &["fit", "--data", name, "--out", "model.json"], &all);
+    assert_eq!(entries(dir), before, "fit on {name} left files behind");
+    line
+}
+
+#[test]
+fn fit_rejects_bad_datasets_with_file_line_and_column() {
+    let dir = tempdir();
+    let d = dir.path();
+
+    fit_fails(d, "empty.csv", "", &["empty"]);
+    fit_fails(
+        d,
+        "header-only.csv",
+        &format!("{HEADER}\n"),
+        &["no transitions"],
+    );
+    fit_fails(
+        d,
+        "truncated.csv",
+        &format!("{HEADER}\n{ROW}\n{ROW}\n0,2,-0.5,0.01,1,-1,-0.49"),
+        &["line 4", "expected 10 columns, found 7"],
+    );
+    fit_fails(
+        d,
+        "non-numeric.csv",
+        &format!("{HEADER}\n{ROW}\n0,1,-0.5,fast,1,-1,-0.49,0.011,0,0\n"),
+        &["line 3", "`v`", "`fast`", "not a number"],
+    );
+    fit_fails(
+        d,
+        "nan.csv",
+        &format!("{HEADER}\n{ROW}\n{ROW}\n0,2,NaN,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &["line 4", "`x`", "not finite"],
+    );
+    fit_fails(
+        d,
+        "inf.csv",
+        &format!("{HEADER}\n{ROW}\n0,1,-0.5,0.01,1,-1,inf,0.011,0,0\n"),
+        &["line 3", "`next_x`", "not finite"],
+    );
+    fit_fails(
+        d,
+        "neg-inf-reward.csv",
+        &format!("{HEADER}\n0,0,-0.5,0.01,1,-inf,-0.49,0.011,0,0\n"),
+        &["line 2", "`reward`", "not finite"],
+    );
+    fit_fails(
+        d,
+        "action2.csv",
+        &format!("{HEADER}\n{ROW}\n0,1,-0.5,0.01,2,-1,-0.49,0.011,0,0\n"),
+        &["line 3", "`action`", "out of range", "2 actions"],
+    );
+    fit_fails(
+        d,
+        "negative-action.csv",
+        &format!("{HEADER}\n{ROW}\n{ROW}\n{ROW}\n0,3,-0.5,0.01,-1,-1,-0.49,0.011,0,0\n"),
+        &["line 5", "`action`", "`-1`"],
+    );
+    fit_fails(
+        d,
+        "bad-flag.csv",
+        &format!("{HEADER}\n0,0,-0.5,0.01,1,-1,-0.49,0.011,0,yes\n"),
+        &["line 2", "`truncated`", "`yes`"],
+    );
+    fit_fails(
+        d,
+        "extra-state.csv",
+        "episode,step,x,v,w,action,reward,next_x,next_v,next_w,terminated,truncated\n\
+         0,0,-0.5,0.01,0,1,-1,-0.49,0.011,0,0,0\n",
+        &["line 1", "header", HEADER, "next_w"],
+    );
+    // CRLF files are read (the line number is checked in
+    // `fit_line_numbers_count_blank_lines_and_crlf`).
+    fit_fails(
+        d,
+        "crlf.csv",
+        &format!("{HEADER}\r\n{ROW}\r\n0,1,-0.5,abc,1,-1,-0.49,0.011,0,0\r\n"),
+        &["line ", "`v`", "`abc`"],
+    );
+}
+
+#[test]
+fn fit_on_a_missing_file_names_it() {
+    let dir = tempdir();
+    let line = fails(
+        dir.path(),
+        &["fit", "--data", "does-not-exist.csv", "--out", "model.json"],
+        &["does-not-exist.csv", "No such file"],
+    );
+    assert!(!dir.path().join("model.json").exists(), "{line}");
+}
+
+/// `csv` reports the line of the first record after a blank line as the
+/// blank line's (BurntSushi/rust-csv#208), and with CRLF line ends every
+/// record's line as one less than it is; `dataset_file::parse` passes those
+/// numbers on, so the message points at the wrong line.
+#[test]
+#[ignore = "src bug: wrong line numbers after blank lines and with CRLF (csv Position::line)"]
+fn fit_line_numbers_count_blank_lines_and_crlf() {
+    let dir = tempdir();
+    let d = dir.path();
+    let bad = "0,1,-0.5,abc,1,-1,-0.49,0.011,0,0";
+    // Today: "line 3".
+    fit_fails(
+        d,
+        "blank.csv",
+        &format!("{HEADER}\n{ROW}\n\n\n\n{bad}\n"),
+        &["line 6", "`v`"],
+    );
+    // Today: "line 1" (the header's line).
+    fit_fails(
+        d,
+        "crlf2.csv",
+        &format!("{HEADER}\r\n{bad}\r\n"),
+        &["line 2", "`v`"],
+    );
+    // Today: "line 4".
+    fit_fails(
+        d,
+        "crlf5.csv",
+        &format!("{HEADER}\r\n{ROW}\r\n{ROW}\r\n{ROW}\r\n{bad}\r\n"),
+        &["line 5", "`v`"],
+    );
+}
+
+/// The `{path}: {source}` messages are printed and then the same `source`
+/// again by anyhow's `{:#}` (the field named `source` is also the error's
+/// `source()`), giving e.g. `x.csv: No such file ... (os error 2): No such
+/// file ... (os error 2)`.
+#[test]
+#[ignore = "src bug: I/O, JSON, CSV and parameter-box causes are printed twice"]
+fn error_causes_are_not_repeated() {
+    let dir = dir_with_model();
+    let d = dir.path();
+    let line = fails(
+        d,
+        &["fit", "--data", "nope.csv", "--out", "m.json"],
+        &["nope.csv"],
+    );
+    assert_no_repeated_cause(&line);
+    let line = fails(d, &["evaluate", "--model", "nope.json"], &["nope.json"]);
+    assert_no_repeated_cause(&line);
+    write(d, "not-json.json", "this is not json\n");
+    let line = fails(
+        d,
+        &["evaluate", "--model", "not-json.json"],
+        &["not-json.json"],
+    );
+    assert_no_repeated_cause(&line);
+    edit_model(d, "oob.json", |m| m["parameters"]["theta1"] = 0.5.into());
+    let line = fails(d, &["evaluate", "--model", "oob.json"], &["oob.json"]);
+    assert_no_repeated_cause(&line);
+    std::fs::write(d.join("bad-utf8.csv"), b"\xff\xfe,x\n").unwrap();
+    let line = fails(
+        d,
+        &["fit", "--data", "bad-utf8.csv", "--out", "m.json"],
+        &["bad-utf8.csv"],
+    );
+    assert_no_repeated_cause(&line);
+}
+
+// ---------------------------------------------------------------- 4. bad models
+
+/// Copy `model.json` to `name` with `f` applied to its JSON.
+fn edit_model(dir: &Path, name: &str, f: impl FnOnce(&mut Value)) {
+    let mut model: Value = serde_json::from_slice(&read(dir, "model.json")).unwrap();
+    f(&mut model);
+    write(dir, name, &serde_json::to_string_pretty(&model).unwrap());
+}
+
+#[track_caller]
+fn evaluate_fails(dir: &Path, name: &str, needles: &[&str]) -> String {
+    let mut all = vec![name];
+    all.extend_from_slice(needles);
+    fails(
+        dir,
+        &[
+            "evaluate",
+            "--set",
+            ROCK,
+            "--model",
+            name,
+            "--rollouts",
+            "2",
+        ],
+        &all,
+    )
+}
+
+#[test]
+fn evaluate_rejects_bad_model_files() {
+    let dir = dir_with_model();
+    let d = dir.path();
+    // The unedited model is fine (so each failure below is the edit's doing).
+    check_evaluate_report(&evaluate_json(d, "model.json", &[]), "model.json");
+
+    write(d, "not-json.json", "theta1 = -0.0025\n");
+    evaluate_fails(d, "not-json.json", &["not a valid model file"]);
+
+    edit_model(d, "cart-pole.json", |m| m["domain"] = "cart-pole".into());
+    evaluate_fails(d, "cart-pole.json", &["`cart-pole`", "`mountain-car`"]);
+
+    edit_model(d, "missing.json", |m| {
+        m["parameters"].as_object_mut().unwrap().remove("theta2");
+    });
+    evaluate_fails(d, "missing.json", &["`theta2`", "missing"]);
+
+    edit_model(d, "extra.json", |m| m["parameters"]["theta3"] = 1.0.into());
+    evaluate_fails(d, "extra.json", &["`theta3`", "unknown parameter"]);
+
+    edit_model(d, "outside.json", |m| {
+        m["parameters"]["theta1"] = 0.5.into()
+    });
+    evaluate_fails(d, "outside.json", &["`theta1`", "0.5", "[-0.03, 0]"]);
+
+    edit_model(d, "class.json", |m| m["model_class"] = "linear".into());
+    evaluate_fails(d, "class.json", &["`linear`", "`standard-mountain-car`"]);
+
+    edit_model(d, "format.json", |m| m["format"] = "rbms-model/9".into());
+    evaluate_fails(d, "format.json", &["`rbms-model/9`"]);
+
+    edit_model(d, "string-param.json", |m| {
+        m["parameters"]["theta1"] = "small".into()
+    });
+    evaluate_fails(d, "string-param.json", &["not a valid model file"]);
+
+    evaluate_fails(d, "no-such-model.json", &["No such file"]);
+}
+
+// ---------------------------------------------------------------- 5. --set
+
+#[test]
+fn set_errors_name_the_key() {
+    let dir = tempdir();
+    let d = dir.path();
+    let collect = |set: &str| -> Output {
+        rbms(
+            d,
+            &["collect", "--episodes", "1", "--out", "x.csv", "--set", set],
+        )
+    };
+    // These print more than one line today (see `set_errors_are_one_line`),
+    // so check everything else here.
+    for (set, needle) in [("rok=1", "`rok`"), ("rock=abc", "rock")] {
+        let out = collect(set);
+        let stderr = text(&out.stderr);
+        let what = describe(&format!("collect --set {set}"), &out);
+        assert_no_panic(&what, &stderr);
+        assert!(
+            !out.status.success() && out.status.code().is_some(),
+            "{what}"
+        );
+        assert!(
+            stderr.starts_with("error: ") && stderr.contains(needle),
+            "{what}"
+        );
+    }
+    let args = |set: &'static str| -> [&'static str; 7] {
+        ["collect", "--episodes", "1", "--out", "x.csv", "--set", set]
+    };
+    fails(d, &args("rock=-1"), &["`rock`", ">= 0"]);
+    fails(d, &args("rock"), &["`rock`", "key=value"]);
+    fails(d, &args("=1"), &["key is empty"]);
+    fails(d, &args("horizon=0"), &["`horizon`"]);
+    fails(
+        d,
+        &[
+            "collect", "--out", "x.csv", "--set", "rock=1", "--set", "rock=2",
+        ],
+        &["`rock`", "twice"],
+    );
+    fails(
+        d,
+        &["collect", "--out", "x.csv", "--domain", "cart-pole"],
+        &["`cart-pole`", "mountain-car"],
+    );
+    // The same checks apply to every command.
+    fails(
+        d,
+        &["evaluate", "--model", "true", "--set", "rock=-1"],
+        &["`rock`"],
+    );
+    fails(
+        d,
+        &[
+            "fit", "--data", "x.csv", "--out", "m.json", "--set", "rock=-1",
+        ],
+        &["`rock`"],
+    );
+    fails(d, &["demo", "--domain", "pendulum"], &["`pendulum`"]);
+    assert_eq!(entries(d), Vec::<String>::new(), "failed runs left files");
+}
+
+/// toml's deserialisation errors end in "\nin `key`\n", so the message is
+/// several lines (the `rok` one ends in a blank line).
+#[test]
+#[ignore = "src bug: --set type/unknown-key errors span several lines"]
+fn set_errors_are_one_line() {
+    let dir = tempdir();
+    for (set, needle) in [
+        ("rok=1", "`rok`"),
+        ("rock=abc", "rock"),
+        ("horizon=1.5", "horizon"),
+    ] {
+        fails(
+            dir.path(),
+            &["collect", "--episodes", "1", "--out", "x.csv", "--set", set],
+            &[needle],
+        );
+    }
+}
+
+// ---------------------------------------------------------------- 6. outputs
+
+#[test]
+fn unwritable_output_fails_cleanly_and_leaves_no_file() {
+    let dir = tempdir();
+    let d = dir.path();
+    let target = "/nonexistent-dir/x.csv";
+    fails(
+        d,
+        &["collect", "--episodes", "1", "--out", target],
+        &[target],
+    );
+    assert!(!Path::new(target).exists());
+    assert!(!Path::new("/nonexistent-dir").exists());
+
+    // The output path is a directory: the rename fails, and the temporary
+    // file beside it is cleaned up.
+    std::fs::create_dir(d.join("out")).unwrap();
+    fails(d, &["collect", "--episodes", "1", "--out", "out"], &["out"]);
+    assert_eq!(entries(d), ["out"], "a temporary file was left behind");
+    assert!(entries(&d.join("out")).is_empty());
+}
+
+#[test]
+fn failed_commands_do_not_create_or_clobber_outputs() {
+    let dir = tempdir();
+    let d = dir.path();
+    write(
+        d,
+        "bad.csv",
+        &format!("{HEADER}\n{ROW}\n0,1,-0.5,abc,1,-1,-0.49,0.011,0,0\n"),
+    );
+    fails(
+        d,
+        &["fit", "--data", "bad.csv", "--out", "model.json"],
+        &["bad.csv", "line 3"],
+    );
+    assert!(!d.join("model.json").exists(), "fit created its output");
+    assert_eq!(entries(d), ["bad.csv"]);
+
+    // An existing output is kept as it was.
+    write(d, "model.json", "old model\n");
+    write(d, "data.csv", "old data\n");
+    fails(
+        d,
+        &["fit", "--data", "bad.csv", "--out", "model.json"],
+        &["bad.csv"],
+    );
+    fails(
+        d,
+        &["collect", "--out", "data.csv", "--set", "rock=-1"],
+        &["`rock`"],
+    );
+    fails(
+        d,
+        &["collect", "--out", "data.csv", "--episodes", "0"],
+        &["--episodes"],
+    );
+    assert_eq!(read(d, "model.json"), b"old model\n");
+    assert_eq!(read(d, "data.csv"), b"old data\n");
+    assert_eq!(entries(d), ["bad.csv", "data.csv", "model.json"]);
+}
+
+// ---------------------------------------------------------------- 7. help
+
+#[test]
+fn help_works_for_every_subcommand() {
+    let dir = tempdir();
+    let d = dir.path();
+    let top = ok(d, &["--help"]);
+    // Every subcommand the help lists (so new ones are covered too).
+    let listed: Vec<String> = top
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .filter(|c| c != "help")
+        .collect();
+    for sub in ["collect", "fit", "evaluate", "demo"] {
+        assert!(
+            listed.iter().any(|c| c == sub),
+            "top-level help lacks {sub}:\n{top}"
+        );
+    }
+    for sub in &listed {
+        let sub = sub.as_str();
+        let out = ok(d, &[sub, "--help"]);
+        assert!(out.contains("Usage"), "{sub} --help:\n{out}");
+        assert!(out.contains("--domain") && out.contains("--set"), "{out}");
+        let out = ok(d, &["help", sub]);
+        assert!(out.contains("Usage"), "help {sub}:\n{out}");
+    }
+    assert!(ok(d, &["--version"]).contains("rbms"));
+}

@@ -1,0 +1,371 @@
+//! Model-free Monte Carlo policy evaluation (MFMC; Fonteneau et al. 2010,
+//! the paper's Algorithm 1).
+//!
+//! MFMC rebuilds `p` artificial episodes of a policy from batch data: from
+//! the current state it takes the policy's action, finds the nearest unused
+//! transition under the domain's distance, collects that transition's
+//! reward, jumps to its next state, and stops at a terminal transition or
+//! after `T` steps. A transition is used at most once across all `p`
+//! episodes of one estimate. The estimate is the mean of the `p` returns.
+//!
+//! [`MfmcIndex`] holds the data's kd-trees (one per action when actions
+//! must match exactly, one over state and action otherwise); it is built
+//! once per dataset and never mutated: each estimate works on its own
+//! removal state, so the dataset and index are unchanged after a call.
+
+use rand::Rng;
+
+use crate::config::{check, ConfigError};
+use crate::dataset::Dataset;
+use crate::distance::{ActionTerm, DistanceSpec};
+use crate::kdtree::{KdTree, Removals};
+use crate::rng::{rng_for, Stream};
+use crate::stats::mean_and_standard_error;
+use crate::task::{Policy, Task};
+
+/// What to do when the data cannot serve another match.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Exhaustion {
+    /// Stop with [`MfmcError::OutOfData`].
+    Fail,
+    /// End the episode and count every remaining step at the task's worst
+    /// reward; the estimate reports how many episodes this happened to.
+    Pessimistic,
+}
+
+/// Settings of one MFMC estimator.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MfmcConfig {
+    /// Number of artificial episodes `p`.
+    pub episodes: usize,
+    pub on_exhausted: Exhaustion,
+    /// Seed of the start states (common to every policy it evaluates).
+    pub seed: u64,
+    /// Keep the matched transitions of every episode (for plots).
+    pub trace: bool,
+}
+
+impl Default for MfmcConfig {
+    fn default() -> Self {
+        Self {
+            episodes: 10,
+            on_exhausted: Exhaustion::Fail,
+            seed: 0,
+            trace: false,
+        }
+    }
+}
+
+impl MfmcConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.episodes >= 1, "episodes_p", "must be >= 1")
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MfmcError {
+    #[error(
+        "MFMC ran out of data: episode {episode}, step {step} needs a transition with action {action} and none is left \
+         ({available} such transitions in the dataset; p * T = {needed} steps may be needed); \
+         use more data, fewer episodes (p), or the pessimistic exhaustion rule"
+    )]
+    OutOfData {
+        episode: usize,
+        step: usize,
+        action: usize,
+        available: usize,
+        needed: usize,
+    },
+    #[error("the dataset has no transitions")]
+    Empty,
+    #[error("the dataset's states have dimension {got}, the distance expects {expected}")]
+    Dimension { expected: usize, got: usize },
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+/// One matched step of an artificial episode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Match {
+    pub episode: usize,
+    pub step: usize,
+    /// Index of the matched transition in the dataset.
+    pub transition: usize,
+    pub distance: f64,
+}
+
+/// The estimate and its diagnostics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MfmcEstimate {
+    pub mean_return: f64,
+    /// Standard error over the `p` episode returns.
+    pub standard_error: f64,
+    pub returns: Vec<f64>,
+    pub mean_match_distance: f64,
+    pub max_match_distance: f64,
+    /// Transitions consumed (= matched steps).
+    pub transitions_used: usize,
+    /// Episodes cut short by [`Exhaustion::Pessimistic`].
+    pub exhausted_episodes: usize,
+    /// Matches in order, when [`MfmcConfig::trace`] is set.
+    pub trace: Vec<Match>,
+}
+
+/// The spatial index over a dataset under a distance.
+pub struct MfmcIndex {
+    distance: DistanceSpec,
+    /// State dimensions with non-zero weight.
+    dims: Vec<usize>,
+    /// One tree per action ([`ActionTerm::Exact`]) or a single tree.
+    trees: Vec<KdTree>,
+}
+
+impl MfmcIndex {
+    pub fn new(data: &Dataset, task: &dyn Task, distance: DistanceSpec) -> Result<Self, MfmcError> {
+        distance.validate(task.state_dim())?;
+        if data.dim() != task.state_dim() {
+            return Err(MfmcError::Dimension {
+                expected: task.state_dim(),
+                got: data.dim(),
+            });
+        }
+        if data.is_empty() {
+            return Err(MfmcError::Empty);
+        }
+        let dims: Vec<usize> = (0..data.dim())
+            .filter(|&d| distance.weights[d] > 0.0)
+            .collect();
+        let action_values = task.actions().values().to_vec();
+        let mut index = Self {
+            distance,
+            dims,
+            trees: Vec::new(),
+        };
+        let groups = match index.distance.action {
+            ActionTerm::Exact => task.actions().len(),
+            ActionTerm::Weighted(_) => 1,
+        };
+        let k = index.coords_len();
+        let mut points: Vec<Vec<f64>> = vec![Vec::new(); groups];
+        let mut ids: Vec<Vec<u32>> = vec![Vec::new(); groups];
+        let mut q = vec![0.0; k];
+        for i in 0..data.len() {
+            let a = data.action(i);
+            index.coords(data.state(i), action_values[a], &mut q);
+            let g = if groups == 1 { 0 } else { a };
+            points[g].extend_from_slice(&q);
+            ids[g].push(i as u32);
+        }
+        index.trees = points
+            .iter()
+            .zip(&ids)
+            .map(|(p, id)| KdTree::build(k, p, id))
+            .collect();
+        Ok(index)
+    }
+
+    fn coords_len(&self) -> usize {
+        self.dims.len() + matches!(self.distance.action, ActionTerm::Weighted(_)) as usize
+    }
+
+    /// The weighted coordinates of `(s, action value)`; L1 on them is the distance.
+    fn coords(&self, s: &[f64], action_value: f64, out: &mut [f64]) {
+        for (o, &d) in out.iter_mut().zip(&self.dims) {
+            *o = s[d] * self.distance.weights[d];
+        }
+        if let ActionTerm::Weighted(w) = self.distance.action {
+            out[self.dims.len()] = action_value * w;
+        }
+    }
+
+    fn group(&self, action: usize) -> usize {
+        match self.distance.action {
+            ActionTerm::Exact => action,
+            ActionTerm::Weighted(_) => 0,
+        }
+    }
+
+    /// Transitions available to an action.
+    fn available(&self, action: usize) -> usize {
+        self.trees[self.group(action)].len()
+    }
+}
+
+/// Evaluates policies on one dataset from a fixed set of start states.
+pub struct MfmcEstimator<'a> {
+    task: &'a dyn Task,
+    data: &'a Dataset,
+    index: &'a MfmcIndex,
+    config: MfmcConfig,
+    starts: Vec<Vec<f64>>,
+}
+
+impl<'a> MfmcEstimator<'a> {
+    /// Draw the `p` start states from the task's start distribution with
+    /// the config's seed: every policy evaluated by this estimator starts
+    /// from the same states (common random numbers).
+    pub fn new(
+        task: &'a dyn Task,
+        data: &'a Dataset,
+        index: &'a MfmcIndex,
+        config: MfmcConfig,
+    ) -> Result<Self, MfmcError> {
+        config.validate()?;
+        let starts = (0..config.episodes)
+            .map(|n| {
+                let mut rng = rng_for(config.seed, Stream::MfmcStarts, n as u64);
+                let mut s = vec![0.0; task.state_dim()];
+                task.sample_start(&mut rng, &mut s);
+                // Consume one draw so that start streams of different tasks
+                // stay decorrelated even when a task's start is deterministic.
+                let _: u64 = rng.random();
+                s
+            })
+            .collect();
+        Ok(Self {
+            task,
+            data,
+            index,
+            config,
+            starts,
+        })
+    }
+
+    pub fn starts(&self) -> &[Vec<f64>] {
+        &self.starts
+    }
+
+    pub fn config(&self) -> &MfmcConfig {
+        &self.config
+    }
+
+    /// Estimate the return of `policy`.
+    pub fn estimate(&self, policy: &dyn Policy) -> Result<MfmcEstimate, MfmcError> {
+        let index = self.index;
+        let horizon = self.task.horizon();
+        let worst = self.task.reward_bounds().0;
+        let values = self.task.actions().values();
+        let mut removals: Vec<Removals> = index.trees.iter().map(KdTree::removals).collect();
+        let mut q = vec![0.0; index.coords_len()];
+        let mut returns = Vec::with_capacity(self.starts.len());
+        let mut trace = Vec::new();
+        let (mut used, mut exhausted, mut dist_sum, mut dist_max) =
+            (0usize, 0usize, 0.0f64, 0.0f64);
+        for (episode, start) in self.starts.iter().enumerate() {
+            let mut s: &[f64] = start;
+            let mut ret = 0.0;
+            for step in 0..horizon {
+                let a = policy.act(s);
+                let g = index.group(a);
+                index.coords(s, values[a], &mut q);
+                let tree = &index.trees[g];
+                let Some((pos, id, d)) = tree.nearest(&q, &removals[g]) else {
+                    match self.config.on_exhausted {
+                        Exhaustion::Fail => {
+                            return Err(MfmcError::OutOfData {
+                                episode,
+                                step,
+                                action: a,
+                                available: index.available(a),
+                                needed: self.starts.len() * horizon,
+                            })
+                        }
+                        Exhaustion::Pessimistic => {
+                            ret += worst * (horizon - step) as f64;
+                            exhausted += 1;
+                            break;
+                        }
+                    }
+                };
+                tree.remove(pos, &mut removals[g]);
+                let i = id as usize;
+                used += 1;
+                dist_sum += d;
+                dist_max = dist_max.max(d);
+                if self.config.trace {
+                    trace.push(Match {
+                        episode,
+                        step,
+                        transition: i,
+                        distance: d,
+                    });
+                }
+                ret += self.data.reward(i);
+                if self.data.terminated(i) {
+                    break;
+                }
+                s = self.data.next_state(i);
+            }
+            returns.push(ret);
+        }
+        let (mean_return, standard_error) = mean_and_standard_error(&returns);
+        Ok(MfmcEstimate {
+            mean_return,
+            standard_error,
+            returns,
+            mean_match_distance: if used > 0 {
+                dist_sum / used as f64
+            } else {
+                0.0
+            },
+            max_match_distance: dist_max,
+            transitions_used: used,
+            exhausted_episodes: exhausted,
+            trace,
+        })
+    }
+}
+
+/// The `k`-sparsity `alpha_k(D)` of a dataset (Fonteneau et al.): the
+/// largest, over the state-action box, distance from a point to its `k`-th
+/// nearest sample. Estimated as the maximum over `probes` random points of
+/// the box per action (a lower bound on the supremum that tightens with
+/// more probes); MFMC's bias is at most `C * alpha_{pT}(D)` for a
+/// Lipschitz constant `C`.
+pub fn sparsity(
+    data: &Dataset,
+    task: &dyn Task,
+    distance: &DistanceSpec,
+    k: usize,
+    probes: usize,
+    seed: u64,
+) -> Result<f64, MfmcError> {
+    distance.validate(task.state_dim())?;
+    if data.is_empty() {
+        return Err(MfmcError::Empty);
+    }
+    check(k >= 1, "k", "must be >= 1")?;
+    let space = task.state_space();
+    let values = task.actions().values();
+    let mut rng = rng_for(seed, Stream::MfmcStarts, u64::MAX);
+    let mut worst: f64 = 0.0;
+    let mut dists = Vec::with_capacity(data.len());
+    let mut s = vec![0.0; space.dim()];
+    for a in 0..values.len() {
+        for _ in 0..probes {
+            for (d, x) in s.iter_mut().enumerate() {
+                *x = rng.random_range(space.lo[d]..=space.hi[d]);
+            }
+            dists.clear();
+            for i in 0..data.len() {
+                let action_term = match distance.action {
+                    ActionTerm::Exact if data.action(i) != a => continue,
+                    ActionTerm::Exact => 0.0,
+                    ActionTerm::Weighted(w) => w * (values[a] - values[data.action(i)]).abs(),
+                };
+                let st = data.state(i);
+                let d: f64 = (0..s.len())
+                    .map(|d| distance.weights[d] * (s[d] - st[d]).abs())
+                    .sum();
+                dists.push(d + action_term);
+            }
+            let alpha = if dists.len() < k {
+                f64::INFINITY
+            } else {
+                *dists.select_nth_unstable_by(k - 1, f64::total_cmp).1
+            };
+            worst = worst.max(alpha);
+        }
+    }
+    Ok(worst)
+}

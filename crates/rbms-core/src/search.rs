@@ -1,0 +1,521 @@
+//! Reward Based Model Search (the paper's Eq. 7 and Algorithm 2, as
+//! reconstructed in the project's spec): choose model parameters `theta`
+//! by the estimated return of the policy they induce,
+//!
+//! ```text
+//! J(theta) = MFMC estimate of the return of plan(model(theta)),
+//! ```
+//!
+//! instead of by prediction error. The pieces follow argmin's split:
+//! [`RbmsObjective`] is the problem (plan + MFMC, memoised, evaluated in
+//! parallel batches), a [`SearchStrategy`] proposes points, and
+//! [`Rbms::run`] is the executor (starts, budget, trace, best point).
+//!
+//! Strategies work in the unit cube: coordinate `u_j in [0, 1]` maps to
+//! parameter `j` linearly or logarithmically in its box.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+use rand::Rng;
+use rayon::prelude::*;
+
+use crate::config::{check, ConfigError};
+use crate::mfmc::{MfmcError, MfmcEstimate, MfmcEstimator};
+use crate::planner::ValueIteration;
+use crate::rng::{rng_for, Stream};
+use crate::task::{Bound, ModelClass, Task};
+
+/// One evaluation of the objective.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluated {
+    pub theta: Vec<f64>,
+    /// `J(theta)`; `None` if the evaluation failed (the model's plan was not
+    /// finite, or MFMC could not serve it).
+    pub value: Option<f64>,
+    pub estimate: Option<MfmcEstimate>,
+    /// Why it failed, if it did.
+    pub failure: Option<String>,
+}
+
+impl Evaluated {
+    /// The value used for comparisons: failures rank below everything.
+    pub fn score(&self) -> f64 {
+        self.value.unwrap_or(f64::NEG_INFINITY)
+    }
+}
+
+/// `J(theta)`: plan with the model at `theta`, estimate the policy's return
+/// by MFMC. Memoised by the exact bits of `theta`.
+pub struct RbmsObjective<'a> {
+    task: &'a dyn Task,
+    class: &'a dyn ModelClass,
+    planner: &'a ValueIteration,
+    mfmc: &'a MfmcEstimator<'a>,
+    memo: Mutex<HashMap<Vec<u64>, Evaluated>>,
+}
+
+impl<'a> RbmsObjective<'a> {
+    pub fn new(
+        task: &'a dyn Task,
+        class: &'a dyn ModelClass,
+        planner: &'a ValueIteration,
+        mfmc: &'a MfmcEstimator<'a>,
+    ) -> Self {
+        Self {
+            task,
+            class,
+            planner,
+            mfmc,
+            memo: Mutex::new(HashMap::new()),
+        }
+    }
+
+    pub fn class(&self) -> &dyn ModelClass {
+        self.class
+    }
+
+    fn key(theta: &[f64]) -> Vec<u64> {
+        theta.iter().map(|v| v.to_bits()).collect()
+    }
+
+    /// Evaluate without the memo.
+    pub fn evaluate_uncached(&self, theta: &[f64]) -> Evaluated {
+        let model = Bound {
+            class: self.class,
+            theta,
+        };
+        let plan = self.planner.plan(self.task, &model);
+        if plan.values().iter().any(|v| !v.is_finite()) {
+            return Evaluated {
+                theta: theta.to_vec(),
+                value: None,
+                estimate: None,
+                failure: Some(
+                    "the plan's value function is not finite (the model diverges)".into(),
+                ),
+            };
+        }
+        match self.mfmc.estimate(&plan.policy(self.task, &model)) {
+            Ok(e) if e.mean_return.is_finite() => Evaluated {
+                theta: theta.to_vec(),
+                value: Some(e.mean_return),
+                estimate: Some(e),
+                failure: None,
+            },
+            Ok(_) => Evaluated {
+                theta: theta.to_vec(),
+                value: None,
+                estimate: None,
+                failure: Some("the MFMC estimate is not finite".into()),
+            },
+            Err(e @ MfmcError::OutOfData { .. }) | Err(e) => Evaluated {
+                theta: theta.to_vec(),
+                value: None,
+                estimate: None,
+                failure: Some(e.to_string()),
+            },
+        }
+    }
+
+    /// Evaluate a batch: cached points are returned from the memo, new ones
+    /// are computed in parallel. The second value is how many were new.
+    pub fn evaluate_batch(&self, thetas: &[Vec<f64>]) -> (Vec<Evaluated>, usize) {
+        let mut fresh: Vec<Vec<f64>> = Vec::new();
+        {
+            let memo = self.memo.lock().expect("memo lock");
+            for t in thetas {
+                let k = Self::key(t);
+                if !memo.contains_key(&k) && !fresh.iter().any(|f| Self::key(f) == k) {
+                    fresh.push(t.clone());
+                }
+            }
+        }
+        let computed: Vec<Evaluated> = fresh
+            .par_iter()
+            .map(|t| self.evaluate_uncached(t))
+            .collect();
+        let mut memo = self.memo.lock().expect("memo lock");
+        for e in computed {
+            memo.insert(Self::key(&e.theta), e);
+        }
+        (
+            thetas.iter().map(|t| memo[&Self::key(t)].clone()).collect(),
+            fresh.len(),
+        )
+    }
+}
+
+/// The point a strategy proposes, in unit coordinates, and what it scored.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Probe {
+    pub unit: Vec<f64>,
+    pub score: f64,
+}
+
+/// What a strategy may ask of the executor.
+pub trait SearchContext {
+    /// Scores of unit-cube points (failures are `-inf`), or `None` once the
+    /// start's evaluation budget is spent.
+    fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>>;
+}
+
+/// A local search over the unit cube from one start.
+pub trait SearchStrategy: Send + Sync {
+    fn name(&self) -> &str;
+    /// Climb from `start` (already evaluated at `start_score`) until the
+    /// strategy converges or the context's budget runs out.
+    fn climb(&self, start: Probe, ctx: &mut dyn SearchContext);
+}
+
+fn clamp_unit(u: &mut [f64]) {
+    for x in u {
+        *x = x.clamp(0.0, 1.0);
+    }
+}
+
+/// Finite-difference gradient ascent (the paper's Eq. 7): central
+/// differences with perturbation `h` per coordinate, a step of length
+/// `step` along the normalised gradient, accepted if it improves `J` by at
+/// least `margin`; otherwise step and perturbation shrink. Because `J` is
+/// piecewise constant, a zero gradient first widens `h` (up to `max_h`) to
+/// find the edge of the plateau.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GradientAscent {
+    pub step: f64,
+    pub h: f64,
+    pub max_h: f64,
+    pub tolerance: f64,
+    pub margin: f64,
+}
+
+impl Default for GradientAscent {
+    fn default() -> Self {
+        Self {
+            step: 0.1,
+            h: 0.02,
+            max_h: 0.2,
+            tolerance: 0.005,
+            margin: 0.0,
+        }
+    }
+}
+
+impl SearchStrategy for GradientAscent {
+    fn name(&self) -> &str {
+        "gradient"
+    }
+
+    fn climb(&self, start: Probe, ctx: &mut dyn SearchContext) {
+        let n = start.unit.len();
+        let (mut u, mut j) = (start.unit, start.score);
+        let (mut step, mut h) = (self.step, self.h);
+        while step >= self.tolerance {
+            let mut probes = Vec::with_capacity(2 * n);
+            for k in 0..n {
+                for sign in [1.0, -1.0] {
+                    let mut p = u.clone();
+                    p[k] += sign * h;
+                    clamp_unit(&mut p);
+                    probes.push(p);
+                }
+            }
+            let Some(scores) = ctx.evaluate(&probes) else {
+                return;
+            };
+            let g: Vec<f64> = (0..n)
+                .map(|k| {
+                    let (up, dn) = (&probes[2 * k], &probes[2 * k + 1]);
+                    let width = up[k] - dn[k];
+                    let (su, sd) = (scores[2 * k], scores[2 * k + 1]);
+                    if width <= 0.0 || !su.is_finite() || !sd.is_finite() {
+                        // A failed probe says "away from here": point away from it.
+                        match (su.is_finite(), sd.is_finite()) {
+                            (false, true) => -1.0,
+                            (true, false) => 1.0,
+                            _ => 0.0,
+                        }
+                    } else {
+                        (su - sd) / width
+                    }
+                })
+                .collect();
+            let norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if norm == 0.0 {
+                if h >= self.max_h {
+                    return;
+                }
+                h = (h * 2.0).min(self.max_h);
+                continue;
+            }
+            let mut next: Vec<f64> = u
+                .iter()
+                .zip(&g)
+                .map(|(x, gk)| x + step * gk / norm)
+                .collect();
+            clamp_unit(&mut next);
+            let Some(s) = ctx.evaluate(std::slice::from_ref(&next)) else {
+                return;
+            };
+            if s[0].is_finite() && s[0] >= j + self.margin && next != u {
+                u = next;
+                j = s[0];
+            } else {
+                step /= 2.0;
+                h = (h / 2.0).max(self.tolerance / 2.0);
+            }
+        }
+    }
+}
+
+/// Compass (pattern) search: evaluate `u +- step * e_k` for every
+/// coordinate, move to the best if it beats the current point by more than
+/// `margin`, otherwise halve the step; stop below `tolerance`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CompassSearch {
+    pub step: f64,
+    pub tolerance: f64,
+    pub margin: f64,
+}
+
+impl Default for CompassSearch {
+    fn default() -> Self {
+        Self {
+            step: 0.25,
+            tolerance: 0.01,
+            margin: 0.0,
+        }
+    }
+}
+
+impl SearchStrategy for CompassSearch {
+    fn name(&self) -> &str {
+        "compass"
+    }
+
+    fn climb(&self, start: Probe, ctx: &mut dyn SearchContext) {
+        let n = start.unit.len();
+        let (mut u, mut j) = (start.unit, start.score);
+        let mut step = self.step;
+        while step >= self.tolerance {
+            let mut probes = Vec::with_capacity(2 * n);
+            for k in 0..n {
+                for sign in [1.0, -1.0] {
+                    let mut p = u.clone();
+                    p[k] += sign * step;
+                    clamp_unit(&mut p);
+                    if p != u {
+                        probes.push(p);
+                    }
+                }
+            }
+            let Some(scores) = ctx.evaluate(&probes) else {
+                return;
+            };
+            // First best wins ties: deterministic.
+            let best = scores
+                .iter()
+                .enumerate()
+                .fold(None, |b: Option<(usize, f64)>, (i, &s)| match b {
+                    Some((_, bs)) if bs >= s => b,
+                    _ => Some((i, s)),
+                });
+            match best {
+                Some((i, s)) if s > j + self.margin => {
+                    u = probes[i].clone();
+                    j = s;
+                }
+                _ => step /= 2.0,
+            }
+        }
+    }
+}
+
+/// Settings of one RBMS run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RbmsConfig {
+    /// Random restarts in addition to the ML start.
+    pub restarts: usize,
+    /// Objective evaluations (fresh, not memo hits) for the whole search.
+    pub budget: usize,
+    /// Seed of the restart points.
+    pub seed: u64,
+}
+
+impl Default for RbmsConfig {
+    fn default() -> Self {
+        Self {
+            restarts: 4,
+            budget: 200,
+            seed: 0,
+        }
+    }
+}
+
+impl RbmsConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.budget >= 1, "budget", "must be >= 1")
+    }
+}
+
+/// One evaluated point of the search, in order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TraceEntry {
+    /// Which start (0 = the first given start, e.g. ML) it belongs to.
+    pub start: usize,
+    pub theta: Vec<f64>,
+    pub value: Option<f64>,
+}
+
+/// The outcome of a search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RbmsResult {
+    pub best: Evaluated,
+    /// The objective at the first start (ML), for comparison.
+    pub first_start: Evaluated,
+    pub trace: Vec<TraceEntry>,
+    pub evaluations: usize,
+    pub failed_evaluations: usize,
+}
+
+/// The executor: runs a strategy from every start under a shared budget.
+pub struct Rbms<'a> {
+    pub objective: &'a RbmsObjective<'a>,
+    pub strategy: &'a dyn SearchStrategy,
+    pub config: RbmsConfig,
+}
+
+struct Context<'o, 'p> {
+    objective: &'o RbmsObjective<'o>,
+    start: usize,
+    remaining: usize,
+    used: &'p mut usize,
+    trace: &'p mut Vec<TraceEntry>,
+    best: &'p mut Option<Evaluated>,
+    progress: &'p (dyn Fn(usize) + Sync),
+}
+
+impl Context<'_, '_> {
+    fn run(&mut self, thetas: Vec<Vec<f64>>) -> Vec<Evaluated> {
+        let (evals, fresh) = self.objective.evaluate_batch(&thetas);
+        *self.used += fresh;
+        self.remaining = self.remaining.saturating_sub(fresh);
+        for e in &evals {
+            self.trace.push(TraceEntry {
+                start: self.start,
+                theta: e.theta.clone(),
+                value: e.value,
+            });
+            // Strictly better only: the earliest best point is kept, so the
+            // first start (ML) wins ties.
+            if self.best.as_ref().is_none_or(|b| e.score() > b.score()) {
+                *self.best = Some(e.clone());
+            }
+        }
+        (self.progress)(*self.used);
+        evals
+    }
+}
+
+impl SearchContext for Context<'_, '_> {
+    fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+        if self.remaining == 0 || units.is_empty() {
+            return if units.is_empty() {
+                Some(Vec::new())
+            } else {
+                None
+            };
+        }
+        // A batch larger than what is left is cut: evaluate what fits.
+        let take = units.len().min(self.remaining);
+        let specs = self.objective.class().params();
+        let thetas = units[..take]
+            .iter()
+            .map(|u| specs.iter().zip(u).map(|(p, &x)| p.from_unit(x)).collect())
+            .collect();
+        let evals = self.run(thetas);
+        (take == units.len()).then(|| evals.iter().map(Evaluated::score).collect())
+    }
+}
+
+impl Rbms<'_> {
+    /// The start points: `first` (normally `theta_ML`), then
+    /// `config.restarts` uniform points of the unit cube from the seed.
+    pub fn starts(&self, first: &[f64]) -> Vec<Vec<f64>> {
+        let specs = self.objective.class().params();
+        let mut rng = rng_for(self.config.seed, Stream::Search, 0);
+        let mut starts = vec![first.to_vec()];
+        for _ in 0..self.config.restarts {
+            starts.push(
+                specs
+                    .iter()
+                    .map(|p| p.from_unit(rng.random::<f64>()))
+                    .collect(),
+            );
+        }
+        starts
+    }
+
+    /// Run the search from `first` and the random restarts; `progress` is
+    /// called with the number of evaluations used after every batch.
+    pub fn run(
+        &self,
+        first: &[f64],
+        progress: &(dyn Fn(usize) + Sync),
+    ) -> Result<RbmsResult, ConfigError> {
+        self.config.validate()?;
+        let specs = self.objective.class().params();
+        let starts = self.starts(first);
+        let mut used = 0usize;
+        let mut trace = Vec::new();
+        let mut best = None;
+        let mut first_start = None;
+        for (i, theta) in starts.into_iter().enumerate() {
+            let left = self.config.budget.saturating_sub(used);
+            if left == 0 {
+                break;
+            }
+            // An even share of what is left, so later restarts always run.
+            let share = left.div_ceil(self.config.restarts + 1 - i);
+            let mut ctx = Context {
+                objective: self.objective,
+                start: i,
+                remaining: share,
+                used: &mut used,
+                trace: &mut trace,
+                best: &mut best,
+                progress,
+            };
+            let at_start = ctx.run(vec![theta.clone()]).remove(0);
+            if i == 0 {
+                first_start = Some(at_start.clone());
+            }
+            let unit = specs
+                .iter()
+                .zip(&theta)
+                .map(|(p, &t)| p.to_unit(t).clamp(0.0, 1.0))
+                .collect();
+            self.strategy.climb(
+                Probe {
+                    unit,
+                    score: at_start.score(),
+                },
+                &mut ctx,
+            );
+        }
+        let failed_evaluations = {
+            let mut seen = std::collections::HashSet::new();
+            trace
+                .iter()
+                .filter(|t| t.value.is_none() && seen.insert(RbmsObjective::key(&t.theta)))
+                .count()
+        };
+        Ok(RbmsResult {
+            best: best.expect("the budget is >= 1, so the first start is evaluated"),
+            first_start: first_start.expect("the first start is always evaluated"),
+            trace,
+            evaluations: used,
+            failed_evaluations,
+        })
+    }
+}
