@@ -17,7 +17,7 @@ use crate::atomic::write_atomically;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetFileError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: PathBuf,
         source: std::io::Error,
@@ -46,7 +46,7 @@ pub enum DatasetFileError {
         column: String,
         problem: String,
     },
-    #[error("{path}: line {line}: {source}")]
+    #[error("{path}: line {line}")]
     Malformed {
         path: PathBuf,
         line: u64,
@@ -89,19 +89,47 @@ pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> anyhow::Result<()>
 
 /// Read and validate a dataset for `task`.
 pub fn read(path: &Path, task: &dyn Task) -> Result<Dataset, DatasetFileError> {
-    let p = || path.to_path_buf();
-    let file =
-        std::fs::File::open(path).map_err(|source| DatasetFileError::Io { path: p(), source })?;
-    parse(path, file, task)
+    let bytes = std::fs::read(path).map_err(|source| DatasetFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse(path, &bytes, task)
 }
 
-/// Parse dataset CSV from any reader; `path` is only used in messages.
-pub fn parse(
-    path: &Path,
-    input: impl std::io::Read,
-    task: &dyn Task,
-) -> Result<Dataset, DatasetFileError> {
+/// Counts lines up to increasing byte offsets. Line numbers come from the
+/// raw bytes rather than the CSV reader, which miscounts around blank lines
+/// and CRLF line ends.
+struct LineCounter<'a> {
+    bytes: &'a [u8],
+    offset: usize,
+    line: u64,
+}
+
+impl LineCounter<'_> {
+    /// The 1-based line of the record starting at `offset` (offsets must
+    /// not decrease). The reader's offset may sit before the blank lines
+    /// that precede a record; they are skipped.
+    fn line_at(&mut self, offset: usize) -> u64 {
+        let mut end = offset.min(self.bytes.len());
+        while end < self.bytes.len() && matches!(self.bytes[end], b'\r' | b'\n') {
+            end += 1;
+        }
+        if end > self.offset {
+            self.line += self.bytes[self.offset..end].iter().filter(|&&b| b == b'\n').count() as u64;
+            self.offset = end;
+        }
+        self.line
+    }
+}
+
+/// Parse dataset CSV from memory; `path` is only used in messages.
+pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, DatasetFileError> {
     let p = || path.to_path_buf();
+    let mut lines = LineCounter {
+        bytes: input,
+        offset: 0,
+        line: 1,
+    };
     let expected = header(task);
     let dim = task.state_dim();
     let mut reader = csv::ReaderBuilder::new()
@@ -132,12 +160,11 @@ pub fn parse(
     let mut state = vec![0.0; dim];
     let mut next = vec![0.0; dim];
     for record in records {
-        let record = record.map_err(|source| DatasetFileError::Malformed {
-            path: p(),
-            line: source.position().map_or(0, |q| q.line()),
-            source,
+        let record = record.map_err(|source| {
+            let line = source.position().map_or(0, |q| lines.line_at(q.byte() as usize));
+            DatasetFileError::Malformed { path: p(), line, source }
         })?;
-        let line = record.position().map_or(0, |q| q.line());
+        let line = record.position().map_or(0, |q| lines.line_at(q.byte() as usize));
         if record.len() != expected.len() {
             return Err(DatasetFileError::Columns {
                 path: p(),
@@ -255,5 +282,11 @@ mod tests {
         assert!(e.contains("`action`"), "{e}");
         let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,2,0\n"));
         assert!(e.contains("terminated"), "{e}");
+        // Blank lines and CRLF line ends do not shift the reported line.
+        let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n\n\n0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n"));
+        assert!(e.contains("line 5"), "{e}");
+        let crlf = format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n").replace('\n', "\r\n");
+        let e = err(&crlf);
+        assert!(e.contains("line 3"), "{e}");
     }
 }

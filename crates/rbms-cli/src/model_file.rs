@@ -40,12 +40,12 @@ pub struct DataSource {
 
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFileError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: not a valid model file: {source}")]
+    #[error("{path}: not a valid model file")]
     Json {
         path: PathBuf,
         source: serde_json::Error,
@@ -73,7 +73,7 @@ pub enum ModelFileError {
         name: String,
         class: String,
     },
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Param {
         path: PathBuf,
         source: rbms_core::task::ParamError,

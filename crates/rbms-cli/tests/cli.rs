@@ -551,7 +551,7 @@ fn fit_on_a_missing_file_names_it() {
 /// record's line as one less than it is; `dataset_file::parse` passes those
 /// numbers on, so the message points at the wrong line.
 #[test]
-#[ignore = "src bug: wrong line numbers after blank lines and with CRLF (csv Position::line)"]
+
 fn fit_line_numbers_count_blank_lines_and_crlf() {
     let dir = tempdir();
     let d = dir.path();
@@ -584,7 +584,7 @@ fn fit_line_numbers_count_blank_lines_and_crlf() {
 /// `source()`), giving e.g. `x.csv: No such file ... (os error 2): No such
 /// file ... (os error 2)`.
 #[test]
-#[ignore = "src bug: I/O, JSON, CSV and parameter-box causes are printed twice"]
+
 fn error_causes_are_not_repeated() {
     let dir = dir_with_model();
     let d = dir.path();
@@ -750,7 +750,7 @@ fn set_errors_name_the_key() {
 /// toml's deserialisation errors end in "\nin `key`\n", so the message is
 /// several lines (the `rok` one ends in a blank line).
 #[test]
-#[ignore = "src bug: --set type/unknown-key errors span several lines"]
+
 fn set_errors_are_one_line() {
     let dir = tempdir();
     for (set, needle) in [
