@@ -115,7 +115,10 @@ impl LineCounter<'_> {
             end += 1;
         }
         if end > self.offset {
-            self.line += self.bytes[self.offset..end].iter().filter(|&&b| b == b'\n').count() as u64;
+            self.line += self.bytes[self.offset..end]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count() as u64;
             self.offset = end;
         }
         self.line
@@ -161,10 +164,18 @@ pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, Data
     let mut next = vec![0.0; dim];
     for record in records {
         let record = record.map_err(|source| {
-            let line = source.position().map_or(0, |q| lines.line_at(q.byte() as usize));
-            DatasetFileError::Malformed { path: p(), line, source }
+            let line = source
+                .position()
+                .map_or(0, |q| lines.line_at(q.byte() as usize));
+            DatasetFileError::Malformed {
+                path: p(),
+                line,
+                source,
+            }
         })?;
-        let line = record.position().map_or(0, |q| lines.line_at(q.byte() as usize));
+        let line = record
+            .position()
+            .map_or(0, |q| lines.line_at(q.byte() as usize));
         if record.len() != expected.len() {
             return Err(DatasetFileError::Columns {
                 path: p(),
@@ -283,9 +294,14 @@ mod tests {
         let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,2,0\n"));
         assert!(e.contains("terminated"), "{e}");
         // Blank lines and CRLF line ends do not shift the reported line.
-        let e = err(&format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n\n\n0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n"));
+        let e = err(&format!(
+            "{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n\n\n0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n"
+        ));
         assert!(e.contains("line 5"), "{e}");
-        let crlf = format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n").replace('\n', "\r\n");
+        let crlf = format!(
+            "{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n"
+        )
+        .replace('\n', "\r\n");
         let e = err(&crlf);
         assert!(e.contains("line 3"), "{e}");
     }

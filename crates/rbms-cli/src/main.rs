@@ -26,5 +26,10 @@ fn main() -> ExitCode {
 /// Error chains from parsers (TOML, JSON) may span lines; the CLI reports
 /// every error on one line.
 fn one_line(message: &str) -> String {
-    message.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
 }

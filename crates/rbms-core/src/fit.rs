@@ -41,6 +41,10 @@ pub struct MlFit {
     pub seed: u64,
     /// Residual evaluations allowed per start.
     pub max_evaluations: usize,
+    /// Starts are screened on an evenly spaced subset of at most this many
+    /// transitions; only the best is then refined on all the data. Keeps
+    /// multi-start fits on millions of transitions fast.
+    pub screening_transitions: usize,
 }
 
 impl Default for MlFit {
@@ -49,6 +53,7 @@ impl Default for MlFit {
             starts: 6,
             seed: 0,
             max_evaluations: 400,
+            screening_transitions: 50_000,
         }
     }
 }
@@ -78,7 +83,12 @@ pub struct FitResult {
 impl MlFit {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.starts >= 1, "starts", "must be >= 1")?;
-        check(self.max_evaluations >= 2, "max_evaluations", "must be >= 2")
+        check(self.max_evaluations >= 2, "max_evaluations", "must be >= 2")?;
+        check(
+            self.screening_transitions >= 1,
+            "screening_transitions",
+            "must be >= 1",
+        )
     }
 
     pub fn fit(&self, class: &dyn ModelClass, data: &Dataset) -> Result<FitResult, FitError> {
@@ -105,9 +115,24 @@ impl MlFit {
             data,
             scales: &scales,
         };
+        let subset;
+        let screening = if data.len() > self.screening_transitions {
+            let stride = data.len().div_ceil(self.screening_transitions);
+            let mut i = 0usize;
+            subset = data.filter(|_| {
+                i += 1;
+                (i - 1) % stride == 0
+            });
+            Residuals {
+                data: &subset,
+                ..problem
+            }
+        } else {
+            problem
+        };
         let starts: Vec<FitStart> = initials
             .into_par_iter()
-            .map(|initial| problem.solve(initial, self.max_evaluations))
+            .map(|initial| screening.solve(initial, self.max_evaluations))
             .collect();
         let best = starts
             .iter()
@@ -116,9 +141,13 @@ impl MlFit {
             .min_by(|a, b| a.1.mse.total_cmp(&b.1.mse).then(a.0.cmp(&b.0)))
             .map(|(i, _)| i)
             .ok_or(FitError::Diverged)?;
+        let refined = problem.solve(starts[best].theta.clone(), self.max_evaluations);
+        if !refined.mse.is_finite() {
+            return Err(FitError::Diverged);
+        }
         Ok(FitResult {
-            theta: starts[best].theta.clone(),
-            mse: starts[best].mse,
+            theta: refined.theta,
+            mse: refined.mse,
             scales,
             transitions: data.len(),
             starts,

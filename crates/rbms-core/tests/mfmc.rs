@@ -3,6 +3,7 @@
 //! untouched.
 
 use proptest::prelude::*;
+use rand::{Rng, SeedableRng};
 use rbms_core::dataset::{Dataset, Transition};
 use rbms_core::distance::DistanceSpec;
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
@@ -13,7 +14,6 @@ use rbms_core::rng::SimRng;
 use rbms_core::rollout::run_episode;
 use rbms_core::task::{Bound, Policy};
 use rbms_core::{Domain, Task};
-use rand::{Rng, SeedableRng};
 
 fn domain(cfg: MountainCarConfig) -> MountainCarDomain {
     MountainCarDomain::new(cfg).unwrap()
@@ -32,10 +32,19 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
     let d = domain(MountainCarConfig::default());
     let task = d.task();
     let truth = [-0.0025, 3.0];
-    let model = Bound { class: d.model_class(), theta: &truth };
-    let plan = ValueIteration::new(d.grid(), task).unwrap().plan(task, &model);
+    let model = Bound {
+        class: d.model_class(),
+        theta: &truth,
+    };
+    let plan = ValueIteration::new(d.grid(), task)
+        .unwrap()
+        .plan(task, &model);
     let policy = plan.policy(task, &model);
-    let config = MfmcConfig { episodes: 10, seed: 4, ..MfmcConfig::default() };
+    let config = MfmcConfig {
+        episodes: 10,
+        seed: 4,
+        ..MfmcConfig::default()
+    };
     // The start states MFMC will use, and the policy's own episodes from them.
     let probe_data = {
         let mut one = Dataset::new(2, 2);
@@ -53,29 +62,41 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
         one
     };
     let probe_index = MfmcIndex::new(&probe_data, task, d.distance()).unwrap();
-    let starts = MfmcEstimator::new(task, &probe_data, &probe_index, config.clone()).unwrap().starts().to_vec();
+    let starts = MfmcEstimator::new(task, &probe_data, &probe_index, config.clone())
+        .unwrap()
+        .starts()
+        .to_vec();
     let mut data = Dataset::new(2, 2);
     let mut returns = Vec::new();
     let mut rng = SimRng::seed_from_u64(0);
     for (e, s0) in starts.iter().enumerate() {
-        let summary = run_episode(d.system(), s0, &mut rng, |s, _| policy.act(s), |step, s, a, r, s2, term, trunc| {
-            data.push(Transition {
-                episode: e as u32,
-                step: step as u32,
-                state: s,
-                action: a,
-                reward: r,
-                next_state: s2,
-                terminated: term,
-                truncated: trunc,
-            })
-            .unwrap()
-        });
+        let summary = run_episode(
+            d.system(),
+            s0,
+            &mut rng,
+            |s, _| policy.act(s),
+            |step, s, a, r, s2, term, trunc| {
+                data.push(Transition {
+                    episode: e as u32,
+                    step: step as u32,
+                    state: s,
+                    action: a,
+                    reward: r,
+                    next_state: s2,
+                    terminated: term,
+                    truncated: trunc,
+                })
+                .unwrap()
+            },
+        );
         assert!(summary.terminated);
         returns.push(summary.ret);
     }
     let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
-    let est = MfmcEstimator::new(task, &data, &index, config).unwrap().estimate(&policy).unwrap();
+    let est = MfmcEstimator::new(task, &data, &index, config)
+        .unwrap()
+        .estimate(&policy)
+        .unwrap();
     let want = returns.iter().sum::<f64>() / returns.len() as f64;
     assert_eq!(est.mean_return, want);
     assert_eq!(est.returns, returns);
@@ -84,9 +105,18 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
 }
 
 /// A straightforward MFMC with a linear scan, the oracle for the indexed one.
-fn brute_force_mfmc(task: &dyn Task, data: &Dataset, distance: &DistanceSpec, starts: &[Vec<f64>], policy: &dyn Policy) -> Option<Vec<usize>> {
-    let dims: Vec<usize> = (0..data.dim()).filter(|&k| distance.weights[k] > 0.0).collect();
-    let coords = |s: &[f64]| -> Vec<f64> { dims.iter().map(|&k| s[k] * distance.weights[k]).collect() };
+fn brute_force_mfmc(
+    task: &dyn Task,
+    data: &Dataset,
+    distance: &DistanceSpec,
+    starts: &[Vec<f64>],
+    policy: &dyn Policy,
+) -> Option<Vec<usize>> {
+    let dims: Vec<usize> = (0..data.dim())
+        .filter(|&k| distance.weights[k] > 0.0)
+        .collect();
+    let coords =
+        |s: &[f64]| -> Vec<f64> { dims.iter().map(|&k| s[k] * distance.weights[k]).collect() };
     let mut used = vec![false; data.len()];
     let mut order = Vec::new();
     for start in starts {
@@ -95,8 +125,8 @@ fn brute_force_mfmc(task: &dyn Task, data: &Dataset, distance: &DistanceSpec, st
             let a = policy.act(&s);
             let q = coords(&s);
             let mut best: Option<(f64, usize)> = None;
-            for i in 0..data.len() {
-                if used[i] || data.action(i) != a {
+            for (i, &taken) in used.iter().enumerate() {
+                if taken || data.action(i) != a {
                     continue;
                 }
                 let dist = l1(&q, &coords(data.state(i)));
@@ -188,7 +218,10 @@ proptest! {
 
 #[test]
 fn running_out_of_data_is_an_error_or_an_explicit_fill() {
-    let d = domain(MountainCarConfig { horizon: 100, ..Default::default() });
+    let d = domain(MountainCarConfig {
+        horizon: 100,
+        ..Default::default()
+    });
     let data = random_data(&d, 30, 1, 1e-9);
     let index = MfmcIndex::new(&data, d.task(), d.distance()).unwrap();
     let fail = MfmcEstimator::new(d.task(), &data, &index, MfmcConfig::default()).unwrap();
@@ -199,7 +232,10 @@ fn running_out_of_data_is_an_error_or_an_explicit_fill() {
         d.task(),
         &data,
         &index,
-        MfmcConfig { on_exhausted: Exhaustion::Pessimistic, ..MfmcConfig::default() },
+        MfmcConfig {
+            on_exhausted: Exhaustion::Pessimistic,
+            ..MfmcConfig::default()
+        },
     )
     .unwrap()
     .estimate(&Wiggle)
@@ -210,7 +246,10 @@ fn running_out_of_data_is_an_error_or_an_explicit_fill() {
     // (-1), so the total is below minus the matched steps by at least one
     // step per exhausted episode, and no episode is below -T.
     let total: f64 = fill.returns.iter().sum();
-    assert!(total <= -((fill.transitions_used + fill.exhausted_episodes) as f64), "{total}");
+    assert!(
+        total <= -((fill.transitions_used + fill.exhausted_episodes) as f64),
+        "{total}"
+    );
     assert!(fill.returns.iter().all(|&r| r >= -100.0));
     assert!(fill.returns.iter().any(|&r| r == -100.0));
     assert!(MfmcIndex::new(&Dataset::new(2, 2), d.task(), d.distance()).is_err());

@@ -1,0 +1,52 @@
+//! RBMS objective evaluations per second, end to end (plan the model on the
+//! 500 x 250 grid, then MFMC with p = 10 on ~1M transitions), mountain car
+//! with c = 0.005, on all threads. A full search (ML start + 4 restarts,
+//! budget 200) costs about `200 / throughput` seconds plus the ML fit.
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+use rbms_core::planner::ValueIteration;
+use rbms_core::rollout::collect;
+use rbms_core::search::RbmsObjective;
+use rbms_core::Domain;
+
+fn rbms(c: &mut Criterion) {
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        ..Default::default()
+    })
+    .unwrap();
+    let task = d.task();
+    let data = collect(d.system(), d.training_starts(), d.behaviour(), 2500, 1);
+    let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+    let config = MfmcConfig {
+        on_exhausted: Exhaustion::Pessimistic,
+        ..MfmcConfig::default()
+    };
+    let estimator = MfmcEstimator::new(task, &data, &index, config).unwrap();
+    let vi = ValueIteration::new(d.grid(), task).unwrap();
+    let objective = RbmsObjective::new(task, d.model_class(), &vi, &estimator);
+
+    let mut g = c.benchmark_group("rbms");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("objective_evaluation_mountain_car", |b| {
+        b.iter(|| objective.evaluate_uncached(&[-0.004, 2.9]))
+    });
+    // A batch of four independent probes, as one gradient step evaluates.
+    let probes: Vec<Vec<f64>> = (0..4)
+        .map(|i| vec![-0.003 - 0.0005 * i as f64, 3.0])
+        .collect();
+    g.throughput(Throughput::Elements(4));
+    g.bench_function("objective_batch_of_4_mountain_car", |b| {
+        b.iter(|| {
+            let fresh = RbmsObjective::new(task, d.model_class(), &vi, &estimator);
+            fresh.evaluate_batch(&probes)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, rbms);
+criterion_main!(benches);
