@@ -2,13 +2,14 @@
 //! overrides of the domain's config struct.
 
 use anyhow::{bail, Context, Result};
-use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-use rbms_core::Domain;
+use rbms_core::domains::cart_pole::CartPoleDomain;
+use rbms_core::domains::mountain_car::MountainCarDomain;
+use rbms_core::{ConfigError, Domain};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 /// Domain names accepted by `--domain`.
-pub const DOMAINS: &[&str] = &["mountain-car"];
+pub const DOMAINS: &[&str] = &["mountain-car", "cart-pole"];
 
 /// A domain together with the effective configuration it was built from.
 pub struct BuiltDomain {
@@ -57,17 +58,28 @@ pub fn config_from<T: DeserializeOwned + Serialize>(
 pub fn build(name: &str, sets: &[String]) -> Result<BuiltDomain> {
     let table = parse_sets(sets)?;
     match name {
-        "mountain-car" => {
-            let (cfg, config) = config_from::<MountainCarConfig>(name, table)?;
-            let domain =
-                MountainCarDomain::new(cfg).context("bad --set for domain `mountain-car`")?;
-            Ok(BuiltDomain {
-                domain: Box::new(domain),
-                config,
-            })
-        }
+        "mountain-car" => built(name, table, MountainCarDomain::new),
+        "cart-pole" => built(name, table, CartPoleDomain::new),
         other => bail!("unknown domain `{other}` (known: {})", DOMAINS.join(", ")),
     }
+}
+
+/// Config from overrides, validated by the domain's constructor.
+fn built<C, D>(
+    name: &str,
+    table: toml::Table,
+    make: impl FnOnce(C) -> Result<D, ConfigError>,
+) -> Result<BuiltDomain>
+where
+    C: DeserializeOwned + Serialize,
+    D: Domain + 'static,
+{
+    let (cfg, config) = config_from::<C>(name, table)?;
+    let domain = make(cfg).with_context(|| format!("bad --set for domain `{name}`"))?;
+    Ok(BuiltDomain {
+        domain: Box::new(domain),
+        config,
+    })
 }
 
 #[cfg(test)]

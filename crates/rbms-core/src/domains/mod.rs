@@ -3,6 +3,7 @@
 //! "true model" reference, the planner grid, the MFMC distance, and how
 //! training data is collected.
 
+pub mod cart_pole;
 pub mod mountain_car;
 
 use crate::dataset::StateAtLeast;

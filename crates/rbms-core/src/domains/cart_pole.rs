@@ -1,0 +1,524 @@
+//! Cart-pole with wind and noise (the paper's Sec. V-B).
+//!
+//! The true system is the Barto-Sutton-Anderson cart-pole (explicit Euler,
+//! no friction) with two effects the standard model class lacks: a wind
+//! torque on the pole and Gaussian process noise on the pole angle. The
+//! model class is the same equations with unknown `(m_c, m_p, l)`, no wind,
+//! no noise.
+//!
+//! The wind has two forms. The default, [`WindForm::Tanh`], is a torque
+//! `f * l * tanh(psi / width)` that pushes the pole away from upright and
+//! saturates: the class cannot represent it. [`WindForm::Downward`] is the
+//! paper's words read literally, a constant downward force `f` at the
+//! pole's centre of mass (torque `f * l * sin(psi)`), which is the same as
+//! a stronger gravity and so nearly inside the class: a control.
+
+use std::f64::consts::PI;
+
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{check, ConfigError};
+use crate::distance::{ActionTerm, DistanceSpec};
+use crate::domains::Domain;
+use crate::grid::{Axis, GridSpec};
+use crate::rng::SimRng;
+use crate::rollout::{BehaviourPolicy, StartDistribution, UniformRandom};
+use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
+
+/// How the wind acts on the pole.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WindForm {
+    /// Torque `f * l * tanh(psi / wind_width)` (outside the model class).
+    Tanh,
+    /// Downward force `f` at the centre of mass: torque `f * l * sin(psi)`.
+    Downward,
+}
+
+/// Every constant of the domain; the defaults are the paper's setting.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CartPoleConfig {
+    /// Wind strength `f` (N), the misspecification knob.
+    pub wind: f64,
+    pub wind_form: WindForm,
+    /// Angle scale of the tanh wind (rad).
+    pub wind_width: f64,
+    /// Standard deviation of the noise added to `psi` each step (rad).
+    pub noise: f64,
+    /// True cart mass, pole mass (kg) and pivot-to-centre-of-mass length (m).
+    pub cart_mass: f64,
+    pub pole_mass: f64,
+    pub pole_length: f64,
+    /// Gravity (m/s^2).
+    pub gravity: f64,
+    /// The actions are `-force` and `+force` (N).
+    pub force: f64,
+    /// Time step (s).
+    pub dt: f64,
+    /// `|psi| > fail_angle` is terminal (rad).
+    pub fail_angle: f64,
+    /// Episode length `T`.
+    pub horizon: usize,
+    /// Planner grid points along `psi`, `xdot`, `psidot`.
+    pub grid_psi: usize,
+    pub grid_xdot: usize,
+    pub grid_psidot: usize,
+    /// Planner (and distance) ranges `[-limit, limit]` of `xdot`, `psidot`.
+    pub xdot_limit: f64,
+    pub psidot_limit: f64,
+    /// Whether `xdot` enters the MFMC distance.
+    pub distance_xdot: bool,
+}
+
+impl Default for CartPoleConfig {
+    fn default() -> Self {
+        Self {
+            wind: 0.0,
+            wind_form: WindForm::Tanh,
+            wind_width: 0.05,
+            noise: 0.01,
+            cart_mass: 1.0,
+            pole_mass: 1.0,
+            pole_length: 1.0,
+            gravity: 9.8,
+            force: 5.0,
+            dt: 0.02,
+            fail_angle: PI / 15.0,
+            horizon: 500,
+            grid_psi: 50,
+            grid_xdot: 30,
+            grid_psidot: 30,
+            xdot_limit: 2.0,
+            psidot_limit: 2.0,
+            distance_xdot: true,
+        }
+    }
+}
+
+fn positive(v: f64, field: &str) -> Result<(), ConfigError> {
+    check(v.is_finite() && v > 0.0, field, "must be finite and > 0")
+}
+
+impl CartPoleConfig {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(
+            self.wind.is_finite() && self.wind >= 0.0,
+            "wind",
+            "must be finite and >= 0",
+        )?;
+        positive(self.wind_width, "wind_width")?;
+        check(
+            self.noise.is_finite() && self.noise >= 0.0,
+            "noise",
+            "must be finite and >= 0",
+        )?;
+        positive(self.cart_mass, "cart_mass")?;
+        positive(self.pole_mass, "pole_mass")?;
+        positive(self.pole_length, "pole_length")?;
+        check(self.gravity.is_finite(), "gravity", "must be finite")?;
+        positive(self.force, "force")?;
+        positive(self.dt, "dt")?;
+        check(
+            self.fail_angle.is_finite() && self.fail_angle > 0.0 && self.fail_angle < PI / 2.0,
+            "fail_angle",
+            "must lie in (0, pi/2)",
+        )?;
+        check(self.horizon >= 1, "horizon", "must be >= 1")?;
+        check(self.grid_psi >= 2, "grid_psi", "must be >= 2")?;
+        check(self.grid_xdot >= 2, "grid_xdot", "must be >= 2")?;
+        check(self.grid_psidot >= 2, "grid_psidot", "must be >= 2")?;
+        positive(self.xdot_limit, "xdot_limit")?;
+        positive(self.psidot_limit, "psidot_limit")
+    }
+}
+
+/// One Euler step of the cart-pole with masses `mc`, `mp`, length `l`,
+/// applied force `f` and an extra torque `tau` on the pole.
+#[allow(clippy::too_many_arguments)]
+fn euler(
+    gravity: f64,
+    dt: f64,
+    mc: f64,
+    mp: f64,
+    l: f64,
+    f: f64,
+    tau: f64,
+    s: &[f64],
+    next: &mut [f64],
+) {
+    let (x, psi, xdot, psidot) = (s[0], s[1], s[2], s[3]);
+    let (sin, cos) = psi.sin_cos();
+    let total = mc + mp;
+    let temp = (f + mp * l * psidot * psidot * sin) / total;
+    let psiacc =
+        (gravity * sin + tau / (mp * l) - cos * temp) / (l * (4.0 / 3.0 - mp * cos * cos / total));
+    let xacc = temp - mp * l * psiacc * cos / total;
+    next[0] = x + dt * xdot;
+    next[1] = psi + dt * psidot;
+    next[2] = xdot + dt * xacc;
+    next[3] = psidot + dt * psiacc;
+}
+
+/// The task and true system.
+#[derive(Clone, Debug)]
+pub struct CartPole {
+    cfg: CartPoleConfig,
+    space: StateSpace,
+    actions: ActionSet,
+    noise: Normal<f64>,
+}
+
+impl CartPole {
+    pub fn new(cfg: CartPoleConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let a = cfg.fail_angle;
+        let space = StateSpace::new(
+            &["x", "psi", "xdot", "psidot"],
+            &[-5.0, -a, -cfg.xdot_limit, -cfg.psidot_limit],
+            &[5.0, a, cfg.xdot_limit, cfg.psidot_limit],
+        );
+        let actions = ActionSet::new(vec![-cfg.force, cfg.force]);
+        let noise = Normal::new(0.0, cfg.noise)
+            .map_err(|_| ConfigError::new("noise", "must be finite and >= 0"))?;
+        Ok(Self {
+            cfg,
+            space,
+            actions,
+            noise,
+        })
+    }
+
+    pub fn config(&self) -> &CartPoleConfig {
+        &self.cfg
+    }
+
+    /// The wind torque at angle `psi`.
+    pub fn wind_torque(&self, psi: f64) -> f64 {
+        let c = &self.cfg;
+        let shape = match c.wind_form {
+            WindForm::Tanh => (psi / c.wind_width).tanh(),
+            WindForm::Downward => psi.sin(),
+        };
+        c.wind * c.pole_length * shape
+    }
+}
+
+impl Task for CartPole {
+    fn state_space(&self) -> &StateSpace {
+        &self.space
+    }
+    fn actions(&self) -> &ActionSet {
+        &self.actions
+    }
+    fn reward(&self, s: &[f64]) -> f64 {
+        1.0 - s[1].abs() / self.cfg.fail_angle
+    }
+    fn reward_bounds(&self) -> (f64, f64) {
+        (0.0, 1.0)
+    }
+    fn is_terminal(&self, s: &[f64]) -> bool {
+        // NaN (a diverged model) is terminal too.
+        !(s[1].abs() <= self.cfg.fail_angle)
+    }
+    fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
+        s.fill(0.0);
+    }
+    fn horizon(&self) -> usize {
+        self.cfg.horizon
+    }
+}
+
+/// The true dynamics without the noise: the true-model planner's model.
+impl Dynamics for CartPole {
+    fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
+        let c = &self.cfg;
+        let tau = self.wind_torque(s[1]);
+        euler(
+            c.gravity,
+            c.dt,
+            c.cart_mass,
+            c.pole_mass,
+            c.pole_length,
+            self.actions.value(a),
+            tau,
+            s,
+            next,
+        );
+    }
+}
+
+impl TrueSystem for CartPole {
+    fn task(&self) -> &dyn Task {
+        self
+    }
+    fn step(&self, s: &[f64], _hidden: &mut [f64], a: usize, rng: &mut SimRng, next: &mut [f64]) {
+        Dynamics::step(self, s, a, next);
+        if self.cfg.noise > 0.0 {
+            next[1] += self.noise.sample(rng);
+        }
+    }
+}
+
+/// Training episodes start upright and at rest, like evaluation.
+impl StartDistribution for CartPole {
+    fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
+        self.sample_start(rng, s)
+    }
+}
+
+/// The standard cart-pole: `(m_c, m_p, l)` in `[0.05, 20]`, log scale.
+#[derive(Clone, Debug)]
+pub struct StandardCartPole {
+    gravity: f64,
+    dt: f64,
+    force: f64,
+    params: Vec<ParamSpec>,
+}
+
+impl StandardCartPole {
+    pub fn new(cfg: &CartPoleConfig) -> Self {
+        Self {
+            gravity: cfg.gravity,
+            dt: cfg.dt,
+            force: cfg.force,
+            params: vec![
+                ParamSpec::new("m_c", 0.05, 20.0, true),
+                ParamSpec::new("m_p", 0.05, 20.0, true),
+                ParamSpec::new("l", 0.05, 20.0, true),
+            ],
+        }
+    }
+}
+
+impl ModelClass for StandardCartPole {
+    fn name(&self) -> &str {
+        "standard-cart-pole"
+    }
+    fn params(&self) -> &[ParamSpec] {
+        &self.params
+    }
+    fn predict(&self, t: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+        let f = if a == 0 { -self.force } else { self.force };
+        euler(self.gravity, self.dt, t[0], t[1], t[2], f, 0.0, s, next);
+    }
+}
+
+/// Cart-pole bundled for the experiments and the CLI.
+pub struct CartPoleDomain {
+    pub system: CartPole,
+    pub class: StandardCartPole,
+    behaviour: UniformRandom,
+}
+
+impl CartPoleDomain {
+    pub fn new(cfg: CartPoleConfig) -> Result<Self, ConfigError> {
+        let class = StandardCartPole::new(&cfg);
+        Ok(Self {
+            system: CartPole::new(cfg)?,
+            class,
+            behaviour: UniformRandom { actions: 2 },
+        })
+    }
+}
+
+impl Domain for CartPoleDomain {
+    fn name(&self) -> &str {
+        "cart-pole"
+    }
+    fn system(&self) -> &dyn TrueSystem {
+        &self.system
+    }
+    fn model_class(&self) -> &dyn ModelClass {
+        &self.class
+    }
+    fn true_dynamics(&self) -> Option<&dyn Dynamics> {
+        Some(&self.system)
+    }
+    /// `(psi, xdot, psidot)`: `x` enters neither the reward nor the pole's
+    /// dynamics, so the value function ignores it.
+    fn grid(&self) -> GridSpec {
+        let c = &self.system.cfg;
+        GridSpec::new(
+            vec![
+                Axis {
+                    dim: 1,
+                    lo: -c.fail_angle,
+                    hi: c.fail_angle,
+                    points: c.grid_psi,
+                },
+                Axis {
+                    dim: 2,
+                    lo: -c.xdot_limit,
+                    hi: c.xdot_limit,
+                    points: c.grid_xdot,
+                },
+                Axis {
+                    dim: 3,
+                    lo: -c.psidot_limit,
+                    hi: c.psidot_limit,
+                    points: c.grid_psidot,
+                },
+            ],
+            vec![0.0; 4],
+        )
+    }
+    fn distance(&self) -> DistanceSpec {
+        let c = &self.system.cfg;
+        let xdot = if c.distance_xdot {
+            1.0 / (2.0 * c.xdot_limit)
+        } else {
+            0.0
+        };
+        DistanceSpec {
+            weights: vec![
+                0.0,
+                1.0 / (2.0 * c.fail_angle),
+                xdot,
+                1.0 / (2.0 * c.psidot_limit),
+            ],
+            action: ActionTerm::Exact,
+        }
+    }
+    fn training_starts(&self) -> &dyn StartDistribution {
+        &self.system
+    }
+    fn behaviour(&self) -> &dyn BehaviourPolicy {
+        &self.behaviour
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn pole(cfg: CartPoleConfig) -> CartPole {
+        CartPole::new(cfg).unwrap()
+    }
+
+    #[test]
+    fn euler_step_matches_hand_computation() {
+        // psi = 0.1, psidot = 0.5, F = +5, unit masses and length, no wind.
+        let p = pole(CartPoleConfig::default());
+        let s = [0.3, 0.1, -0.2, 0.5];
+        let mut n = [0.0; 4];
+        Dynamics::step(&p, &s, 1, &mut n);
+        let (sin, cos) = (0.1f64.sin(), 0.1f64.cos());
+        let temp = (5.0 + 0.25 * sin) / 2.0;
+        let psiacc = (9.8 * sin - cos * temp) / (4.0 / 3.0 - cos * cos / 2.0);
+        let xacc = temp - psiacc * cos / 2.0;
+        let want = [
+            0.3 + 0.02 * -0.2,
+            0.1 + 0.02 * 0.5,
+            -0.2 + 0.02 * xacc,
+            0.5 + 0.02 * psiacc,
+        ];
+        for k in 0..4 {
+            assert!(
+                (n[k] - want[k]).abs() < 1e-15,
+                "{k}: {} vs {}",
+                n[k],
+                want[k]
+            );
+        }
+    }
+
+    #[test]
+    fn wind_term_enters_the_pole_acceleration() {
+        let s = [0.0, 0.04, 0.0, 0.0];
+        let calm = pole(CartPoleConfig::default());
+        let windy = pole(CartPoleConfig {
+            wind: 0.5,
+            ..Default::default()
+        });
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        Dynamics::step(&calm, &s, 0, &mut a);
+        Dynamics::step(&windy, &s, 0, &mut b);
+        let tau = 0.5 * (0.04f64 / 0.05).tanh();
+        assert!((windy.wind_torque(0.04) - tau).abs() < 1e-15);
+        let cos = 0.04f64.cos();
+        let extra = 0.02 * (tau / 1.0) / (4.0 / 3.0 - cos * cos / 2.0);
+        assert!(
+            (b[3] - a[3] - extra).abs() < 1e-14,
+            "{} vs {extra}",
+            b[3] - a[3]
+        );
+        // The literal downward form is a stronger gravity.
+        let down = pole(CartPoleConfig {
+            wind: 0.5,
+            wind_form: WindForm::Downward,
+            ..Default::default()
+        });
+        let heavier = pole(CartPoleConfig {
+            gravity: 9.8 + 0.5,
+            ..Default::default()
+        });
+        let (mut c, mut d) = ([0.0; 4], [0.0; 4]);
+        Dynamics::step(&down, &s, 1, &mut c);
+        Dynamics::step(&heavier, &s, 1, &mut d);
+        assert!((c[3] - d[3]).abs() < 1e-14);
+    }
+
+    #[test]
+    fn zero_wind_and_noise_is_the_standard_model_at_truth() {
+        let p = pole(CartPoleConfig {
+            noise: 0.0,
+            ..Default::default()
+        });
+        let class = StandardCartPole::new(p.config());
+        let mut rng = SimRng::seed_from_u64(1);
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        for s in [
+            [0.0, 0.0, 0.0, 0.0],
+            [1.0, -0.15, 0.7, -1.2],
+            [-0.4, 0.2, -1.5, 1.9],
+        ] {
+            for act in 0..2 {
+                TrueSystem::step(&p, &s, &mut [], act, &mut rng, &mut a);
+                class.predict(&[1.0, 1.0, 1.0], &s, act, &mut b);
+                assert_eq!(a, b);
+            }
+        }
+    }
+
+    #[test]
+    fn terminal_and_reward() {
+        let p = pole(CartPoleConfig::default());
+        let a = PI / 15.0;
+        assert!(!p.is_terminal(&[0.0, a, 0.0, 0.0]));
+        assert!(p.is_terminal(&[0.0, -a - 1e-9, 0.0, 0.0]));
+        assert!(p.is_terminal(&[0.0, f64::NAN, 0.0, 0.0]));
+        assert_eq!(p.reward(&[0.0, 0.0, 0.0, 0.0]), 1.0);
+        assert!((p.reward(&[0.0, a / 2.0, 0.0, 0.0]) - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn noise_is_seeded_and_only_on_psi() {
+        let p = pole(CartPoleConfig::default());
+        let s = [0.0, 0.01, 0.1, 0.2];
+        let (mut a, mut b, mut det) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+        TrueSystem::step(&p, &s, &mut [], 0, &mut SimRng::seed_from_u64(5), &mut a);
+        TrueSystem::step(&p, &s, &mut [], 0, &mut SimRng::seed_from_u64(5), &mut b);
+        Dynamics::step(&p, &s, 0, &mut det);
+        assert_eq!(a, b);
+        assert_ne!(a[1], det[1]);
+        assert_eq!((a[0], a[2], a[3]), (det[0], det[2], det[3]));
+    }
+
+    #[test]
+    fn invalid_settings_name_the_field() {
+        let e = CartPole::new(CartPoleConfig {
+            noise: -1.0,
+            ..Default::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("noise"));
+        assert!(CartPole::new(CartPoleConfig {
+            wind: f64::NAN,
+            ..Default::default()
+        })
+        .is_err());
+    }
+}

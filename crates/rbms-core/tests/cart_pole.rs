@@ -1,0 +1,40 @@
+//! Cart-pole end to end: a well-specified ML fit and the true-model planner.
+
+use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
+use rbms_core::fit::MlFit;
+use rbms_core::pipeline::{plan_and_evaluate, true_model};
+use rbms_core::rollout::collect;
+use rbms_core::Domain;
+
+#[test]
+fn well_specified_ml_recovers_unit_masses_and_length() {
+    let d = CartPoleDomain::new(CartPoleConfig {
+        wind: 0.0,
+        noise: 0.0,
+        ..Default::default()
+    })
+    .unwrap();
+    let data = collect(d.system(), d.training_starts(), d.behaviour(), 400, 7);
+    let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
+    for (name, v) in ["m_c", "m_p", "l"].iter().zip(&fit.theta) {
+        assert!(
+            (v - 1.0).abs() < 0.02,
+            "{name} = {v} (theta {:?})",
+            fit.theta
+        );
+    }
+}
+
+#[test]
+fn true_model_planner_balances_for_the_whole_horizon_without_wind() {
+    let d = CartPoleDomain::new(CartPoleConfig::default()).unwrap();
+    let e = plan_and_evaluate(&d, true_model(&d).unwrap(), 20, 3).unwrap();
+    assert!(
+        e.episodes
+            .iter()
+            .all(|ep| !ep.terminated && ep.steps == 500),
+        "{:?}",
+        e.mean_return
+    );
+    assert!(e.mean_return > 400.0, "{}", e.mean_return);
+}
