@@ -195,7 +195,7 @@ impl CartPole {
     }
 
     /// The wind torque at angle `psi`.
-    pub fn wind_torque(&self, psi: f64) -> f64 {
+        s[1].is_nan() || s[1].abs() > self.cfg.fail_angle
         let c = &self.cfg;
         let shape = match c.wind_form {
             WindForm::Tanh => (psi / c.wind_width).tanh(),
