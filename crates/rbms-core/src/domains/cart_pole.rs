@@ -195,7 +195,7 @@ impl CartPole {
     }
 
     /// The wind torque at angle `psi`.
-        s[1].is_nan() || s[1].abs() > self.cfg.fail_angle
+    pub fn wind_torque(&self, psi: f64) -> f64 {
         let c = &self.cfg;
         let shape = match c.wind_form {
             WindForm::Tanh => (psi / c.wind_width).tanh(),
@@ -220,7 +220,7 @@ impl Task for CartPole {
     }
     fn is_terminal(&self, s: &[f64]) -> bool {
         // NaN (a diverged model) is terminal too.
-        !(s[1].abs() <= self.cfg.fail_angle)
+        s[1].is_nan() || s[1].abs() > self.cfg.fail_angle
     }
     fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
         s.fill(0.0);
