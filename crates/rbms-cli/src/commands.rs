@@ -557,7 +557,7 @@ fn cmd_mfmc(a: MfmcCmdArgs) -> Result<()> {
     let index = MfmcIndex::new(&data, task, d.distance())?;
     let estimator = MfmcEstimator::new(task, &data, &index, config)?;
     let estimate = with_model(d, &a.model, |m| {
-        let plan = ValueIteration::new(d.grid(), task)?.plan(task, m);
+        let plan = ValueIteration::new(d.grid(), task)?.plan(task, m)?;
         Ok(estimator.estimate(&plan.policy(task, m))?)
     })?;
     let alpha = if a.sparsity_probes > 0 {

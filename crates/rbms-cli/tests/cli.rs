@@ -727,8 +727,8 @@ fn set_errors_name_the_key() {
     );
     fails(
         d,
-        &["collect", "--out", "x.csv", "--domain", "cart-pole"],
-        &["`cart-pole`", "mountain-car"],
+        &["collect", "--out", "x.csv", "--domain", "pendulum"],
+        &["`pendulum`", "mountain-car", "cart-pole"],
     );
     // The same checks apply to every command.
     fails(

@@ -38,7 +38,7 @@ fn mfmc(c: &mut Criterion) {
             class: d.model_class(),
             theta: &theta,
         };
-        let plan = vi.plan(task, &model);
+        let plan = vi.plan(task, &model).unwrap();
         let policy = plan.policy(task, &model);
         let steps = estimator.estimate(&policy).unwrap().transitions_used;
         g.throughput(Throughput::Elements(steps as u64));

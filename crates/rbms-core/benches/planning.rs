@@ -1,9 +1,10 @@
 //! Planner throughput in interpolated backups per second: mountain car on
-//! its 500 x 250 grid, 2 actions, T = 500 (the paper's setting), on one
-//! thread and on all threads. Discretisation (successor computation) is
+//! its 500 x 250 grid and cart-pole on its 50 x 30 x 30 grid, 2 actions,
+//! T = 500 (the paper's settings), on one thread and on all threads. Discretisation (successor computation) is
 //! measured separately.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::planner::ValueIteration;
 use rbms_core::task::Bound;
@@ -17,7 +18,7 @@ fn planning(c: &mut Criterion) {
         class: d.model_class(),
         theta: &theta,
     };
-    let successors = vi.successors(d.task(), &model);
+    let successors = vi.successors(d.task(), &model).unwrap();
 
     let mut g = c.benchmark_group("planning");
     g.sample_size(10);
@@ -36,6 +37,27 @@ fn planning(c: &mut Criterion) {
     g.bench_function("mountain_car_500x250_successors", |b| {
         b.iter(|| vi.successors(d.task(), &model))
     });
+
+    // Cart-pole: trilinear backups on the 50 x 30 x 30 grid.
+    let cp = CartPoleDomain::new(CartPoleConfig::default()).unwrap();
+    let cvi = ValueIteration::new(cp.grid(), cp.task()).unwrap();
+    let unit = [1.0, 1.0, 1.0];
+    let cmodel = Bound {
+        class: cp.model_class(),
+        theta: &unit,
+    };
+    let csucc = cvi.successors(cp.task(), &cmodel).unwrap();
+    g.throughput(Throughput::Elements(cvi.backups(2)));
+    for threads in [1, rayon::current_num_threads()] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        g.bench_function(
+            format!("cart_pole_50x30x30_T500_solve/{threads}_threads"),
+            |b| b.iter(|| pool.install(|| cvi.solve(cp.task(), &csucc))),
+        );
+    }
     g.finish();
 }
 

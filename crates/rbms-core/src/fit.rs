@@ -24,8 +24,6 @@ use crate::task::{ModelClass, ParamSpec};
 pub enum FitError {
     #[error("cannot fit on an empty dataset")]
     Empty,
-    #[error("the dataset has states of dimension {got}, the model class predicts {expected}")]
-    Dimension { expected: usize, got: usize },
     #[error("no start of the fit reached a finite residual (the model diverges on this data)")]
     Diverged,
     #[error(transparent)]
@@ -97,9 +95,6 @@ impl MlFit {
             return Err(FitError::Empty);
         }
         let specs = class.params();
-        let mut probe = vec![0.0; data.dim()];
-        // The class's state dimension is whatever it writes; check on one row.
-        class.predict(&center(specs), data.state(0), data.action(0), &mut probe);
         let scales = delta_scales(data);
         let mut rng = rng_for(self.seed, Stream::Fit, 0);
         let initials: Vec<Vec<f64>> = (0..self.starts)
@@ -153,10 +148,6 @@ impl MlFit {
             starts,
         })
     }
-}
-
-fn center(specs: &[ParamSpec]) -> Vec<f64> {
-    specs.iter().map(|p| p.from_unit(0.5)).collect()
 }
 
 /// Standard deviation of `s'_d - s_d` per dimension (1 where it is 0).
@@ -236,11 +227,18 @@ impl Residuals<'_> {
         let problem = LmProblem {
             residuals: *self,
             u: DVector::from_vec(u_of(specs, &initial)),
+            best: std::cell::RefCell::new((f64::INFINITY, Vec::new())),
         };
         let (problem, report) = LevenbergMarquardt::new()
             .with_patience(max_evaluations.div_ceil(specs.len() + 1).max(1))
             .minimize(problem);
-        let theta = theta_of(specs, problem.u.as_slice());
+        let (best_norm, best_u) = problem.best.into_inner();
+        let u = if best_norm.is_finite() {
+            best_u
+        } else {
+            problem.u.as_slice().to_vec()
+        };
+        let theta = theta_of(specs, &u);
         let mse = match self.at(&theta) {
             Some(r) => r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64,
             None => f64::INFINITY,
@@ -257,6 +255,10 @@ impl Residuals<'_> {
 struct LmProblem<'a> {
     residuals: Residuals<'a>,
     u: DVector<f64>,
+    /// The finite point with the smallest residual norm seen so far. The
+    /// solver stops at a trial point whose residuals are not finite without
+    /// stepping back, so the result is taken from here.
+    best: std::cell::RefCell<(f64, Vec<f64>)>,
 }
 
 impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
@@ -272,35 +274,58 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
         self.u.clone()
     }
 
+    /// Non-finite predictions give a huge finite residual instead of a
+    /// failure: the solver then rejects the step and shrinks its trust
+    /// region, rather than stopping at the first diverging trial point.
     fn residuals(&self) -> Option<DVector<f64>> {
         let theta = theta_of(self.residuals.class.params(), self.u.as_slice());
-        self.residuals.at(&theta).map(DVector::from_vec)
+        let m = self.residuals.data.len() * self.residuals.data.dim();
+        let Some(r) = self.residuals.at(&theta) else {
+            return Some(DVector::from_element(
+                m,
+                DIVERGED_RESIDUAL / (m as f64).sqrt(),
+            ));
+        };
+        let norm = r.iter().map(|v| v * v).sum::<f64>();
+        let mut best = self.best.borrow_mut();
+        if norm < best.0 {
+            *best = (norm, self.u.as_slice().to_vec());
+        }
+        Some(DVector::from_vec(r))
     }
 
-    /// Central differences in `u`: model classes are black boxes (and clip).
+    /// Central differences in `u` (model classes are black boxes, and
+    /// clip); one-sided next to a region where the model diverges.
     fn jacobian(&self) -> Option<DMatrix<f64>> {
         let specs = self.residuals.class.params();
         let n = specs.len();
         let h = 1e-6;
+        let center = self.residuals.at(&theta_of(specs, self.u.as_slice()));
         let mut cols = Vec::with_capacity(n);
         for j in 0..n {
             let mut up = self.u.as_slice().to_vec();
             let mut dn = up.clone();
             up[j] += h;
             dn[j] -= h;
-            let ru = self.residuals.at(&theta_of(specs, &up))?;
-            let rd = self.residuals.at(&theta_of(specs, &dn))?;
-            cols.push(
-                ru.iter()
-                    .zip(&rd)
-                    .map(|(a, b)| (a - b) / (2.0 * h))
-                    .collect::<Vec<_>>(),
-            );
+            let ru = self.residuals.at(&theta_of(specs, &up));
+            let rd = self.residuals.at(&theta_of(specs, &dn));
+            let col: Vec<f64> = match (&ru, &rd, &center) {
+                (Some(a), Some(b), _) => {
+                    a.iter().zip(b).map(|(a, b)| (a - b) / (2.0 * h)).collect()
+                }
+                (Some(a), None, Some(c)) => a.iter().zip(c).map(|(a, c)| (a - c) / h).collect(),
+                (None, Some(b), Some(c)) => c.iter().zip(b).map(|(c, b)| (c - b) / h).collect(),
+                _ => return None,
+            };
+            cols.push(col);
         }
         let m = cols[0].len();
         Some(DMatrix::from_fn(m, n, |i, j| cols[j][i]))
     }
 }
+
+/// Residual norm reported for parameters where the model diverges.
+const DIVERGED_RESIDUAL: f64 = 1e100;
 
 #[cfg(test)]
 mod tests {
@@ -359,6 +384,50 @@ mod tests {
             MlFit::default().fit(&class, &Dataset::new(1, 2)),
             Err(FitError::Empty)
         ));
+    }
+
+    /// `s' = s + theta`, undefined (NaN) above 7: the fit must return the
+    /// best finite point even though the optimum (9) lies in the NaN region.
+    struct Cliff(Vec<ParamSpec>);
+
+    impl ModelClass for Cliff {
+        fn name(&self) -> &str {
+            "cliff"
+        }
+        fn params(&self) -> &[ParamSpec] {
+            &self.0
+        }
+        fn predict(&self, t: &[f64], s: &[f64], _a: usize, next: &mut [f64]) {
+            next[0] = if t[0] <= 7.0 { s[0] + t[0] } else { f64::NAN };
+        }
+    }
+
+    #[test]
+    fn a_non_finite_trial_step_does_not_lose_the_best_finite_point() {
+        let class = Cliff(vec![ParamSpec::new("shift", 0.0, 10.0, false)]);
+        let mut data = Dataset::new(1, 2);
+        for i in 0..50 {
+            let s = [i as f64 * 0.1];
+            data.push(Transition {
+                episode: 0,
+                step: i,
+                state: &s,
+                action: 0,
+                reward: 0.0,
+                next_state: &[s[0] + 9.0],
+                terminated: false,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let fit = MlFit {
+            starts: 1,
+            ..MlFit::default()
+        }
+        .fit(&class, &data)
+        .unwrap();
+        assert!(fit.theta[0] <= 7.0 && fit.theta[0] > 6.0, "{:?}", fit.theta);
+        assert!(fit.mse.is_finite());
     }
 
     #[test]

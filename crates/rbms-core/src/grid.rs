@@ -22,6 +22,10 @@ pub struct GridSpec {
     pub fill: Vec<f64>,
 }
 
+/// Largest grid accepted: its successor table (per action, 4 + 4 D bytes a
+/// node) then stays within a few GiB for up to ~20 actions.
+pub const MAX_NODES: usize = 20_000_000;
+
 /// Planning dimensions supported by the planner.
 pub const GRID_DIMS: std::ops::RangeInclusive<usize> = 2..=4;
 
@@ -64,9 +68,9 @@ impl GridSpec {
             .iter()
             .try_fold(1usize, |acc, a| acc.checked_mul(a.points));
         check(
-            total.is_some_and(|n| n < u32::MAX as usize / 2),
+            total.is_some_and(|n| n <= MAX_NODES),
             "grid",
-            "too many nodes",
+            "too many nodes (at most 20,000,000)",
         )?;
         Ok(())
     }

@@ -267,7 +267,7 @@ impl<'a> MfmcEstimator<'a> {
                                 step,
                                 action: a,
                                 available: index.available(a),
-                                needed: self.starts.len() * horizon,
+                                needed: self.starts.len().saturating_mul(horizon),
                             })
                         }
                         Exhaustion::Pessimistic => {
@@ -344,7 +344,10 @@ pub fn sparsity(
     for a in 0..values.len() {
         for _ in 0..probes {
             for (d, x) in s.iter_mut().enumerate() {
-                *x = rng.random_range(space.lo[d]..=space.hi[d]);
+                // The box is finite (validated by the domain); `lerp` avoids
+                // the range-width overflow of `random_range` on huge boxes.
+                let t: f64 = rng.random();
+                *x = space.lo[d] + t * (space.hi[d] - space.lo[d]);
             }
             dists.clear();
             for i in 0..data.len() {

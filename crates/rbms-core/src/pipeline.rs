@@ -28,6 +28,8 @@ pub enum PipelineError {
     #[error(transparent)]
     Mfmc(#[from] MfmcError),
     #[error(transparent)]
+    Plan(#[from] crate::planner::PlanError),
+    #[error(transparent)]
     Config(#[from] ConfigError),
 }
 
@@ -138,7 +140,7 @@ pub fn plan_and_evaluate(
 ) -> Result<Evaluation, PipelineError> {
     crate::config::check(rollouts >= 1, "rollouts", "must be >= 1")?;
     let planner = ValueIteration::new(domain.grid(), domain.task())?;
-    let plan = planner.plan(domain.task(), model);
+    let plan = planner.plan(domain.task(), model)?;
     Ok(evaluate(
         domain.system(),
         &plan.policy(domain.task(), model),

@@ -30,6 +30,12 @@ use crate::task::{Dynamics, Policy, Task};
 /// enough to balance two to a few dozen cores.
 const CHUNK: usize = 2048;
 
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlanError {
+    #[error("the model predicts a non-finite state for {count} of {rows} grid (node, action) pairs (it diverges)")]
+    NonFinite { count: usize, rows: usize },
+}
+
 /// How a row `(node, action)` reads the expected next value.
 pub trait Backup: Sync {
     /// `E[V_k(succ)]` for row `row = node * actions + action`, where `v`
@@ -117,46 +123,64 @@ impl ValueIteration {
     }
 
     /// Discretise `model`: the successor of every (node, action), once.
-    pub fn successors(&self, task: &dyn Task, model: &dyn Dynamics) -> Successors {
-        match self.grid.dims() {
-            2 => Successors::D2(self.interpolated::<2>(task, model)),
-            3 => Successors::D3(self.interpolated::<3>(task, model)),
-            4 => Successors::D4(self.interpolated::<4>(task, model)),
+    /// A model that predicts a non-finite state anywhere on the grid is an
+    /// error: its plan would be meaningless.
+    pub fn successors(
+        &self,
+        task: &dyn Task,
+        model: &dyn Dynamics,
+    ) -> Result<Successors, PlanError> {
+        Ok(match self.grid.dims() {
+            2 => Successors::D2(self.interpolated::<2>(task, model)?),
+            3 => Successors::D3(self.interpolated::<3>(task, model)?),
+            4 => Successors::D4(self.interpolated::<4>(task, model)?),
             _ => unreachable!("validated: 2 to 4 axes"),
-        }
+        })
     }
 
     fn interpolated<const D: usize>(
         &self,
         task: &dyn Task,
         model: &dyn Dynamics,
-    ) -> InterpolatedSuccessors<D> {
+    ) -> Result<InterpolatedSuccessors<D>, PlanError> {
         let actions = task.actions().len();
         let dim = task.state_dim();
         let rows = self.grid.len() * actions;
         let zeros = self.grid.len() as u32;
         let mut cells = vec![Cell::<D>::default(); rows];
-        cells
+        let non_finite: usize = cells
             .par_chunks_mut(CHUNK * actions)
             .enumerate()
-            .for_each(|(c, cells)| {
+            .map(|(c, cells)| {
                 let mut s = vec![0.0; dim];
                 let mut next = vec![0.0; dim];
+                let mut bad = 0;
                 for (i, cell) in cells.iter_mut().enumerate() {
                     let row = c * CHUNK * actions + i;
                     self.grid.node_state(row / actions, &mut s);
                     model.step(&s, row % actions, &mut next);
-                    if task.is_terminal(&next) {
+                    if next.iter().any(|v| !v.is_finite()) {
+                        bad += 1;
+                        cell.base = zeros;
+                    } else if task.is_terminal(&next) {
                         cell.base = zeros;
                     } else {
                         cell.base = self.grid.locate(&next, &mut cell.frac);
                     }
                 }
+                bad
+            })
+            .sum();
+        if non_finite > 0 {
+            return Err(PlanError::NonFinite {
+                count: non_finite,
+                rows,
             });
-        InterpolatedSuccessors {
+        }
+        Ok(InterpolatedSuccessors {
             cells,
             offs: self.grid.corner_offsets::<D>(),
-        }
+        })
     }
 
     /// Backward induction over precomputed successors.
@@ -169,8 +193,8 @@ impl ValueIteration {
     }
 
     /// Discretise and solve in one call.
-    pub fn plan(&self, task: &dyn Task, model: &dyn Dynamics) -> Plan {
-        self.solve(task, &self.successors(task, model))
+    pub fn plan(&self, task: &dyn Task, model: &dyn Dynamics) -> Result<Plan, PlanError> {
+        Ok(self.solve(task, &self.successors(task, model)?))
     }
 
     /// The one backward-induction loop, for any [`Backup`].
@@ -428,7 +452,7 @@ mod tests {
     fn backward_induction_equals_enumeration_on_exact_lattice() {
         let toy = Toy::new(6, true);
         let vi = ValueIteration::new(toy_grid(), &toy).unwrap();
-        let plan = vi.plan(&toy, &toy);
+        let plan = vi.plan(&toy, &toy).unwrap();
         let mut s = [0.0; 2];
         for n in 0..vi.grid().len() {
             vi.grid().node_state(n, &mut s);
@@ -494,7 +518,7 @@ mod tests {
     fn fast_path_matches_naive_interpolating_recursion() {
         let toy = Toy::new(9, false);
         let vi = ValueIteration::new(toy_grid(), &toy).unwrap();
-        let plan = vi.plan(&toy, &toy);
+        let plan = vi.plan(&toy, &toy).unwrap();
         let want = naive_values(&toy, vi.grid(), toy.horizon - 1);
         for (n, (&a, &b)) in plan.values().iter().zip(&want).enumerate() {
             assert!((a as f64 - b).abs() < 1e-4, "node {n}: {a} vs {b}");
@@ -506,7 +530,7 @@ mod tests {
         // With horizon 1 every value is 0: all actions tie.
         let toy = Toy::new(1, true);
         let vi = ValueIteration::new(toy_grid(), &toy).unwrap();
-        let plan = vi.plan(&toy, &toy);
+        let plan = vi.plan(&toy, &toy).unwrap();
         assert_eq!(plan.policy(&toy, &toy).act(&[0.3, 0.3]), 0);
         assert_eq!(vi.backups(3), 0);
     }

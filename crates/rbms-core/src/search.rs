@@ -21,7 +21,7 @@ use rand::Rng;
 use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
-use crate::mfmc::{MfmcError, MfmcEstimate, MfmcEstimator};
+use crate::mfmc::{MfmcEstimate, MfmcEstimator};
 use crate::planner::ValueIteration;
 use crate::rng::{rng_for, Stream};
 use crate::task::{Bound, ModelClass, Task};
@@ -85,17 +85,20 @@ impl<'a> RbmsObjective<'a> {
             class: self.class,
             theta,
         };
-        let plan = self.planner.plan(self.task, &model);
-        if plan.values().iter().any(|v| !v.is_finite()) {
-            return Evaluated {
-                theta: theta.to_vec(),
-                value: None,
-                estimate: None,
-                failure: Some(
-                    "the plan's value function is not finite (the model diverges)".into(),
-                ),
-            };
-        }
+        let plan = match self.planner.plan(self.task, &model) {
+            Ok(plan) if plan.values().iter().all(|v| v.is_finite()) => plan,
+            failed => {
+                return Evaluated {
+                    theta: theta.to_vec(),
+                    value: None,
+                    estimate: None,
+                    failure: Some(match failed {
+                        Err(e) => e.to_string(),
+                        Ok(_) => "the plan's value function is not finite".into(),
+                    }),
+                }
+            }
+        };
         match self.mfmc.estimate(&plan.policy(self.task, &model)) {
             Ok(e) if e.mean_return.is_finite() => Evaluated {
                 theta: theta.to_vec(),
@@ -109,13 +112,21 @@ impl<'a> RbmsObjective<'a> {
                 estimate: None,
                 failure: Some("the MFMC estimate is not finite".into()),
             },
-            Err(e @ MfmcError::OutOfData { .. }) | Err(e) => Evaluated {
+            Err(e) => Evaluated {
                 theta: theta.to_vec(),
                 value: None,
                 estimate: None,
                 failure: Some(e.to_string()),
             },
         }
+    }
+
+    /// Whether `theta` has been evaluated already.
+    pub fn is_cached(&self, theta: &[f64]) -> bool {
+        self.memo
+            .lock()
+            .expect("memo lock")
+            .contains_key(&Self::key(theta))
     }
 
     /// Evaluate a batch: cached points are returned from the memo, new ones
@@ -176,8 +187,8 @@ fn clamp_unit(u: &mut [f64]) {
 
 /// Finite-difference gradient ascent (the paper's Eq. 7): central
 /// differences with perturbation `h` per coordinate, a step of length
-/// `step` along the normalised gradient, accepted if it improves `J` by at
-/// least `margin`; otherwise step and perturbation shrink. Because `J` is
+/// `step` along the normalised gradient, accepted if it improves `J` by more
+/// than `margin`; otherwise step and perturbation shrink. Because `J` is
 /// piecewise constant, a zero gradient first widens `h` (up to `max_h`) to
 /// find the edge of the plateau.
 #[derive(Clone, Debug, PartialEq)]
@@ -257,7 +268,9 @@ impl SearchStrategy for GradientAscent {
             let Some(s) = ctx.evaluate(std::slice::from_ref(&next)) else {
                 return;
             };
-            if s[0].is_finite() && s[0] >= j + self.margin && next != u {
+            // Strictly better only: on a plateau of equal scores an
+            // accepted "move" could cycle between memoised points forever.
+            if s[0].is_finite() && s[0] > j + self.margin {
                 u = next;
                 j = s[0];
             } else {
@@ -378,6 +391,10 @@ pub struct RbmsResult {
     pub failed_evaluations: usize,
 }
 
+/// How many points (memo hits included) a start may request per fresh
+/// evaluation of its budget share.
+const REQUESTS_PER_EVALUATION: usize = 20;
+
 /// The executor: runs a strategy from every start under a shared budget.
 pub struct Rbms<'a> {
     pub objective: &'a RbmsObjective<'a>,
@@ -388,7 +405,10 @@ pub struct Rbms<'a> {
 struct Context<'o, 'p> {
     objective: &'o RbmsObjective<'o>,
     start: usize,
+    /// Fresh evaluations left for this start.
     remaining: usize,
+    /// Points (fresh or memoised) this start may still request.
+    requests_left: usize,
     used: &'p mut usize,
     trace: &'p mut Vec<TraceEntry>,
     best: &'p mut Option<Evaluated>,
@@ -419,22 +439,36 @@ impl Context<'_, '_> {
 
 impl SearchContext for Context<'_, '_> {
     fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
-        if self.remaining == 0 || units.is_empty() {
-            return if units.is_empty() {
-                Some(Vec::new())
-            } else {
-                None
-            };
+        if units.is_empty() {
+            return Some(Vec::new());
         }
-        // A batch larger than what is left is cut: evaluate what fits.
-        let take = units.len().min(self.remaining);
+        // Memo hits cost no budget, so a strategy revisiting points could
+        // run forever; requests are capped too.
+        if self.remaining == 0 || self.requests_left < units.len() {
+            return None;
+        }
+        self.requests_left -= units.len();
         let specs = self.objective.class().params();
-        let thetas = units[..take]
+        let thetas: Vec<Vec<f64>> = units
             .iter()
             .map(|u| specs.iter().zip(u).map(|(p, &x)| p.from_unit(x)).collect())
             .collect();
-        let evals = self.run(thetas);
-        (take == units.len()).then(|| evals.iter().map(Evaluated::score).collect())
+        // Cut the batch where its fresh points would exceed the budget left.
+        let mut take = 0;
+        let mut fresh: Vec<&Vec<f64>> = Vec::new();
+        for t in &thetas {
+            let new = !self.objective.is_cached(t) && !fresh.contains(&t);
+            if new && fresh.len() == self.remaining {
+                break;
+            }
+            if new {
+                fresh.push(t);
+            }
+            take += 1;
+        }
+        let complete = take == thetas.len();
+        let evals = self.run(thetas.into_iter().take(take).collect());
+        complete.then(|| evals.iter().map(Evaluated::score).collect())
     }
 }
 
@@ -481,6 +515,7 @@ impl Rbms<'_> {
                 objective: self.objective,
                 start: i,
                 remaining: share,
+                requests_left: REQUESTS_PER_EVALUATION * share,
                 used: &mut used,
                 trace: &mut trace,
                 best: &mut best,
@@ -517,5 +552,110 @@ impl Rbms<'_> {
             evaluations: used,
             failed_evaluations,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A piecewise-constant objective with a memo and a budget, like the
+    /// executor's context, counting every request.
+    struct Plateau {
+        memo: Vec<(Vec<f64>, f64)>,
+        budget: usize,
+        requests: usize,
+    }
+
+    impl SearchContext for Plateau {
+        fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+            self.requests += 1;
+            assert!(self.requests < 10_000, "the strategy does not terminate");
+            let mut out = Vec::new();
+            for u in units {
+                if let Some((_, v)) = self.memo.iter().find(|(p, _)| p == u) {
+                    out.push(*v);
+                    continue;
+                }
+                if self.budget == 0 {
+                    return None;
+                }
+                self.budget -= 1;
+                let v = if u[0] > 0.51 && u[0] < 0.59 { 1.0 } else { 0.0 };
+                self.memo.push((u.clone(), v));
+                out.push(v);
+            }
+            Some(out)
+        }
+    }
+
+    #[test]
+    fn strategies_terminate_on_plateaus() {
+        let strategies: [&dyn SearchStrategy; 2] =
+            [&GradientAscent::default(), &CompassSearch::default()];
+        for s in strategies {
+            let mut ctx = Plateau {
+                memo: Vec::new(),
+                budget: 40,
+                requests: 0,
+            };
+            s.climb(
+                Probe {
+                    unit: vec![0.5, 0.5],
+                    score: 0.0,
+                },
+                &mut ctx,
+            );
+            assert!(
+                ctx.requests < 200,
+                "{}: {} requests",
+                s.name(),
+                ctx.requests
+            );
+        }
+    }
+
+    #[test]
+    fn compass_climbs_a_slope() {
+        struct Slope(usize);
+        impl SearchContext for Slope {
+            fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+                self.0 += units.len();
+                (self.0 < 500).then(|| {
+                    units
+                        .iter()
+                        .map(|u| -(u[0] - 0.8).abs() - (u[1] - 0.3).abs())
+                        .collect()
+                })
+            }
+        }
+        // Record the best point seen through a wrapper.
+        struct Best<'a>(&'a mut Slope, Vec<f64>, f64);
+        impl SearchContext for Best<'_> {
+            fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+                let r = self.0.evaluate(units)?;
+                for (u, &v) in units.iter().zip(&r) {
+                    if v > self.2 {
+                        self.1 = u.clone();
+                        self.2 = v;
+                    }
+                }
+                Some(r)
+            }
+        }
+        let mut slope = Slope(0);
+        let mut best = Best(&mut slope, vec![], f64::NEG_INFINITY);
+        CompassSearch::default().climb(
+            Probe {
+                unit: vec![0.5, 0.5],
+                score: -0.5,
+            },
+            &mut best,
+        );
+        assert!(
+            (best.1[0] - 0.8).abs() < 0.02 && (best.1[1] - 0.3).abs() < 0.02,
+            "{:?}",
+            best.1
+        );
     }
 }

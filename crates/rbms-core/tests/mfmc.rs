@@ -38,7 +38,8 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
     };
     let plan = ValueIteration::new(d.grid(), task)
         .unwrap()
-        .plan(task, &model);
+        .plan(task, &model)
+        .unwrap();
     let policy = plan.policy(task, &model);
     let config = MfmcConfig {
         episodes: 10,

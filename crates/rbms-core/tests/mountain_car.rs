@@ -42,7 +42,7 @@ fn true_right_valley_model_reaches_the_goal() {
         class: d.model_class(),
         theta: &truth,
     };
-    let plan = vi.plan(d.task(), &model);
+    let plan = vi.plan(d.task(), &model).unwrap();
     let eval = evaluate(d.system(), &plan.policy(d.task(), &model), 100, 5);
     assert!(
         (-115.0..=-95.0).contains(&eval.mean_return),

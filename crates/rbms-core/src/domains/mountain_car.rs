@@ -120,7 +120,10 @@ impl MountainCarConfig {
             "must be > 0",
         )?;
         check(
-            self.x_min.is_finite() && self.x_max.is_finite() && self.x_min < self.x_max,
+            self.x_min.is_finite()
+                && self.x_max.is_finite()
+                && self.x_min < self.x_max
+                && (self.x_max - self.x_min).is_finite(),
             "x_min",
             "must be finite and below x_max",
         )?;
@@ -166,7 +169,8 @@ impl MountainCarConfig {
             x2 = self.x_min;
             v2 = v2.max(0.0);
         }
-        next[0] = x2.min(self.x_max);
+        // Not `f64::min`, which would turn a diverged (NaN) position into x_max.
+        next[0] = if x2 > self.x_max { self.x_max } else { x2 };
         next[1] = v2;
     }
 }
