@@ -10,10 +10,11 @@ use rbms_core::fit::MlFit;
 use rbms_core::mfmc::{sparsity, Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::pipeline::{self, MlData, RbmsSettings, Strategy};
 use rbms_core::planner::ValueIteration;
-use rbms_core::rollout::{collect, Evaluation};
+use rbms_core::rollout::{collect, evaluate, Evaluation};
 use rbms_core::search::{CompassSearch, GradientAscent, RbmsConfig};
+use rbms_core::tabular::TabularPolicy;
 use rbms_core::task::Bound;
-use rbms_core::{Domain, Dynamics};
+use rbms_core::{Domain, Policy};
 use serde::Serialize;
 
 use crate::dataset_file;
@@ -87,6 +88,8 @@ enum FitMethod {
     MlTrimmed,
     /// Reward Based Model Search, started from the ML fit.
     Rbms,
+    /// The large tabular Markov model over the planner's grid (ML counts).
+    Tabular,
 }
 
 impl FitMethod {
@@ -95,6 +98,7 @@ impl FitMethod {
             FitMethod::Ml => "ml",
             FitMethod::MlTrimmed => "ml-trimmed",
             FitMethod::Rbms => "rbms",
+            FitMethod::Tabular => "tabular",
         }
     }
 }
@@ -364,6 +368,19 @@ fn cmd_fit(a: FitArgs) -> Result<()> {
     let d = built.domain.as_ref();
     let data = dataset_file::read(&a.data, d.task())?;
     let (theta, fit) = match a.method {
+        FitMethod::Tabular => {
+            let started = std::time::Instant::now();
+            let model = pipeline::fit_tabular(d, &data)?;
+            let info = serde_json::json!({
+                "unvisited": d.unvisited(),
+                "visited_pairs": model.visited_pairs(),
+                "entries": model.entries(),
+                "memory_bytes": model.memory_bytes(),
+                "data_hash": model_file::file_hash(&a.data)?,
+                "fit_seconds": if a.output.json { None } else { Some(started.elapsed().as_secs_f64()) },
+            });
+            (Vec::new(), info)
+        }
         FitMethod::Ml | FitMethod::MlTrimmed => {
             let ml = MlFit {
                 starts: a.starts,
@@ -418,7 +435,11 @@ fn cmd_fit(a: FitArgs) -> Result<()> {
         format: model_file::FORMAT.into(),
         domain: d.name().into(),
         domain_config: built.config.clone(),
-        model_class: d.model_class().name().into(),
+        model_class: if a.method == FitMethod::Tabular {
+            model_file::TABULAR_CLASS.into()
+        } else {
+            d.model_class().name().into()
+        },
         parameters: parameters.clone(),
         method: a.method.name().into(),
         fit: fit.clone(),
@@ -444,6 +465,13 @@ fn cmd_fit(a: FitArgs) -> Result<()> {
         .map(|(k, v)| format!("{k} = {v:.6}"))
         .collect();
     match a.method {
+        FitMethod::Tabular => println!(
+            "tabular: {} visited (node, action) pairs, {} successor entries, {:.1} MiB -> {}",
+            report.fit["visited_pairs"],
+            report.fit["entries"],
+            report.fit["memory_bytes"].as_f64().unwrap_or(0.0) / (1024.0 * 1024.0),
+            report.out
+        ),
         FitMethod::Rbms => println!(
             "rbms: {}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {}",
             params.join(", "),
@@ -506,30 +534,47 @@ impl EvaluateReport {
     }
 }
 
-/// The model named by `--model`: `true` or a model file; the closure gets
-/// the dynamics to plan with.
-fn with_model<T>(
+/// Plan with the model named by `--model` (`true`, a parametric model
+/// file, or a tabular one) and hand its policy to `f`.
+fn with_policy<T>(
     d: &dyn Domain,
     model: &str,
-    f: impl FnOnce(&dyn Dynamics) -> Result<T>,
+    f: impl FnOnce(&dyn Policy) -> Result<T>,
 ) -> Result<T> {
+    let task = d.task();
+    let planner = ValueIteration::new(d.grid(), task)?;
     if model == "true" {
-        f(pipeline::true_model(d)?)
-    } else {
-        let path = Path::new(model);
-        let theta = ModelFile::read(path)?.theta(path, d)?;
-        f(&Bound {
-            class: d.model_class(),
-            theta: &theta,
-        })
+        let m = pipeline::true_model(d)?;
+        let plan = planner.plan(task, m)?;
+        return f(&plan.policy(task, m));
     }
+    let path = Path::new(model);
+    let file = ModelFile::read(path)?;
+    if file.method == FitMethod::Tabular.name() {
+        let tabular = file.tabular(path, d, planner.grid())?;
+        let plan = tabular.plan(&planner, task);
+        return f(&TabularPolicy {
+            model: &tabular,
+            plan: &plan,
+        });
+    }
+    let theta = file.theta(path, d)?;
+    let m = Bound {
+        class: d.model_class(),
+        theta: &theta,
+    };
+    let plan = planner.plan(task, &m)?;
+    f(&plan.policy(task, &m))
 }
 
 fn cmd_evaluate(a: EvaluateArgs) -> Result<()> {
     let built = build(&a.domain)?;
     let d = built.domain.as_ref();
-    let eval = with_model(d, &a.model, |m| {
-        Ok(pipeline::plan_and_evaluate(d, m, a.rollouts, a.seed)?)
+    if a.rollouts == 0 {
+        bail!("--rollouts must be at least 1");
+    }
+    let eval = with_policy(d, &a.model, |p| {
+        Ok(evaluate(d.system(), p, a.rollouts, a.seed))
     })?;
     let report = EvaluateReport::new(a.model.clone(), &eval, a.seed);
     if a.output.json {
@@ -556,10 +601,7 @@ fn cmd_mfmc(a: MfmcCmdArgs) -> Result<()> {
     };
     let index = MfmcIndex::new(&data, task, d.distance())?;
     let estimator = MfmcEstimator::new(task, &data, &index, config)?;
-    let estimate = with_model(d, &a.model, |m| {
-        let plan = ValueIteration::new(d.grid(), task)?.plan(task, m)?;
-        Ok(estimator.estimate(&plan.policy(task, m))?)
-    })?;
+    let estimate = with_policy(d, &a.model, |p| Ok(estimator.estimate(p)?))?;
     let alpha = if a.sparsity_probes > 0 {
         let k = a.mfmc.episodes_p * task.horizon();
         Some(sparsity(

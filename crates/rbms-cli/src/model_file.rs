@@ -4,7 +4,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
+use rbms_core::grid::Grid;
+use rbms_core::tabular::{TabularModel, Unvisited};
 use rbms_core::task::check_params;
 use rbms_core::Domain;
 use serde::{Deserialize, Serialize};
@@ -12,6 +14,21 @@ use serde::{Deserialize, Serialize};
 use crate::atomic::write_atomically;
 
 pub const FORMAT: &str = "rbms-model/1";
+
+/// The `model_class` of tabular model files.
+pub const TABULAR_CLASS: &str = "tabular";
+
+/// FNV-1a (64-bit) of a file's bytes, as 16 hex digits: identifies the
+/// dataset a tabular model must be rebuilt from.
+pub fn file_hash(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in &bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Ok(format!("{h:016x}"))
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -133,6 +150,47 @@ impl ModelFile {
         check_params(class, &theta)
             .map_err(|source| ModelFileError::Param { path: p(), source })?;
         Ok(theta)
+    }
+
+    /// Rebuild a tabular model from the dataset it was fitted on (the table
+    /// itself is not stored: it is a deterministic function of the data).
+    pub fn tabular(&self, path: &Path, domain: &dyn Domain, grid: &Grid) -> Result<TabularModel> {
+        let p = || path.to_path_buf();
+        if self.format != FORMAT {
+            return Err(ModelFileError::Format {
+                path: p(),
+                found: self.format.clone(),
+            }
+            .into());
+        }
+        if self.domain != domain.name() {
+            return Err(ModelFileError::Domain {
+                path: p(),
+                expected: domain.name().into(),
+                found: self.domain.clone(),
+            }
+            .into());
+        }
+        let unvisited: Unvisited = serde_json::from_value(self.fit["unvisited"].clone())
+            .map_err(|source| ModelFileError::Json { path: p(), source })?;
+        let data_path = Path::new(&self.data.path);
+        let hash = file_hash(data_path).with_context(|| {
+            format!(
+                "{}: the tabular model is rebuilt from its dataset",
+                path.display()
+            )
+        })?;
+        if self.fit["data_hash"].as_str() != Some(hash.as_str()) {
+            anyhow::bail!(
+                "{}: the dataset {} has changed since the tabular model was fitted (hash {} != {})",
+                path.display(),
+                data_path.display(),
+                hash,
+                self.fit["data_hash"]
+            );
+        }
+        let data = crate::dataset_file::read(data_path, domain.task())?;
+        Ok(TabularModel::fit(grid, domain.task(), &data, unvisited))
     }
 
     pub fn read(path: &Path) -> Result<Self, ModelFileError> {

@@ -18,6 +18,7 @@ pub mod rng;
 pub mod rollout;
 pub mod search;
 pub mod stats;
+pub mod tabular;
 pub mod task;
 
 pub use config::ConfigError;

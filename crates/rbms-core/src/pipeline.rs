@@ -13,6 +13,7 @@ use crate::rollout::{evaluate, Evaluation};
 use crate::search::{
     CompassSearch, GradientAscent, Rbms, RbmsConfig, RbmsObjective, RbmsResult, SearchStrategy,
 };
+use crate::tabular::{TabularModel, TabularPolicy};
 use crate::task::Dynamics;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,6 +145,36 @@ pub fn plan_and_evaluate(
     Ok(evaluate(
         domain.system(),
         &plan.policy(domain.task(), model),
+        rollouts,
+        seed,
+    ))
+}
+
+/// The large tabular model (ML over grid nodes) fitted to `data`, with the
+/// domain's rule for unvisited pairs.
+pub fn fit_tabular(domain: &dyn Domain, data: &Dataset) -> Result<TabularModel, PipelineError> {
+    let planner = ValueIteration::new(domain.grid(), domain.task())?;
+    Ok(TabularModel::fit(
+        planner.grid(),
+        domain.task(),
+        data,
+        domain.unvisited(),
+    ))
+}
+
+/// Plan with a tabular model and evaluate its policy on the true system.
+pub fn evaluate_tabular(
+    domain: &dyn Domain,
+    model: &TabularModel,
+    rollouts: usize,
+    seed: u64,
+) -> Result<Evaluation, PipelineError> {
+    crate::config::check(rollouts >= 1, "rollouts", "must be >= 1")?;
+    let planner = ValueIteration::new(domain.grid(), domain.task())?;
+    let plan = model.plan(&planner, domain.task());
+    Ok(evaluate(
+        domain.system(),
+        &TabularPolicy { model, plan: &plan },
         rollouts,
         seed,
     ))

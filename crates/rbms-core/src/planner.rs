@@ -79,7 +79,8 @@ impl<const D: usize> Backup for InterpolatedSuccessors<D> {
 }
 
 /// Zeros kept after the nodes of a value vector: enough that every corner
-/// of a cell based at index `len` reads a zero.
+/// of a cell based at index `len` reads a zero. Index `len` itself is the
+/// value-0 "terminal" target of any [`Backup`].
 fn zero_padding(grid: &Grid) -> usize {
     grid.strides().iter().sum::<usize>() + 1
 }
@@ -230,10 +231,10 @@ impl ValueIteration {
                 });
             std::mem::swap(&mut v, &mut next);
         }
-        v.truncate(n);
         Plan {
             grid: self.grid.clone(),
             values: v,
+            horizon: self.horizon,
         }
     }
 }
@@ -277,7 +278,10 @@ fn sweep_chunk<B: Backup, const A: usize>(
 #[derive(Clone, Debug)]
 pub struct Plan {
     grid: Grid,
+    /// `V_{T-1}` at the nodes, followed by the block of zeros that terminal
+    /// successors point at.
     values: Vec<f32>,
+    horizon: usize,
 }
 
 impl Plan {
@@ -287,12 +291,27 @@ impl Plan {
 
     /// `V_{T-1}` at every node.
     pub fn values(&self) -> &[f32] {
-        &self.values
+        &self.values[..self.grid.len()]
     }
 
     /// `V_{T-1}` interpolated at a continuous state.
     pub fn value_at(&self, s: &[f64]) -> f64 {
         self.grid.interpolate(&self.values, s) as f64
+    }
+
+    /// `argmax_a E[V_{T-1}(succ(node, a))]` under `backup` (lowest index on
+    /// ties): how a policy over a discrete model acts at a node.
+    pub fn best_action<B: Backup>(&self, backup: &B, node: usize, actions: usize) -> usize {
+        let k = self.horizon.saturating_sub(1);
+        let row = node * actions;
+        let mut best = (0, backup.expected(row, &self.values, k));
+        for a in 1..actions {
+            let q = backup.expected(row + a, &self.values, k);
+            if q > best.1 {
+                best = (a, q);
+            }
+        }
+        best.0
     }
 
     /// The greedy policy of this plan through `model` (one-step lookahead).

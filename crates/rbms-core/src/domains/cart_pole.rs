@@ -24,6 +24,7 @@ use crate::domains::Domain;
 use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
 use crate::rollout::{BehaviourPolicy, StartDistribution, UniformRandom};
+use crate::tabular::Unvisited;
 use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
 
 /// How the wind acts on the pole.
@@ -70,6 +71,8 @@ pub struct CartPoleConfig {
     pub psidot_limit: f64,
     /// Whether `xdot` enters the MFMC distance.
     pub distance_xdot: bool,
+    /// Tabular model: what (node, action) pairs without data lead to.
+    pub unvisited: Unvisited,
 }
 
 impl Default for CartPoleConfig {
@@ -93,6 +96,7 @@ impl Default for CartPoleConfig {
             xdot_limit: 2.0,
             psidot_limit: 2.0,
             distance_xdot: true,
+            unvisited: Unvisited::Pessimistic,
         }
     }
 }
@@ -386,6 +390,9 @@ impl Domain for CartPoleDomain {
     }
     fn behaviour(&self) -> &dyn BehaviourPolicy {
         &self.behaviour
+    }
+    fn unvisited(&self) -> Unvisited {
+        self.system.cfg.unvisited
     }
 }
 

@@ -10,6 +10,7 @@ use crate::dataset::StateAtLeast;
 use crate::distance::DistanceSpec;
 use crate::grid::GridSpec;
 use crate::rollout::{BehaviourPolicy, StartDistribution};
+use crate::tabular::Unvisited;
 use crate::task::{Dynamics, ModelClass, Task, TrueSystem};
 
 pub trait Domain: Send + Sync {
@@ -32,4 +33,6 @@ pub trait Domain: Send + Sync {
     fn relevant_region(&self) -> Option<StateAtLeast> {
         None
     }
+    /// What unvisited (node, action) pairs of the tabular model lead to.
+    fn unvisited(&self) -> Unvisited;
 }

@@ -20,6 +20,7 @@ use crate::domains::Domain;
 use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
 use crate::rollout::{BehaviourPolicy, StartDistribution, UniformRandom};
+use crate::tabular::Unvisited;
 use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
 
 /// Every constant of the domain; the defaults are the paper's setting.
@@ -56,6 +57,8 @@ pub struct MountainCarConfig {
     /// Planner grid points along `x` and `v`.
     pub grid_x: usize,
     pub grid_v: usize,
+    /// Tabular model: what (node, action) pairs without data lead to.
+    pub unvisited: Unvisited,
 }
 
 impl Default for MountainCarConfig {
@@ -77,6 +80,7 @@ impl Default for MountainCarConfig {
             start_half_width: 0.1,
             grid_x: 500,
             grid_v: 250,
+            unvisited: Unvisited::Pessimistic,
         }
     }
 }
@@ -361,6 +365,9 @@ impl Domain for MountainCarDomain {
     }
     fn behaviour(&self) -> &dyn BehaviourPolicy {
         &self.behaviour
+    }
+    fn unvisited(&self) -> Unvisited {
+        self.system.cfg.unvisited
     }
     fn relevant_region(&self) -> Option<StateAtLeast> {
         Some(StateAtLeast {
