@@ -861,3 +861,198 @@ fn help_works_for_every_subcommand() {
     }
     assert!(ok(d, &["--version"]).contains("rbms"));
 }
+
+/// A coarse grid and short horizon keep RBMS runs in tests to a second.
+const SMALL: [&str; 6] = [
+    "--set",
+    "grid_x=60",
+    "--set",
+    "grid_v=30",
+    "--set",
+    "horizon=200",
+];
+
+fn small_args<'a>(mut args: Vec<&'a str>) -> Vec<&'a str> {
+    args.extend_from_slice(&SMALL);
+    args
+}
+
+#[test]
+fn rbms_fit_reports_its_search_and_is_deterministic() {
+    let dir = tempdir();
+    let d = dir.path();
+    ok(
+        d,
+        &small_args(vec![
+            "collect",
+            "--episodes",
+            "40",
+            "--seed",
+            "2",
+            "--out",
+            "data.csv",
+        ]),
+    );
+    let fit = |threads: &str| {
+        ok_env(
+            d,
+            &small_args(vec![
+                "fit",
+                "--data",
+                "data.csv",
+                "--method",
+                "rbms",
+                "--budget",
+                "12",
+                "--restarts",
+                "1",
+                "--out",
+                "rbms.json",
+                "--json",
+            ]),
+            &[("RAYON_NUM_THREADS", threads)],
+        )
+    };
+    let one = fit("1");
+    assert_eq!(one, fit("2"), "RBMS output depends on the thread count");
+    let report = json(&one);
+    let f = &report["fit"];
+    assert_eq!(report["method"], "rbms");
+    let evals = f["evaluations"].as_u64().unwrap();
+    assert!((1..=12).contains(&evals), "{evals}");
+    let trace = f["trace"].as_array().unwrap();
+    assert!(!trace.is_empty());
+    // The best J is the maximum over the trace and at least the ML start's.
+    let best = f["J"].as_f64().unwrap();
+    let max = trace
+        .iter()
+        .filter_map(|t| t["J"].as_f64())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(best, max);
+    assert!(best >= f["J_ml"].as_f64().unwrap());
+    // The model file evaluates, and mfmc reports diagnostics for it.
+    let e = json(&ok(
+        d,
+        &small_args(vec![
+            "evaluate",
+            "--model",
+            "rbms.json",
+            "--rollouts",
+            "3",
+            "--json",
+        ]),
+    ));
+    assert!(e["mean_return"].as_f64().unwrap() <= 0.0);
+    let m = json(&ok(
+        d,
+        &small_args(vec![
+            "mfmc",
+            "--data",
+            "data.csv",
+            "--model",
+            "rbms.json",
+            "--on-exhausted",
+            "pessimistic",
+            "--json",
+        ]),
+    ));
+    assert!(m["transitions_used"].as_u64().unwrap() > 0);
+    assert!(
+        m["max_match_distance"].as_f64().unwrap() >= m["mean_match_distance"].as_f64().unwrap()
+    );
+}
+
+#[test]
+fn mfmc_out_of_data_is_a_clear_error() {
+    let dir = tempdir();
+    let d = dir.path();
+    ok(
+        d,
+        &small_args(vec![
+            "collect",
+            "--episodes",
+            "2",
+            "--seed",
+            "2",
+            "--out",
+            "data.csv",
+        ]),
+    );
+    fails(
+        d,
+        &small_args(vec!["mfmc", "--data", "data.csv", "--model", "true"]),
+        &["ran out of data", "pessimistic"],
+    );
+}
+
+#[test]
+fn tabular_models_fit_evaluate_and_detect_changed_data() {
+    let dir = tempdir();
+    let d = dir.path();
+    ok(
+        d,
+        &small_args(vec![
+            "collect",
+            "--episodes",
+            "30",
+            "--seed",
+            "4",
+            "--out",
+            "data.csv",
+        ]),
+    );
+    let fit = json(&ok(
+        d,
+        &small_args(vec![
+            "fit", "--data", "data.csv", "--method", "tabular", "--out", "tab.json", "--json",
+        ]),
+    ));
+    assert_eq!(fit["method"], "tabular");
+    assert_eq!(fit["fit"]["unvisited"], "pessimistic");
+    assert!(fit["fit"]["visited_pairs"].as_u64().unwrap() > 0);
+    let e = json(&ok(
+        d,
+        &small_args(vec![
+            "evaluate",
+            "--model",
+            "tab.json",
+            "--rollouts",
+            "3",
+            "--json",
+        ]),
+    ));
+    assert!(e["mean_return"].as_f64().unwrap() >= -200.0);
+    // Changing the dataset invalidates the model, loudly.
+    ok(
+        d,
+        &small_args(vec![
+            "collect",
+            "--episodes",
+            "30",
+            "--seed",
+            "5",
+            "--out",
+            "data.csv",
+        ]),
+    );
+    fails(
+        d,
+        &small_args(vec!["evaluate", "--model", "tab.json", "--rollouts", "3"]),
+        &["tab.json", "has changed"],
+    );
+    fails(
+        d,
+        &small_args(vec![
+            "fit",
+            "--data",
+            "data.csv",
+            "--method",
+            "tabular",
+            "--set",
+            "unvisited=optimistic",
+            "--out",
+            "t2.json",
+        ]),
+        &["unvisited", "optimistic"],
+    );
+}
