@@ -872,7 +872,7 @@ const SMALL: [&str; 6] = [
     "horizon=200",
 ];
 
-fn small_args<'a>(mut args: Vec<&'a str>) -> Vec<&'a str> {
+fn small_args(mut args: Vec<&str>) -> Vec<&str> {
     args.extend_from_slice(&SMALL);
     args
 }
