@@ -44,6 +44,70 @@ enum Command {
     Mfmc(MfmcCmdArgs),
     /// Quick demonstration: collect, fit ML, evaluate ML against the true model.
     Demo(DemoArgs),
+    /// Run the paper's experiments (or your own) into a results store, and report them.
+    #[command(subcommand)]
+    Experiment(ExperimentCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum ExperimentCommand {
+    /// Run an experiment's jobs that are not in the store yet.
+    Run(ExperimentRunArgs),
+    /// Aggregate stored results into CSV and plots.
+    Report(ExperimentReportArgs),
+    /// Merge shard stores into one.
+    Merge(ExperimentMergeArgs),
+    /// List the built-in experiments.
+    List,
+    /// Print a built-in experiment's TOML (copy it to make your own).
+    Show {
+        /// Built-in experiment name.
+        name: String,
+    },
+}
+
+#[derive(Args, Debug)]
+struct ExperimentRunArgs {
+    /// A built-in experiment (fig2, fig3a, ...) or a TOML file.
+    experiment: String,
+    /// Profile: `quick` (minutes) or `paper` (the paper's sizes).
+    #[arg(long, default_value = "quick")]
+    profile: String,
+    /// The results store (SQLite; created if missing).
+    #[arg(long, default_value = "results.db")]
+    store: PathBuf,
+    /// Run only shard K of N (0 <= K < N), e.g. `--shard $SLURM_ARRAY_TASK_ID/8`.
+    #[arg(long)]
+    shard: Option<crate::experiment::runner::Shard>,
+    /// Do not show a progress bar or the summary table.
+    #[arg(long)]
+    quiet: bool,
+    /// After the run, write the report (CSV and plots) to this directory.
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct ExperimentReportArgs {
+    /// A built-in experiment or a TOML file.
+    experiment: String,
+    #[arg(long, default_value = "quick")]
+    profile: String,
+    #[arg(long, default_value = "results.db")]
+    store: PathBuf,
+    /// Output directory for `<name>.csv`, `<name>.png` and `<name>.svg`.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct ExperimentMergeArgs {
+    /// Shard stores to merge.
+    #[arg(required = true)]
+    stores: Vec<PathBuf>,
+    /// The merged store (created if missing).
+    #[arg(long)]
+    into: PathBuf,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -239,6 +303,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Evaluate(a) => cmd_evaluate(a),
         Command::Mfmc(a) => cmd_mfmc(a),
         Command::Demo(a) => cmd_demo(a),
+        Command::Experiment(c) => cmd_experiment(c),
     }
 }
 
@@ -731,4 +796,81 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+fn cmd_experiment(c: ExperimentCommand) -> Result<()> {
+    use crate::experiment::{report, runner, spec, store::Store};
+    match c {
+        ExperimentCommand::Run(a) => {
+            let spec = spec::ExperimentSpec::load(&a.experiment)?;
+            let summary = runner::run(&spec, &a.profile, &a.store, a.shard, a.quiet)?;
+            let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            if !a.quiet {
+                if spec.kind == spec::Kind::Sweep {
+                    print!("{}", report::summary_table(&spec, &records));
+                }
+                println!(
+                    "{}: {} jobs run, {} already in {}, {} failed",
+                    spec.name,
+                    summary.ran,
+                    summary.skipped,
+                    a.store.display(),
+                    summary.failed
+                );
+            }
+            if let Some(out) = &a.report {
+                for path in report::write_report(&spec, &records, out)? {
+                    println!("wrote {}", path.display());
+                }
+            }
+            Ok(())
+        }
+        ExperimentCommand::Report(a) => {
+            let spec = spec::ExperimentSpec::load(&a.experiment)?;
+            spec.profile(&a.profile)?;
+            if !a.store.exists() {
+                bail!(
+                    "{}: no such results store (run the experiment first)",
+                    a.store.display()
+                );
+            }
+            let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            for path in report::write_report(&spec, &records, &a.out)? {
+                println!("wrote {}", path.display());
+            }
+            Ok(())
+        }
+        ExperimentCommand::Merge(a) => {
+            let mut into = Store::open(&a.into)?;
+            for path in &a.stores {
+                if !path.exists() {
+                    bail!("{}: no such results store", path.display());
+                }
+                let (added, same) = into.merge_from(&Store::open(path)?, path)?;
+                println!(
+                    "{}: {added} records added, {same} already present",
+                    path.display()
+                );
+            }
+            Ok(())
+        }
+        ExperimentCommand::List => {
+            for (name, text) in spec::BUILT_IN {
+                let s = spec::ExperimentSpec::parse(text, name)?;
+                println!(
+                    "{name:<8} {} (profiles: {})",
+                    s.title,
+                    s.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+                );
+            }
+            Ok(())
+        }
+        ExperimentCommand::Show { name } => match spec::BUILT_IN.iter().find(|(n, _)| *n == name) {
+            Some((_, text)) => {
+                print!("{text}");
+                Ok(())
+            }
+            None => bail!("no built-in experiment `{name}`"),
+        },
+    }
 }

@@ -3,13 +3,14 @@
 
 use anyhow::{bail, Context, Result};
 use rbms_core::domains::cart_pole::CartPoleDomain;
+use rbms_core::domains::hydro::HydroDomain;
 use rbms_core::domains::mountain_car::MountainCarDomain;
 use rbms_core::{ConfigError, Domain};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
 /// Domain names accepted by `--domain`.
-pub const DOMAINS: &[&str] = &["mountain-car", "cart-pole"];
+pub const DOMAINS: &[&str] = &["mountain-car", "cart-pole", "hydro-cart-pole"];
 
 /// A domain together with the effective configuration it was built from.
 pub struct BuiltDomain {
@@ -56,10 +57,16 @@ pub fn config_from<T: DeserializeOwned + Serialize>(
 }
 
 pub fn build(name: &str, sets: &[String]) -> Result<BuiltDomain> {
-    let table = parse_sets(sets)?;
+    build_table(name, parse_sets(sets)?)
+}
+
+/// Build a domain from settings given as a TOML table (from `--set` or an
+/// experiment file).
+pub fn build_table(name: &str, table: toml::Table) -> Result<BuiltDomain> {
     match name {
         "mountain-car" => built(name, table, MountainCarDomain::new),
         "cart-pole" => built(name, table, CartPoleDomain::new),
+        "hydro-cart-pole" => built(name, table, HydroDomain::new),
         other => bail!("unknown domain `{other}` (known: {})", DOMAINS.join(", ")),
     }
 }

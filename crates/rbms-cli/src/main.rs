@@ -6,7 +6,9 @@ mod atomic;
 mod commands;
 mod dataset_file;
 mod domains;
+mod experiment;
 mod model_file;
+mod plot;
 
 use std::process::ExitCode;
 

@@ -855,7 +855,16 @@ fn help_works_for_every_subcommand() {
         let sub = sub.as_str();
         let out = ok(d, &[sub, "--help"]);
         assert!(out.contains("Usage"), "{sub} --help:\n{out}");
-        assert!(out.contains("--domain") && out.contains("--set"), "{out}");
+        // Domain commands take the domain options; `experiment` has its own
+        // subcommands, each with help.
+        if sub == "experiment" {
+            for inner in ["run", "report", "merge", "list", "show"] {
+                let out = ok(d, &[sub, inner, "--help"]);
+                assert!(out.contains("Usage"), "{sub} {inner} --help:\n{out}");
+            }
+        } else {
+            assert!(out.contains("--domain") && out.contains("--set"), "{out}");
+        }
         let out = ok(d, &["help", sub]);
         assert!(out.contains("Usage"), "help {sub}:\n{out}");
     }

@@ -8,6 +8,7 @@ pub mod config;
 pub mod dataset;
 pub mod distance;
 pub mod domains;
+pub mod experiment;
 pub mod fit;
 pub mod grid;
 pub mod kdtree;

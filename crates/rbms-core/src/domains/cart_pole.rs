@@ -141,7 +141,7 @@ impl CartPoleConfig {
 /// One Euler step of the cart-pole with masses `mc`, `mp`, length `l`,
 /// applied force `f` and an extra torque `tau` on the pole.
 #[allow(clippy::too_many_arguments)]
-fn euler(
+pub(crate) fn euler(
     gravity: f64,
     dt: f64,
     mc: f64,

@@ -4,6 +4,7 @@
 //! training data is collected.
 
 pub mod cart_pole;
+pub mod hydro;
 pub mod mountain_car;
 
 use crate::dataset::StateAtLeast;

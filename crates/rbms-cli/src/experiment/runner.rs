@@ -1,0 +1,271 @@
+//! Runs an experiment's jobs into a store: resumable (jobs already stored
+//! are skipped), shardable (`--shard K/N` takes every N-th group of jobs),
+//! with a progress bar. Jobs are grouped by (condition, seed) so the
+//! methods of a group share one training dataset.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings, Method};
+use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+use rbms_core::pipeline::{self, RbmsSettings, Strategy};
+use rbms_core::planner::ValueIteration;
+use rbms_core::search::{CompassSearch, GradientAscent, RbmsConfig};
+use rbms_core::Domain;
+
+use super::spec::{ExperimentSpec, Kind, Profile};
+use super::store::{Record, Store};
+use crate::domains;
+
+/// `K/N`: shard `K` (0-based) of `N`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (k, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("`{s}`: expected K/N, e.g. 0/4"))?;
+        let index: usize = k
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{s}`: K is not a number"))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{s}`: N is not a number"))?;
+        if count == 0 || index >= count {
+            return Err(format!("`{s}`: need 0 <= K < N"));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// One (condition, seed) group and its jobs.
+struct Group {
+    x: f64,
+    seed: u64,
+}
+
+fn x_key(x: f64) -> String {
+    format!("{x}")
+}
+
+fn record_key(spec: &ExperimentSpec, profile: &str, x: f64, method: &str, seed: u64) -> String {
+    format!("{}/{profile}/{}/{method}/{seed}", spec.name, x_key(x))
+}
+
+fn rbms_settings(p: &Profile) -> RbmsSettings {
+    let base = RbmsSettings::default();
+    RbmsSettings {
+        strategy: match p.rbms.search.as_str() {
+            "compass" => Strategy::Compass(CompassSearch::default()),
+            _ => Strategy::Gradient(GradientAscent::default()),
+        },
+        search: RbmsConfig {
+            restarts: p.rbms.restarts,
+            budget: p.rbms.budget,
+            seed: 0,
+        },
+        mfmc: MfmcConfig {
+            episodes: p.rbms.episodes_p,
+            ..base.mfmc
+        },
+        ml: base.ml,
+    }
+}
+
+/// What a run did.
+pub struct RunSummary {
+    pub ran: usize,
+    pub skipped: usize,
+    pub failed: usize,
+}
+
+pub fn run(
+    spec: &ExperimentSpec,
+    profile_name: &str,
+    store_path: &Path,
+    shard: Option<Shard>,
+    quiet: bool,
+) -> Result<RunSummary> {
+    let profile = spec.profile(profile_name)?;
+    let mut store = Store::open(store_path)?;
+    let methods: Vec<String> = match spec.kind {
+        Kind::Sweep => spec
+            .methods()
+            .iter()
+            .map(|m| m.name().to_string())
+            .collect(),
+        Kind::MfmcTrace => vec!["mfmc-trace".to_string()],
+    };
+    let groups: Vec<Group> = profile
+        .values
+        .iter()
+        .flat_map(|&x| profile.seeds.iter().map(move |&seed| Group { x, seed }))
+        .enumerate()
+        .filter(|(g, _)| shard.is_none_or(|s| g % s.count == s.index))
+        .map(|(_, g)| g)
+        .collect();
+    // Check every condition's settings before any work.
+    for x in &profile.values {
+        domains::build_table(&spec.domain, spec.condition_settings(profile, *x))
+            .with_context(|| format!("experiment `{}`, {} = {x}", spec.name, spec.x))?;
+    }
+    let total = groups.len() * methods.len();
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{msg:30} [{bar:30}] {pos}/{len} jobs, {elapsed} elapsed, ETA {eta}",
+        )
+        .expect("a valid template")
+        .progress_chars("=> "),
+    );
+    let mut summary = RunSummary {
+        ran: 0,
+        skipped: 0,
+        failed: 0,
+    };
+    for group in &groups {
+        let pending: Vec<&String> = methods
+            .iter()
+            .map(|m| {
+                Ok((
+                    m,
+                    store.contains(&record_key(spec, profile_name, group.x, m, group.seed))?,
+                ))
+            })
+            .collect::<Result<Vec<_>>>()?
+            .into_iter()
+            .filter_map(|(m, done)| (!done).then_some(m))
+            .collect();
+        summary.skipped += methods.len() - pending.len();
+        bar.inc((methods.len() - pending.len()) as u64);
+        if pending.is_empty() {
+            continue;
+        }
+        let settings = spec.condition_settings(profile, group.x);
+        let built = domains::build_table(&spec.domain, settings)?;
+        let domain = built.domain.as_ref();
+        let episodes = spec.episodes(profile, group.x);
+        let condition =
+            serde_json::json!({ "settings": built.config, "episodes": episodes }).to_string();
+        let data = training_data(domain, episodes, group.seed);
+        for method in pending {
+            bar.set_message(format!(
+                "{} = {} {method} seed {}",
+                spec.x,
+                x_key(group.x),
+                group.seed
+            ));
+            let started = std::time::Instant::now();
+            let mut record = Record {
+                key: record_key(spec, profile_name, group.x, method, group.seed),
+                experiment: spec.name.clone(),
+                profile: profile_name.to_string(),
+                condition: condition.clone(),
+                x: group.x,
+                method: method.clone(),
+                seed: group.seed,
+                theta: None,
+                true_return: None,
+                true_se: None,
+                mean_steps: None,
+                mfmc: None,
+                evaluations: None,
+                transitions: data.len() as i64,
+                wall_seconds: 0.0,
+                code_version: env!("CARGO_PKG_VERSION").to_string(),
+                status: "ok".into(),
+                error: None,
+                extra: None,
+            };
+            let outcome = match spec.kind {
+                Kind::Sweep => {
+                    let m = Method::from_name(method).expect("validated method names");
+                    let job = JobSettings {
+                        episodes,
+                        rollouts: profile.rollouts,
+                        rbms: rbms_settings(profile),
+                    };
+                    run_job(domain, m, &data, group.seed, &job, &|_| {})
+                        .map(|o| fill_from_outcome(&mut record, domain, &o))
+                        .map_err(anyhow::Error::from)
+                }
+                Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
+            };
+            if let Err(e) = outcome {
+                record.status = "failed".into();
+                record.error = Some(format!("{e:#}"));
+                summary.failed += 1;
+            }
+            record.wall_seconds = started.elapsed().as_secs_f64();
+            store.insert(&record)?;
+            summary.ran += 1;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    Ok(summary)
+}
+
+fn fill_from_outcome(r: &mut Record, domain: &dyn Domain, o: &JobOutcome) {
+    r.theta = o
+        .theta
+        .as_ref()
+        .map(|t| serde_json::to_string(&crate::model_file::named(domain, t)).expect("JSON"));
+    r.true_return = Some(o.evaluation.mean_return);
+    r.true_se = Some(o.evaluation.standard_error);
+    r.mean_steps = Some(o.evaluation.mean_steps());
+    r.mfmc = o.mfmc.as_ref().map(|m| m.mean_return);
+    r.evaluations = o.evaluations.map(|e| e as i64);
+}
+
+/// Fig. 2: the true-model policy's MFMC episodes, with the data's states.
+fn trace_job(
+    domain: &dyn Domain,
+    data: &rbms_core::Dataset,
+    seed: u64,
+    profile: &Profile,
+    r: &mut Record,
+) -> Result<()> {
+    let task = domain.task();
+    let planner = ValueIteration::new(domain.grid(), task)?;
+    let truth = pipeline::true_model(domain)?;
+    let plan = planner.plan(task, truth)?;
+    let index = MfmcIndex::new(data, task, domain.distance())?;
+    let config = MfmcConfig {
+        episodes: profile.rbms.episodes_p,
+        on_exhausted: Exhaustion::Pessimistic,
+        seed,
+        trace: true,
+    };
+    let est =
+        MfmcEstimator::new(task, data, &index, config)?.estimate(&plan.policy(task, truth))?;
+    if data.dim() < 2 {
+        bail!("a phase plot needs at least two state dimensions");
+    }
+    let points: Vec<[f64; 2]> = (0..data.len())
+        .map(|i| [data.state(i)[0], data.state(i)[1]])
+        .collect();
+    let matches: Vec<serde_json::Value> = est
+        .trace
+        .iter()
+        .map(|m| {
+            let (s, n) = (data.state(m.transition), data.next_state(m.transition));
+            serde_json::json!([m.episode, s[0], s[1], n[0], n[1]])
+        })
+        .collect();
+    r.mfmc = Some(est.mean_return);
+    r.extra = Some(serde_json::json!({ "data_points": points, "matches": matches }).to_string());
+    Ok(())
+}

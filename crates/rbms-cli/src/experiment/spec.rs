@@ -1,0 +1,273 @@
+//! Experiments as data: a TOML file names the domain, the swept quantity,
+//! the methods and, per profile, the values, seeds and sizes. The built-in
+//! figures are such files, shipped inside the binary.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use rbms_core::experiment::Method;
+use serde::{Deserialize, Serialize};
+
+/// The built-in experiments: `(name, TOML text)`.
+pub const BUILT_IN: &[(&str, &str)] = &[
+    ("fig2", include_str!("../../experiments/fig2.toml")),
+    ("fig3a", include_str!("../../experiments/fig3a.toml")),
+    ("fig3b", include_str!("../../experiments/fig3b.toml")),
+    ("fig4a", include_str!("../../experiments/fig4a.toml")),
+    ("fig4b", include_str!("../../experiments/fig4b.toml")),
+];
+
+/// What an experiment measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kind {
+    /// True-system return of each method against `x`.
+    #[default]
+    Sweep,
+    /// MFMC artificial episodes of the true-model policy, for a phase plot.
+    MfmcTrace,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    pub name: String,
+    #[serde(default)]
+    pub title: String,
+    #[serde(default)]
+    pub kind: Kind,
+    pub domain: String,
+    /// The swept quantity: `episodes` or a domain setting key.
+    pub x: String,
+    #[serde(default)]
+    pub x_label: String,
+    #[serde(default = "default_y_label")]
+    pub y_label: String,
+    #[serde(default)]
+    pub log_x: bool,
+    #[serde(default)]
+    pub y_range: Option<[f64; 2]>,
+    #[serde(default)]
+    pub methods: Vec<String>,
+    /// Domain settings common to every condition.
+    #[serde(default)]
+    pub settings: toml::Table,
+    pub profiles: BTreeMap<String, Profile>,
+}
+
+fn default_y_label() -> String {
+    "return".into()
+}
+
+/// The sizes of one run of an experiment.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// Values of `x`.
+    pub values: Vec<f64>,
+    /// Training episodes (unless `x` is `episodes`).
+    #[serde(default)]
+    pub episodes: Option<usize>,
+    pub seeds: Vec<u64>,
+    #[serde(default = "default_rollouts")]
+    pub rollouts: usize,
+    #[serde(default)]
+    pub rbms: RbmsSpec,
+    /// Domain settings for this profile only (e.g. a coarser grid).
+    #[serde(default)]
+    pub settings: toml::Table,
+}
+
+fn default_rollouts() -> usize {
+    100
+}
+
+/// RBMS settings of an experiment (defaults as `rbms fit`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RbmsSpec {
+    pub search: String,
+    pub restarts: usize,
+    pub budget: usize,
+    pub episodes_p: usize,
+}
+
+impl Default for RbmsSpec {
+    fn default() -> Self {
+        Self {
+            search: "gradient".into(),
+            restarts: 4,
+            budget: 200,
+            episodes_p: 10,
+        }
+    }
+}
+
+impl ExperimentSpec {
+    /// A built-in name, or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self> {
+        if let Some((_, text)) = BUILT_IN.iter().find(|(n, _)| *n == name_or_path) {
+            return Self::parse(text, &format!("built-in experiment `{name_or_path}`"));
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            let names: Vec<&str> = BUILT_IN.iter().map(|(n, _)| *n).collect();
+            bail!(
+                "no experiment `{name_or_path}`: not a built-in ({}) and no such file",
+                names.join(", ")
+            );
+        }
+        let text = std::fs::read_to_string(path).with_context(|| path.display().to_string())?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        let spec: Self =
+            toml::from_str(text).with_context(|| format!("{origin}: invalid experiment"))?;
+        spec.validate()
+            .with_context(|| format!("{origin}: invalid experiment"))?;
+        Ok(spec)
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.name.is_empty() || self.name.contains('/') {
+            bail!("`name` must be non-empty and contain no `/`");
+        }
+        for m in &self.methods {
+            if Method::from_name(m).is_none() {
+                let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                bail!(
+                    "`methods`: unknown method `{m}` (known: {})",
+                    known.join(", ")
+                );
+            }
+        }
+        if self.kind == Kind::Sweep && self.methods.is_empty() {
+            bail!("`methods` must list at least one method");
+        }
+        if self.profiles.is_empty() {
+            bail!("`profiles` must define at least one profile");
+        }
+        for (name, p) in &self.profiles {
+            let field = |f: &str| format!("`profiles.{name}.{f}`");
+            if p.values.is_empty() || p.values.iter().any(|v| !v.is_finite()) {
+                bail!(
+                    "{} must be a non-empty list of finite numbers",
+                    field("values")
+                );
+            }
+            if self.x == "episodes" {
+                if p.values.iter().any(|v| *v < 1.0 || v.fract() != 0.0) {
+                    bail!(
+                        "{}: episode counts must be positive integers",
+                        field("values")
+                    );
+                }
+            } else if p.episodes.is_none_or(|e| e == 0) {
+                bail!(
+                    "{} must be a positive integer when `x` is not `episodes`",
+                    field("episodes")
+                );
+            }
+            if p.seeds.is_empty() {
+                bail!("{} must list at least one seed", field("seeds"));
+            }
+            let mut seeds = p.seeds.clone();
+            seeds.sort_unstable();
+            seeds.dedup();
+            if seeds.len() != p.seeds.len() {
+                bail!("{} lists a seed twice", field("seeds"));
+            }
+            if p.rollouts == 0 {
+                bail!("{} must be >= 1", field("rollouts"));
+            }
+            if !["gradient", "compass"].contains(&p.rbms.search.as_str()) {
+                bail!(
+                    "{}: unknown search `{}` (gradient or compass)",
+                    field("rbms.search"),
+                    p.rbms.search
+                );
+            }
+            if p.rbms.budget == 0 || p.rbms.episodes_p == 0 {
+                bail!("{} and episodes_p must be >= 1", field("rbms.budget"));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn profile(&self, name: &str) -> Result<&Profile> {
+        self.profiles.get(name).with_context(|| {
+            format!(
+                "experiment `{}` has no profile `{name}` (it has: {})",
+                self.name,
+                self.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+            )
+        })
+    }
+
+    pub fn methods(&self) -> Vec<Method> {
+        self.methods
+            .iter()
+            .filter_map(|m| Method::from_name(m))
+            .collect()
+    }
+
+    /// The domain settings of one condition: the spec's, the profile's,
+    /// then `x` (unless it is the episode count).
+    pub fn condition_settings(&self, profile: &Profile, x: f64) -> toml::Table {
+        let mut t = self.settings.clone();
+        for (k, v) in &profile.settings {
+            t.insert(k.clone(), v.clone());
+        }
+        if self.x != "episodes" {
+            t.insert(self.x.clone(), toml::Value::Float(x));
+        }
+        t
+    }
+
+    pub fn episodes(&self, profile: &Profile, x: f64) -> usize {
+        if self.x == "episodes" {
+            x as usize
+        } else {
+            profile.episodes.unwrap_or(0)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn built_ins_parse() {
+        for (name, text) in BUILT_IN {
+            let spec = ExperimentSpec::parse(text, name).unwrap();
+            assert_eq!(&spec.name, name);
+            assert!(
+                spec.profiles.contains_key("quick") && spec.profiles.contains_key("paper"),
+                "{name}"
+            );
+            if spec.kind == Kind::Sweep {
+                assert!(
+                    spec.profile("paper").unwrap().seeds.len() >= 10,
+                    "{name}: paper needs >= 10 seeds"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let (_, text) = BUILT_IN[1];
+        let bad = text.replacen("domain =", "domian = \"x\"\ndomain =", 1);
+        let e = format!("{:#}", ExperimentSpec::parse(&bad, "f.toml").unwrap_err());
+        assert!(e.contains("domian"), "{e}");
+        let bad = text.replacen("rollouts = ", "rollouts = \"many\" #", 1);
+        let e = format!("{:#}", ExperimentSpec::parse(&bad, "f.toml").unwrap_err());
+        assert!(e.contains("rollouts"), "{e}");
+        let bad = text.replacen("\"rbms\"", "\"rmbs\"", 1);
+        let e = format!("{:#}", ExperimentSpec::parse(&bad, "f.toml").unwrap_err());
+        assert!(e.contains("rmbs"), "{e}");
+    }
+}

@@ -1,0 +1,217 @@
+//! The results store: an embedded SQLite database with one row per
+//! (experiment, profile, condition, method, seed). Each record is written
+//! in its own transaction, so a run killed at any moment loses at most the
+//! record in flight; the primary key makes a record impossible to store
+//! twice.
+
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+use rusqlite::{params, Connection, OptionalExtension};
+
+/// Format of the store, checked on open.
+const SCHEMA_VERSION: &str = "rbms-results/1";
+
+/// One stored result.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Record {
+    /// `experiment/profile/x/method/seed`: unique.
+    pub key: String,
+    pub experiment: String,
+    pub profile: String,
+    /// The condition's domain settings and episode count (JSON).
+    pub condition: String,
+    pub x: f64,
+    pub method: String,
+    pub seed: u64,
+    /// Fitted parameters by name (JSON), or null.
+    pub theta: Option<String>,
+    pub true_return: Option<f64>,
+    pub true_se: Option<f64>,
+    /// Mean steps per evaluation rollout (time stabilised = steps * dt).
+    pub mean_steps: Option<f64>,
+    pub mfmc: Option<f64>,
+    pub evaluations: Option<i64>,
+    pub transitions: i64,
+    pub wall_seconds: f64,
+    pub code_version: String,
+    /// `ok` or `failed`.
+    pub status: String,
+    pub error: Option<String>,
+    /// Kind-specific payload (JSON), e.g. an MFMC trace.
+    pub extra: Option<String>,
+}
+
+pub struct Store {
+    conn: Connection,
+}
+
+/// A finite value or NULL: NaN never reaches the store.
+fn finite(v: Option<f64>) -> Option<f64> {
+    v.filter(|v| v.is_finite())
+}
+
+impl Store {
+    /// Open (or create) the store at `path`.
+    pub fn open(path: &Path) -> Result<Self> {
+        let ctx = || format!("results store {}", path.display());
+        let conn = Connection::open(path).with_context(ctx)?;
+        conn.busy_timeout(std::time::Duration::from_secs(30))
+            .with_context(ctx)?;
+        conn.execute_batch(
+            "PRAGMA journal_mode = DELETE;
+             PRAGMA synchronous = FULL;
+             CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+             CREATE TABLE IF NOT EXISTS records (
+                key TEXT PRIMARY KEY,
+                experiment TEXT NOT NULL, profile TEXT NOT NULL, condition TEXT NOT NULL,
+                x REAL NOT NULL, method TEXT NOT NULL, seed INTEGER NOT NULL,
+                theta TEXT, true_return REAL, true_se REAL, mean_steps REAL, mfmc REAL,
+                evaluations INTEGER, transitions INTEGER NOT NULL, wall_seconds REAL NOT NULL,
+                code_version TEXT NOT NULL, status TEXT NOT NULL, error TEXT, extra TEXT);",
+        )
+        .with_context(|| {
+            format!(
+                "{}: not a usable results store (is it an SQLite database?)",
+                path.display()
+            )
+        })?;
+        let version: Option<String> = conn
+            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| {
+                r.get(0)
+            })
+            .optional()
+            .with_context(ctx)?;
+        match version {
+            None => {
+                conn.execute(
+                    "INSERT INTO meta (key, value) VALUES ('schema', ?1)",
+                    [SCHEMA_VERSION],
+                )
+                .with_context(ctx)?;
+            }
+            Some(v) if v == SCHEMA_VERSION => {}
+            Some(v) => bail!(
+                "{}: results store format `{v}`, expected `{SCHEMA_VERSION}`",
+                path.display()
+            ),
+        }
+        Ok(Self { conn })
+    }
+
+    pub fn contains(&self, key: &str) -> Result<bool> {
+        Ok(self
+            .conn
+            .query_row("SELECT 1 FROM records WHERE key = ?1", [key], |_| Ok(()))
+            .optional()?
+            .is_some())
+    }
+
+    /// Insert one record in its own transaction.
+    pub fn insert(&mut self, r: &Record) -> Result<()> {
+        let tx = self.conn.transaction()?;
+        tx.execute(
+            "INSERT INTO records (key, experiment, profile, condition, x, method, seed, theta, true_return,
+                true_se, mean_steps, mfmc, evaluations, transitions, wall_seconds, code_version, status, error, extra)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19)",
+            params![
+                r.key,
+                r.experiment,
+                r.profile,
+                r.condition,
+                r.x,
+                r.method,
+                r.seed as i64,
+                r.theta,
+                finite(r.true_return),
+                finite(r.true_se),
+                finite(r.mean_steps),
+                finite(r.mfmc),
+                r.evaluations,
+                r.transitions,
+                r.wall_seconds,
+                r.code_version,
+                r.status,
+                r.error,
+                r.extra,
+            ],
+        )
+        .with_context(|| format!("storing record {}", r.key))?;
+        tx.commit()?;
+        Ok(())
+    }
+
+    /// Records of one experiment and profile (all if `None`), by key.
+    pub fn records(&self, experiment: Option<&str>, profile: Option<&str>) -> Result<Vec<Record>> {
+        self.select(
+            "(?1 IS NULL OR experiment = ?1) AND (?2 IS NULL OR profile = ?2)",
+            params![experiment, profile],
+        )
+    }
+
+    fn get(&self, key: &str) -> Result<Option<Record>> {
+        Ok(self.select("key = ?1", params![key])?.pop())
+    }
+
+    fn select(&self, filter: &str, args: impl rusqlite::Params) -> Result<Vec<Record>> {
+        let mut stmt = self.conn.prepare(&format!(
+            "SELECT key, experiment, profile, condition, x, method, seed, theta, true_return, true_se, mean_steps,
+                    mfmc, evaluations, transitions, wall_seconds, code_version, status, error, extra
+             FROM records WHERE {filter} ORDER BY key"
+        ))?;
+        let rows = stmt.query_map(args, |r| {
+            Ok(Record {
+                key: r.get(0)?,
+                experiment: r.get(1)?,
+                profile: r.get(2)?,
+                condition: r.get(3)?,
+                x: r.get(4)?,
+                method: r.get(5)?,
+                seed: r.get::<_, i64>(6)? as u64,
+                theta: r.get(7)?,
+                true_return: r.get(8)?,
+                true_se: r.get(9)?,
+                mean_steps: r.get(10)?,
+                mfmc: r.get(11)?,
+                evaluations: r.get(12)?,
+                transitions: r.get(13)?,
+                wall_seconds: r.get(14)?,
+                code_version: r.get(15)?,
+                status: r.get(16)?,
+                error: r.get(17)?,
+                extra: r.get(18)?,
+            })
+        })?;
+        Ok(rows.collect::<Result<_, _>>()?)
+    }
+
+    /// Copy every record of `other` in; a key already present must hold the
+    /// same result (wall time aside), else the merge stops with an error.
+    pub fn merge_from(&mut self, other: &Store, origin: &Path) -> Result<(usize, usize)> {
+        let (mut added, mut same) = (0, 0);
+        for r in other.records(None, None)? {
+            match self.get(&r.key)? {
+                None => {
+                    self.insert(&r)?;
+                    added += 1;
+                }
+                Some(e) if same_result(&e, &r) => same += 1,
+                Some(_) => bail!(
+                    "{}: record {} differs from the one already merged",
+                    origin.display(),
+                    r.key
+                ),
+            }
+        }
+        Ok((added, same))
+    }
+}
+
+/// Equal apart from timing.
+pub fn same_result(a: &Record, b: &Record) -> bool {
+    let strip = |r: &Record| Record {
+        wall_seconds: 0.0,
+        ..r.clone()
+    };
+    strip(a) == strip(b)
+}

@@ -1,0 +1,288 @@
+//! Experiment runs: resumable after `kill -9`, shardable and mergeable, and
+//! independent of the thread count; reports write CSV and plots.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use rusqlite::Connection;
+
+const BIN: &str = env!("CARGO_BIN_EXE_rbms");
+
+/// A small mountain-car experiment: coarse grid, short horizon, few jobs of
+/// a fraction of a second each.
+const SPEC: &str = r#"
+name = "tiny"
+title = "tiny test experiment"
+domain = "mountain-car"
+x = "rock"
+x_label = "rock"
+methods = ["true-model", "ml", "rbms", "ml-tabular"]
+
+[settings]
+grid_x = 60
+grid_v = 30
+horizon = 150
+
+[profiles.quick]
+values = [0.0, 0.01, 0.02, 0.03, 0.04]
+episodes = 30
+seeds = [1, 2, 3]
+rollouts = 5
+rbms = { budget = 6, restarts = 1 }
+"#;
+
+fn rbms(dir: &Path, args: &[&str], threads: &str) -> std::process::Output {
+    Command::new(BIN)
+        .args(args)
+        .current_dir(dir)
+        .env("RAYON_NUM_THREADS", threads)
+        .output()
+        .expect("run rbms")
+}
+
+fn run_ok(dir: &Path, args: &[&str], threads: &str) -> String {
+    let out = rbms(dir, args, threads);
+    assert!(
+        out.status.success(),
+        "rbms {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Every stored record without its timing, by key.
+fn records(db: &Path) -> Vec<Vec<String>> {
+    let conn = Connection::open(db).unwrap();
+    let mut stmt = conn
+        .prepare(
+            "SELECT key, condition, x, method, seed, theta, true_return, true_se, mean_steps, mfmc, evaluations,
+                    transitions, status, error FROM records ORDER BY key",
+        )
+        .unwrap();
+    let rows = stmt
+        .query_map([], |r| {
+            (0..14)
+                .map(|i| {
+                    r.get::<_, rusqlite::types::Value>(i)
+                        .map(|v| format!("{v:?}"))
+                })
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .unwrap();
+    rows.collect::<Result<_, _>>().unwrap()
+}
+
+const JOBS: usize = 5 * 3 * 4;
+
+fn setup() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("tiny.toml"), SPEC).unwrap();
+    dir
+}
+
+#[test]
+fn killed_runs_resume_to_the_same_records_and_shards_merge() {
+    let dir = setup();
+    let d = dir.path();
+    run_ok(
+        d,
+        &[
+            "experiment",
+            "run",
+            "tiny.toml",
+            "--store",
+            "full.db",
+            "--quiet",
+        ],
+        "2",
+    );
+    let full = records(&d.join("full.db"));
+    assert_eq!(full.len(), JOBS);
+    assert!(
+        full.iter().all(|r| r[12].contains("ok")),
+        "a job failed: {full:?}"
+    );
+
+    // kill -9 mid-run, then resume.
+    let mut child = Command::new(BIN)
+        .args([
+            "experiment",
+            "run",
+            "tiny.toml",
+            "--store",
+            "killed.db",
+            "--quiet",
+        ])
+        .current_dir(d)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let db = d.join("killed.db");
+    let started = Instant::now();
+    let count = || -> usize {
+        Connection::open(&db)
+            .and_then(|c| c.query_row("SELECT COUNT(*) FROM records", [], |r| r.get::<_, i64>(0)))
+            .map(|n| n as usize)
+            .unwrap_or(0)
+    };
+    while count() < 3 && started.elapsed() < Duration::from_secs(60) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let at_kill = count();
+    assert!(
+        (3..JOBS).contains(&at_kill),
+        "the kill did not land mid-run ({at_kill} of {JOBS})"
+    );
+    let resumed = run_ok(
+        d,
+        &["experiment", "run", "tiny.toml", "--store", "killed.db"],
+        "2",
+    );
+    assert!(
+        resumed.contains(&format!("{} jobs run, {at_kill} already", JOBS - at_kill)),
+        "{resumed}"
+    );
+    assert_eq!(
+        records(&db),
+        full,
+        "the resumed store differs from an uninterrupted run"
+    );
+
+    // Two shards, merged, equal the unsharded run.
+    for k in ["0/2", "1/2"] {
+        let store = format!("shard{}.db", &k[..1]);
+        run_ok(
+            d,
+            &[
+                "experiment",
+                "run",
+                "tiny.toml",
+                "--store",
+                &store,
+                "--shard",
+                k,
+                "--quiet",
+            ],
+            "2",
+        );
+    }
+    let (a, b) = (records(&d.join("shard0.db")), records(&d.join("shard1.db")));
+    assert!(!a.is_empty() && !b.is_empty() && a.len() + b.len() == JOBS);
+    run_ok(
+        d,
+        &[
+            "experiment",
+            "merge",
+            "shard0.db",
+            "shard1.db",
+            "--into",
+            "merged.db",
+        ],
+        "2",
+    );
+    assert_eq!(records(&d.join("merged.db")), full);
+    // Merging again adds nothing and does not duplicate.
+    let again = run_ok(
+        d,
+        &["experiment", "merge", "shard0.db", "--into", "merged.db"],
+        "2",
+    );
+    assert!(again.contains("0 records added"), "{again}");
+    assert_eq!(records(&d.join("merged.db")).len(), JOBS);
+
+    // One thread gives the same stored numbers.
+    run_ok(
+        d,
+        &[
+            "experiment",
+            "run",
+            "tiny.toml",
+            "--store",
+            "one.db",
+            "--quiet",
+        ],
+        "1",
+    );
+    assert_eq!(records(&d.join("one.db")), full, "1 and 2 threads differ");
+
+    // The report writes CSV, PNG and SVG.
+    let out = run_ok(
+        d,
+        &[
+            "experiment",
+            "report",
+            "tiny.toml",
+            "--store",
+            "full.db",
+            "--out",
+            "res",
+        ],
+        "2",
+    );
+    assert!(out.contains("tiny.png"), "{out}");
+    let csv = std::fs::read_to_string(d.join("res/tiny.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 5 * 4, "{csv}");
+    assert!(std::fs::metadata(d.join("res/tiny.png")).unwrap().len() > 5_000);
+    assert!(std::fs::read_to_string(d.join("res/tiny.svg"))
+        .unwrap()
+        .contains("rbms"));
+}
+
+#[test]
+fn bad_experiments_and_stores_are_clear_errors() {
+    let dir = setup();
+    let d = dir.path();
+    let fails = |args: &[&str], needle: &str| {
+        let out = rbms(d, args, "2");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(!err.contains("panicked"));
+    };
+    std::fs::write(
+        d.join("unknown.toml"),
+        SPEC.replace("episodes = 30", "episodes = 30\nepisodez = 3"),
+    )
+    .unwrap();
+    fails(&["experiment", "run", "unknown.toml"], "episodez");
+    std::fs::write(
+        d.join("type.toml"),
+        SPEC.replace("rollouts = 5", "rollouts = \"five\""),
+    )
+    .unwrap();
+    fails(&["experiment", "run", "type.toml"], "rollouts");
+    std::fs::write(d.join("method.toml"), SPEC.replace("\"ml\",", "\"mle\",")).unwrap();
+    fails(&["experiment", "run", "method.toml"], "mle");
+    std::fs::write(
+        d.join("setting.toml"),
+        SPEC.replace("horizon = 150", "horizon = 150\nrok = 1"),
+    )
+    .unwrap();
+    fails(&["experiment", "run", "setting.toml"], "rok");
+    fails(
+        &["experiment", "run", "tiny.toml", "--profile", "huge"],
+        "huge",
+    );
+    fails(&["experiment", "run", "nope"], "nope");
+    std::fs::write(d.join("garbage.db"), "this is not a database, just text").unwrap();
+    fails(
+        &["experiment", "run", "tiny.toml", "--store", "garbage.db"],
+        "garbage.db",
+    );
+    // Argument errors come from clap, with its usage hint on further lines.
+    let out = rbms(
+        d,
+        &["experiment", "run", "tiny.toml", "--shard", "2/2"],
+        "2",
+    );
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("K < N"));
+    fails(
+        &["experiment", "report", "tiny.toml", "--store", "missing.db"],
+        "missing.db",
+    );
+}
