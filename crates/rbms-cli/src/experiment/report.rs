@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Result};
 use rbms_core::stats::mean_and_standard_error;
 
-use super::spec::{ExperimentSpec, Kind};
+use super::spec::{ExperimentSpec, Kind, Metric};
 use super::store::Record;
 use crate::atomic::write_atomically;
 use crate::plot::{
@@ -31,6 +31,19 @@ pub struct Point {
     pub mean_wall_seconds: f64,
 }
 
+/// The record's y value under the spec's metric.
+fn y_value(spec: &ExperimentSpec, r: &Record) -> Option<f64> {
+    match spec.metric {
+        Metric::Return => r.true_return,
+        Metric::TimeStabilised => {
+            let dt = serde_json::from_str::<serde_json::Value>(&r.condition).ok()?
+                ["seconds_per_step"]
+                .as_f64()?;
+            r.mean_steps.map(|s| s * dt)
+        }
+    }
+}
+
 /// Mean and standard error over seeds per (x, method), in method order of
 /// the spec, then x.
 pub fn aggregate(spec: &ExperimentSpec, records: &[Record]) -> Vec<Point> {
@@ -50,7 +63,7 @@ pub fn aggregate(spec: &ExperimentSpec, records: &[Record]) -> Vec<Point> {
     let mut points: Vec<Point> = groups
         .into_iter()
         .map(|((method, xb), rs)| {
-            let ok: Vec<f64> = rs.iter().filter_map(|r| r.true_return).collect();
+            let ok: Vec<f64> = rs.iter().filter_map(|r| y_value(spec, r)).collect();
             let (mean, standard_error) = mean_and_standard_error(&ok);
             let mfmc: Vec<f64> = rs.iter().filter_map(|r| r.mfmc).collect();
             Point {
@@ -181,9 +194,13 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
 
 /// A text table of the points, for the end of a run.
 pub fn summary_table(spec: &ExperimentSpec, records: &[Record]) -> String {
+    let y = match spec.metric {
+        Metric::Return => "return",
+        Metric::TimeStabilised => "seconds",
+    };
     let mut s = format!(
         "{:>12} {:<12} {:>10} {:>8} {:>6} {:>10}\n",
-        spec.x, "method", "return", "+- se", "seeds", "mfmc"
+        spec.x, "method", y, "+- se", "seeds", "mfmc"
     );
     for p in aggregate(spec, records) {
         s.push_str(&format!(

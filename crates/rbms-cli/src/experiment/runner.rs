@@ -157,8 +157,12 @@ pub fn run(
         let built = domains::build_table(&spec.domain, settings)?;
         let domain = built.domain.as_ref();
         let episodes = spec.episodes(profile, group.x);
-        let condition =
-            serde_json::json!({ "settings": built.config, "episodes": episodes }).to_string();
+        let condition = serde_json::json!({
+            "settings": built.config,
+            "episodes": episodes,
+            "seconds_per_step": domain.seconds_per_step(),
+        })
+        .to_string();
         let data = training_data(domain, episodes, group.seed);
         for method in pending {
             bar.set_message(format!(

@@ -16,7 +16,20 @@ pub const BUILT_IN: &[(&str, &str)] = &[
     ("fig3b", include_str!("../../experiments/fig3b.toml")),
     ("fig4a", include_str!("../../experiments/fig4a.toml")),
     ("fig4b", include_str!("../../experiments/fig4b.toml")),
+    ("fig5", include_str!("../../experiments/fig5.toml")),
 ];
+
+/// The figure's y value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Metric {
+    /// Mean true-system return.
+    #[default]
+    Return,
+    /// Mean seconds before the episode ended (the domain's step length
+    /// times the steps survived), as the paper's Fig. 5.
+    TimeStabilised,
+}
 
 /// What an experiment measures.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -44,6 +57,8 @@ pub struct ExperimentSpec {
     pub x_label: String,
     #[serde(default = "default_y_label")]
     pub y_label: String,
+    #[serde(default)]
+    pub metric: Metric,
     #[serde(default)]
     pub log_x: bool,
     #[serde(default)]

@@ -184,6 +184,10 @@ pub struct HydroConfig {
     pub grid_psidot_limit: f64,
     /// Tabular model: what (node, action) pairs without data lead to.
     pub unvisited: Unvisited,
+    /// Model class: the force (N) that action `u = 1` applies. Fixed, not
+    /// fitted: the cart-pole equations depend on `F / M`, `m_p / M` and `l`
+    /// only, so a fitted force scale would be a flat direction.
+    pub model_force_scale: f64,
     // ---- behaviour controllers (training data) ----
     /// Per-episode gain ranges `[lo, hi]` (drawn uniformly) of the poor
     /// linear controllers `u = kp psi + kd psidot + kx x + kv xdot + noise`,
@@ -237,6 +241,7 @@ impl Default for HydroConfig {
             grid_xdot_limit: 0.2,
             grid_psidot_limit: 3.0,
             unvisited: Unvisited::Pessimistic,
+            model_force_scale: 1.0,
             behaviour_kp: [-10.0, 60.0],
             behaviour_kd: [-1.0, 0.3],
             behaviour_kx: [-10.0, 10.0],
@@ -265,6 +270,7 @@ fn range(r: [f64; 2], field: &str) -> Result<(), ConfigError> {
 impl HydroConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive(self.chord, "chord")?;
+        positive(self.model_force_scale, "model_force_scale")?;
         positive(self.span, "span")?;
         positive(self.rho, "rho")?;
         positive(self.flow_speed, "flow_speed")?;
@@ -654,23 +660,21 @@ impl StartDistribution for HydroCartPole {
 /// the plate plus its added mass (about 0.77 kg); `l` spans the chord's
 /// scale (the cart-to-pole coupling `J / K_c` is about 0.08 m) up to the
 /// length that makes gravity match the flow's divergence (about 0.3 m),
-/// with a decade of margin either side where it is cheap. Note that the
-/// cart-pole's dynamics depend only on `F_scale / M`, `m_p / M` and `l`:
-/// scaling `m_c`, `m_p` and `F_scale` together changes nothing.
-pub const MODEL_BOXES: [(&str, f64, f64); 4] = [
-    ("m_c", 0.1, 100.0),
-    ("m_p", 0.01, 10.0),
-    ("l", 0.01, 2.0),
-    ("f_scale", 0.1, 100.0),
-];
+/// with a decade of margin either side where it is cheap. The force scale
+/// is fixed (`model_force_scale`, 1 N by default): the cart-pole's dynamics
+/// depend only on `F / M`, `m_p / M` and `l`, so with `F` fixed the three
+/// parameters are identifiable.
+pub const MODEL_BOXES: [(&str, f64, f64); 3] =
+    [("m_c", 0.1, 100.0), ("m_p", 0.01, 10.0), ("l", 0.01, 2.0)];
 
 /// The standard cart-pole as a model of the surrogate: Sec. V-B's Euler
-/// step (no wind, no noise) with force `F = u * f_scale`, parameters
-/// `(m_c, m_p, l, f_scale)`. Gravity stays 9.8: the flow plays its role.
+/// step (no wind, no noise) with force `F = u * model_force_scale`,
+/// parameters `(m_c, m_p, l)`. Gravity stays 9.8: the flow plays its role.
 #[derive(Clone, Debug)]
 pub struct StandardCartPoleForHydro {
     gravity: f64,
     dt: f64,
+    force_scale: f64,
     params: Vec<ParamSpec>,
 }
 
@@ -682,6 +686,7 @@ impl StandardCartPoleForHydro {
         Self {
             gravity: MODEL_GRAVITY,
             dt: cfg.dt,
+            force_scale: cfg.model_force_scale,
             params: MODEL_BOXES
                 .iter()
                 .map(|&(name, lo, hi)| ParamSpec::new(name, lo, hi, true))
@@ -698,7 +703,7 @@ impl ModelClass for StandardCartPoleForHydro {
         &self.params
     }
     fn predict(&self, t: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
-        let force = action_value(a) * t[3];
+        let force = action_value(a) * self.force_scale;
         euler(self.gravity, self.dt, t[0], t[1], t[2], force, 0.0, s, next);
     }
 }
@@ -787,6 +792,9 @@ impl HydroDomain {
 impl Domain for HydroDomain {
     fn name(&self) -> &str {
         "hydro-cart-pole"
+    }
+    fn seconds_per_step(&self) -> Option<f64> {
+        Some(self.system.time_stabilised(1))
     }
     fn system(&self) -> &dyn TrueSystem {
         &self.system
@@ -1179,23 +1187,27 @@ mod tests {
         let d = HydroDomain::new(HydroConfig::default()).unwrap();
         let class = d.model_class();
         assert_eq!(class.name(), "standard-cart-pole-hydro");
-        assert_eq!(class.params().len(), 4);
+        assert_eq!(class.params().len(), 3);
         assert!(class.params().iter().all(|p| p.log_scale));
-        // u = +-1 with f_scale = 5 is the two-action cart-pole's +-5 N.
+        // u = +-1 with a 5 N force scale is the two-action cart-pole's +-5 N.
+        let five = HydroDomain::new(HydroConfig {
+            model_force_scale: 5.0,
+            ..Default::default()
+        })
+        .unwrap();
         let reference = StandardCartPole::new(&CartPoleConfig::default());
         let s = [0.01, 0.1, -0.05, 0.4];
         let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
         for (ours, theirs) in [(ACTIONS - 1, 1), (0, 0)] {
-            class.predict(&[0.8, 0.3, 0.2, 5.0], &s, ours, &mut a);
+            five.model_class()
+                .predict(&[0.8, 0.3, 0.2], &s, ours, &mut a);
             reference.predict(&[0.8, 0.3, 0.2], &s, theirs, &mut b);
             assert_eq!(a, b);
         }
-        // Scaling the masses and the force together changes nothing.
-        class.predict(&[0.8, 0.3, 0.2, 1.3], &s, 14, &mut a);
-        class.predict(&[1.6, 0.6, 0.2, 2.6], &s, 14, &mut b);
-        for k in 0..4 {
-            assert!((a[k] - b[k]).abs() < 1e-15);
-        }
+        // The middle action applies no force.
+        class.predict(&[0.8, 0.3, 0.2], &s, 10, &mut a);
+        reference.predict(&[0.8, 0.3, 0.2], &s, 0, &mut b);
+        assert_ne!(a, b);
     }
 
     #[test]

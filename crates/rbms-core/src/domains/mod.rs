@@ -36,4 +36,9 @@ pub trait Domain: Send + Sync {
     }
     /// What unvisited (node, action) pairs of the tabular model lead to.
     fn unvisited(&self) -> Unvisited;
+    /// Seconds per step, for domains scored by time survived ("time
+    /// stabilised"); `None` where the return is the metric.
+    fn seconds_per_step(&self) -> Option<f64> {
+        None
+    }
 }
