@@ -306,3 +306,74 @@ mod tests {
         assert!(e.contains("line 3"), "{e}");
     }
 }
+
+/// Garbage in, error out: the parser never panics, and anything it accepts
+/// is a valid dataset. (The project's fuzzing: proptest-generated inputs
+/// run in every CI build; see also `tests/` for hand-written bad files.)
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+    use rbms_core::domains::mountain_car::{MountainCar, MountainCarConfig};
+
+    fn car() -> MountainCar {
+        MountainCar::new(MountainCarConfig::default()).unwrap()
+    }
+
+    /// Rows mixing valid fields, numbers in odd forms and junk.
+    fn field() -> impl Strategy<Value = String> {
+        prop_oneof![
+            Just("0".to_string()),
+            Just("1".to_string()),
+            Just("-1".to_string()),
+            Just("NaN".to_string()),
+            Just("inf".to_string()),
+            Just("".to_string()),
+            Just("\"1\"".to_string()),
+            Just("1e309".to_string()),
+            Just("true".to_string()),
+            (-1e3f64..1e3).prop_map(|v| v.to_string()),
+            (0u64..u64::MAX).prop_map(|v| v.to_string()),
+            "[ -~]{0,6}",
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
+            let _ = parse(Path::new("f.csv"), &bytes, &car());
+        }
+
+        #[test]
+        fn structured_garbage_is_rejected_or_valid(
+            rows in prop::collection::vec(prop::collection::vec(field(), 0..12), 0..8),
+            with_header in any::<bool>(),
+            crlf in any::<bool>(),
+        ) {
+            let task = car();
+            let mut text = if with_header { header(&task).join(",") + "\n" } else { String::new() };
+            for r in &rows {
+                text.push_str(&r.join(","));
+                text.push('\n');
+            }
+            if crlf {
+                text = text.replace('\n', "\r\n");
+            }
+            match parse(Path::new("f.csv"), text.as_bytes(), &task) {
+                Ok(d) => {
+                    prop_assert!(!d.is_empty());
+                    for t in d.iter() {
+                        prop_assert!(t.state.iter().chain(t.next_state).all(|v| v.is_finite()));
+                        prop_assert!(t.action < 2 && t.reward.is_finite());
+                    }
+                }
+                Err(e) => {
+                    let msg = e.to_string();
+                    prop_assert!(msg.starts_with("f.csv"), "{}", msg);
+                }
+            }
+        }
+    }
+}

@@ -117,3 +117,35 @@ mod tests {
         assert!(parse_sets(&["novalue".into()]).is_err());
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Any `--set` text gives a domain or an error, never a panic.
+        #[test]
+        fn arbitrary_sets_never_panic(
+            sets in prop::collection::vec("[ -~]{0,24}", 0..4),
+            domain in prop::sample::select(vec!["mountain-car", "cart-pole", "hydro-cart-pole", "x"]),
+        ) {
+            let _ = build(domain, &sets);
+        }
+
+        /// Known keys with arbitrary numbers: valid or an error naming the key.
+        #[test]
+        fn extreme_values_are_validated(
+            key in prop::sample::select(vec!["rock", "max_speed", "horizon", "grid_x", "x_min", "goal", "start_half_width"]),
+            value in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-1e308), Just(1e308), Just(0.0), -10.0f64..10.0],
+        ) {
+            let v = if key == "horizon" || key == "grid_x" { format!("{}", value as i64) } else { format!("{value:?}") };
+            if let Err(e) = build("mountain-car", &[format!("{key}={v}")]) {
+                let msg = format!("{e:#}");
+                prop_assert!(msg.contains(key) || msg.contains("invalid"), "{}", msg);
+            }
+        }
+    }
+}

@@ -286,3 +286,34 @@ mod tests {
         assert!(e.contains("rmbs"), "{e}");
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Arbitrary text, and built-in files with a random line removed or
+        /// duplicated, parse or fail cleanly.
+        #[test]
+        fn mangled_experiment_files_never_panic(
+            which in 0..BUILT_IN.len(),
+            line in 0usize..60,
+            op in 0u8..3,
+            junk in "[ -~]{0,30}",
+        ) {
+            let text = BUILT_IN[which].1;
+            let mut lines: Vec<&str> = text.lines().collect();
+            let i = line % lines.len();
+            match op {
+                0 => { lines.remove(i); }
+                1 => { let l = lines[i]; lines.insert(i, l); }
+                _ => { lines.insert(i, &junk); }
+            }
+            let _ = ExperimentSpec::parse(&lines.join("\n"), "f.toml");
+            let _ = ExperimentSpec::parse(&junk, "f.toml");
+        }
+    }
+}
