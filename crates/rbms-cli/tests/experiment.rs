@@ -286,3 +286,61 @@ fn bad_experiments_and_stores_are_clear_errors() {
         "missing.db",
     );
 }
+
+/// Every built-in figure's quick profile runs end to end and plots.
+#[test]
+fn quick_profiles_of_every_built_in_figure_run_and_plot() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let listed = run_ok(d, &["experiment", "list"], "2");
+    let names: Vec<&str> = listed
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert_eq!(names, ["fig2", "fig3a", "fig3b", "fig4a", "fig4b", "fig5"]);
+    for name in names {
+        let out = run_ok(
+            d,
+            &[
+                "experiment",
+                "run",
+                name,
+                "--profile",
+                "quick",
+                "--store",
+                "q.db",
+                "--report",
+                "res",
+            ],
+            "2",
+        );
+        assert!(out.contains(" 0 failed"), "{name}: {out}");
+        let png = std::fs::read(d.join(format!("res/{name}.png"))).unwrap();
+        assert!(
+            png.starts_with(b"\x89PNG") && png.len() > 10_000,
+            "{name}: PNG of {} bytes",
+            png.len()
+        );
+        let svg = std::fs::read_to_string(d.join(format!("res/{name}.svg"))).unwrap();
+        if name == "fig2" {
+            assert!(
+                svg.contains("jumps") && svg.contains("50 episodes"),
+                "fig2 SVG lacks its legend or panels"
+            );
+        } else {
+            let spec = run_ok(d, &["experiment", "show", name], "2");
+            for method in ["ml", "rbms", "ml-tabular"] {
+                assert!(
+                    spec.contains(&format!("\"{method}\"")),
+                    "{name} lacks {method}"
+                );
+                assert!(
+                    svg.lines().any(|l| l.trim() == method),
+                    "{name}: the legend lacks {method}"
+                );
+            }
+            let csv = std::fs::read_to_string(d.join(format!("res/{name}.csv"))).unwrap();
+            assert!(csv.lines().count() > 4, "{name}: {csv}");
+        }
+    }
+}
