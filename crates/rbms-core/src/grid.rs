@@ -186,10 +186,11 @@ impl Grid {
     pub fn interpolate(&self, v: &[f32], s: &[f64]) -> f32 {
         let mut frac = [0f32; 4];
         let base = self.locate(s, &mut frac) as usize;
+        let [a, b, c, d] = frac;
         match self.dims() {
-            2 => multilinear::<2>(v, base, &self.corner_offsets::<2>(), &frac),
-            3 => multilinear::<3>(v, base, &self.corner_offsets::<3>(), &frac),
-            4 => multilinear::<4>(v, base, &self.corner_offsets::<4>(), &frac),
+            2 => multilinear::<2>(v, base, &self.corner_offsets::<2>(), &[a, b]),
+            3 => multilinear::<3>(v, base, &self.corner_offsets::<3>(), &[a, b, c]),
+            4 => multilinear::<4>(v, base, &self.corner_offsets::<4>(), &[a, b, c, d]),
             _ => unreachable!("validated: 2 to 4 axes"),
         }
     }
@@ -198,21 +199,33 @@ impl Grid {
 /// Multilinear interpolation in a cell: gather the `2^D` corners, then fold
 /// them pairwise along the highest axis first. `D` is a constant so the
 /// loops unroll in the planner's hot path.
+///
+/// Panics if the cell's highest corner lies outside `v`: that one check
+/// covers every corner (`offs` grows with the corner number), so the loads
+/// themselves are unchecked.
 #[inline(always)]
 pub fn multilinear<const D: usize>(
     v: &[f32],
     base: usize,
     offs: &[usize; 16],
-    frac: &[f32],
+    t: &[f32; D],
 ) -> f32 {
+    let last = base + offs[(1 << D) - 1];
+    assert!(
+        last < v.len(),
+        "interpolation cell outside the value vector"
+    );
     let mut c = [0f32; 16];
     for k in 0..(1 << D) {
+        // SAFETY: `base + offs[k] <= base + offs[2^D - 1] = last < v.len()`,
+        // since the offsets are sums of non-negative strides over subsets
+        // of the axes and the last corner's subset contains every other.
         c[k] = unsafe { *v.get_unchecked(base + offs[k]) };
     }
     for j in (0..D).rev() {
-        let t = frac[j];
+        let tj = t[j];
         for k in 0..(1 << j) {
-            c[k] += t * (c[k | 1 << j] - c[k]);
+            c[k] += tj * (c[k | 1 << j] - c[k]);
         }
     }
     c[0]
