@@ -200,11 +200,12 @@ impl Grid {
 /// them pairwise along the highest axis first. `D` is a constant so the
 /// loops unroll in the planner's hot path.
 ///
+/// `offs` must come from [`Grid::corner_offsets`] (hence crate-private).
 /// Panics if the cell's highest corner lies outside `v`: that one check
 /// covers every corner (`offs` grows with the corner number), so the loads
 /// themselves are unchecked.
 #[inline(always)]
-pub fn multilinear<const D: usize>(
+pub(crate) fn multilinear<const D: usize>(
     v: &[f32],
     base: usize,
     offs: &[usize; 16],
