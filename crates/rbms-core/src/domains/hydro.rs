@@ -184,6 +184,12 @@ pub struct HydroConfig {
     pub grid_psidot_limit: f64,
     /// Tabular model: what (node, action) pairs without data lead to.
     pub unvisited: Unvisited,
+    /// Reward per step for not having fallen, added to the spec's quadratic
+    /// cost `-(psi/psi_max)^2 - 0.1 (x/x_max)^2`. An ended episode earns
+    /// nothing more, so with a pure cost (0 here) falling at once would be
+    /// every planner's best policy; 1 makes every upright step worth more
+    /// than falling (the cost is at most 1.1 inside the limits).
+    pub survival_reward: f64,
     /// Model class: the force (N) that action `u = 1` applies. Fixed, not
     /// fitted: the cart-pole equations depend on `F / M`, `m_p / M` and `l`
     /// only, so a fitted force scale would be a flat direction.
@@ -241,6 +247,7 @@ impl Default for HydroConfig {
             grid_xdot_limit: 0.2,
             grid_psidot_limit: 3.0,
             unvisited: Unvisited::Pessimistic,
+            survival_reward: 1.0,
             model_force_scale: 1.0,
             behaviour_kp: [-10.0, 60.0],
             behaviour_kd: [-1.0, 0.3],
@@ -271,6 +278,11 @@ impl HydroConfig {
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive(self.chord, "chord")?;
         positive(self.model_force_scale, "model_force_scale")?;
+        check(
+            self.survival_reward.is_finite(),
+            "survival_reward",
+            "must be finite",
+        )?;
         positive(self.span, "span")?;
         positive(self.rho, "rho")?;
         positive(self.flow_speed, "flow_speed")?;
@@ -576,10 +588,10 @@ impl Task for HydroCartPole {
     fn reward(&self, s: &[f64]) -> f64 {
         let p = s[PSI] / self.cfg.psi_max;
         let x = s[X] / self.cfg.track_limit;
-        -p * p - 0.1 * x * x
+        self.cfg.survival_reward - p * p - 0.1 * x * x
     }
     fn reward_bounds(&self) -> (f64, f64) {
-        (-1.1, 0.0)
+        (self.cfg.survival_reward - 1.1, self.cfg.survival_reward)
     }
     fn is_terminal(&self, s: &[f64]) -> bool {
         // NaN (a diverged model) is terminal too.
@@ -990,9 +1002,12 @@ mod tests {
     fn reward_terminal_and_actions() {
         let h = system(HydroConfig::default());
         let m = PI / 15.0;
-        assert_eq!(h.reward(&[0.0; 4]), 0.0);
-        assert!((h.reward(&[0.08, m, 0.0, 0.0]) + 1.1).abs() < 1e-12);
-        assert!((h.reward(&[0.04, -m / 2.0, 0.0, 0.0]) + 0.25 + 0.025).abs() < 1e-12);
+        assert_eq!(h.reward(&[0.0; 4]), 1.0);
+        assert!((h.reward(&[0.08, m, 0.0, 0.0]) - (1.0 - 1.1)).abs() < 1e-12);
+        assert!((h.reward(&[0.04, -m / 2.0, 0.0, 0.0]) - (1.0 - 0.25 - 0.025)).abs() < 1e-12);
+        // Staying up is worth more than falling (which earns nothing more):
+        // a planner must not prefer to end the episode.
+        assert!(h.reward(&[0.0, m * 0.9, 0.0, 0.0]) > 0.0);
         assert!(!h.is_terminal(&[0.0, m, 0.0, 0.0]));
         assert!(h.is_terminal(&[0.0, -m - 1e-9, 0.0, 0.0]));
         assert!(h.is_terminal(&[0.0, f64::NAN, 0.0, 0.0]));
