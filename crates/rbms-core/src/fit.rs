@@ -75,6 +75,8 @@ pub struct FitResult {
     /// The per-dimension scales the residuals were divided by.
     pub scales: Vec<f64>,
     pub transitions: usize,
+    /// Every start as run on the screening subset (all the data when it is
+    /// small); the best was then refined on all the data.
     pub starts: Vec<FitStart>,
 }
 

@@ -216,9 +216,6 @@ impl<'a> MfmcEstimator<'a> {
                 let mut rng = rng_for(config.seed, Stream::MfmcStarts, n as u64);
                 let mut s = vec![0.0; task.state_dim()];
                 task.sample_start(&mut rng, &mut s);
-                // Consume one draw so that start streams of different tasks
-                // stay decorrelated even when a task's start is deterministic.
-                let _: u64 = rng.random();
                 s
             })
             .collect();
