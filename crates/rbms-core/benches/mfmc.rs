@@ -4,22 +4,17 @@
 //! policies: the ML fit's (which never reaches the goal, so every estimate
 //! runs the full p * T = 5000 steps) and the true right-valley model's.
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::mfmc::{MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::planner::ValueIteration;
-use rbms_core::rollout::collect;
 use rbms_core::task::Bound;
 use rbms_core::Domain;
 
 fn mfmc(c: &mut Criterion) {
-    let d = MountainCarDomain::new(MountainCarConfig {
-        rock: 0.005,
-        ..Default::default()
-    })
-    .unwrap();
+    let (d, data) = common::mountain_car_with_data(2500);
     let task = d.task();
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 2500, 1);
     let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
     let estimator = MfmcEstimator::new(task, &data, &index, MfmcConfig::default()).unwrap();
     let vi = ValueIteration::new(d.grid(), task).unwrap();

@@ -1,7 +1,7 @@
 //! Planner throughput in interpolated backups per second: mountain car on
 //! its 500 x 250 grid and cart-pole on its 50 x 30 x 30 grid, 2 actions,
-//! T = 500 (the paper's settings), on one thread and on all threads. Discretisation (successor computation) is
-//! measured separately.
+//! T = 500 (the paper's settings), on one thread and on all threads.
+//! Discretisation (successor computation) is measured separately.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
@@ -9,6 +9,26 @@ use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::planner::ValueIteration;
 use rbms_core::task::Bound;
 use rbms_core::Domain;
+
+/// Benchmark `solve` on one thread and on all threads.
+fn solve_on_each_thread_count(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    vi: &ValueIteration,
+    task: &dyn rbms_core::Task,
+    successors: &rbms_core::planner::Successors,
+) {
+    g.throughput(Throughput::Elements(vi.backups(task.actions().len())));
+    for threads in [1, rayon::current_num_threads()] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        g.bench_function(format!("{name}/{threads}_threads"), |b| {
+            b.iter(|| pool.install(|| vi.solve(task, successors)))
+        });
+    }
+}
 
 fn planning(c: &mut Criterion) {
     let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
@@ -22,17 +42,13 @@ fn planning(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("planning");
     g.sample_size(10);
-    g.throughput(Throughput::Elements(vi.backups(2)));
-    for threads in [1, rayon::current_num_threads()] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        g.bench_function(
-            format!("mountain_car_500x250_T500_solve/{threads}_threads"),
-            |b| b.iter(|| pool.install(|| vi.solve(d.task(), &successors))),
-        );
-    }
+    solve_on_each_thread_count(
+        &mut g,
+        "mountain_car_500x250_T500_solve",
+        &vi,
+        d.task(),
+        &successors,
+    );
     g.throughput(Throughput::Elements((vi.grid().len() * 2) as u64));
     g.bench_function("mountain_car_500x250_successors", |b| {
         b.iter(|| vi.successors(d.task(), &model))
@@ -47,17 +63,13 @@ fn planning(c: &mut Criterion) {
         theta: &unit,
     };
     let csucc = cvi.successors(cp.task(), &cmodel).unwrap();
-    g.throughput(Throughput::Elements(cvi.backups(2)));
-    for threads in [1, rayon::current_num_threads()] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
-        g.bench_function(
-            format!("cart_pole_50x30x30_T500_solve/{threads}_threads"),
-            |b| b.iter(|| pool.install(|| cvi.solve(cp.task(), &csucc))),
-        );
-    }
+    solve_on_each_thread_count(
+        &mut g,
+        "cart_pole_50x30x30_T500_solve",
+        &cvi,
+        cp.task(),
+        &csucc,
+    );
     g.finish();
 }
 

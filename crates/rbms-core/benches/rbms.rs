@@ -3,22 +3,17 @@
 //! with c = 0.005, on all threads. A full search (ML start + 4 restarts,
 //! budget 200) costs about `200 / throughput` seconds plus the ML fit.
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::planner::ValueIteration;
-use rbms_core::rollout::collect;
 use rbms_core::search::RbmsObjective;
 use rbms_core::Domain;
 
 fn rbms(c: &mut Criterion) {
-    let d = MountainCarDomain::new(MountainCarConfig {
-        rock: 0.005,
-        ..Default::default()
-    })
-    .unwrap();
+    let (d, data) = common::mountain_car_with_data(2500);
     let task = d.task();
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 2500, 1);
     let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
     let config = MfmcConfig {
         on_exhausted: Exhaustion::Pessimistic,

@@ -2,21 +2,16 @@
 //! planning with sparse stochastic backups (backups per second), on
 //! mountain car with 10,000 random episodes (about 4 million transitions).
 
+mod common;
+
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::planner::ValueIteration;
-use rbms_core::rollout::collect;
 use rbms_core::tabular::TabularModel;
 use rbms_core::Domain;
 
 fn tabular(c: &mut Criterion) {
-    let d = MountainCarDomain::new(MountainCarConfig {
-        rock: 0.005,
-        ..Default::default()
-    })
-    .unwrap();
+    let (d, data) = common::mountain_car_with_data(10_000);
     let task = d.task();
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 10_000, 1);
     let vi = ValueIteration::new(d.grid(), task).unwrap();
     let model = TabularModel::fit(vi.grid(), task, &data, d.unvisited());
 
