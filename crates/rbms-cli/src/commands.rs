@@ -316,6 +316,22 @@ fn build(d: &DomainArgs) -> Result<BuiltDomain> {
     domains::build(&d.domain, &d.sets)
 }
 
+/// Build the domain for a dataset file: an action set the file declares
+/// configures a domain whose action set is a setting (unless `--set
+/// actions=...` is given); reading the file then checks that the sets agree.
+fn build_for_data(d: &DomainArgs, data: &Path) -> Result<BuiltDomain> {
+    let mut table = domains::parse_sets(&d.sets)?;
+    if let Some(actions) = dataset_file::declared_actions(data)? {
+        if !table.contains_key(domains::ACTIONS_KEY)
+            && domains::has_setting(&d.domain, domains::ACTIONS_KEY)?
+        {
+            let values = actions.into_iter().map(toml::Value::Float).collect();
+            table.insert(domains::ACTIONS_KEY.into(), toml::Value::Array(values));
+        }
+    }
+    domains::build_table(&d.domain, table)
+}
+
 #[derive(Serialize)]
 struct CollectReport<'a> {
     domain: &'a str,
@@ -429,7 +445,7 @@ fn progress_bar(budget: usize, quiet: bool) -> ProgressBar {
 }
 
 fn cmd_fit(a: FitArgs) -> Result<()> {
-    let built = build(&a.domain)?;
+    let built = build_for_data(&a.domain, &a.data)?;
     let d = built.domain.as_ref();
     let data = dataset_file::read(&a.data, d.task())?;
     let (theta, fit) = match a.method {
@@ -654,7 +670,7 @@ fn cmd_evaluate(a: EvaluateArgs) -> Result<()> {
 }
 
 fn cmd_mfmc(a: MfmcCmdArgs) -> Result<()> {
-    let built = build(&a.domain)?;
+    let built = build_for_data(&a.domain, &a.data)?;
     let d = built.domain.as_ref();
     let data = dataset_file::read(&a.data, d.task())?;
     let task = d.task();

@@ -1,13 +1,19 @@
-//! The dataset file: CSV with a header naming every column.
+//! The dataset file: CSV with a header naming every column, optionally
+//! preceded by a line declaring the action set.
 //!
 //! ```text
+//! # actions = [-1.0, 1.0]
 //! episode,step,<state names>,action,reward,<next_ + state names>,terminated,truncated
 //! 0,0,-1.52,0.031,1,-1,-1.49,0.032,0,0
 //! ```
 //!
-//! `action` is the action's index in the domain's action set; `terminated`
-//! and `truncated` are `0`/`1` (or `true`/`false`). Reading validates every
-//! field and reports the file and line of the first problem.
+//! `action` is the action's index in the action set; `terminated` and
+//! `truncated` are `0`/`1` (or `true`/`false`). The `# actions` line (TOML
+//! after the `#`) lists the action values; when present it must equal the
+//! domain's set, so data logged with another command set is an error, not
+//! a silent reinterpretation (the CLI applies it to domains whose action
+//! set is configurable). Reading validates every field and reports the
+//! file and line of the first problem.
 
 use std::path::{Path, PathBuf};
 
@@ -24,11 +30,20 @@ pub enum DatasetFileError {
     },
     #[error("{path}: the file is empty (expected a header line)")]
     Empty { path: PathBuf },
-    #[error("{path}: line 1: the header does not match the domain: expected `{expected}`, found `{found}`")]
+    #[error("{path}: line {line}: the header does not match the domain: expected `{expected}`, found `{found}`")]
     Header {
         path: PathBuf,
+        line: u64,
         expected: String,
         found: String,
+    },
+    #[error("{path}: line 1: bad action declaration: {problem} (expected e.g. `# actions = [-1.0, 0.0, 1.0]`)")]
+    Declaration { path: PathBuf, problem: String },
+    #[error("{path}: line 1: the file declares actions {declared:?} but the domain's action set is {domain:?}")]
+    Actions {
+        path: PathBuf,
+        declared: Vec<f64>,
+        domain: Vec<f64>,
     },
     #[error("{path}: the file has a header but no transitions")]
     NoRows { path: PathBuf },
@@ -67,9 +82,81 @@ pub fn header(task: &dyn Task) -> Vec<String> {
     h
 }
 
+/// The `# actions = [...]` line for a task.
+fn declaration(task: &dyn Task) -> String {
+    let values: Vec<String> = task
+        .actions()
+        .values()
+        .iter()
+        .map(|v| format!("{v:?}"))
+        .collect();
+    format!("# actions = [{}]", values.join(", "))
+}
+
+/// Parse a `# actions = [...]` line (without its line end).
+fn parse_declaration(path: &Path, line: &[u8]) -> Result<Vec<f64>, DatasetFileError> {
+    let problem = |problem: String| DatasetFileError::Declaration {
+        path: path.to_path_buf(),
+        problem,
+    };
+    let text = std::str::from_utf8(line).map_err(|_| problem("not UTF-8".into()))?;
+    let body = text.strip_prefix('#').unwrap_or(text);
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Declaration {
+        actions: Vec<f64>,
+    }
+    let d: Declaration = toml::from_str(body).map_err(|e| problem(e.message().to_string()))?;
+    if !rbms_core::task::ACTION_COUNT_RANGE.contains(&d.actions.len()) {
+        return Err(problem(format!(
+            "{} actions (2 to 21 are supported)",
+            d.actions.len()
+        )));
+    }
+    if let Some(v) = d.actions.iter().find(|v| !v.is_finite()) {
+        return Err(problem(format!("{v} is not finite")));
+    }
+    Ok(d.actions)
+}
+
+/// Split off a leading `#` declaration line: `(declared actions, the
+/// rest of the input, the rest's first line number)`.
+fn split_declaration<'a>(
+    path: &Path,
+    input: &'a [u8],
+) -> Result<(Option<Vec<f64>>, &'a [u8], u64), DatasetFileError> {
+    if input.first() != Some(&b'#') {
+        return Ok((None, input, 1));
+    }
+    let end = input
+        .iter()
+        .position(|&b| b == b'\n')
+        .unwrap_or(input.len());
+    let line = input[..end].strip_suffix(b"\r").unwrap_or(&input[..end]);
+    let rest = input.get(end + 1..).unwrap_or_default();
+    Ok((Some(parse_declaration(path, line)?), rest, 2))
+}
+
+/// The action set a dataset file declares, reading only its first line;
+/// `None` if it declares none.
+pub fn declared_actions(path: &Path) -> Result<Option<Vec<f64>>, DatasetFileError> {
+    use std::io::BufRead;
+    let io = |source| DatasetFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut line = Vec::new();
+    std::io::BufReader::new(std::fs::File::open(path).map_err(io)?)
+        .read_until(b'\n', &mut line)
+        .map_err(io)?;
+    let line = line.strip_suffix(b"\n").unwrap_or(&line);
+    Ok(split_declaration(path, line)?.0)
+}
+
 /// Write a dataset (atomically).
 pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> anyhow::Result<()> {
     write_atomically(path, |w| {
+        writeln!(w, "{}", declaration(task))?;
         writeln!(w, "{}", header(task).join(","))?;
         for t in data.iter() {
             write!(w, "{},{}", t.episode, t.step)?;
@@ -128,10 +215,20 @@ impl LineCounter<'_> {
 /// Parse dataset CSV from memory; `path` is only used in messages.
 pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, DatasetFileError> {
     let p = || path.to_path_buf();
+    let (declared, input, first_line) = split_declaration(path, input)?;
+    if let Some(declared) = declared {
+        if declared != task.actions().values() {
+            return Err(DatasetFileError::Actions {
+                path: p(),
+                declared,
+                domain: task.actions().values().to_vec(),
+            });
+        }
+    }
     let mut lines = LineCounter {
         bytes: input,
         offset: 0,
-        line: 1,
+        line: first_line,
     };
     let expected = header(task);
     let dim = task.state_dim();
@@ -145,7 +242,7 @@ pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, Data
         Some(Err(source)) => {
             return Err(DatasetFileError::Malformed {
                 path: p(),
-                line: 1,
+                line: first_line,
                 source,
             })
         }
@@ -155,6 +252,7 @@ pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, Data
     if found != expected {
         return Err(DatasetFileError::Header {
             path: p(),
+            line: first_line,
             expected: expected.join(","),
             found: found.join(","),
         });
@@ -304,6 +402,68 @@ mod tests {
         .replace('\n', "\r\n");
         let e = err(&crlf);
         assert!(e.contains("line 3"), "{e}");
+    }
+
+    #[test]
+    fn action_declaration() {
+        let row = "0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n";
+        assert_eq!(declaration(&car()), "# actions = [-0.001, 0.001]");
+        // Matching declarations are accepted, with or without CRLF and in
+        // any TOML number form.
+        for decl in ["# actions = [-0.001, 0.001]\n", "#actions=[-1e-3,1e-3]\r\n"] {
+            let d = parse(
+                Path::new("d.csv"),
+                format!("{decl}{HEAD}{row}").as_bytes(),
+                &car(),
+            );
+            assert_eq!(d.unwrap().len(), 1, "{decl}");
+        }
+        let e = err(&format!("# actions = [-1.0, 1.0]\n{HEAD}{row}"));
+        assert!(
+            e.contains("line 1") && e.contains("[-1.0, 1.0]") && e.contains("[-0.001, 0.001]"),
+            "{e}"
+        );
+        for (bad, says) in [
+            ("# actions = [1.0]", "1 actions"),
+            ("# actions = [1.0, nan]", "not finite"),
+            ("# action = [1.0, 2.0]", "action"),
+            ("# actions = [1.0, 2.0", "line 1"),
+            ("# hello", "bad action declaration"),
+        ] {
+            let e = err(&format!("{bad}\n{HEAD}{row}"));
+            assert!(
+                e.contains("d.csv: line 1") && e.contains(says),
+                "{bad}: {e}"
+            );
+        }
+        // After a declaration, line numbers still count from the file's top.
+        let e = err(&format!(
+            "# actions = [-0.001, 0.001]\n{HEAD}{row}0,0,-0.5,abc,1,-1,-0.49,0.011,0,0\n"
+        ));
+        assert!(e.contains("line 4"), "{e}");
+        let e = err("# actions = [-0.001, 0.001]\nepisode,step\n");
+        assert!(e.contains("line 2") && e.contains("header"), "{e}");
+    }
+
+    #[test]
+    fn written_files_declare_their_actions_and_read_back() {
+        let dir = std::env::temp_dir().join(format!("rbms-df-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("d.csv");
+        let data = parse(
+            Path::new("d.csv"),
+            format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,1\n").as_bytes(),
+            &car(),
+        )
+        .unwrap();
+        write(&path, &car(), &data).unwrap();
+        assert_eq!(declared_actions(&path).unwrap(), Some(vec![-0.001, 0.001]));
+        let back = read(&path, &car()).unwrap();
+        assert_eq!(back.len(), 1);
+        assert_eq!(back.get(0).next_state, data.get(0).next_state);
+        std::fs::write(&path, format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,1\n")).unwrap();
+        assert_eq!(declared_actions(&path).unwrap(), None);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
 

@@ -44,6 +44,18 @@ pub fn parse_sets(sets: &[String]) -> Result<toml::Table> {
     Ok(table)
 }
 
+/// The setting that holds a domain's action values, where it is
+/// configurable (a rig's own command set).
+pub const ACTIONS_KEY: &str = "actions";
+
+/// Whether domain `name`'s config has the setting `key`.
+pub fn has_setting(name: &str, key: &str) -> Result<bool> {
+    Ok(build_table(name, toml::Table::new())?
+        .config
+        .get(key)
+        .is_some())
+}
+
 /// Deserialise a config struct from overrides: unknown keys and wrong types
 /// are errors naming the key.
 pub fn config_from<T: DeserializeOwned + Serialize>(

@@ -82,6 +82,12 @@ pub enum ModelFileError {
         expected: String,
         found: String,
     },
+    #[error("{path}: the model was fitted with actions {fitted:?}, the domain now has {domain:?} (pass --set actions=[...] as when fitting)")]
+    Actions {
+        path: PathBuf,
+        fitted: Vec<f64>,
+        domain: Vec<f64>,
+    },
     #[error("{path}: parameter `{name}` is missing")]
     Missing { path: PathBuf, name: String },
     #[error("{path}: unknown parameter `{name}` for model class `{class}`")]
@@ -98,8 +104,9 @@ pub enum ModelFileError {
 }
 
 impl ModelFile {
-    /// The parameter vector in the class's order, checked against `domain`.
-    pub fn theta(&self, path: &Path, domain: &dyn Domain) -> Result<Vec<f64>, ModelFileError> {
+    /// The file is of our format and was fitted for `domain` with the same
+    /// action set (where the action set is a setting).
+    fn check_domain(&self, path: &Path, domain: &dyn Domain) -> Result<(), ModelFileError> {
         let p = || path.to_path_buf();
         if self.format != FORMAT {
             return Err(ModelFileError::Format {
@@ -114,6 +121,25 @@ impl ModelFile {
                 found: self.domain.clone(),
             });
         }
+        if let Some(fitted) = self.domain_config.get(crate::domains::ACTIONS_KEY) {
+            let fitted: Vec<f64> = serde_json::from_value(fitted.clone())
+                .map_err(|source| ModelFileError::Json { path: p(), source })?;
+            let now = domain.task().actions().values();
+            if fitted != now {
+                return Err(ModelFileError::Actions {
+                    path: p(),
+                    fitted,
+                    domain: now.to_vec(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The parameter vector in the class's order, checked against `domain`.
+    pub fn theta(&self, path: &Path, domain: &dyn Domain) -> Result<Vec<f64>, ModelFileError> {
+        let p = || path.to_path_buf();
+        self.check_domain(path, domain)?;
         let class = domain.model_class();
         if self.model_class != class.name() {
             return Err(ModelFileError::Class {
@@ -156,21 +182,7 @@ impl ModelFile {
     /// itself is not stored: it is a deterministic function of the data).
     pub fn tabular(&self, path: &Path, domain: &dyn Domain, grid: &Grid) -> Result<TabularModel> {
         let p = || path.to_path_buf();
-        if self.format != FORMAT {
-            return Err(ModelFileError::Format {
-                path: p(),
-                found: self.format.clone(),
-            }
-            .into());
-        }
-        if self.domain != domain.name() {
-            return Err(ModelFileError::Domain {
-                path: p(),
-                expected: domain.name().into(),
-                found: self.domain.clone(),
-            }
-            .into());
-        }
+        self.check_domain(path, domain)?;
         let unvisited: Unvisited = serde_json::from_value(self.fit["unvisited"].clone())
             .map_err(|source| ModelFileError::Json { path: p(), source })?;
         let data_path = Path::new(&self.data.path);

@@ -1065,3 +1065,155 @@ fn tabular_models_fit_evaluate_and_detect_changed_data() {
         &["unvisited", "optimistic"],
     );
 }
+
+// ------------------------------------------------- rig data with its own actions
+
+/// A rig's logs with a 5-command set: the file's `# actions` line
+/// configures the hydrodynamic domain for `fit` and `mfmc` without any
+/// `--set`; a model fitted that way refuses a domain with another set, and
+/// a file whose declared set disagrees with the domain is an error.
+#[test]
+fn rig_data_declares_its_own_action_set() {
+    let dir = tempdir();
+    let d = dir.path();
+    let set = "actions=[-1, -0.5, 0, 0.5, 1]";
+    ok(
+        d,
+        &[
+            "collect",
+            "--domain",
+            "hydro-cart-pole",
+            "--set",
+            set,
+            "--episodes",
+            "15",
+            "--seed",
+            "4",
+            "--out",
+            "rig.csv",
+        ],
+    );
+    let file = text(&read(d, "rig.csv"));
+    let mut lines = file.lines();
+    assert_eq!(
+        lines.next(),
+        Some("# actions = [-1.0, -0.5, 0.0, 0.5, 1.0]")
+    );
+    // Columns: episode, step, x, psi, xdot, psidot, action, ...
+    let used: std::collections::BTreeSet<u32> = lines
+        .skip(1)
+        .map(|l| l.split(',').nth(6).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(used.into_iter().collect::<Vec<_>>(), [0, 1, 2, 3, 4]);
+
+    ok(
+        d,
+        &[
+            "fit",
+            "--domain",
+            "hydro-cart-pole",
+            "--data",
+            "rig.csv",
+            "--method",
+            "ml",
+            "--out",
+            "ml.json",
+            "--json",
+        ],
+    );
+    let model: Value = serde_json::from_slice(&read(d, "ml.json")).unwrap();
+    assert_eq!(
+        model["domain_config"]["actions"],
+        serde_json::json!([-1.0, -0.5, 0.0, 0.5, 1.0])
+    );
+    let report = json(&ok(
+        d,
+        &[
+            "mfmc",
+            "--domain",
+            "hydro-cart-pole",
+            "--data",
+            "rig.csv",
+            "--model",
+            "ml.json",
+            "--json",
+        ],
+    ));
+    assert!(
+        report["mean_return"].as_f64().unwrap().is_finite(),
+        "{report}"
+    );
+
+    // The model remembers its action set.
+    fails(
+        d,
+        &[
+            "evaluate",
+            "--domain",
+            "hydro-cart-pole",
+            "--model",
+            "ml.json",
+            "--rollouts",
+            "2",
+        ],
+        &["ml.json", "actions", "[-1.0, -0.5, 0.0, 0.5, 1.0]"],
+    );
+    ok(
+        d,
+        &[
+            "evaluate",
+            "--domain",
+            "hydro-cart-pole",
+            "--set",
+            set,
+            "--model",
+            "ml.json",
+            "--rollouts",
+            "2",
+        ],
+    );
+    // An explicit --set that disagrees with the file, and a domain whose
+    // action set is not a setting, both name the file's line 1.
+    fails(
+        d,
+        &[
+            "fit",
+            "--domain",
+            "hydro-cart-pole",
+            "--set",
+            "actions=[-1, 1]",
+            "--data",
+            "rig.csv",
+            "--out",
+            "x.json",
+        ],
+        &["rig.csv: line 1", "declares actions", "[-1.0, 1.0]"],
+    );
+    write(
+        d,
+        "car.csv",
+        &format!("# actions = [-1.0, 0.0, 1.0]\n{HEADER}\n{ROW}\n"),
+    );
+    fails(
+        d,
+        &["fit", "--data", "car.csv", "--out", "x.json"],
+        &["car.csv: line 1", "declares actions", "[-0.001, 0.001]"],
+    );
+    // An invalid command set is a config error naming the field.
+    fails(
+        d,
+        &[
+            "collect",
+            "--domain",
+            "hydro-cart-pole",
+            "--set",
+            "actions=[1, 0]",
+            "--episodes",
+            "1",
+            "--out",
+            "y.csv",
+        ],
+        &["actions", "increasing"],
+    );
+    assert!(!d.join("x.json").exists() && !d.join("y.csv").exists());
+}

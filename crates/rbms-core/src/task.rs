@@ -92,6 +92,20 @@ impl ActionSet {
             });
         hi - lo
     }
+
+    /// The index of the action whose value is nearest to a continuous
+    /// command `u` (ties to the lower index; NaN counts as `u = 0`), for
+    /// controllers that compute a command and must pick an action.
+    pub fn nearest(&self, u: f64) -> usize {
+        let u = if u.is_nan() { 0.0 } else { u };
+        let mut best = 0;
+        for (a, v) in self.values.iter().enumerate() {
+            if (v - u).abs() < (self.values[best] - u).abs() {
+                best = a;
+            }
+        }
+        best
+    }
 }
 
 /// The decision problem: shared by the true system and all its models.
@@ -271,5 +285,18 @@ mod tests {
     #[test]
     fn action_span() {
         assert_eq!(ActionSet::new(vec![-5.0, 5.0]).span(), 10.0);
+    }
+
+    #[test]
+    fn nearest_action() {
+        let set = ActionSet::new(vec![-1.0, -0.2, 0.5, 1.0]);
+        assert_eq!(set.nearest(-7.0), 0);
+        assert_eq!(set.nearest(-0.3), 1);
+        assert_eq!(set.nearest(0.2), 2);
+        assert_eq!(set.nearest(0.76), 3);
+        assert_eq!(set.nearest(f64::INFINITY), 3);
+        assert_eq!(set.nearest(f64::NAN), 1, "NaN acts as 0, nearest -0.2");
+        // Equidistant: the lower index.
+        assert_eq!(ActionSet::new(vec![-1.0, 1.0]).nearest(0.0), 0);
     }
 }

@@ -72,21 +72,13 @@ use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
 use crate::rollout::{BehaviourPolicy, StartDistribution};
 use crate::tabular::Unvisited;
-use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
+use crate::task::{
+    ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem, ACTION_COUNT_RANGE,
+};
 
-/// Number of actions: `u in {-1, -0.9, ..., 1}`.
-pub const ACTIONS: usize = 21;
-
-/// The action value of index `a`: `(a - 10) / 10`.
-pub fn action_value(a: usize) -> f64 {
-    (a as f64 - 10.0) / 10.0
-}
-
-/// The index of the action nearest to a continuous command `u` (clamped to
-/// `[-1, 1]`; NaN maps to `u = 0`).
-pub fn nearest_action(u: f64) -> usize {
-    let u = if u.is_nan() { 0.0 } else { u.clamp(-1.0, 1.0) };
-    ((u + 1.0) * 10.0).round() as usize
+/// The paper's action set: 21 commands `u in {-1, -0.9, ..., 1}`.
+pub fn default_actions() -> Vec<f64> {
+    (0..21).map(|a| (a as f64 - 10.0) / 10.0).collect()
 }
 
 /// Every constant of the surrogate; the defaults are `domains.md` §3a.
@@ -153,6 +145,12 @@ pub struct HydroConfig {
     /// Hard stops at `|x| = track_limit` (m); also `x_max` of the reward.
     pub track_limit: f64,
     // ---- simulation and task ----
+    /// The discrete commands `u` (dimensionless, in `[-1, 1]`, 1 being full
+    /// acceleration `accel_max`), strictly increasing, 2 to 21 of them. A
+    /// dataset's `action` column indexes this list, so data logged on a rig
+    /// with its own command set declares it here (`--set actions=[...]`)
+    /// or in the dataset file's `# actions = [...]` line.
+    pub actions: Vec<f64>,
     /// Control period (s): 50 Hz.
     pub dt: f64,
     /// RK4 substeps per control step.
@@ -233,6 +231,7 @@ impl Default for HydroConfig {
             accel_max: 1.0,
             actuator_lag: 0.03,
             track_limit: 0.08,
+            actions: default_actions(),
             dt: 0.02,
             substeps: 10,
             psi_noise: 0.001,
@@ -317,6 +316,23 @@ impl HydroConfig {
         positive(self.accel_max, "accel_max")?;
         positive(self.actuator_lag, "actuator_lag")?;
         positive(self.track_limit, "track_limit")?;
+        check(
+            ACTION_COUNT_RANGE.contains(&self.actions.len()),
+            "actions",
+            "must list 2 to 21 commands",
+        )?;
+        check(
+            self.actions
+                .iter()
+                .all(|u| u.is_finite() && (-1.0..=1.0).contains(u)),
+            "actions",
+            "every command must lie in [-1, 1]",
+        )?;
+        check(
+            self.actions.windows(2).all(|w| w[0] < w[1]),
+            "actions",
+            "must be strictly increasing",
+        )?;
         positive(self.dt, "dt")?;
         check(
             (1..=1000).contains(&self.substeps),
@@ -458,7 +474,7 @@ impl HydroCartPole {
                 cfg.grid_psidot_limit,
             ],
         );
-        let actions = ActionSet::new((0..ACTIONS).map(action_value).collect());
+        let actions = ActionSet::new(cfg.actions.clone());
         Ok(Self {
             derived: Derived::new(&cfg),
             cfg,
@@ -686,7 +702,8 @@ pub const MODEL_BOXES: [(&str, f64, f64); 3] =
 pub struct StandardCartPoleForHydro {
     gravity: f64,
     dt: f64,
-    force_scale: f64,
+    /// The force of each action: `u * model_force_scale`.
+    forces: Vec<f64>,
     params: Vec<ParamSpec>,
 }
 
@@ -698,7 +715,11 @@ impl StandardCartPoleForHydro {
         Self {
             gravity: MODEL_GRAVITY,
             dt: cfg.dt,
-            force_scale: cfg.model_force_scale,
+            forces: cfg
+                .actions
+                .iter()
+                .map(|u| u * cfg.model_force_scale)
+                .collect(),
             params: MODEL_BOXES
                 .iter()
                 .map(|&(name, lo, hi)| ParamSpec::new(name, lo, hi, true))
@@ -715,8 +736,17 @@ impl ModelClass for StandardCartPoleForHydro {
         &self.params
     }
     fn predict(&self, t: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
-        let force = action_value(a) * self.force_scale;
-        euler(self.gravity, self.dt, t[0], t[1], t[2], force, 0.0, s, next);
+        euler(
+            self.gravity,
+            self.dt,
+            t[0],
+            t[1],
+            t[2],
+            self.forces[a],
+            0.0,
+            s,
+            next,
+        );
     }
 }
 
@@ -734,6 +764,7 @@ impl ModelClass for StandardCartPoleForHydro {
 /// 1.1 s, longest 3.9 s.
 #[derive(Clone, Debug)]
 pub struct HydroBehaviour {
+    actions: ActionSet,
     kp: [f64; 2],
     kd: [f64; 2],
     kx: [f64; 2],
@@ -744,6 +775,7 @@ pub struct HydroBehaviour {
 impl HydroBehaviour {
     pub fn new(cfg: &HydroConfig) -> Self {
         Self {
+            actions: ActionSet::new(cfg.actions.clone()),
             kp: cfg.behaviour_kp,
             kd: cfg.behaviour_kd,
             kx: cfg.behaviour_kx,
@@ -772,7 +804,7 @@ impl BehaviourPolicy for HydroBehaviour {
     fn act(&self, g: &[f64], s: &[f64], rng: &mut SimRng) -> usize {
         let z: f64 = StandardNormal.sample(rng);
         let u = g[0] * s[PSI] + g[1] * s[PSIDOT] + g[2] * s[X] + g[3] * s[XDOT] + g[4] * z;
-        nearest_action(u)
+        self.actions.nearest(u)
     }
 }
 
@@ -785,12 +817,12 @@ pub struct HydroDomain {
 
 impl HydroDomain {
     pub fn new(cfg: HydroConfig) -> Result<Self, ConfigError> {
-        let class = StandardCartPoleForHydro::new(&cfg);
-        let behaviour = HydroBehaviour::new(&cfg);
+        // The system validates the config; the others assume a valid one.
+        let system = HydroCartPole::new(cfg)?;
         Ok(Self {
-            system: HydroCartPole::new(cfg)?,
-            class,
-            behaviour,
+            class: StandardCartPoleForHydro::new(&system.cfg),
+            behaviour: HydroBehaviour::new(&system.cfg),
+            system,
         })
     }
 
@@ -880,13 +912,24 @@ mod tests {
         run_episode(h, s0, &mut rng, |s, r| act(s, r), |_, _, _, _, _, _, _| {}).steps
     }
 
-    /// `u = k . (psi, psidot, x, xdot)`, nearest action.
-    struct Linear([f64; 4]);
+    /// `u = k . (psi, psidot, x, xdot)`, nearest action of the default set.
+    struct Linear {
+        k: [f64; 4],
+        actions: ActionSet,
+    }
+
+    fn linear(k: [f64; 4]) -> Linear {
+        Linear {
+            k,
+            actions: ActionSet::new(default_actions()),
+        }
+    }
 
     impl Policy for Linear {
         fn act(&self, s: &[f64]) -> usize {
-            let k = &self.0;
-            nearest_action(k[0] * s[PSI] + k[1] * s[PSIDOT] + k[2] * s[X] + k[3] * s[XDOT])
+            let k = &self.k;
+            self.actions
+                .nearest(k[0] * s[PSI] + k[1] * s[PSIDOT] + k[2] * s[X] + k[3] * s[XDOT])
         }
     }
 
@@ -981,11 +1024,11 @@ mod tests {
         let mut rng = SimRng::seed_from_u64(3);
         let mut hidden = [0.0; 6];
         let (s, mut next) = ([0.0; 4], [0.0; 4]);
-        TrueSystem::step(&h, &s, &mut hidden, ACTIONS - 1, &mut rng, &mut next);
+        TrueSystem::step(&h, &s, &mut hidden, 20, &mut rng, &mut next);
         assert_eq!(next, [0.0; 4], "the first command acts one step later");
         assert_eq!((hidden[3], hidden[4]), (0.0, 1.0));
         let s = next;
-        TrueSystem::step(&h, &s, &mut hidden, ACTIONS - 1, &mut rng, &mut next);
+        TrueSystem::step(&h, &s, &mut hidden, 20, &mut rng, &mut next);
         let want = 1.0 - (-0.02f64 / 0.03).exp();
         assert!((hidden[3] - want).abs() < 1e-6, "{} vs {want}", hidden[3]);
         assert!(next[XDOT] > 0.0 && next[PSIDOT] < 0.0);
@@ -1015,9 +1058,9 @@ mod tests {
         assert_eq!(h.actions().value(0), -1.0);
         assert_eq!(h.actions().value(10), 0.0);
         assert_eq!(h.actions().value(13), 0.3);
-        assert_eq!(nearest_action(0.26), 13);
-        assert_eq!(nearest_action(-7.0), 0);
-        assert_eq!(nearest_action(f64::NAN), 10);
+        assert_eq!(h.actions().nearest(0.26), 13);
+        assert_eq!(h.actions().nearest(-7.0), 0);
+        assert_eq!(h.actions().nearest(f64::NAN), 10);
         assert_eq!(h.time_stabilised(500), 10.0);
     }
 
@@ -1030,7 +1073,7 @@ mod tests {
         println!("zero action from psi = 0.01 falls after {falls:?} s");
         assert!(falls.iter().all(|&t| (0.7..=1.5).contains(&t)), "{falls:?}");
         let random = (0..20)
-            .map(|seed| episode(&h, &[0.0; 4], seed, |_, r| r.random_range(0..ACTIONS)))
+            .map(|seed| episode(&h, &[0.0; 4], seed, |_, r| r.random_range(0..21)))
             .sum::<usize>() as f64
             * h.config().dt
             / 20.0;
@@ -1059,13 +1102,13 @@ mod tests {
         let h = system(HydroConfig::default());
         // The spec's gains; in this module's conventions as well, u > 0
         // accelerates the cart toward +x, which turns psi > 0 back.
-        let good = Linear([37.6, 7.8, -35.9, -50.7]);
+        let good = linear([37.6, 7.8, -35.9, -50.7]);
         let eval = evaluate(&h, &good, 50, 11);
         let full = eval.episodes.iter().filter(|e| e.steps == 500).count();
         println!("linear feedback: {full} / 50 runs stabilised for 10 s");
         assert!(full >= 45, "{full} / 50");
         // The same gains with the signs flipped fall at once.
-        let bad = evaluate(&h, &Linear([-37.6, -7.8, 35.9, 50.7]), 10, 11);
+        let bad = evaluate(&h, &linear([-37.6, -7.8, 35.9, 50.7]), 10, 11);
         assert!(h.time_stabilised(bad.mean_steps() as usize) < 1.0);
     }
 
@@ -1092,10 +1135,10 @@ mod tests {
         assert!(secs(315) < 5.0, "longest {} s", secs(315));
         assert!(secs(0) > 0.1 && secs(158) < 2.0);
         // The data uses the whole action set.
-        let used = (0..ACTIONS)
+        let used = (0..21)
             .filter(|&a| data.iter().any(|t| t.action == a))
             .count();
-        assert_eq!(used, ACTIONS);
+        assert_eq!(used, 21);
     }
 
     #[test]
@@ -1213,7 +1256,7 @@ mod tests {
         let reference = StandardCartPole::new(&CartPoleConfig::default());
         let s = [0.01, 0.1, -0.05, 0.4];
         let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
-        for (ours, theirs) in [(ACTIONS - 1, 1), (0, 0)] {
+        for (ours, theirs) in [(20, 1), (0, 0)] {
             five.model_class()
                 .predict(&[0.8, 0.3, 0.2], &s, ours, &mut a);
             reference.predict(&[0.8, 0.3, 0.2], &s, theirs, &mut b);
@@ -1223,6 +1266,53 @@ mod tests {
         class.predict(&[0.8, 0.3, 0.2], &s, 10, &mut a);
         reference.predict(&[0.8, 0.3, 0.2], &s, 0, &mut b);
         assert_ne!(a, b);
+    }
+
+    /// A rig's own command set flows into the task, the model class, the
+    /// behaviour controllers and the MFMC distance; bad sets name the field.
+    #[test]
+    fn custom_action_set() {
+        let cfg = HydroConfig {
+            actions: vec![-0.5, 0.0, 0.2, 0.5],
+            model_force_scale: 2.0,
+            ..Default::default()
+        };
+        let d = HydroDomain::new(cfg).unwrap();
+        assert_eq!(d.task().actions().values(), &[-0.5, 0.0, 0.2, 0.5]);
+        assert_eq!(d.distance().action, ActionTerm::Weighted(1.0));
+        let reference = HydroDomain::new(HydroConfig {
+            model_force_scale: 2.0,
+            ..Default::default()
+        })
+        .unwrap();
+        let s = [0.01, 0.1, -0.05, 0.4];
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        // Action 2 (u = 0.2) of the custom set is action 12 of the default.
+        d.model_class().predict(&[0.8, 0.3, 0.2], &s, 2, &mut a);
+        reference
+            .model_class()
+            .predict(&[0.8, 0.3, 0.2], &s, 12, &mut b);
+        assert_eq!(a, b);
+        let data = collect(d.system(), d.training_starts(), d.behaviour(), 20, 5);
+        assert!(data.iter().all(|t| t.action < 4));
+        assert!(data.iter().any(|t| t.action == 0) && data.iter().any(|t| t.action == 3));
+        for bad in [
+            vec![0.5],
+            vec![0.0, 0.5, 0.5],
+            vec![0.5, 0.0],
+            vec![-1.5, 1.0],
+            vec![0.0, f64::NAN],
+            vec![0.0; 0],
+            (0..22).map(|i| i as f64 / 22.0).collect(),
+        ] {
+            let e = HydroDomain::new(HydroConfig {
+                actions: bad.clone(),
+                ..Default::default()
+            })
+            .err()
+            .unwrap_or_else(|| panic!("{bad:?} accepted"));
+            assert!(e.to_string().contains("actions"), "{e}");
+        }
     }
 
     #[test]
