@@ -119,22 +119,32 @@ fn parse_declaration(path: &Path, line: &[u8]) -> Result<Vec<f64>, DatasetFileEr
     Ok(d.actions)
 }
 
-/// Split off a leading `#` declaration line: `(declared actions, the
-/// rest of the input, the rest's first line number)`.
-fn split_declaration<'a>(
-    path: &Path,
-    input: &'a [u8],
-) -> Result<(Option<Vec<f64>>, &'a [u8], u64), DatasetFileError> {
+/// The input with its leading `#` declaration line (if any) split off.
+struct Body<'a> {
+    declared: Option<Vec<f64>>,
+    rest: &'a [u8],
+    /// The file's line number of `rest`'s first line.
+    first_line: u64,
+}
+
+fn split_declaration<'a>(path: &Path, input: &'a [u8]) -> Result<Body<'a>, DatasetFileError> {
     if input.first() != Some(&b'#') {
-        return Ok((None, input, 1));
+        return Ok(Body {
+            declared: None,
+            rest: input,
+            first_line: 1,
+        });
     }
     let end = input
         .iter()
         .position(|&b| b == b'\n')
         .unwrap_or(input.len());
     let line = input[..end].strip_suffix(b"\r").unwrap_or(&input[..end]);
-    let rest = input.get(end + 1..).unwrap_or_default();
-    Ok((Some(parse_declaration(path, line)?), rest, 2))
+    Ok(Body {
+        declared: Some(parse_declaration(path, line)?),
+        rest: input.get(end + 1..).unwrap_or_default(),
+        first_line: 2,
+    })
 }
 
 /// The action set a dataset file declares, reading only its first line;
@@ -150,7 +160,7 @@ pub fn declared_actions(path: &Path) -> Result<Option<Vec<f64>>, DatasetFileErro
         .read_until(b'\n', &mut line)
         .map_err(io)?;
     let line = line.strip_suffix(b"\n").unwrap_or(&line);
-    Ok(split_declaration(path, line)?.0)
+    Ok(split_declaration(path, line)?.declared)
 }
 
 /// Write a dataset (atomically).
@@ -215,7 +225,11 @@ impl LineCounter<'_> {
 /// Parse dataset CSV from memory; `path` is only used in messages.
 pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, DatasetFileError> {
     let p = || path.to_path_buf();
-    let (declared, input, first_line) = split_declaration(path, input)?;
+    let Body {
+        declared,
+        rest: input,
+        first_line,
+    } = split_declaration(path, input)?;
     if let Some(declared) = declared {
         if declared != task.actions().values() {
             return Err(DatasetFileError::Actions {
