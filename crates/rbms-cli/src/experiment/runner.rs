@@ -1,7 +1,8 @@
 //! Runs an experiment's jobs into a store: resumable (jobs already stored
 //! are skipped), shardable (`--shard K/N` takes every N-th group of jobs),
 //! with a progress bar. Jobs are grouped by (condition, seed) so the
-//! methods of a group share one training dataset.
+//! methods of a group share one training dataset; groups run concurrently
+//! (a single job's search leaves cores idle between its parallel loops).
 
 use std::path::Path;
 
@@ -135,91 +136,133 @@ pub fn run(
         skipped: 0,
         failed: 0,
     };
+    // Resume: the methods of each group not yet in the store.
+    let mut work: Vec<(&Group, Vec<&String>)> = Vec::new();
     for group in &groups {
-        let pending: Vec<&String> = methods
-            .iter()
-            .map(|m| {
-                Ok((
-                    m,
-                    store.contains(&record_key(spec, profile_name, group.x, m, group.seed))?,
-                ))
-            })
-            .collect::<Result<Vec<_>>>()?
-            .into_iter()
-            .filter_map(|(m, done)| (!done).then_some(m))
-            .collect();
+        let mut pending = Vec::new();
+        for m in &methods {
+            if !store.contains(&record_key(spec, profile_name, group.x, m, group.seed))? {
+                pending.push(m);
+            }
+        }
         summary.skipped += methods.len() - pending.len();
         bar.inc((methods.len() - pending.len()) as u64);
-        if pending.is_empty() {
-            continue;
+        if !pending.is_empty() {
+            work.push((group, pending));
         }
-        let settings = spec.condition_settings(profile, group.x);
-        let built = domains::build_table(&spec.domain, settings)?;
-        let domain = built.domain.as_ref();
-        let episodes = spec.episodes(profile, group.x);
-        let condition = serde_json::json!({
-            "settings": built.config,
-            "episodes": episodes,
-            "seconds_per_step": domain.seconds_per_step(),
-        })
-        .to_string();
-        let data = training_data(domain, episodes, group.seed);
-        for method in pending {
-            bar.set_message(format!(
-                "{} = {} {method} seed {}",
-                spec.x,
-                x_key(group.x),
-                group.seed
-            ));
-            let started = std::time::Instant::now();
-            let mut record = Record {
-                key: record_key(spec, profile_name, group.x, method, group.seed),
-                experiment: spec.name.clone(),
-                profile: profile_name.to_string(),
-                condition: condition.clone(),
-                x: group.x,
-                method: method.clone(),
-                seed: group.seed,
-                theta: None,
-                true_return: None,
-                true_se: None,
-                mean_steps: None,
-                mfmc: None,
-                evaluations: None,
-                transitions: data.len() as i64,
-                wall_seconds: 0.0,
-                code_version: env!("CARGO_PKG_VERSION").to_string(),
-                status: "ok".into(),
-                error: None,
-                extra: None,
-            };
-            let outcome = match spec.kind {
-                Kind::Sweep => {
-                    let m = Method::from_name(method).expect("validated method names");
-                    let job = JobSettings {
-                        episodes,
-                        rollouts: profile.rollouts,
-                        rbms: rbms_settings(profile),
-                    };
-                    run_job(domain, m, &data, group.seed, &job, &|_| {})
-                        .map(|o| fill_from_outcome(&mut record, domain, &o))
-                        .map_err(anyhow::Error::from)
-                }
-                Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
-            };
-            if let Err(e) = outcome {
-                record.status = "failed".into();
-                record.error = Some(format!("{e:#}"));
+    }
+    // Groups are independent: they run concurrently on the rayon pool
+    // (their jobs' own parallel loops share it), and this thread is the
+    // store's only writer, committing each record as it arrives. Results
+    // do not depend on the order or the thread count; a killed run loses
+    // only the jobs in flight.
+    let (records, received) = std::sync::mpsc::channel::<Result<Record>>();
+    std::thread::scope(|scope| -> Result<()> {
+        let bar = &bar;
+        scope.spawn(move || {
+            use rayon::prelude::*;
+            // An error ends the group; a closed channel (the writer
+            // stopped on an error) ends the run.
+            let _ = work
+                .par_iter()
+                .try_for_each_with(records, |records, (group, pending)| {
+                    match run_group(spec, profile_name, profile, group, pending, bar, records) {
+                        Ok(()) => Ok(()),
+                        Err(e) => records.send(Err(e)),
+                    }
+                });
+        });
+        for record in received {
+            let record = record?;
+            if record.status != "ok" {
                 summary.failed += 1;
             }
-            record.wall_seconds = started.elapsed().as_secs_f64();
             store.insert(&record)?;
             summary.ran += 1;
             bar.inc(1);
         }
-    }
+        Ok(())
+    })?;
     bar.finish_and_clear();
     Ok(summary)
+}
+
+/// Run one group's pending methods on one training dataset, sending each
+/// record as it completes. A failing job is a failed record, not an error.
+fn run_group(
+    spec: &ExperimentSpec,
+    profile_name: &str,
+    profile: &Profile,
+    group: &Group,
+    pending: &[&String],
+    bar: &ProgressBar,
+    records: &std::sync::mpsc::Sender<Result<Record>>,
+) -> Result<()> {
+    let settings = spec.condition_settings(profile, group.x);
+    let built = domains::build_table(&spec.domain, settings)?;
+    let domain = built.domain.as_ref();
+    let episodes = spec.episodes(profile, group.x);
+    let condition = serde_json::json!({
+        "settings": built.config,
+        "episodes": episodes,
+        "seconds_per_step": domain.seconds_per_step(),
+    })
+    .to_string();
+    let data = training_data(domain, episodes, group.seed);
+    for &method in pending {
+        bar.set_message(format!(
+            "{} = {} {method} seed {}",
+            spec.x,
+            x_key(group.x),
+            group.seed
+        ));
+        let started = std::time::Instant::now();
+        let mut record = Record {
+            key: record_key(spec, profile_name, group.x, method, group.seed),
+            experiment: spec.name.clone(),
+            profile: profile_name.to_string(),
+            condition: condition.clone(),
+            x: group.x,
+            method: method.clone(),
+            seed: group.seed,
+            theta: None,
+            true_return: None,
+            true_se: None,
+            mean_steps: None,
+            mfmc: None,
+            evaluations: None,
+            transitions: data.len() as i64,
+            wall_seconds: 0.0,
+            code_version: env!("CARGO_PKG_VERSION").to_string(),
+            status: "ok".into(),
+            error: None,
+            extra: None,
+        };
+        let outcome = match spec.kind {
+            Kind::Sweep => {
+                let m = Method::from_name(method).expect("validated method names");
+                let job = JobSettings {
+                    episodes,
+                    rollouts: profile.rollouts,
+                    rbms: rbms_settings(profile),
+                };
+                run_job(domain, m, &data, group.seed, &job, &|_| {})
+                    .map(|o| fill_from_outcome(&mut record, domain, &o))
+                    .map_err(anyhow::Error::from)
+            }
+            Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
+        };
+        if let Err(e) = outcome {
+            record.status = "failed".into();
+            record.error = Some(format!("{e:#}"));
+        }
+        record.wall_seconds = started.elapsed().as_secs_f64();
+        if records.send(Ok(record)).is_err() {
+            // The writer has stopped; nothing more can be stored.
+            return Ok(());
+        }
+    }
+    Ok(())
 }
 
 fn fill_from_outcome(r: &mut Record, domain: &dyn Domain, o: &JobOutcome) {
