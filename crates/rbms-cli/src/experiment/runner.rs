@@ -168,7 +168,7 @@ pub fn run(
                 .try_for_each_with(records, |records, (group, pending)| {
                     match run_group(spec, profile_name, profile, group, pending, bar, records) {
                         Ok(()) => Ok(()),
-                        Err(e) => records.send(Err(e)),
+                        Err(e) => records.send(Err(e)).map_err(drop),
                     }
                 });
         });
