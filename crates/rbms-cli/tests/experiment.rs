@@ -103,6 +103,21 @@ fn killed_runs_resume_to_the_same_records_and_shards_merge() {
         full.iter().all(|r| r[12].contains("ok")),
         "a job failed: {full:?}"
     );
+    // Every record names the build that computed it: the package version,
+    // plus the commit when built from a git checkout.
+    let versions: Vec<String> = Connection::open(d.join("full.db"))
+        .unwrap()
+        .prepare("SELECT DISTINCT code_version FROM records")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(versions.len(), 1, "{versions:?}");
+    assert!(
+        versions[0].starts_with(env!("CARGO_PKG_VERSION")),
+        "{versions:?}"
+    );
 
     // kill -9 mid-run, then resume.
     let mut child = Command::new(BIN)

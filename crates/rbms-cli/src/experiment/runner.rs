@@ -233,7 +233,7 @@ fn run_group(
             evaluations: None,
             transitions: data.len() as i64,
             wall_seconds: 0.0,
-            code_version: env!("CARGO_PKG_VERSION").to_string(),
+            code_version: env!("RBMS_CODE_VERSION").to_string(),
             status: "ok".into(),
             error: None,
             extra: None,

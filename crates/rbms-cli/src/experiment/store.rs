@@ -207,10 +207,12 @@ impl Store {
     }
 }
 
-/// Equal apart from timing.
+/// Equal apart from timing and the code version that computed it (a
+/// record recomputed by a newer build with the same numbers is the same).
 pub fn same_result(a: &Record, b: &Record) -> bool {
     let strip = |r: &Record| Record {
         wall_seconds: 0.0,
+        code_version: String::new(),
         ..r.clone()
     };
     strip(a) == strip(b)
