@@ -22,12 +22,17 @@ fn main() {
         _ => version,
     };
     println!("cargo:rustc-env=RBMS_CODE_VERSION={stamp}");
-    // Re-stamp when the checked-out commit or the working tree changes.
-    if let Some(dir) = git(&["rev-parse", "--git-dir"]) {
-        let dir = std::path::Path::new(&dir);
-        for f in ["HEAD", "index"] {
-            println!("cargo:rerun-if-changed={}", dir.join(f).display());
-        }
+    // Re-stamp when the commit (HEAD, the branch it names, packed refs),
+    // the index or any source that goes into the binary changes.
+    let mut watched: Vec<String> = ["HEAD", "index", "packed-refs"]
+        .iter()
+        .filter_map(|f| git(&["rev-parse", "--git-path", f]))
+        .collect();
+    watched.extend(
+        git(&["symbolic-ref", "-q", "HEAD"]).and_then(|r| git(&["rev-parse", "--git-path", &r])),
+    );
+    watched.extend(["build.rs", "src", "experiments", "../rbms-core/src"].map(String::from));
+    for path in watched {
+        println!("cargo:rerun-if-changed={path}");
     }
-    println!("cargo:rerun-if-changed=build.rs");
 }

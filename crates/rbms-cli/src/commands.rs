@@ -321,15 +321,26 @@ fn build(d: &DomainArgs) -> Result<BuiltDomain> {
 /// actions=...` is given); reading the file then checks that the sets agree.
 fn build_for_data(d: &DomainArgs, data: &Path) -> Result<BuiltDomain> {
     let mut table = domains::parse_sets(&d.sets)?;
-    if let Some(actions) = dataset_file::declared_actions(data)? {
-        if !table.contains_key(domains::ACTIONS_KEY)
-            && domains::has_setting(&d.domain, domains::ACTIONS_KEY)?
-        {
+    let declared = dataset_file::declared_actions(data)?;
+    let applies = !table.contains_key(domains::ACTIONS_KEY)
+        && domains::default_setting(&d.domain, domains::ACTIONS_KEY)?.is_some();
+    match declared {
+        Some(actions) if applies => {
+            let shown = format!("{actions:?}");
             let values = actions.into_iter().map(toml::Value::Float).collect();
             table.insert(domains::ACTIONS_KEY.into(), toml::Value::Array(values));
+            // The file, not `--set`, is at fault if the domain refuses them.
+            domains::build_table(&d.domain, table).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}: line 1: the declared actions {shown} are not valid for domain `{}`: {}",
+                    data.display(),
+                    d.domain,
+                    e.root_cause()
+                )
+            })
         }
+        _ => domains::build_table(&d.domain, table),
     }
-    domains::build_table(&d.domain, table)
 }
 
 #[derive(Serialize)]

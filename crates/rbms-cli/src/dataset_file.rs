@@ -30,6 +30,8 @@ pub enum DatasetFileError {
     },
     #[error("{path}: the file is empty (expected a header line)")]
     Empty { path: PathBuf },
+    #[error("{path}: line 2: expected the header after the action declaration, found the end of the file")]
+    NoHeader { path: PathBuf },
     #[error("{path}: line {line}: the header does not match the domain: expected `{expected}`, found `{found}`")]
     Header {
         path: PathBuf,
@@ -106,11 +108,16 @@ fn parse_declaration(path: &Path, line: &[u8]) -> Result<Vec<f64>, DatasetFileEr
     struct Declaration {
         actions: Vec<f64>,
     }
-    let d: Declaration = toml::from_str(body).map_err(|e| problem(e.message().to_string()))?;
-    if !rbms_core::task::ACTION_COUNT_RANGE.contains(&d.actions.len()) {
+    // TOML's messages span lines; errors here are one line.
+    let d: Declaration =
+        toml::from_str(body).map_err(|e| problem(e.message().trim().replace('\n', "; ")))?;
+    let supported = rbms_core::task::ACTION_COUNT_RANGE;
+    if !supported.contains(&d.actions.len()) {
         return Err(problem(format!(
-            "{} actions (2 to 21 are supported)",
-            d.actions.len()
+            "{} actions ({} to {} are supported)",
+            d.actions.len(),
+            supported.start(),
+            supported.end()
         )));
     }
     if let Some(v) = d.actions.iter().find(|v| !v.is_finite()) {
@@ -128,6 +135,8 @@ struct Body<'a> {
 }
 
 fn split_declaration<'a>(path: &Path, input: &'a [u8]) -> Result<Body<'a>, DatasetFileError> {
+    // Spreadsheet exports often start with a UTF-8 byte order mark.
+    let input = input.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(input);
     if input.first() != Some(&b'#') {
         return Ok(Body {
             declared: None,
@@ -252,6 +261,7 @@ pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, Data
         .from_reader(input);
     let mut records = reader.records();
     let head = match records.next() {
+        None if first_line > 1 => return Err(DatasetFileError::NoHeader { path: p() }),
         None => return Err(DatasetFileError::Empty { path: p() }),
         Some(Err(source)) => {
             return Err(DatasetFileError::Malformed {
@@ -440,8 +450,8 @@ mod tests {
         for (bad, says) in [
             ("# actions = [1.0]", "1 actions"),
             ("# actions = [1.0, nan]", "not finite"),
-            ("# action = [1.0, 2.0]", "action"),
-            ("# actions = [1.0, 2.0", "line 1"),
+            ("# action = [1.0, 2.0]", "unknown field `action`"),
+            ("# actions = [1.0, 2.0", "invalid array; expected `]`"),
             ("# hello", "bad action declaration"),
         ] {
             let e = err(&format!("{bad}\n{HEAD}{row}"));
@@ -449,6 +459,7 @@ mod tests {
                 e.contains("d.csv: line 1") && e.contains(says),
                 "{bad}: {e}"
             );
+            assert!(!e.contains('\n'), "one line: {e}");
         }
         // After a declaration, line numbers still count from the file's top.
         let e = err(&format!(
@@ -457,6 +468,26 @@ mod tests {
         assert!(e.contains("line 4"), "{e}");
         let e = err("# actions = [-0.001, 0.001]\nepisode,step\n");
         assert!(e.contains("line 2") && e.contains("header"), "{e}");
+        // A file that ends after its declaration.
+        for only in [
+            "# actions = [-0.001, 0.001]",
+            "# actions = [-0.001, 0.001]\n",
+        ] {
+            let e = err(only);
+            assert!(e.contains("line 2") && e.contains("end of the file"), "{e}");
+        }
+        // A byte order mark is skipped, before a declaration or a header.
+        for text in [
+            format!("\u{feff}# actions = [-0.001, 0.001]\n{HEAD}{row}"),
+            format!("\u{feff}{HEAD}{row}"),
+        ] {
+            assert_eq!(
+                parse(Path::new("d.csv"), text.as_bytes(), &car())
+                    .unwrap()
+                    .len(),
+                1
+            );
+        }
     }
 
     #[test]

@@ -48,12 +48,13 @@ pub fn parse_sets(sets: &[String]) -> Result<toml::Table> {
 /// configurable (a rig's own command set).
 pub const ACTIONS_KEY: &str = "actions";
 
-/// Whether domain `name`'s config has the setting `key`.
-pub fn has_setting(name: &str, key: &str) -> Result<bool> {
+/// The default value of domain `name`'s setting `key`; `None` if the
+/// domain has no such setting.
+pub fn default_setting(name: &str, key: &str) -> Result<Option<serde_json::Value>> {
     Ok(build_table(name, toml::Table::new())?
         .config
         .get(key)
-        .is_some())
+        .cloned())
 }
 
 /// Deserialise a config struct from overrides: unknown keys and wrong types

@@ -121,8 +121,14 @@ impl ModelFile {
                 found: self.domain.clone(),
             });
         }
-        if let Some(fitted) = self.domain_config.get(crate::domains::ACTIONS_KEY) {
-            let fitted: Vec<f64> = serde_json::from_value(fitted.clone())
+        // A file without the setting was fitted under the default set.
+        let key = crate::domains::ACTIONS_KEY;
+        let fitted = match self.domain_config.get(key) {
+            Some(v) => Some(v.clone()),
+            None => crate::domains::default_setting(&self.domain, key).unwrap_or(None),
+        };
+        if let Some(fitted) = fitted {
+            let fitted: Vec<f64> = serde_json::from_value(fitted)
                 .map_err(|source| ModelFileError::Json { path: p(), source })?;
             let now = domain.task().actions().values();
             if fitted != now {

@@ -1199,6 +1199,49 @@ fn rig_data_declares_its_own_action_set() {
         &["fit", "--data", "car.csv", "--out", "x.json"],
         &["car.csv: line 1", "declares actions", "[-0.001, 0.001]"],
     );
+    // A declared set the domain refuses is the file's fault, not --set's.
+    let body = file.split_once('\n').unwrap().1;
+    write(d, "bad-rig.csv", &format!("# actions = [0, 2]\n{body}"));
+    fails(
+        d,
+        &[
+            "fit",
+            "--domain",
+            "hydro-cart-pole",
+            "--data",
+            "bad-rig.csv",
+            "--out",
+            "x.json",
+        ],
+        &[
+            "bad-rig.csv: line 1",
+            "declared actions [0.0, 2.0]",
+            "[-1, 1]",
+        ],
+    );
+    // A model file from before the setting existed was fitted under the
+    // default set, and is refused under another.
+    let mut old: Value = serde_json::from_slice(&read(d, "ml.json")).unwrap();
+    old["domain_config"]
+        .as_object_mut()
+        .unwrap()
+        .remove("actions");
+    write(d, "old.json", &old.to_string());
+    fails(
+        d,
+        &[
+            "evaluate",
+            "--domain",
+            "hydro-cart-pole",
+            "--set",
+            set,
+            "--model",
+            "old.json",
+            "--rollouts",
+            "2",
+        ],
+        &["old.json", "fitted with actions [-1.0, -0.9"],
+    );
     // An invalid command set is a config error naming the field.
     fails(
         d,

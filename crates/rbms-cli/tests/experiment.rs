@@ -118,6 +118,17 @@ fn killed_runs_resume_to_the_same_records_and_shards_merge() {
         versions[0].starts_with(env!("CARGO_PKG_VERSION")),
         "{versions:?}"
     );
+    let head = Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output();
+    if let Some(out) = head.ok().filter(|o| o.status.success()) {
+        let commit = String::from_utf8_lossy(&out.stdout).trim().to_string();
+        assert!(
+            versions[0].contains(&format!("+{commit}")),
+            "{versions:?} does not name HEAD {commit}"
+        );
+    }
 
     // kill -9 mid-run, then resume.
     let mut child = Command::new(BIN)

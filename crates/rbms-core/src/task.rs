@@ -84,20 +84,26 @@ impl ActionSet {
 
     /// `max - min` of the action values (for normalised action distances).
     pub fn span(&self) -> f64 {
-        let (lo, hi) = self
-            .values
+        let (lo, hi) = self.bounds();
+        hi - lo
+    }
+
+    /// The smallest and largest action value.
+    fn bounds(&self) -> (f64, f64) {
+        self.values
             .iter()
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
                 (l.min(v), h.max(v))
-            });
-        hi - lo
+            })
     }
 
     /// The index of the action whose value is nearest to a continuous
     /// command `u` (ties to the lower index; NaN counts as `u = 0`), for
     /// controllers that compute a command and must pick an action.
     pub fn nearest(&self, u: f64) -> usize {
-        let u = if u.is_nan() { 0.0 } else { u };
+        // Clamped first: far outside the set every distance rounds alike.
+        let (lo, hi) = self.bounds();
+        let u = if u.is_nan() { 0.0 } else { u.clamp(lo, hi) };
         let mut best = 0;
         for (a, v) in self.values.iter().enumerate() {
             if (v - u).abs() < (self.values[best] - u).abs() {
@@ -295,6 +301,8 @@ mod tests {
         assert_eq!(set.nearest(0.2), 2);
         assert_eq!(set.nearest(0.76), 3);
         assert_eq!(set.nearest(f64::INFINITY), 3);
+        assert_eq!(set.nearest(1e300), 3);
+        assert_eq!(set.nearest(f64::NEG_INFINITY), 0);
         assert_eq!(set.nearest(f64::NAN), 1, "NaN acts as 0, nearest -0.2");
         // Equidistant: the lower index.
         assert_eq!(ActionSet::new(vec![-1.0, 1.0]).nearest(0.0), 0);

@@ -5,6 +5,8 @@
 //! (a single job's search leaves cores idle between its parallel loops).
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -151,118 +153,158 @@ pub fn run(
             work.push((group, pending));
         }
     }
-    // Groups are independent: they run concurrently on the rayon pool
-    // (their jobs' own parallel loops share it), and this thread is the
-    // store's only writer, committing each record as it arrives. Results
-    // do not depend on the order or the thread count; a killed run loses
-    // only the jobs in flight.
-    let (records, received) = std::sync::mpsc::channel::<Result<Record>>();
+    // Groups are independent: one worker thread per rayon thread takes
+    // groups in turn (their jobs' parallel loops share the rayon pool), so
+    // at most that many groups are in flight. This thread is the store's
+    // only writer and commits each record as it arrives; on an error it
+    // raises `stop`, and the workers end after their current job. Results
+    // do not depend on the order or the thread count.
+    let workers = rayon::current_num_threads().clamp(1, work.len().max(1));
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let (records, received) = mpsc::channel::<Result<Record>>();
     std::thread::scope(|scope| -> Result<()> {
-        let bar = &bar;
-        scope.spawn(move || {
-            use rayon::prelude::*;
-            // An error ends the group; a closed channel (the writer
-            // stopped on an error) ends the run.
-            let _ = work
-                .par_iter()
-                .try_for_each_with(records, |records, (group, pending)| {
-                    match run_group(spec, profile_name, profile, group, pending, bar, records) {
-                        Ok(()) => Ok(()),
-                        Err(e) => records.send(Err(e)).map_err(drop),
+        for _ in 0..workers {
+            let records = records.clone();
+            let (work, next, stop) = (&work, &next, &stop);
+            let run = RunContext {
+                spec,
+                profile_name,
+                profile,
+                bar: &bar,
+                stop,
+            };
+            scope.spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    let Some((group, pending)) = work.get(next.fetch_add(1, Ordering::Relaxed))
+                    else {
+                        break;
+                    };
+                    if let Err(e) = run.group(group, pending, &records) {
+                        let _ = records.send(Err(e));
+                        break;
                     }
-                });
-        });
-        for record in received {
-            let record = record?;
-            if record.status != "ok" {
-                summary.failed += 1;
-            }
-            store.insert(&record)?;
-            summary.ran += 1;
-            bar.inc(1);
+                }
+            });
         }
-        Ok(())
+        drop(records);
+        let mut write = || -> Result<()> {
+            for record in &received {
+                let record = record?;
+                if record.status != "ok" {
+                    summary.failed += 1;
+                }
+                store.insert(&record)?;
+                summary.ran += 1;
+                bar.inc(1);
+            }
+            Ok(())
+        };
+        let written = write();
+        if written.is_err() {
+            stop.store(true, Ordering::Relaxed);
+        }
+        written
     })?;
     bar.finish_and_clear();
     Ok(summary)
 }
 
-/// Run one group's pending methods on one training dataset, sending each
-/// record as it completes. A failing job is a failed record, not an error.
-fn run_group(
-    spec: &ExperimentSpec,
-    profile_name: &str,
-    profile: &Profile,
-    group: &Group,
-    pending: &[&String],
-    bar: &ProgressBar,
-    records: &std::sync::mpsc::Sender<Result<Record>>,
-) -> Result<()> {
-    let settings = spec.condition_settings(profile, group.x);
-    let built = domains::build_table(&spec.domain, settings)?;
-    let domain = built.domain.as_ref();
-    let episodes = spec.episodes(profile, group.x);
-    let condition = serde_json::json!({
-        "settings": built.config,
-        "episodes": episodes,
-        "seconds_per_step": domain.seconds_per_step(),
-    })
-    .to_string();
-    let data = training_data(domain, episodes, group.seed);
-    for &method in pending {
-        bar.set_message(format!(
-            "{} = {} {method} seed {}",
-            spec.x,
-            x_key(group.x),
-            group.seed
-        ));
-        let started = std::time::Instant::now();
-        let mut record = Record {
-            key: record_key(spec, profile_name, group.x, method, group.seed),
-            experiment: spec.name.clone(),
-            profile: profile_name.to_string(),
-            condition: condition.clone(),
-            x: group.x,
-            method: method.clone(),
-            seed: group.seed,
-            theta: None,
-            true_return: None,
-            true_se: None,
-            mean_steps: None,
-            mfmc: None,
-            evaluations: None,
-            transitions: data.len() as i64,
-            wall_seconds: 0.0,
-            code_version: env!("RBMS_CODE_VERSION").to_string(),
-            status: "ok".into(),
-            error: None,
-            extra: None,
-        };
-        let outcome = match spec.kind {
-            Kind::Sweep => {
-                let m = Method::from_name(method).expect("validated method names");
-                let job = JobSettings {
-                    episodes,
-                    rollouts: profile.rollouts,
-                    rbms: rbms_settings(profile),
-                };
-                run_job(domain, m, &data, group.seed, &job, &|_| {})
-                    .map(|o| fill_from_outcome(&mut record, domain, &o))
-                    .map_err(anyhow::Error::from)
+/// What every group of one run shares.
+struct RunContext<'a> {
+    spec: &'a ExperimentSpec,
+    profile_name: &'a str,
+    profile: &'a Profile,
+    bar: &'a ProgressBar,
+    /// Raised by the writer when it stops on an error.
+    stop: &'a AtomicBool,
+}
+
+impl RunContext<'_> {
+    /// Run one group's pending methods on one training dataset, sending each
+    /// record as it completes, until `stop` is raised. A failing job is a
+    /// failed record, not an error.
+    fn group(
+        &self,
+        group: &Group,
+        pending: &[&String],
+        records: &mpsc::Sender<Result<Record>>,
+    ) -> Result<()> {
+        let RunContext {
+            spec,
+            profile_name,
+            profile,
+            bar,
+            stop,
+        } = *self;
+        let settings = spec.condition_settings(profile, group.x);
+        let built = domains::build_table(&spec.domain, settings)?;
+        let domain = built.domain.as_ref();
+        let episodes = spec.episodes(profile, group.x);
+        let condition = serde_json::json!({
+            "settings": built.config,
+            "episodes": episodes,
+            "seconds_per_step": domain.seconds_per_step(),
+        })
+        .to_string();
+        let data = training_data(domain, episodes, group.seed);
+        for &method in pending {
+            if stop.load(Ordering::Relaxed) {
+                break;
             }
-            Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
-        };
-        if let Err(e) = outcome {
-            record.status = "failed".into();
-            record.error = Some(format!("{e:#}"));
+            bar.set_message(format!(
+                "{} = {} {method} seed {}",
+                spec.x,
+                x_key(group.x),
+                group.seed
+            ));
+            let started = std::time::Instant::now();
+            let mut record = Record {
+                key: record_key(spec, profile_name, group.x, method, group.seed),
+                experiment: spec.name.clone(),
+                profile: profile_name.to_string(),
+                condition: condition.clone(),
+                x: group.x,
+                method: method.clone(),
+                seed: group.seed,
+                theta: None,
+                true_return: None,
+                true_se: None,
+                mean_steps: None,
+                mfmc: None,
+                evaluations: None,
+                transitions: data.len() as i64,
+                wall_seconds: 0.0,
+                code_version: env!("RBMS_CODE_VERSION").to_string(),
+                status: "ok".into(),
+                error: None,
+                extra: None,
+            };
+            let outcome = match spec.kind {
+                Kind::Sweep => {
+                    let m = Method::from_name(method).expect("validated method names");
+                    let job = JobSettings {
+                        episodes,
+                        rollouts: profile.rollouts,
+                        rbms: rbms_settings(profile),
+                    };
+                    run_job(domain, m, &data, group.seed, &job, &|_| {})
+                        .map(|o| fill_from_outcome(&mut record, domain, &o))
+                        .map_err(anyhow::Error::from)
+                }
+                Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
+            };
+            if let Err(e) = outcome {
+                record.status = "failed".into();
+                record.error = Some(format!("{e:#}"));
+            }
+            record.wall_seconds = started.elapsed().as_secs_f64();
+            if records.send(Ok(record)).is_err() {
+                break; // the writer has stopped
+            }
         }
-        record.wall_seconds = started.elapsed().as_secs_f64();
-        if records.send(Ok(record)).is_err() {
-            // The writer has stopped; nothing more can be stored.
-            return Ok(());
-        }
+        Ok(())
     }
-    Ok(())
 }
 
 fn fill_from_outcome(r: &mut Record, domain: &dyn Domain, o: &JobOutcome) {
