@@ -320,27 +320,27 @@ fn build(d: &DomainArgs) -> Result<BuiltDomain> {
 /// configures a domain whose action set is a setting (unless `--set
 /// actions=...` is given); reading the file then checks that the sets agree.
 fn build_for_data(d: &DomainArgs, data: &Path) -> Result<BuiltDomain> {
+    // `--set` is checked first, before the file is opened.
+    let built = build(d)?;
     let mut table = domains::parse_sets(&d.sets)?;
+    let configurable = built.config.get(domains::ACTIONS_KEY).is_some()
+        && !table.contains_key(domains::ACTIONS_KEY);
     let declared = dataset_file::declared_actions(data)?;
-    let applies = !table.contains_key(domains::ACTIONS_KEY)
-        && domains::default_setting(&d.domain, domains::ACTIONS_KEY)?.is_some();
-    match declared {
-        Some(actions) if applies => {
-            let shown = format!("{actions:?}");
-            let values = actions.into_iter().map(toml::Value::Float).collect();
-            table.insert(domains::ACTIONS_KEY.into(), toml::Value::Array(values));
-            // The file, not `--set`, is at fault if the domain refuses them.
-            domains::build_table(&d.domain, table).map_err(|e| {
-                anyhow::anyhow!(
-                    "{}: line 1: the declared actions {shown} are not valid for domain `{}`: {}",
-                    data.display(),
-                    d.domain,
-                    e.root_cause()
-                )
-            })
-        }
-        _ => domains::build_table(&d.domain, table),
-    }
+    let Some(actions) = declared.filter(|_| configurable) else {
+        return Ok(built);
+    };
+    let shown = format!("{actions:?}");
+    let values = actions.into_iter().map(toml::Value::Float).collect();
+    table.insert(domains::ACTIONS_KEY.into(), toml::Value::Array(values));
+    // The file, not `--set`, is at fault if the domain refuses them.
+    domains::build_table(&d.domain, table).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: line 1: the declared actions {shown} are not valid for domain `{}`: {}",
+            data.display(),
+            d.domain,
+            e.root_cause()
+        )
+    })
 }
 
 #[derive(Serialize)]

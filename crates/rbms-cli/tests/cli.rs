@@ -293,6 +293,7 @@ fn collect_fit_evaluate_happy_path() {
     let transitions = report["transitions"].as_u64().unwrap();
     let csv = text(&read(d, "data.csv"));
     let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("# actions = [-0.001, 0.001]"));
     assert_eq!(lines.next(), Some(HEADER));
     assert_eq!(
         lines.count() as u64,
