@@ -440,7 +440,7 @@ impl<'a> LineScene<'a> {
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(self.legend_position())
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font((FONT_FAMILY, 18))
@@ -448,14 +448,85 @@ impl<'a> LineScene<'a> {
             .map_err(plot_error)?;
         Ok(())
     }
+
+    /// Where the legend covers the fewest samples of the drawn lines: the
+    /// box is about a quarter of the plot wide and 6% high per entry,
+    /// tried in the corners, then the edges' middles (first best wins).
+    fn legend_position(&self) -> SeriesLabelPosition {
+        use SeriesLabelPosition::*;
+        let unit_x = |x: f64| {
+            if self.fig.log_x {
+                (x.ln() - self.x.start.ln()) / (self.x.end.ln() - self.x.start.ln())
+            } else {
+                (x - self.x.start) / (self.x.end - self.x.start)
+            }
+        };
+        let unit_y = |y: f64| (y - self.y.start) / (self.y.end - self.y.start);
+        // Points along every segment, in unit plot coordinates.
+        let mut samples = Vec::new();
+        for curve in &self.curves {
+            let p: Vec<(f64, f64)> = curve
+                .points
+                .iter()
+                .map(|&(x, m, _)| (unit_x(x), unit_y(m)))
+                .collect();
+            samples.extend(p.first().copied());
+            for w in p.windows(2) {
+                for i in 1..=LEGEND_SAMPLES {
+                    let t = i as f64 / LEGEND_SAMPLES as f64;
+                    samples.push((
+                        w[0].0 + t * (w[1].0 - w[0].0),
+                        w[0].1 + t * (w[1].1 - w[0].1),
+                    ));
+                }
+            }
+        }
+        let (w, h) = (0.28, (0.06 * self.curves.len() as f64 + 0.04).min(0.9));
+        let candidates = [
+            (UpperLeft, 0.0, 1.0 - h),
+            (UpperRight, 1.0 - w, 1.0 - h),
+            (LowerLeft, 0.0, 0.0),
+            (LowerRight, 1.0 - w, 0.0),
+            (MiddleRight, 1.0 - w, 0.5 - h / 2.0),
+            (MiddleLeft, 0.0, 0.5 - h / 2.0),
+            (UpperMiddle, 0.5 - w / 2.0, 1.0 - h),
+            (LowerMiddle, 0.5 - w / 2.0, 0.0),
+        ];
+        let covered = |&(_, x0, y0): &(SeriesLabelPosition, f64, f64)| {
+            samples
+                .iter()
+                .filter(|&&(x, y)| (x0..=x0 + w).contains(&x) && (y0..=y0 + h).contains(&y))
+                .count()
+        };
+        let best = candidates.iter().map(covered).min().unwrap_or(0);
+        let (position, _, _) = candidates
+            .into_iter()
+            .find(|c| covered(c) == best)
+            .expect("candidates are not empty");
+        position
+    }
 }
+
+/// Samples per line segment when placing the legend.
+const LEGEND_SAMPLES: usize = 20;
 
 impl Scene for LineScene<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
         if self.fig.log_x {
             // Over a decade or more, label only 1, 2 and 5 times powers of
             // ten: plotters' own log labels crowd each other.
-            let format: &dyn Fn(&f64) -> String = &log_tick_label;
+            // Consecutive key points can round to the same label (99.99
+            // and 100): keep the first.
+            let last = std::cell::RefCell::new(String::new());
+            let dedup = |x: &f64| {
+                let label = log_tick_label(x);
+                if label.is_empty() || *last.borrow() == label {
+                    return String::new();
+                }
+                last.replace(label.clone());
+                label
+            };
+            let format: &dyn Fn(&f64) -> String = &dedup;
             let wide = self.x.end / self.x.start >= 10.0;
             self.draw_on(
                 root,
@@ -836,6 +907,28 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The legend goes where the lines are not: fig5's shape (lines along
+    /// the top and the bottom) leaves only the middle of an edge free.
+    #[test]
+    fn legend_avoids_the_lines() {
+        let position = |log_x, series| {
+            let fig = line_figure(log_x, series);
+            format!("{:?}", LineScene::new(&fig).unwrap().legend_position())
+        };
+        let top = |m: &str| series(m, &[(10.0, -5.0, 0.0), (316.0, -5.0, 0.0)]);
+        let bottom = series("ml-tabular", &[(10.0, -495.0, 0.0), (316.0, -490.0, 0.0)]);
+        assert_eq!(
+            position(true, vec![top("ml"), top("rbms"), bottom]),
+            "MiddleRight"
+        );
+        // A curve falling from the upper left to the lower right.
+        let falling = series("rbms", &[(0.0, -10.0, 0.0), (1.0, -490.0, 0.0)]);
+        assert_eq!(position(false, vec![falling]), "UpperRight");
+        // Nothing in the way: the upper left, as before.
+        let flat = series("ml", &[(0.0, -250.0, 0.0), (1.0, -250.0, 0.0)]);
+        assert_eq!(position(false, vec![flat]), "UpperLeft");
     }
 
     #[test]
