@@ -113,20 +113,29 @@ fn killed_runs_resume_to_the_same_records_and_shards_merge() {
         .unwrap()
         .collect::<Result<_, _>>()
         .unwrap();
-    assert_eq!(versions.len(), 1, "{versions:?}");
+    assert_eq!(versions, [env!("RBMS_CODE_VERSION")]);
     assert!(
         versions[0].starts_with(env!("CARGO_PKG_VERSION")),
         "{versions:?}"
     );
-    let head = Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output();
-    if let Some(out) = head.ok().filter(|o| o.status.success()) {
-        let commit = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    // Built in a git checkout, the stamp names a real commit (not
+    // necessarily HEAD: something may have been committed since).
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if git(&["rev-parse", "HEAD"]) {
+        let commit = versions[0]
+            .split_once('+')
+            .map(|(_, c)| c.trim_end_matches(".dirty"))
+            .unwrap_or_else(|| panic!("{versions:?} names no commit"));
+        assert_eq!(commit.len(), 12, "{versions:?}");
         assert!(
-            versions[0].contains(&format!("+{commit}")),
-            "{versions:?} does not name HEAD {commit}"
+            git(&["cat-file", "-e", &format!("{commit}^{{commit}}")]),
+            "{versions:?}: not a commit of this repository"
         );
     }
 
