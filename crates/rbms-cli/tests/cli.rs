@@ -552,7 +552,6 @@ fn fit_on_a_missing_file_names_it() {
 /// record's line as one less than it is; `dataset_file::parse` passes those
 /// numbers on, so the message points at the wrong line.
 #[test]
-
 fn fit_line_numbers_count_blank_lines_and_crlf() {
     let dir = tempdir();
     let d = dir.path();
@@ -1190,14 +1189,10 @@ fn rig_data_declares_its_own_action_set() {
         ],
         &["rig.csv: line 1", "declares actions", "[-1.0, 1.0]"],
     );
-    write(
+    fit_fails(
         d,
         "car.csv",
         &format!("# actions = [-1.0, 0.0, 1.0]\n{HEADER}\n{ROW}\n"),
-    );
-    fails(
-        d,
-        &["fit", "--data", "car.csv", "--out", "x.json"],
         &["car.csv: line 1", "declares actions", "[-0.001, 0.001]"],
     );
     // A declared set the domain refuses is the file's fault, not --set's.
