@@ -1,18 +1,22 @@
 //! The model file: JSON naming the domain, the model class, the parameters
-//! by name, how they were fitted and from which data.
+//! by name, how they were fitted (the core's typed [`FitReport`]) and from
+//! which data. Reading checks every field against the domain and turns the
+//! file back into a core [`Model`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use rbms_core::grid::Grid;
-use rbms_core::tabular::{TabularModel, Unvisited};
+use rbms_core::domains::registry::{Registry, Settings};
+use rbms_core::method::{self, FitReport, Method, Model};
 use rbms_core::task::check_params;
 use rbms_core::Domain;
 use serde::{Deserialize, Serialize};
 
 use crate::atomic::write_atomically;
+use crate::settings::ACTIONS_KEY;
 
+/// The format tag every model file carries.
 pub const FORMAT: &str = "rbms-model/1";
 
 /// The `model_class` of tabular model files.
@@ -35,16 +39,26 @@ pub fn file_hash(path: &Path) -> Result<String> {
 pub struct ModelFile {
     pub format: String,
     pub domain: String,
-    /// The effective domain config the model was fitted under.
-    pub domain_config: serde_json::Value,
+    /// The effective domain settings the model was fitted under.
+    pub domain_config: Settings,
     pub model_class: String,
     /// Parameter values by name.
     pub parameters: BTreeMap<String, f64>,
-    /// `ml`, `ml-trimmed`, `rbms`, ...
-    pub method: String,
-    /// Method-specific numbers (residual, evaluations, ...).
-    pub fit: serde_json::Value,
+    /// The method's canonical name (older files: `tabular` for `ml-tabular`).
+    pub method: Method,
+    /// The method's numbers, plus the dataset's hash for tabular models.
+    pub fit: FitSection,
     pub data: DataSource,
+}
+
+/// The `fit` section: the core's report, and what only a file needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitSection {
+    #[serde(flatten)]
+    pub report: FitReport,
+    /// FNV-1a of the dataset a tabular model is rebuilt from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_hash: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -101,12 +115,21 @@ pub enum ModelFileError {
         path: PathBuf,
         source: rbms_core::task::ParamError,
     },
+    #[error("{path}: method `{method}` does not write model files")]
+    Method { path: PathBuf, method: Method },
+    #[error("{path}: the `fit` section does not belong to method `{method}`")]
+    Report { path: PathBuf, method: Method },
 }
 
 impl ModelFile {
     /// The file is of our format and was fitted for `domain` with the same
     /// action set (where the action set is a setting).
-    fn check_domain(&self, path: &Path, domain: &dyn Domain) -> Result<(), ModelFileError> {
+    fn check_domain(
+        &self,
+        path: &Path,
+        registry: &Registry,
+        domain: &dyn Domain,
+    ) -> Result<(), ModelFileError> {
         let p = || path.to_path_buf();
         if self.format != FORMAT {
             return Err(ModelFileError::Format {
@@ -122,10 +145,11 @@ impl ModelFile {
             });
         }
         // A file without the setting was fitted under the default set.
-        let key = crate::domains::ACTIONS_KEY;
-        let fitted = match self.domain_config.get(key) {
+        let fitted = match self.domain_config.get(ACTIONS_KEY) {
             Some(v) => Some(v.clone()),
-            None => crate::domains::default_setting(&self.domain, key).unwrap_or(None),
+            None => registry
+                .default_setting(&self.domain, ACTIONS_KEY)
+                .unwrap_or(None),
         };
         if let Some(fitted) = fitted {
             let fitted: Vec<f64> = serde_json::from_value(fitted)
@@ -143,9 +167,8 @@ impl ModelFile {
     }
 
     /// The parameter vector in the class's order, checked against `domain`.
-    pub fn theta(&self, path: &Path, domain: &dyn Domain) -> Result<Vec<f64>, ModelFileError> {
+    fn theta(&self, path: &Path, domain: &dyn Domain) -> Result<Vec<f64>, ModelFileError> {
         let p = || path.to_path_buf();
-        self.check_domain(path, domain)?;
         let class = domain.model_class();
         if self.model_class != class.name() {
             return Err(ModelFileError::Class {
@@ -184,31 +207,50 @@ impl ModelFile {
         Ok(theta)
     }
 
-    /// Rebuild a tabular model from the dataset it was fitted on (the table
-    /// itself is not stored: it is a deterministic function of the data).
-    pub fn tabular(&self, path: &Path, domain: &dyn Domain, grid: &Grid) -> Result<TabularModel> {
+    /// The model, checked against `domain`. A tabular model is rebuilt from
+    /// the dataset it was fitted on (its table is a deterministic function
+    /// of the data), which must not have changed since.
+    pub fn model(&self, path: &Path, registry: &Registry, domain: &dyn Domain) -> Result<Model> {
+        self.check_domain(path, registry, domain)?;
         let p = || path.to_path_buf();
-        self.check_domain(path, domain)?;
-        let unvisited: Unvisited = serde_json::from_value(self.fit["unvisited"].clone())
-            .map_err(|source| ModelFileError::Json { path: p(), source })?;
-        let data_path = Path::new(&self.data.path);
-        let hash = file_hash(data_path).with_context(|| {
-            format!(
-                "{}: the tabular model is rebuilt from its dataset",
-                path.display()
-            )
-        })?;
-        if self.fit["data_hash"].as_str() != Some(hash.as_str()) {
-            anyhow::bail!(
-                "{}: the dataset {} has changed since the tabular model was fitted (hash {} != {})",
-                path.display(),
-                data_path.display(),
-                hash,
-                self.fit["data_hash"]
-            );
+        match (self.method, &self.fit.report) {
+            (Method::MlTabular, FitReport::Tabular(report)) => {
+                let data_path = Path::new(&self.data.path);
+                let hash = file_hash(data_path).with_context(|| {
+                    format!(
+                        "{}: the tabular model is rebuilt from its dataset",
+                        path.display()
+                    )
+                })?;
+                let recorded = self.fit.data_hash.as_deref().unwrap_or("none");
+                if recorded != hash {
+                    anyhow::bail!(
+                        "{}: the dataset {} has changed since the tabular model was fitted (hash {} != {})",
+                        path.display(),
+                        data_path.display(),
+                        hash,
+                        recorded
+                    );
+                }
+                let data = crate::dataset_file::read(data_path, domain.task())?;
+                Ok(Model::Tabular(method::tabular_model(
+                    domain,
+                    &data,
+                    report.unvisited,
+                )?))
+            }
+            (Method::MlTabular, _) => Err(ModelFileError::Report {
+                path: p(),
+                method: self.method,
+            }
+            .into()),
+            (Method::TrueModel, _) => Err(ModelFileError::Method {
+                path: p(),
+                method: self.method,
+            }
+            .into()),
+            _ => Ok(Model::Parametric(self.theta(path, domain)?)),
         }
-        let data = crate::dataset_file::read(data_path, domain.task())?;
-        Ok(TabularModel::fit(grid, domain.task(), &data, unvisited))
     }
 
     pub fn read(path: &Path) -> Result<Self, ModelFileError> {
@@ -231,13 +273,12 @@ impl ModelFile {
     }
 }
 
-/// Parameters by name, from a class's vector.
-pub fn named(domain: &dyn Domain, theta: &[f64]) -> BTreeMap<String, f64> {
-    domain
-        .model_class()
-        .params()
-        .iter()
-        .map(|s| s.name.clone())
-        .zip(theta.iter().copied())
-        .collect()
+/// The model named on the command line: `true` for the true-model
+/// planner, or a model file.
+pub fn load(spec: &str, registry: &Registry, domain: &dyn Domain) -> Result<Model> {
+    if spec == "true" {
+        return Ok(Model::TrueModel);
+    }
+    let path = Path::new(spec);
+    ModelFile::read(path)?.model(path, registry, domain)
 }

@@ -1016,7 +1016,8 @@ fn tabular_models_fit_evaluate_and_detect_changed_data() {
             "fit", "--data", "data.csv", "--method", "tabular", "--out", "tab.json", "--json",
         ]),
     ));
-    assert_eq!(fit["method"], "tabular");
+    // `tabular` is an alias: the canonical name is written.
+    assert_eq!(fit["method"], "ml-tabular");
     assert_eq!(fit["fit"]["unvisited"], "pessimistic");
     assert!(fit["fit"]["visited_pairs"].as_u64().unwrap() > 0);
     let e = json(&ok(

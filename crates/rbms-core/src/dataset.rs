@@ -236,16 +236,41 @@ impl Dataset {
     }
 }
 
-/// A state-dimension filter such as "only transitions with `x >= -pi/2`".
+/// A rule that keeps some states: the "relevant region" of trimmed ML.
+///
+/// ```
+/// use rbms_core::dataset::StateFilter;
+///
+/// /// Keeps states inside a disc around the origin (two dimensions).
+/// struct Disc(f64);
+/// impl StateFilter for Disc {
+///     fn keeps(&self, s: &[f64]) -> bool { s[0].hypot(s[1]) <= self.0 }
+/// }
+/// assert!(Disc(1.0).keeps(&[0.5, 0.5]));
+/// assert!(!Disc(1.0).keeps(&[1.0, 1.0]));
+/// ```
+pub trait StateFilter: Send + Sync {
+    /// Whether a transition leaving state `s` is kept.
+    fn keeps(&self, s: &[f64]) -> bool;
+
+    /// The transitions of `data` whose state is kept, in order.
+    fn apply(&self, data: &Dataset) -> Dataset {
+        data.filter(|t| self.keeps(t.state))
+    }
+}
+
+/// A one-dimension threshold such as "only transitions with `x >= -pi/2`".
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StateAtLeast {
+    /// The state dimension compared.
     pub dim: usize,
+    /// The smallest value kept.
     pub min: f64,
 }
 
-impl StateAtLeast {
-    pub fn apply(&self, data: &Dataset) -> Dataset {
-        data.filter(|t| t.state[self.dim] >= self.min)
+impl StateFilter for StateAtLeast {
+    fn keeps(&self, s: &[f64]) -> bool {
+        s[self.dim] >= self.min
     }
 }
 

@@ -24,7 +24,8 @@ use crate::stats::mean_and_standard_error;
 use crate::task::{Policy, Task};
 
 /// What to do when the data cannot serve another match.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Exhaustion {
     /// Stop with [`MfmcError::OutOfData`].
     Fail,
@@ -43,6 +44,29 @@ pub struct MfmcConfig {
     pub seed: u64,
     /// Keep the matched transitions of every episode (for plots).
     pub trace: bool,
+}
+
+impl Exhaustion {
+    /// Both rules.
+    pub const ALL: [Exhaustion; 2] = [Exhaustion::Fail, Exhaustion::Pessimistic];
+
+    /// The name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Exhaustion::Fail => "fail",
+            Exhaustion::Pessimistic => "pessimistic",
+        }
+    }
+
+    /// A one-line description.
+    pub fn summary(self) -> &'static str {
+        match self {
+            Exhaustion::Fail => "fail with an error",
+            Exhaustion::Pessimistic => {
+                "end the episode at the worst reward for the remaining steps (reported)"
+            }
+        }
+    }
 }
 
 impl Default for MfmcConfig {
@@ -95,7 +119,8 @@ pub struct Match {
 }
 
 /// The estimate and its diagnostics.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MfmcEstimate {
     pub mean_return: f64,
     /// Standard error over the `p` episode returns.
@@ -108,6 +133,7 @@ pub struct MfmcEstimate {
     /// Episodes cut short by [`Exhaustion::Pessimistic`].
     pub exhausted_episodes: usize,
     /// Matches in order, when [`MfmcConfig::trace`] is set.
+    #[serde(skip)]
     pub trace: Vec<Match>,
 }
 

@@ -21,27 +21,47 @@ use rand::Rng;
 use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
-use crate::mfmc::{MfmcEstimate, MfmcEstimator};
-use crate::planner::ValueIteration;
+use crate::mfmc::{MfmcError, MfmcEstimate, MfmcEstimator};
+use crate::planner::{PlanError, ValueIteration};
 use crate::rng::{rng_for, Stream};
 use crate::task::{Bound, ModelClass, Task};
 
-/// One evaluation of the objective.
+/// Why an objective evaluation has no value.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EvaluationError {
+    /// The model could not be planned with (it diverges on the grid).
+    #[error(transparent)]
+    Plan(#[from] PlanError),
+    /// The plan's value function is not finite.
+    #[error("the plan's value function is not finite")]
+    NonFiniteValues,
+    /// MFMC could not serve the policy (e.g. out of data under the fail rule).
+    #[error(transparent)]
+    Mfmc(#[from] MfmcError),
+    /// The MFMC estimate is not finite.
+    #[error("the MFMC estimate is not finite")]
+    NonFiniteEstimate,
+}
+
+/// One evaluation of the objective: the point and its MFMC estimate, or why
+/// there is none.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Evaluated {
+    /// The parameters evaluated.
     pub theta: Vec<f64>,
-    /// `J(theta)`; `None` if the evaluation failed (the model's plan was not
-    /// finite, or MFMC could not serve it).
-    pub value: Option<f64>,
-    pub estimate: Option<MfmcEstimate>,
-    /// Why it failed, if it did.
-    pub failure: Option<String>,
+    /// The estimate of the planned policy's return, whose mean is `J(theta)`.
+    pub outcome: Result<MfmcEstimate, EvaluationError>,
 }
 
 impl Evaluated {
+    /// `J(theta)`, or `None` if the evaluation failed.
+    pub fn value(&self) -> Option<f64> {
+        self.outcome.as_ref().ok().map(|e| e.mean_return)
+    }
+
     /// The value used for comparisons: failures rank below everything.
     pub fn score(&self) -> f64 {
-        self.value.unwrap_or(f64::NEG_INFINITY)
+        self.value().unwrap_or(f64::NEG_INFINITY)
     }
 }
 
@@ -81,44 +101,26 @@ impl<'a> RbmsObjective<'a> {
 
     /// Evaluate without the memo.
     pub fn evaluate_uncached(&self, theta: &[f64]) -> Evaluated {
+        Evaluated {
+            theta: theta.to_vec(),
+            outcome: self.estimate(theta),
+        }
+    }
+
+    fn estimate(&self, theta: &[f64]) -> Result<MfmcEstimate, EvaluationError> {
         let model = Bound {
             class: self.class,
             theta,
         };
-        let plan = match self.planner.plan(self.task, &model) {
-            Ok(plan) if plan.values().iter().all(|v| v.is_finite()) => plan,
-            failed => {
-                return Evaluated {
-                    theta: theta.to_vec(),
-                    value: None,
-                    estimate: None,
-                    failure: Some(match failed {
-                        Err(e) => e.to_string(),
-                        Ok(_) => "the plan's value function is not finite".into(),
-                    }),
-                }
-            }
-        };
-        match self.mfmc.estimate(&plan.policy(self.task, &model)) {
-            Ok(e) if e.mean_return.is_finite() => Evaluated {
-                theta: theta.to_vec(),
-                value: Some(e.mean_return),
-                estimate: Some(e),
-                failure: None,
-            },
-            Ok(_) => Evaluated {
-                theta: theta.to_vec(),
-                value: None,
-                estimate: None,
-                failure: Some("the MFMC estimate is not finite".into()),
-            },
-            Err(e) => Evaluated {
-                theta: theta.to_vec(),
-                value: None,
-                estimate: None,
-                failure: Some(e.to_string()),
-            },
+        let plan = self.planner.plan(self.task, &model)?;
+        if !plan.values().iter().all(|v| v.is_finite()) {
+            return Err(EvaluationError::NonFiniteValues);
         }
+        let estimate = self.mfmc.estimate(&plan.policy(self.task, &model))?;
+        if !estimate.mean_return.is_finite() {
+            return Err(EvaluationError::NonFiniteEstimate);
+        }
+        Ok(estimate)
     }
 
     /// Whether `theta` has been evaluated already.
@@ -185,6 +187,47 @@ fn clamp_unit(u: &mut [f64]) {
     }
 }
 
+/// The search strategies by name, each with its default settings: what
+/// `--search` and an experiment's `rbms.search` choose from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SearchKind {
+    /// [`GradientAscent`], the paper's.
+    #[default]
+    Gradient,
+    /// [`CompassSearch`].
+    Compass,
+}
+
+impl SearchKind {
+    /// Every strategy, in the order of their documentation.
+    pub const ALL: [SearchKind; 2] = [SearchKind::Gradient, SearchKind::Compass];
+
+    /// The strategy with its default settings.
+    pub fn strategy(self) -> Box<dyn SearchStrategy> {
+        match self {
+            SearchKind::Gradient => Box::new(GradientAscent::default()),
+            SearchKind::Compass => Box::new(CompassSearch::default()),
+        }
+    }
+
+    /// The name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SearchKind::Gradient => "gradient",
+            SearchKind::Compass => "compass",
+        }
+    }
+
+    /// A one-line description.
+    pub fn summary(self) -> &'static str {
+        match self {
+            SearchKind::Gradient => "finite-difference gradient ascent (the paper's)",
+            SearchKind::Compass => "compass (pattern) search",
+        }
+    }
+}
+
 /// Finite-difference gradient ascent (the paper's Eq. 7): central
 /// differences with perturbation `h` per coordinate, a step of length
 /// `step` along the normalised gradient, accepted if it improves `J` by more
@@ -214,7 +257,7 @@ impl Default for GradientAscent {
 
 impl SearchStrategy for GradientAscent {
     fn name(&self) -> &str {
-        "gradient"
+        SearchKind::Gradient.name()
     }
 
     fn climb(&self, start: Probe, ctx: &mut dyn SearchContext) {
@@ -303,7 +346,7 @@ impl Default for CompassSearch {
 
 impl SearchStrategy for CompassSearch {
     fn name(&self) -> &str {
-        "compass"
+        SearchKind::Compass.name()
     }
 
     fn climb(&self, start: Probe, ctx: &mut dyn SearchContext) {
@@ -424,7 +467,7 @@ impl Context<'_, '_> {
             self.trace.push(TraceEntry {
                 start: self.start,
                 theta: e.theta.clone(),
-                value: e.value,
+                value: e.value(),
             });
             // Strictly better only: the earliest best point is kept, so the
             // first start (ML) wins ties.

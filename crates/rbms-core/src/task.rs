@@ -215,6 +215,19 @@ pub trait ModelClass: Send + Sync {
     fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]);
 }
 
+/// Parameter values by name.
+pub type Named = std::collections::BTreeMap<String, f64>;
+
+/// A class's parameter vector by name.
+pub fn named(class: &dyn ModelClass, theta: &[f64]) -> Named {
+    class
+        .params()
+        .iter()
+        .map(|s| s.name.clone())
+        .zip(theta.iter().copied())
+        .collect()
+}
+
 /// A model class at fixed parameters, usable wherever [`Dynamics`] is.
 pub struct Bound<'a> {
     pub class: &'a dyn ModelClass,

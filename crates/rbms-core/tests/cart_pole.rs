@@ -2,8 +2,7 @@
 
 use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
 use rbms_core::fit::MlFit;
-use rbms_core::pipeline::{plan_and_evaluate, true_model};
-use rbms_core::rollout::collect;
+use rbms_core::method::{evaluate, Model};
 use rbms_core::Domain;
 
 #[test]
@@ -14,7 +13,7 @@ fn well_specified_ml_recovers_unit_masses_and_length() {
         ..Default::default()
     })
     .unwrap();
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 400, 7);
+    let data = d.simulator().unwrap().collect(400, 7);
     let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
     for (name, v) in ["m_c", "m_p", "l"].iter().zip(&fit.theta) {
         assert!(
@@ -28,7 +27,8 @@ fn well_specified_ml_recovers_unit_masses_and_length() {
 #[test]
 fn true_model_planner_balances_for_the_whole_horizon_without_wind() {
     let d = CartPoleDomain::new(CartPoleConfig::default()).unwrap();
-    let e = plan_and_evaluate(&d, true_model(&d).unwrap(), 20, 3).unwrap();
+    let policy = Model::TrueModel.plan(&d).unwrap();
+    let e = evaluate(&d, &policy, 20, 3).unwrap();
     assert!(
         e.episodes
             .iter()

@@ -72,7 +72,7 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
     let mut rng = SimRng::seed_from_u64(0);
     for (e, s0) in starts.iter().enumerate() {
         let summary = run_episode(
-            d.system(),
+            &d.system,
             s0,
             &mut rng,
             |s, _| policy.act(s),

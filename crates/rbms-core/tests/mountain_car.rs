@@ -1,11 +1,11 @@
 //! End-to-end checks of the mountain-car domain: ML fits, the planner with
 //! the true model, and the misspecification the paper is about.
 
-use rbms_core::dataset::StateAtLeast;
+use rbms_core::dataset::{StateAtLeast, StateFilter};
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::fit::MlFit;
 use rbms_core::planner::ValueIteration;
-use rbms_core::rollout::{collect, evaluate};
+use rbms_core::rollout::evaluate;
 use rbms_core::task::Bound;
 use rbms_core::Domain;
 
@@ -20,7 +20,7 @@ fn domain(rock: f64) -> MountainCarDomain {
 #[test]
 fn well_specified_ml_recovers_the_right_valley() {
     let d = domain(0.0);
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 200, 11);
+    let data = d.simulator().unwrap().collect(200, 11);
     let right = StateAtLeast {
         dim: 0,
         min: -std::f64::consts::FRAC_PI_2,
@@ -43,7 +43,7 @@ fn true_right_valley_model_reaches_the_goal() {
         theta: &truth,
     };
     let plan = vi.plan(d.task(), &model).unwrap();
-    let eval = evaluate(d.system(), &plan.policy(d.task(), &model), 100, 5);
+    let eval = evaluate(&d.system, &plan.policy(d.task(), &model), 100, 5);
     assert!(
         (-115.0..=-95.0).contains(&eval.mean_return),
         "mean return {} +- {}",
@@ -56,11 +56,11 @@ fn true_right_valley_model_reaches_the_goal() {
 #[test]
 fn ml_on_all_data_is_pulled_off_by_the_left_valley() {
     let d = domain(0.005);
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 2500, 3);
+    let data = d.simulator().unwrap().collect(2500, 3);
     let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
     // The left valley is four times steeper: the fit lands far from -0.0025.
     assert!(fit.theta[0] < -0.004, "theta = {:?}", fit.theta);
-    let trimmed = d.relevant_region().unwrap().apply(&data);
+    let trimmed = d.options().relevant_region.unwrap().apply(&data);
     let fit_trimmed = MlFit::default().fit(d.model_class(), &trimmed).unwrap();
     assert!(
         (fit_trimmed.theta[0] + 0.0025).abs() < 0.0005,

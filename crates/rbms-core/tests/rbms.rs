@@ -2,9 +2,9 @@
 //! same result for any number of threads.
 
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-use rbms_core::pipeline::{fit_rbms, RbmsSettings, Strategy};
-use rbms_core::rollout::collect;
-use rbms_core::search::{CompassSearch, RbmsConfig};
+use rbms_core::method::{fit, FitReport, Method, MethodSettings, RbmsSettings};
+use rbms_core::search::SearchKind;
+use rbms_core::task::named;
 use rbms_core::Domain;
 
 fn small_domain() -> MountainCarDomain {
@@ -18,57 +18,63 @@ fn small_domain() -> MountainCarDomain {
     .unwrap()
 }
 
-fn settings(strategy: Strategy) -> RbmsSettings {
-    RbmsSettings {
-        strategy,
-        search: RbmsConfig {
+fn settings(search: SearchKind) -> MethodSettings {
+    MethodSettings {
+        rbms: RbmsSettings {
+            search,
             restarts: 2,
             budget: 24,
-            seed: 9,
+            ..RbmsSettings::default()
         },
-        ..RbmsSettings::default()
+        ..MethodSettings::default()
     }
 }
 
 #[test]
 fn rbms_is_never_below_its_ml_start_and_is_thread_count_independent() {
     let d = small_domain();
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), 300, 2);
-    for strategy in [
-        Strategy::Gradient(Default::default()),
-        Strategy::Compass(CompassSearch::default()),
-    ] {
-        let s = settings(strategy);
+    let data = d.simulator().unwrap().collect(300, 2);
+    for search in SearchKind::ALL {
+        let s = settings(search);
         let run = |threads: usize| {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
                 .unwrap();
-            pool.install(|| fit_rbms(&d, &data, &s, &|_| {}).unwrap())
+            pool.install(|| fit(&d, Method::Rbms, &data, &s, 9, &|_| {}).unwrap())
         };
         let one = run(1);
         let two = run(2);
-        let r = &one.search;
+        let FitReport::Rbms(r) = &one.report else {
+            panic!("an RBMS report")
+        };
         assert!(
             r.evaluations <= 24 && r.evaluations > 1,
             "{}",
             r.evaluations
         );
+        let ml = fit(&d, Method::Ml, &data, &s, 9, &|_| {}).unwrap();
         assert_eq!(
-            r.first_start.theta, one.ml.theta,
+            r.ml_parameters,
+            named(d.model_class(), ml.model.theta().unwrap()),
             "the first start is the ML fit"
         );
-        assert!(r.best.score() >= r.first_start.score());
-        // The best is the maximum over the trace, and is in the trace.
+        assert!(r.value.unwrap() >= r.value_ml.unwrap());
+        // The answer is the maximum over the trace, and is in the trace.
         let max = r
             .trace
             .iter()
             .map(|t| t.value.unwrap_or(f64::NEG_INFINITY))
             .fold(f64::NEG_INFINITY, f64::max);
-        assert_eq!(r.best.score(), max);
-        assert!(r.trace.iter().any(|t| t.theta == r.best.theta));
+        assert_eq!(r.value, Some(max));
+        let best = named(d.model_class(), one.model.theta().unwrap());
+        assert!(r.trace.iter().any(|t| t.theta == best));
         assert!(r.trace.iter().any(|t| t.start == 2), "every restart runs");
-        assert_eq!(one.search, two.search, "1 and 2 threads differ");
-        assert_eq!(one.ml, two.ml);
+        assert_eq!(
+            one.clone().report.without_timings(),
+            two.report.clone().without_timings(),
+            "1 and 2 threads differ"
+        );
+        assert_eq!(one.model, two.model);
     }
 }

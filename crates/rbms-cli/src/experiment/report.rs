@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use rbms_core::stats::mean_and_standard_error;
 
 use super::spec::{ExperimentSpec, Kind, Metric};
-use super::store::Record;
+use super::store::{Record, Status};
 use crate::atomic::write_atomically;
 use crate::plot::{
     write_line_figure, write_phase_figure, write_phase_panels, LineFigure, PhaseFigure, Segment,
@@ -72,7 +72,7 @@ pub fn aggregate(spec: &ExperimentSpec, records: &[Record]) -> Vec<Point> {
                 mean,
                 standard_error,
                 seeds: ok.len(),
-                failed: rs.iter().filter(|r| r.status != "ok").count(),
+                failed: rs.iter().filter(|r| r.status != Status::Ok).count(),
                 mfmc_mean: (!mfmc.is_empty()).then(|| mfmc.iter().sum::<f64>() / mfmc.len() as f64),
                 mean_wall_seconds: rs.iter().map(|r| r.wall_seconds).sum::<f64>() / rs.len() as f64,
             }
@@ -155,7 +155,7 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
         }
         Kind::MfmcTrace => {
             let mut panels = Vec::new();
-            for r in records.iter().filter(|r| r.status == "ok") {
+            for r in records.iter().filter(|r| r.status == Status::Ok) {
                 let extra: serde_json::Value =
                     serde_json::from_str(r.extra.as_deref().unwrap_or("null"))?;
                 let pair = |v: &serde_json::Value, i: usize| v[i].as_f64().unwrap_or(f64::NAN);

@@ -10,16 +10,15 @@ use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings, Method};
-use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
-use rbms_core::pipeline::{self, RbmsSettings, Strategy};
-use rbms_core::planner::ValueIteration;
-use rbms_core::search::{CompassSearch, GradientAscent, RbmsConfig};
-use rbms_core::Domain;
+use rbms_core::domains::registry::Registry;
+use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings};
+use rbms_core::method::{mfmc_trace, MethodSettings};
+use rbms_core::task::named;
+use rbms_core::{Domain, Method};
 
 use super::spec::{ExperimentSpec, Kind, Profile};
-use super::store::{Record, Store};
-use crate::domains;
+use super::store::{Record, Status, Store};
+use crate::settings::from_toml;
 
 /// `K/N`: shard `K` (0-based) of `N`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -63,26 +62,6 @@ fn record_key(spec: &ExperimentSpec, profile: &str, x: f64, method: &str, seed: 
     format!("{}/{profile}/{}/{method}/{seed}", spec.name, x_key(x))
 }
 
-fn rbms_settings(p: &Profile) -> RbmsSettings {
-    let base = RbmsSettings::default();
-    RbmsSettings {
-        strategy: match p.rbms.search.as_str() {
-            "compass" => Strategy::Compass(CompassSearch::default()),
-            _ => Strategy::Gradient(GradientAscent::default()),
-        },
-        search: RbmsConfig {
-            restarts: p.rbms.restarts,
-            budget: p.rbms.budget,
-            seed: 0,
-        },
-        mfmc: MfmcConfig {
-            episodes: p.rbms.episodes_p,
-            ..base.mfmc
-        },
-        ml: base.ml,
-    }
-}
-
 /// What a run did.
 pub struct RunSummary {
     pub ran: usize,
@@ -91,6 +70,7 @@ pub struct RunSummary {
 }
 
 pub fn run(
+    registry: &Registry,
     spec: &ExperimentSpec,
     profile_name: &str,
     store_path: &Path,
@@ -117,7 +97,11 @@ pub fn run(
         .collect();
     // Check every condition's settings before any work.
     for x in &profile.values {
-        domains::build_table(&spec.domain, spec.condition_settings(profile, *x))
+        registry
+            .build(
+                &spec.domain,
+                from_toml(spec.condition_settings(profile, *x))?,
+            )
             .with_context(|| format!("experiment `{}`, {} = {x}", spec.name, spec.x))?;
     }
     let total = groups.len() * methods.len();
@@ -168,6 +152,7 @@ pub fn run(
             let records = records.clone();
             let (work, next, stop) = (&work, &next, &stop);
             let run = RunContext {
+                registry,
                 spec,
                 profile_name,
                 profile,
@@ -191,7 +176,7 @@ pub fn run(
         let mut write = || -> Result<()> {
             for record in &received {
                 let record = record?;
-                if record.status != "ok" {
+                if record.status != Status::Ok {
                     summary.failed += 1;
                 }
                 store.insert(&record)?;
@@ -212,6 +197,7 @@ pub fn run(
 
 /// What every group of one run shares.
 struct RunContext<'a> {
+    registry: &'a Registry,
     spec: &'a ExperimentSpec,
     profile_name: &'a str,
     profile: &'a Profile,
@@ -231,6 +217,7 @@ impl RunContext<'_> {
         records: &mpsc::Sender<Result<Record>>,
     ) -> Result<()> {
         let RunContext {
+            registry,
             spec,
             profile_name,
             profile,
@@ -238,16 +225,16 @@ impl RunContext<'_> {
             stop,
         } = *self;
         let settings = spec.condition_settings(profile, group.x);
-        let built = domains::build_table(&spec.domain, settings)?;
+        let built = registry.build(&spec.domain, from_toml(settings)?)?;
         let domain = built.domain.as_ref();
         let episodes = spec.episodes(profile, group.x);
         let condition = serde_json::json!({
-            "settings": built.config,
+            "settings": built.settings,
             "episodes": episodes,
-            "seconds_per_step": domain.seconds_per_step(),
+            "seconds_per_step": domain.options().seconds_per_step,
         })
         .to_string();
-        let data = training_data(domain, episodes, group.seed);
+        let data = training_data(domain, episodes, group.seed)?;
         for &method in pending {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -276,17 +263,19 @@ impl RunContext<'_> {
                 transitions: data.len() as i64,
                 wall_seconds: 0.0,
                 code_version: env!("RBMS_CODE_VERSION").to_string(),
-                status: "ok".into(),
+                status: Status::Ok,
                 error: None,
                 extra: None,
             };
             let outcome = match spec.kind {
                 Kind::Sweep => {
-                    let m = Method::from_name(method).expect("validated method names");
+                    let m = Method::parse(method).expect("validated method names");
                     let job = JobSettings {
-                        episodes,
                         rollouts: profile.rollouts,
-                        rbms: rbms_settings(profile),
+                        methods: MethodSettings {
+                            rbms: profile.rbms.clone(),
+                            ..MethodSettings::default()
+                        },
                     };
                     run_job(domain, m, &data, group.seed, &job, &|_| {})
                         .map(|o| fill_from_outcome(&mut record, domain, &o))
@@ -295,7 +284,7 @@ impl RunContext<'_> {
                 Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
             };
             if let Err(e) = outcome {
-                record.status = "failed".into();
+                record.status = Status::Failed;
                 record.error = Some(format!("{e:#}"));
             }
             record.wall_seconds = started.elapsed().as_secs_f64();
@@ -311,7 +300,7 @@ fn fill_from_outcome(r: &mut Record, domain: &dyn Domain, o: &JobOutcome) {
     r.theta = o
         .theta
         .as_ref()
-        .map(|t| serde_json::to_string(&crate::model_file::named(domain, t)).expect("JSON"));
+        .map(|t| serde_json::to_string(&named(domain.model_class(), t)).expect("JSON"));
     r.true_return = Some(o.evaluation.mean_return);
     r.true_se = Some(o.evaluation.standard_error);
     r.mean_steps = Some(o.evaluation.mean_steps());
@@ -327,22 +316,10 @@ fn trace_job(
     profile: &Profile,
     r: &mut Record,
 ) -> Result<()> {
-    let task = domain.task();
-    let planner = ValueIteration::new(domain.grid(), task)?;
-    let truth = pipeline::true_model(domain)?;
-    let plan = planner.plan(task, truth)?;
-    let index = MfmcIndex::new(data, task, domain.distance())?;
-    let config = MfmcConfig {
-        episodes: profile.rbms.episodes_p,
-        on_exhausted: Exhaustion::Pessimistic,
-        seed,
-        trace: true,
-    };
-    let est =
-        MfmcEstimator::new(task, data, &index, config)?.estimate(&plan.policy(task, truth))?;
     if data.dim() < 2 {
         bail!("a phase plot needs at least two state dimensions");
     }
+    let est = mfmc_trace(domain, data, profile.rbms.episodes_p, seed)?;
     let points: Vec<[f64; 2]> = (0..data.len())
         .map(|i| [data.state(i)[0], data.state(i)[1]])
         .collect();

@@ -6,7 +6,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use rbms_core::experiment::Method;
+use rbms_core::method::RbmsSettings;
+use rbms_core::Method;
 use serde::{Deserialize, Serialize};
 
 /// The built-in experiments: `(name, TOML text)`.
@@ -88,7 +89,8 @@ pub struct Profile {
     #[serde(default = "default_rollouts")]
     pub rollouts: usize,
     #[serde(default)]
-    pub rbms: RbmsSpec,
+    /// RBMS settings (the core's struct and defaults, as `rbms fit`).
+    pub rbms: RbmsSettings,
     /// Domain settings for this profile only (e.g. a coarser grid).
     #[serde(default)]
     pub settings: toml::Table,
@@ -96,27 +98,6 @@ pub struct Profile {
 
 fn default_rollouts() -> usize {
     100
-}
-
-/// RBMS settings of an experiment (defaults as `rbms fit`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RbmsSpec {
-    pub search: String,
-    pub restarts: usize,
-    pub budget: usize,
-    pub episodes_p: usize,
-}
-
-impl Default for RbmsSpec {
-    fn default() -> Self {
-        Self {
-            search: "gradient".into(),
-            restarts: 4,
-            budget: 200,
-            episodes_p: 10,
-        }
-    }
 }
 
 impl ExperimentSpec {
@@ -150,13 +131,7 @@ impl ExperimentSpec {
             bail!("`name` must be non-empty and contain no `/`");
         }
         for m in &self.methods {
-            if Method::from_name(m).is_none() {
-                let known: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-                bail!(
-                    "`methods`: unknown method `{m}` (known: {})",
-                    known.join(", ")
-                );
-            }
+            Method::parse(m).context("`methods`")?;
         }
         if self.kind == Kind::Sweep && self.methods.is_empty() {
             bail!("`methods` must list at least one method");
@@ -197,16 +172,7 @@ impl ExperimentSpec {
             if p.rollouts == 0 {
                 bail!("{} must be >= 1", field("rollouts"));
             }
-            if !["gradient", "compass"].contains(&p.rbms.search.as_str()) {
-                bail!(
-                    "{}: unknown search `{}` (gradient or compass)",
-                    field("rbms.search"),
-                    p.rbms.search
-                );
-            }
-            if p.rbms.budget == 0 || p.rbms.episodes_p == 0 {
-                bail!("{} and episodes_p must be >= 1", field("rbms.budget"));
-            }
+            p.rbms.validate().with_context(|| field("rbms"))?;
         }
         Ok(())
     }
@@ -224,7 +190,7 @@ impl ExperimentSpec {
     pub fn methods(&self) -> Vec<Method> {
         self.methods
             .iter()
-            .filter_map(|m| Method::from_name(m))
+            .filter_map(|m| Method::parse(m).ok())
             .collect()
     }
 

@@ -35,11 +35,45 @@ pub struct Record {
     pub transitions: i64,
     pub wall_seconds: f64,
     pub code_version: String,
-    /// `ok` or `failed`.
-    pub status: String,
+    /// Whether the job succeeded.
+    pub status: Status,
     pub error: Option<String>,
     /// Kind-specific payload (JSON), e.g. an MFMC trace.
     pub extra: Option<String>,
+}
+
+/// A job's outcome, stored as `ok` or `failed`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Ok,
+    Failed,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::Failed => "failed",
+        }
+    }
+}
+
+impl rusqlite::types::ToSql for Status {
+    fn to_sql(&self) -> rusqlite::Result<rusqlite::types::ToSqlOutput<'_>> {
+        Ok(self.as_str().into())
+    }
+}
+
+impl rusqlite::types::FromSql for Status {
+    fn column_result(v: rusqlite::types::ValueRef<'_>) -> rusqlite::types::FromSqlResult<Self> {
+        match v.as_str()? {
+            "ok" => Ok(Status::Ok),
+            "failed" => Ok(Status::Failed),
+            other => Err(rusqlite::types::FromSqlError::Other(
+                format!("unknown record status `{other}`").into(),
+            )),
+        }
+    }
 }
 
 pub struct Store {

@@ -1,7 +1,6 @@
 //! Setup shared by the benchmarks: the paper's mountain-car setting.
 
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-use rbms_core::rollout::collect;
 use rbms_core::{Dataset, Domain};
 
 /// Mountain car with `c = 0.005` and `episodes` random-policy episodes
@@ -12,6 +11,6 @@ pub fn mountain_car_with_data(episodes: usize) -> (MountainCarDomain, Dataset) {
         ..Default::default()
     })
     .unwrap();
-    let data = collect(d.system(), d.training_starts(), d.behaviour(), episodes, 1);
+    let data = d.simulator().unwrap().collect(episodes, 1);
     (d, data)
 }

@@ -20,10 +20,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{check, ConfigError};
 use crate::distance::{ActionTerm, DistanceSpec};
-use crate::domains::Domain;
+use crate::domains::{Domain, DomainOptions, Simulator};
 use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
-use crate::rollout::{BehaviourPolicy, StartDistribution, UniformRandom};
+use crate::rollout::{StartDistribution, UniformRandom};
 use crate::tabular::Unvisited;
 use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
 
@@ -311,7 +311,9 @@ impl ModelClass for StandardCartPole {
 
 /// Cart-pole bundled for the experiments and the CLI.
 pub struct CartPoleDomain {
+    /// The true system (wind and noise).
     pub system: CartPole,
+    /// The standard cart-pole model class `(m_c, m_p, l)`.
     pub class: StandardCartPole,
     behaviour: UniformRandom,
 }
@@ -331,14 +333,11 @@ impl Domain for CartPoleDomain {
     fn name(&self) -> &str {
         "cart-pole"
     }
-    fn system(&self) -> &dyn TrueSystem {
+    fn task(&self) -> &dyn Task {
         &self.system
     }
     fn model_class(&self) -> &dyn ModelClass {
         &self.class
-    }
-    fn true_dynamics(&self) -> Option<&dyn Dynamics> {
-        Some(&self.system)
     }
     /// `(psi, xdot, psidot)`: `x` enters neither the reward nor the pole's
     /// dynamics, so the value function ignores it.
@@ -385,14 +384,19 @@ impl Domain for CartPoleDomain {
             action: ActionTerm::Exact,
         }
     }
-    fn training_starts(&self) -> &dyn StartDistribution {
-        &self.system
+    fn simulator(&self) -> Option<Simulator<'_>> {
+        Some(Simulator {
+            system: &self.system,
+            training_starts: &self.system,
+            behaviour: &self.behaviour,
+            true_dynamics: Some(&self.system),
+        })
     }
-    fn behaviour(&self) -> &dyn BehaviourPolicy {
-        &self.behaviour
-    }
-    fn unvisited(&self) -> Unvisited {
-        self.system.cfg.unvisited
+    fn options(&self) -> DomainOptions<'_> {
+        DomainOptions {
+            unvisited: self.system.cfg.unvisited,
+            ..DomainOptions::default()
+        }
     }
 }
 

@@ -67,13 +67,13 @@ use serde::{Deserialize, Serialize};
 use crate::config::{check, ConfigError};
 use crate::distance::{ActionTerm, DistanceSpec};
 use crate::domains::cart_pole::euler;
-use crate::domains::Domain;
+use crate::domains::{Domain, DomainOptions, Simulator};
 use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
 use crate::rollout::{BehaviourPolicy, StartDistribution};
 use crate::tabular::Unvisited;
 use crate::task::{
-    ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem, ACTION_COUNT_RANGE,
+    ActionSet, ModelClass, ParamSpec, StateSpace, Task, TrueSystem, ACTION_COUNT_RANGE,
 };
 
 /// The paper's action set: 21 commands `u in {-1, -0.9, ..., 1}`.
@@ -810,7 +810,9 @@ impl BehaviourPolicy for HydroBehaviour {
 
 /// The hydrodynamic cart-pole bundled for the experiments and the CLI.
 pub struct HydroDomain {
+    /// The surrogate true system (hidden fluid and actuator states).
     pub system: HydroCartPole,
+    /// The standard cart-pole class with a fixed force per unit action.
     pub class: StandardCartPoleForHydro,
     behaviour: HydroBehaviour,
 }
@@ -837,19 +839,11 @@ impl Domain for HydroDomain {
     fn name(&self) -> &str {
         "hydro-cart-pole"
     }
-    fn seconds_per_step(&self) -> Option<f64> {
-        Some(self.system.time_stabilised(1))
-    }
-    fn system(&self) -> &dyn TrueSystem {
+    fn task(&self) -> &dyn Task {
         &self.system
     }
     fn model_class(&self) -> &dyn ModelClass {
         &self.class
-    }
-    /// The true system has hidden state (fluid lag, actuator, delay): it
-    /// cannot be written as dynamics over the observed state.
-    fn true_dynamics(&self) -> Option<&dyn Dynamics> {
-        None
     }
     fn grid(&self) -> GridSpec {
         let c = &self.system.cfg;
@@ -878,14 +872,23 @@ impl Domain for HydroDomain {
             action: ActionTerm::Weighted(1.0 / self.system.actions.span()),
         }
     }
-    fn training_starts(&self) -> &dyn StartDistribution {
-        &self.system
+    /// The true system has hidden state (fluid lag, actuator, delay): it
+    /// cannot be written as dynamics over the observed state, so there is
+    /// no true-model planner.
+    fn simulator(&self) -> Option<Simulator<'_>> {
+        Some(Simulator {
+            system: &self.system,
+            training_starts: &self.system,
+            behaviour: &self.behaviour,
+            true_dynamics: None,
+        })
     }
-    fn behaviour(&self) -> &dyn BehaviourPolicy {
-        &self.behaviour
-    }
-    fn unvisited(&self) -> Unvisited {
-        self.system.cfg.unvisited
+    fn options(&self) -> DomainOptions<'_> {
+        DomainOptions {
+            unvisited: self.system.cfg.unvisited,
+            seconds_per_step: Some(self.system.time_stabilised(1)),
+            ..DomainOptions::default()
+        }
     }
 }
 
@@ -893,7 +896,7 @@ impl Domain for HydroDomain {
 mod tests {
     use super::*;
     use crate::rng::{rng_for, Stream};
-    use crate::rollout::{collect, evaluate, run_episode};
+    use crate::rollout::{evaluate, run_episode};
     use crate::task::Policy;
     use rand::SeedableRng;
 
@@ -1115,7 +1118,7 @@ mod tests {
     #[test]
     fn behaviour_controllers_are_poor() {
         let d = HydroDomain::new(HydroConfig::default()).unwrap();
-        let data = collect(&d.system, d.training_starts(), d.behaviour(), 316, 2013);
+        let data = d.simulator().unwrap().collect(316, 2013);
         let mut steps = vec![0usize; 316];
         for t in data.iter() {
             steps[t.episode as usize] += 1;
@@ -1144,9 +1147,9 @@ mod tests {
     #[test]
     fn same_seed_same_episodes() {
         let d = HydroDomain::new(HydroConfig::default()).unwrap();
-        let a = collect(&d.system, d.training_starts(), d.behaviour(), 8, 5);
-        let b = collect(&d.system, d.training_starts(), d.behaviour(), 8, 5);
-        let c = collect(&d.system, d.training_starts(), d.behaviour(), 8, 6);
+        let a = d.simulator().unwrap().collect(8, 5);
+        let b = d.simulator().unwrap().collect(8, 5);
+        let c = d.simulator().unwrap().collect(8, 6);
         assert_eq!(a, b);
         assert_ne!(a, c);
     }
@@ -1293,7 +1296,7 @@ mod tests {
             .model_class()
             .predict(&[0.8, 0.3, 0.2], &s, 12, &mut b);
         assert_eq!(a, b);
-        let data = collect(d.system(), d.training_starts(), d.behaviour(), 20, 5);
+        let data = d.simulator().unwrap().collect(20, 5);
         assert!(data.iter().all(|t| t.action < 4));
         assert!(data.iter().any(|t| t.action == 0) && data.iter().any(|t| t.action == 3));
         for bad in [
@@ -1319,8 +1322,9 @@ mod tests {
     fn domain_grid_and_distance() {
         let d = HydroDomain::new(HydroConfig::default()).unwrap();
         assert_eq!(d.name(), "hydro-cart-pole");
-        assert!(d.true_dynamics().is_none());
-        assert_eq!(d.system().hidden_dim(), 6);
+        let sim = d.simulator().unwrap();
+        assert!(sim.true_dynamics.is_none());
+        assert_eq!(sim.system.hidden_dim(), 6);
         let g = d.grid();
         g.validate(4).unwrap();
         let points: Vec<usize> = g.axes.iter().map(|a| a.points).collect();
@@ -1333,9 +1337,9 @@ mod tests {
             assert!((got - want).abs() < 1e-12 * want, "{got} vs {want}");
         }
         assert_eq!(dist.action, ActionTerm::Weighted(0.5));
-        assert_eq!(d.unvisited(), Unvisited::Pessimistic);
+        assert_eq!(d.options().unvisited, Unvisited::Pessimistic);
         let mut s = [1.0; 4];
-        d.training_starts()
+        sim.training_starts
             .sample(&mut SimRng::seed_from_u64(1), &mut s);
         assert_eq!(s, [0.0; 4]);
     }

@@ -15,11 +15,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{check, ConfigError};
 use crate::dataset::StateAtLeast;
-use crate::distance::DistanceSpec;
-use crate::domains::Domain;
+use crate::domains::{Domain, DomainOptions, Simulator};
 use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
-use crate::rollout::{BehaviourPolicy, StartDistribution, UniformRandom};
+use crate::rollout::{StartDistribution, UniformRandom};
 use crate::tabular::Unvisited;
 use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
 
@@ -308,9 +307,13 @@ impl ModelClass for StandardMountainCar {
 
 /// Mountain car bundled for the experiments and the CLI.
 pub struct MountainCarDomain {
+    /// The true system (two valleys and the rock).
     pub system: MountainCar,
+    /// The paper's single-valley model class.
     pub class: StandardMountainCar,
     behaviour: UniformRandom,
+    /// The right valley, `x >= valley_boundary`.
+    relevant: StateAtLeast,
 }
 
 impl MountainCarDomain {
@@ -318,6 +321,10 @@ impl MountainCarDomain {
         let system = MountainCar::new(cfg.clone())?;
         Ok(Self {
             system,
+            relevant: StateAtLeast {
+                dim: 0,
+                min: cfg.valley_boundary,
+            },
             class: StandardMountainCar::new(cfg),
             behaviour: UniformRandom { actions: 2 },
         })
@@ -328,14 +335,11 @@ impl Domain for MountainCarDomain {
     fn name(&self) -> &str {
         "mountain-car"
     }
-    fn system(&self) -> &dyn TrueSystem {
+    fn task(&self) -> &dyn Task {
         &self.system
     }
     fn model_class(&self) -> &dyn ModelClass {
         &self.class
-    }
-    fn true_dynamics(&self) -> Option<&dyn Dynamics> {
-        Some(&self.system)
     }
     fn grid(&self) -> GridSpec {
         let c = &self.system.cfg;
@@ -357,23 +361,20 @@ impl Domain for MountainCarDomain {
             vec![0.0, 0.0],
         )
     }
-    fn distance(&self) -> DistanceSpec {
-        DistanceSpec::range_normalised(self.system.state_space())
-    }
-    fn training_starts(&self) -> &dyn StartDistribution {
-        &self.system
-    }
-    fn behaviour(&self) -> &dyn BehaviourPolicy {
-        &self.behaviour
-    }
-    fn unvisited(&self) -> Unvisited {
-        self.system.cfg.unvisited
-    }
-    fn relevant_region(&self) -> Option<StateAtLeast> {
-        Some(StateAtLeast {
-            dim: 0,
-            min: self.system.cfg.valley_boundary,
+    fn simulator(&self) -> Option<Simulator<'_>> {
+        Some(Simulator {
+            system: &self.system,
+            training_starts: &self.system,
+            behaviour: &self.behaviour,
+            true_dynamics: Some(&self.system),
         })
+    }
+    fn options(&self) -> DomainOptions<'_> {
+        DomainOptions {
+            relevant_region: Some(&self.relevant),
+            unvisited: self.system.cfg.unvisited,
+            seconds_per_step: None,
+        }
     }
 }
 

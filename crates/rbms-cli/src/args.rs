@@ -1,0 +1,295 @@
+//! The command line's argument definitions (clap), and nothing else:
+//! conversion to core settings is in `settings.rs`, execution in
+//! `commands/`, output in `render.rs`. Choices (methods, search strategies,
+//! exhaustion rules) come from the core's own name tables, so a new one
+//! needs no change here.
+
+use std::path::PathBuf;
+
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+use clap::{Args, Parser, Subcommand};
+use rbms_core::mfmc::Exhaustion;
+use rbms_core::search::SearchKind;
+use rbms_core::Method;
+
+use crate::experiment::runner::Shard;
+
+/// A clap parser over a core enum's name table (canonical names and
+/// aliases).
+fn choice<T: Copy + Send + Sync + 'static>(
+    all: &'static [T],
+    name: fn(T) -> &'static str,
+    aliases: fn(T) -> &'static [&'static str],
+    help: fn(T) -> &'static str,
+) -> impl TypedValueParser<Value = T> {
+    let values = all.iter().map(move |&v| {
+        PossibleValue::new(name(v))
+            .aliases(aliases(v).iter().copied())
+            .help(help(v))
+    });
+    PossibleValuesParser::new(values).map(move |given: String| {
+        *all.iter()
+            .find(|&&v| name(v) == given || aliases(v).contains(&given.as_str()))
+            .expect("clap accepted only listed values")
+    })
+}
+
+fn method_choice() -> impl TypedValueParser<Value = Method> {
+    choice(&Method::ALL, Method::name, Method::aliases, Method::summary)
+}
+
+fn search_choice() -> impl TypedValueParser<Value = SearchKind> {
+    choice(
+        &SearchKind::ALL,
+        SearchKind::name,
+        |_| &[],
+        SearchKind::summary,
+    )
+}
+
+fn exhaustion_choice() -> impl TypedValueParser<Value = Exhaustion> {
+    choice(
+        &Exhaustion::ALL,
+        Exhaustion::name,
+        |_| &[],
+        Exhaustion::summary,
+    )
+}
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "rbms",
+    version,
+    about = "Reward Based Model Search: batch model-based RL with misspecified model classes"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Collect training episodes from the true system with the domain's behaviour policy.
+    Collect(CollectArgs),
+    /// Fit a model class to a dataset and write a model file.
+    Fit(FitArgs),
+    /// Plan with a model and measure the policy's return on the true system.
+    Evaluate(EvaluateArgs),
+    /// Estimate a model's policy return from a dataset by MFMC, with diagnostics.
+    Mfmc(MfmcCmdArgs),
+    /// Quick demonstration: collect, fit ML, evaluate ML against the true model.
+    Demo(DemoArgs),
+    /// Run the paper's experiments (or your own) into a results store, and report them.
+    #[command(subcommand)]
+    Experiment(ExperimentCommand),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ExperimentCommand {
+    /// Run an experiment's jobs that are not in the store yet.
+    Run(ExperimentRunArgs),
+    /// Aggregate stored results into CSV and plots.
+    Report(ExperimentReportArgs),
+    /// Merge shard stores into one.
+    Merge(ExperimentMergeArgs),
+    /// List the built-in experiments.
+    List,
+    /// Print a built-in experiment's TOML (copy it to make your own).
+    Show {
+        /// Built-in experiment name.
+        name: String,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentRunArgs {
+    /// A built-in experiment (fig2, fig3a, ...) or a TOML file.
+    pub experiment: String,
+    /// Profile: `quick` (minutes) or `paper` (the paper's sizes).
+    #[arg(long, default_value = "quick")]
+    pub profile: String,
+    /// The results store (SQLite; created if missing).
+    #[arg(long, default_value = "results.db")]
+    pub store: PathBuf,
+    /// Run only shard K of N (0 <= K < N), e.g. `--shard $SLURM_ARRAY_TASK_ID/8`.
+    #[arg(long)]
+    pub shard: Option<Shard>,
+    /// Do not show a progress bar or the summary table.
+    #[arg(long)]
+    pub quiet: bool,
+    /// After the run, write the report (CSV and plots) to this directory.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentReportArgs {
+    /// A built-in experiment or a TOML file.
+    pub experiment: String,
+    #[arg(long, default_value = "quick")]
+    pub profile: String,
+    #[arg(long, default_value = "results.db")]
+    pub store: PathBuf,
+    /// Output directory for `<name>.csv`, `<name>.png` and `<name>.svg`.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentMergeArgs {
+    /// Shard stores to merge.
+    #[arg(required = true)]
+    pub stores: Vec<PathBuf>,
+    /// The merged store (created if missing).
+    #[arg(long)]
+    pub into: PathBuf,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct DomainArgs {
+    /// The domain (true system, task and model class).
+    #[arg(long, default_value = "mountain-car")]
+    pub domain: String,
+    /// Override a domain config field, e.g. `--set rock=0.005` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+#[derive(Args, Debug, Clone, Copy)]
+pub struct OutputArgs {
+    /// Print machine-readable JSON on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct CollectArgs {
+    #[command(flatten)]
+    pub domain: DomainArgs,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 500)]
+    pub episodes: usize,
+    /// Seed of the data.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output dataset file (CSV).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+/// MFMC settings shared by `fit --method rbms` and `mfmc`.
+#[derive(Args, Debug, Clone)]
+pub struct MfmcArgs {
+    /// Number of MFMC artificial episodes `p` [default: the core's, 10].
+    #[arg(long = "episodes-p")]
+    pub episodes_p: Option<usize>,
+    /// Seed of the MFMC start states [default: `fit`: the fit's `--seed`; `mfmc`: 0].
+    #[arg(long = "mfmc-seed")]
+    pub mfmc_seed: Option<u64>,
+}
+
+/// RBMS search settings; unset flags take the core's defaults.
+#[derive(Args, Debug, Clone)]
+pub struct SearchArgs {
+    /// Search strategy [default: gradient].
+    #[arg(long, value_parser = search_choice())]
+    pub search: Option<SearchKind>,
+    /// Random restarts in addition to the ML start [default: 4].
+    #[arg(long)]
+    pub restarts: Option<usize>,
+    /// Objective evaluations for the whole search [default: 200].
+    #[arg(long)]
+    pub budget: Option<usize>,
+    /// What MFMC does when the data run out during the search [default: pessimistic].
+    #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
+    pub on_exhausted: Option<Exhaustion>,
+    #[command(flatten)]
+    pub mfmc: MfmcArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct FitArgs {
+    #[command(flatten)]
+    pub domain: DomainArgs,
+    /// Dataset file (CSV, as written by `rbms collect`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The learner.
+    #[arg(long, default_value = "ml", value_parser = method_choice())]
+    pub method: Method,
+    /// Number of least-squares starts [default: 6].
+    #[arg(long)]
+    pub starts: Option<usize>,
+    /// Seed of the random least-squares starts, RBMS restarts and (unless
+    /// `--mfmc-seed`) MFMC start states.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub rbms: SearchArgs,
+    /// Do not show a progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Output model file (JSON).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct EvaluateArgs {
+    #[command(flatten)]
+    pub domain: DomainArgs,
+    /// A model file, or `true` for the planner with the true dynamics.
+    #[arg(long)]
+    pub model: String,
+    /// Number of true-system rollouts.
+    #[arg(long, default_value_t = 100)]
+    pub rollouts: usize,
+    /// Seed of the evaluation rollouts (independent of the data's).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct MfmcCmdArgs {
+    #[command(flatten)]
+    pub domain: DomainArgs,
+    /// Dataset file (CSV).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// A model file, or `true` for the true-model planner's policy.
+    #[arg(long)]
+    pub model: String,
+    #[command(flatten)]
+    pub mfmc: MfmcArgs,
+    /// What MFMC does when the data run out [default: fail].
+    #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
+    pub on_exhausted: Option<Exhaustion>,
+    /// Also estimate the data's k-sparsity alpha_{pT} from this many random probes per action (0: skip).
+    #[arg(long = "sparsity-probes", default_value_t = 0)]
+    pub sparsity_probes: usize,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    #[command(flatten)]
+    pub domain: DomainArgs,
+    /// Training episodes.
+    #[arg(long, default_value_t = 500)]
+    pub episodes: usize,
+    /// Seed of the data, the fits and the evaluation.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Number of true-system rollouts per method.
+    #[arg(long, default_value_t = 100)]
+    pub rollouts: usize,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}

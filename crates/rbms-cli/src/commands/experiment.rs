@@ -1,0 +1,83 @@
+//! `rbms experiment`: run, report, merge, list and show experiments.
+
+use anyhow::{bail, Result};
+use rbms_core::domains::registry::Registry;
+
+use crate::args::ExperimentCommand;
+use crate::experiment::{report, runner, spec, store::Store};
+
+pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
+    match c {
+        ExperimentCommand::Run(a) => {
+            let spec = spec::ExperimentSpec::load(&a.experiment)?;
+            let summary = runner::run(registry, &spec, &a.profile, &a.store, a.shard, a.quiet)?;
+            let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            if !a.quiet {
+                if spec.kind == spec::Kind::Sweep {
+                    print!("{}", report::summary_table(&spec, &records));
+                }
+                println!(
+                    "{}: {} jobs run, {} already in {}, {} failed",
+                    spec.name,
+                    summary.ran,
+                    summary.skipped,
+                    a.store.display(),
+                    summary.failed
+                );
+            }
+            if let Some(out) = &a.report {
+                for path in report::write_report(&spec, &records, out)? {
+                    println!("wrote {}", path.display());
+                }
+            }
+            Ok(())
+        }
+        ExperimentCommand::Report(a) => {
+            let spec = spec::ExperimentSpec::load(&a.experiment)?;
+            spec.profile(&a.profile)?;
+            if !a.store.exists() {
+                bail!(
+                    "{}: no such results store (run the experiment first)",
+                    a.store.display()
+                );
+            }
+            let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            for path in report::write_report(&spec, &records, &a.out)? {
+                println!("wrote {}", path.display());
+            }
+            Ok(())
+        }
+        ExperimentCommand::Merge(a) => {
+            let mut into = Store::open(&a.into)?;
+            for path in &a.stores {
+                if !path.exists() {
+                    bail!("{}: no such results store", path.display());
+                }
+                let (added, same) = into.merge_from(&Store::open(path)?, path)?;
+                println!(
+                    "{}: {added} records added, {same} already present",
+                    path.display()
+                );
+            }
+            Ok(())
+        }
+        ExperimentCommand::List => {
+            for (name, text) in spec::BUILT_IN {
+                let s = spec::ExperimentSpec::parse(text, name)?;
+                println!(
+                    "{name:<8} {} (profiles: {})",
+                    s.title,
+                    s.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+                );
+            }
+            Ok(())
+        }
+        ExperimentCommand::Show { name } => match spec::BUILT_IN.iter().find(|(n, _)| *n == name) {
+            Some((_, text)) => {
+                print!("{text}");
+                Ok(())
+            }
+            None => bail!("no built-in experiment `{name}`"),
+        },
+    }
+}

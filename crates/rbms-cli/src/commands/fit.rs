@@ -1,0 +1,108 @@
+//! `rbms fit`: a method on a dataset file, to a model file.
+
+use anyhow::{bail, Result};
+use rbms_core::domains::registry::Registry;
+use rbms_core::method::{self, FitReport, Model};
+use rbms_core::task::{named, Named};
+use serde::Serialize;
+
+use crate::args::FitArgs;
+use crate::model_file::{self, DataSource, FitSection, ModelFile};
+use crate::render::{self, print_json, progress_bar, value_or_failed};
+use crate::{dataset_file, settings};
+
+#[derive(Serialize)]
+struct FitOutput<'a> {
+    method: &'static str,
+    parameters: &'a Named,
+    /// Method-specific numbers (the model file's `fit` section).
+    fit: &'a FitSection,
+    out: String,
+}
+
+pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
+    if !a.method.learns() {
+        bail!("--method true-model learns nothing; use `rbms evaluate --model true`");
+    }
+    let method_settings = a.method_settings();
+    method_settings.validate()?;
+    let built = settings::build_for_data(registry, &a.domain, &a.data)?;
+    let d = built.domain.as_ref();
+    let data = dataset_file::read(&a.data, d.task())?;
+    let bar = progress_bar(
+        method_settings.rbms.budget,
+        a.quiet || a.output.json || a.method != rbms_core::Method::Rbms,
+        "evaluations",
+        "RBMS search",
+    );
+    let fit = method::fit(d, a.method, &data, &method_settings, a.seed, &|used| {
+        bar.set_position(used as u64)
+    })?;
+    bar.finish_and_clear();
+    // `--json` output is the same on every run: no wall times.
+    let report = if a.output.json {
+        fit.report.clone().without_timings()
+    } else {
+        fit.report.clone()
+    };
+    let data_hash = match fit.model {
+        Model::Tabular(_) => Some(model_file::file_hash(&a.data)?),
+        _ => None,
+    };
+    let parameters = fit
+        .model
+        .theta()
+        .map(|t| named(d.model_class(), t))
+        .unwrap_or_default();
+    let model = ModelFile {
+        format: model_file::FORMAT.into(),
+        domain: d.name().into(),
+        domain_config: built.settings.clone(),
+        model_class: match fit.model {
+            Model::Tabular(_) => model_file::TABULAR_CLASS.into(),
+            _ => d.model_class().name().into(),
+        },
+        parameters: parameters.clone(),
+        method: a.method,
+        fit: FitSection { report, data_hash },
+        data: DataSource {
+            path: a.data.display().to_string(),
+            transitions: data.len(),
+            episodes: data.episode_count(),
+        },
+    };
+    model.write(&a.out)?;
+    let out = FitOutput {
+        method: a.method.name(),
+        parameters: &parameters,
+        fit: &model.fit,
+        out: a.out.display().to_string(),
+    };
+    if a.output.json {
+        return print_json(&out);
+    }
+    let params = render::parameters(&parameters, " = ", 6);
+    match &model.fit.report {
+        FitReport::Tabular(t) => println!(
+            "tabular: {} visited (node, action) pairs, {} successor entries, {:.1} MiB -> {}",
+            t.visited_pairs,
+            t.entries,
+            t.memory_bytes as f64 / (1024.0 * 1024.0),
+            out.out
+        ),
+        FitReport::Rbms(r) => println!(
+            "rbms: {params}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {}",
+            value_or_failed(r.value),
+            value_or_failed(r.value_ml),
+            r.evaluations,
+            r.failed_evaluations,
+            out.out
+        ),
+        FitReport::Ml(m) => println!(
+            "{}: {params}  (mean squared scaled residual {:.4e} over {} transitions) -> {}",
+            out.method, m.mse, m.transitions, out.out
+        ),
+        FitReport::TrueModel => unreachable!("rejected above"),
+    }
+    Ok(())
+}

@@ -1,0 +1,71 @@
+//! The `rbms` command line as a library: a program that links it can run
+//! the whole CLI over its own domains by registering them first.
+//!
+//! ```no_run
+//! use rbms_core::domains::registry::Registry;
+//!
+//! let mut registry = Registry::builtin();
+//! // registry.register::<MyConfig, _>("my-rig", "my rig", MyDomain::new);
+//! std::process::exit(rbms::main_with(&registry));
+//! ```
+//!
+//! All numeric work lives in `rbms-core`; this crate parses arguments
+//! (`args`), converts them to core settings (`settings`), runs one module
+//! per command (`commands`), reads and writes files (`dataset_file`,
+//! `model_file`, `experiment::store`), and prints (`render`, `plot`).
+
+mod args;
+mod atomic;
+mod commands;
+mod dataset_file;
+mod experiment;
+mod model_file;
+mod plot;
+mod render;
+mod settings;
+
+use std::ffi::OsString;
+
+use clap::Parser;
+use rbms_core::domains::registry::Registry;
+
+pub use args::Cli;
+
+/// Run the CLI on the process's arguments; returns the exit code. Errors
+/// are printed on one line to stderr.
+pub fn main_with(registry: &Registry) -> i32 {
+    run_from(registry, std::env::args_os())
+}
+
+/// Run the CLI on `args` (the first is the program name).
+pub fn run_from<I, T>(registry: &Registry, args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return e.exit_code();
+        }
+    };
+    match commands::run(registry, cli) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {}", one_line(&format!("{e:#}")));
+            1
+        }
+    }
+}
+
+/// Error chains from parsers (TOML, JSON) may span lines; the CLI reports
+/// every error on one line.
+fn one_line(message: &str) -> String {
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}

@@ -1,0 +1,191 @@
+//! From arguments to core settings: `--set key=value` and experiment-file
+//! tables to domain [`Settings`], building domains through the registry,
+//! and the flag overrides of [`MethodSettings`] and [`MfmcSettings`]
+//! (unset flags keep the core's defaults, which live only there).
+
+use std::path::Path;
+
+use anyhow::{anyhow, bail, Result};
+use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
+use rbms_core::method::{MethodSettings, MfmcSettings};
+
+use crate::args::{DomainArgs, FitArgs, MfmcCmdArgs};
+use crate::dataset_file;
+
+/// The setting that holds a domain's action values, where it is
+/// configurable (a rig's own command set).
+pub const ACTIONS_KEY: &str = "actions";
+
+/// Parse `key=value` pairs; values are TOML literals (numbers, booleans,
+/// quoted strings, arrays) or, failing that, bare strings.
+pub fn parse_sets(sets: &[String]) -> Result<Settings> {
+    let mut table = toml::Table::new();
+    for s in sets {
+        let Some((key, value)) = s.split_once('=') else {
+            bail!("--set `{s}`: expected key=value");
+        };
+        let key = key.trim();
+        if key.is_empty() {
+            bail!("--set `{s}`: the key is empty");
+        }
+        let value = value.trim();
+        let parsed = format!("v = {value}")
+            .parse::<toml::Table>()
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_string()));
+        // JSON-like settings have no NaN or infinity.
+        if matches!(parsed, toml::Value::Float(v) if !v.is_finite()) {
+            bail!("--set `{key}`: `{value}` is not a finite number");
+        }
+        if table.insert(key.to_string(), parsed).is_some() {
+            bail!("--set `{key}` is given twice");
+        }
+    }
+    from_toml(table)
+}
+
+/// Domain settings from a TOML table (an experiment file's).
+pub fn from_toml(table: toml::Table) -> Result<Settings> {
+    match serde_json::to_value(table)? {
+        serde_json::Value::Object(map) => Ok(map),
+        _ => unreachable!("a TOML table serialises as a map"),
+    }
+}
+
+/// Build the domain named by `--domain` with its `--set` overrides.
+pub fn build(registry: &Registry, d: &DomainArgs) -> Result<BuiltDomain> {
+    Ok(registry.build(&d.domain, parse_sets(&d.sets)?)?)
+}
+
+/// Build the domain for a dataset file: an action set the file declares
+/// configures a domain whose action set is a setting (unless `--set
+/// actions=...` is given); reading the file then checks that the sets agree.
+pub fn build_for_data(registry: &Registry, d: &DomainArgs, data: &Path) -> Result<BuiltDomain> {
+    // `--set` is checked first, before the file is opened.
+    let built = build(registry, d)?;
+    let mut settings = parse_sets(&d.sets)?;
+    let configurable =
+        built.settings.contains_key(ACTIONS_KEY) && !settings.contains_key(ACTIONS_KEY);
+    let declared = dataset_file::declared_actions(data)?;
+    let Some(actions) = declared.filter(|_| configurable) else {
+        return Ok(built);
+    };
+    let shown = format!("{actions:?}");
+    settings.insert(ACTIONS_KEY.into(), actions.into());
+    // The file, not `--set`, is at fault if the domain refuses them.
+    registry.build(&d.domain, settings).map_err(|e| {
+        anyhow!(
+            "{}: line 1: the declared actions {shown} are not valid for domain `{}`: {e}",
+            data.display(),
+            d.domain,
+        )
+    })
+}
+
+impl FitArgs {
+    /// The methods' settings: the core's defaults under the given flags.
+    pub fn method_settings(&self) -> MethodSettings {
+        let mut s = MethodSettings::default();
+        let a = &self.rbms;
+        if let Some(v) = self.starts {
+            s.ml.starts = v;
+        }
+        if let Some(v) = a.search {
+            s.rbms.search = v;
+        }
+        if let Some(v) = a.restarts {
+            s.rbms.restarts = v;
+        }
+        if let Some(v) = a.budget {
+            s.rbms.budget = v;
+        }
+        if let Some(v) = a.on_exhausted {
+            s.rbms.on_exhausted = v;
+        }
+        if let Some(v) = a.mfmc.episodes_p {
+            s.rbms.episodes_p = v;
+        }
+        s.rbms.mfmc_seed = a.mfmc.mfmc_seed;
+        s
+    }
+}
+
+impl MfmcCmdArgs {
+    /// The estimate's settings: the core's defaults under the given flags.
+    pub fn mfmc_settings(&self) -> MfmcSettings {
+        let mut s = MfmcSettings::default();
+        if let Some(v) = self.mfmc.episodes_p {
+            s.episodes_p = v;
+        }
+        if let Some(v) = self.mfmc.mfmc_seed {
+            s.seed = v;
+        }
+        if let Some(v) = self.on_exhausted {
+            s.on_exhausted = v;
+        }
+        s.sparsity_probes = self.sparsity_probes;
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn build_sets(name: &str, sets: &[&str]) -> Result<BuiltDomain> {
+        let d = DomainArgs {
+            domain: name.into(),
+            sets: sets.iter().map(|s| s.to_string()).collect(),
+        };
+        build(&Registry::builtin(), &d)
+    }
+
+    #[test]
+    fn sets_parse_and_errors_name_the_key() {
+        let d = build_sets("mountain-car", &["rock=0.005", "horizon=200"]).unwrap();
+        assert_eq!(d.domain.task().horizon(), 200);
+        assert_eq!(d.settings["rock"], 0.005);
+        for (set, needle) in [("rok=1", "rok"), ("rock=abc", "abc"), ("rock=-1", "rock")] {
+            let e = format!("{:#}", build_sets("mountain-car", &[set]).err().unwrap());
+            assert!(e.contains(needle), "{set}: {e}");
+        }
+        assert!(build_sets("pendulum", &[]).is_err());
+        assert!(parse_sets(&["novalue".into()]).is_err());
+        assert!(parse_sets(&["a=1".into(), "a=2".into()]).is_err());
+    }
+}
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Any `--set` text gives a domain or an error, never a panic.
+        #[test]
+        fn arbitrary_sets_never_panic(
+            sets in prop::collection::vec("[ -~]{0,24}", 0..4),
+            domain in prop::sample::select(vec!["mountain-car", "cart-pole", "hydro-cart-pole", "x"]),
+        ) {
+            let d = DomainArgs { domain: domain.into(), sets };
+            let _ = build(&Registry::builtin(), &d);
+        }
+
+        /// Known keys with arbitrary numbers: valid or an error naming the key.
+        #[test]
+        fn extreme_values_are_validated(
+            key in prop::sample::select(vec!["rock", "max_speed", "horizon", "grid_x", "x_min", "goal", "start_half_width"]),
+            value in prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-1e308), Just(1e308), Just(0.0), -10.0f64..10.0],
+        ) {
+            let v = if key == "horizon" || key == "grid_x" { format!("{}", value as i64) } else { format!("{value:?}") };
+            let d = DomainArgs { domain: "mountain-car".into(), sets: vec![format!("{key}={v}")] };
+            if let Err(e) = build(&Registry::builtin(), &d) {
+                let msg = format!("{e:#}");
+                prop_assert!(msg.contains(key) || msg.contains("invalid"), "{}", msg);
+            }
+        }
+    }
+}
