@@ -5,11 +5,15 @@
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("invalid `{field}`: {reason}")]
 pub struct ConfigError {
+    /// The offending setting, as it is spelled in settings and files
+    /// (`"grid_x"`, `"distance.weights"`).
     pub field: String,
+    /// What is wrong with it (`"must be >= 2"`).
     pub reason: String,
 }
 
 impl ConfigError {
+    /// An error naming `field`.
     pub fn new(field: &str, reason: impl Into<String>) -> Self {
         Self {
             field: field.to_string(),

@@ -6,24 +6,38 @@
 /// position in the dataset, which file readers map back to a line.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DatasetError {
+    /// A state or next state has the wrong length.
     #[error("transition {index}: expected a state of dimension {expected}, got {got}")]
     Dimension {
+        /// Position of the rejected transition.
         index: usize,
+        /// The dataset's state dimension.
         expected: usize,
+        /// The offending state's length.
         got: usize,
     },
+    /// A state component or the reward is NaN or infinite.
     #[error("transition {index}: {field} is not finite ({value})")]
     NonFinite {
+        /// Position of the rejected transition.
         index: usize,
+        /// Which value: `state[d]`, `next state[d]` or `reward`.
         field: String,
+        /// The value itself.
         value: f64,
     },
+    /// The action index is not below the dataset's action count.
     #[error("transition {index}: action index {action} is out of range (the domain has {actions} actions)")]
     Action {
+        /// Position of the rejected transition.
         index: usize,
+        /// The offending action index.
         action: usize,
+        /// The dataset's action count.
         actions: usize,
     },
+    /// An operation that needs data got none (see
+    /// [`Dataset::require_nonempty`]).
     #[error("the dataset has no transitions")]
     Empty,
 }
@@ -31,13 +45,22 @@ pub enum DatasetError {
 /// One transition, borrowed from a [`Dataset`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transition<'a> {
+    /// Id of the episode it belongs to (not necessarily contiguous).
     pub episode: u32,
+    /// Its index within the episode, from 0.
     pub step: u32,
+    /// The observed state `s` the step leaves.
     pub state: &'a [f64],
+    /// The action index taken in `s`.
     pub action: usize,
+    /// `R(s)`, the reward of the state left.
     pub reward: f64,
+    /// The observed next state `s'`.
     pub next_state: &'a [f64],
+    /// `s'` is terminal: the episode ended there (Gymnasium's sense).
     pub terminated: bool,
+    /// The episode was cut after this step without reaching a terminal
+    /// state (at the horizon, in simulated data).
     pub truncated: bool,
 }
 
@@ -73,18 +96,22 @@ impl Dataset {
         }
     }
 
+    /// The state dimension every transition has.
     pub fn dim(&self) -> usize {
         self.dim
     }
 
+    /// The number of actions; every action index is below it.
     pub fn action_count(&self) -> usize {
         self.actions
     }
 
+    /// The number of transitions.
     pub fn len(&self) -> usize {
         self.reward.len()
     }
 
+    /// Whether there are no transitions.
     pub fn is_empty(&self) -> bool {
         self.reward.is_empty()
     }
@@ -154,6 +181,7 @@ impl Dataset {
         self.truncated.extend_from_slice(&other.truncated);
     }
 
+    /// Transition `i`, borrowing its states; panics if `i >= len()`.
     pub fn get(&self, i: usize) -> Transition<'_> {
         Transition {
             episode: self.episode[i],
@@ -167,26 +195,32 @@ impl Dataset {
         }
     }
 
+    /// Every transition, in order.
     pub fn iter(&self) -> impl ExactSizeIterator<Item = Transition<'_>> + '_ {
         (0..self.len()).map(|i| self.get(i))
     }
 
+    /// The state `s` of transition `i`.
     pub fn state(&self, i: usize) -> &[f64] {
         &self.states[i * self.dim..(i + 1) * self.dim]
     }
 
+    /// The next state `s'` of transition `i`.
     pub fn next_state(&self, i: usize) -> &[f64] {
         &self.next_states[i * self.dim..(i + 1) * self.dim]
     }
 
+    /// The action index of transition `i`.
     pub fn action(&self, i: usize) -> usize {
         self.action[i] as usize
     }
 
+    /// The reward `R(s)` of transition `i`.
     pub fn reward(&self, i: usize) -> f64 {
         self.reward[i]
     }
 
+    /// Whether transition `i` ends in a terminal state.
     pub fn terminated(&self, i: usize) -> bool {
         self.terminated[i]
     }

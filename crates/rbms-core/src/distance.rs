@@ -21,10 +21,12 @@ pub enum ActionTerm {
     Weighted(f64),
 }
 
+/// The weights of the MFMC distance.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DistanceSpec {
     /// Per state dimension weight (`1 / range`, or 0 to ignore it).
     pub weights: Vec<f64>,
+    /// How the actions of the two pairs are compared.
     pub action: ActionTerm,
 }
 
@@ -37,6 +39,9 @@ impl DistanceSpec {
         }
     }
 
+    /// Check the weights against a state of dimension `state_dim`: one per
+    /// dimension, finite and `>= 0`, at least one positive (else every
+    /// transition would tie).
     pub fn validate(&self, state_dim: usize) -> Result<(), ConfigError> {
         check(
             self.weights.len() == state_dim,

@@ -20,12 +20,17 @@ use crate::dataset::Dataset;
 use crate::rng::{rng_for, Stream};
 use crate::task::{ModelClass, ParamSpec};
 
+/// Why an ML fit has no result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FitError {
+    /// The dataset has no transitions.
     #[error("cannot fit on an empty dataset")]
     Empty,
+    /// Every start (or the refinement of the best) predicts a non-finite
+    /// state somewhere in the data.
     #[error("no start of the fit reached a finite residual (the model diverges on this data)")]
     Diverged,
+    /// The [`MlFit`] settings are invalid.
     #[error(transparent)]
     Config(#[from] ConfigError),
 }
@@ -59,21 +64,28 @@ impl Default for MlFit {
 /// One start of the fit.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitStart {
+    /// Where the start began (the box centre for the first start).
     pub initial: Vec<f64>,
+    /// Where Levenberg-Marquardt ended: the lowest-residual finite point
+    /// it visited (its last point if none was finite).
     pub theta: Vec<f64>,
     /// Mean squared scaled residual at `theta` (infinite if it diverged).
     pub mse: f64,
+    /// Residual evaluations the solver reported (its finite-difference
+    /// Jacobians are not counted).
     pub evaluations: usize,
 }
 
 /// The best start's parameters and the residual they leave.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FitResult {
+    /// The fitted parameters, `theta_ML`, inside the box.
     pub theta: Vec<f64>,
     /// Mean squared scaled residual per state dimension and transition.
     pub mse: f64,
     /// The per-dimension scales the residuals were divided by.
     pub scales: Vec<f64>,
+    /// Transitions the refined fit used (all of the dataset).
     pub transitions: usize,
     /// Every start as run on the screening subset (all the data when it is
     /// small); the best was then refined on all the data.
@@ -81,6 +93,7 @@ pub struct FitResult {
 }
 
 impl MlFit {
+    /// Check the settings; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.starts >= 1, "starts", "must be >= 1")?;
         check(self.max_evaluations >= 2, "max_evaluations", "must be >= 2")?;
@@ -91,6 +104,8 @@ impl MlFit {
         )
     }
 
+    /// Fit `class` to `data`: screen every start (in parallel), refine the
+    /// best on all the data. Deterministic for a given seed and dataset.
     pub fn fit(&self, class: &dyn ModelClass, data: &Dataset) -> Result<FitResult, FitError> {
         self.validate()?;
         if data.is_empty() {

@@ -4,16 +4,22 @@
 //! printing, no global state. See `ARCHITECTURE.md` at the repository root
 //! for the map of modules and their invariants.
 
+#![deny(missing_docs)]
+
 pub mod config;
 pub mod dataset;
 pub mod distance;
 pub mod domains;
 pub mod experiment;
 pub mod fit;
+#[allow(missing_docs)] // documented after the speed branch merges
 pub mod grid;
+#[allow(missing_docs)] // documented after the speed branch merges
 pub mod kdtree;
 pub mod method;
+#[allow(missing_docs)] // documented after the speed branch merges
 pub mod mfmc;
+#[allow(missing_docs)] // documented after the speed branch merges
 pub mod planner;
 pub mod rng;
 pub mod rollout;

@@ -22,10 +22,15 @@ fn mix(mut z: u64) -> u64 {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u64)]
 pub enum Stream {
+    /// Training data: one child per collected episode.
     Data = 1,
+    /// True-system evaluation: one child per rollout.
     Evaluation = 2,
+    /// The MFMC estimator's start states.
     MfmcStarts = 3,
+    /// The RBMS restart points.
     Search = 4,
+    /// The ML fit's random starts.
     Fit = 5,
 }
 

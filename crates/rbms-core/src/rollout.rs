@@ -15,22 +15,94 @@ use crate::task::{Policy, TrueSystem};
 
 /// A start-state distribution (the task's evaluation start, or a domain's
 /// training start).
+///
+/// ```
+/// use rand::Rng;
+/// use rbms_core::rng::{rng_for, SimRng, Stream};
+/// use rbms_core::rollout::StartDistribution;
+///
+/// /// `x ~ U[-1, 1]`, `v = 0`.
+/// struct AtRest;
+/// impl StartDistribution for AtRest {
+///     fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
+///         s[0] = rng.random_range(-1.0..=1.0);
+///         s[1] = 0.0;
+///     }
+/// }
+/// let draw = |i| {
+///     let mut s = [f64::NAN; 2];
+///     AtRest.sample(&mut rng_for(42, Stream::Data, i), &mut s);
+///     s
+/// };
+/// let starts: Vec<[f64; 2]> = (0..100).map(draw).collect();
+/// // Every component is written, inside the support.
+/// assert!(starts.iter().all(|s| s[0].abs() <= 1.0 && s[1] == 0.0));
+/// // Episode `i`'s start depends on its stream alone, not on draw order.
+/// assert_eq!(draw(17), starts[17]);
+/// assert_ne!(draw(17), starts[18]);
+/// ```
 pub trait StartDistribution: Send + Sync {
+    /// Write one draw to `s` (every component, length the state dimension).
     fn sample(&self, rng: &mut SimRng, s: &mut [f64]);
 }
 
 /// A stochastic controller that generates training data. `begin_episode`
 /// draws per-episode settings (gains, say), passed back to every `act`.
+///
+/// ```
+/// use rand::Rng;
+/// use rbms_core::rng::SimRng;
+/// use rbms_core::rollout::{collect, BehaviourPolicy, StartDistribution};
+/// use rbms_core::task::{ActionSet, StateSpace, Task, TrueSystem};
+///
+/// /// `x' = x + u` from `x = 0`, 10 steps, never terminal.
+/// struct Line { space: StateSpace, actions: ActionSet }
+/// impl Task for Line {
+///     fn state_space(&self) -> &StateSpace { &self.space }
+///     fn actions(&self) -> &ActionSet { &self.actions }
+///     fn reward(&self, _s: &[f64]) -> f64 { 0.0 }
+///     fn reward_bounds(&self) -> (f64, f64) { (0.0, 0.0) }
+///     fn is_terminal(&self, _s: &[f64]) -> bool { false }
+///     fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) { s[0] = 0.0 }
+///     fn horizon(&self) -> usize { 10 }
+/// }
+/// impl TrueSystem for Line {
+///     fn task(&self) -> &dyn Task { self }
+///     fn step(&self, s: &[f64], _h: &mut [f64], a: usize, _r: &mut SimRng, next: &mut [f64]) {
+///         next[0] = s[0] + self.actions.value(a);
+///     }
+/// }
+/// impl StartDistribution for Line {
+///     fn sample(&self, rng: &mut SimRng, s: &mut [f64]) { self.sample_start(rng, s) }
+/// }
+/// /// Draws one action per episode and keeps to it.
+/// struct Committed;
+/// impl BehaviourPolicy for Committed {
+///     fn begin_episode(&self, rng: &mut SimRng) -> Vec<f64> { vec![rng.random_range(0..2) as f64] }
+///     fn act(&self, episode: &[f64], _s: &[f64], _rng: &mut SimRng) -> usize { episode[0] as usize }
+/// }
+/// let line = Line { space: StateSpace::new(&["x"], &[-10.0], &[10.0]), actions: ActionSet::new(vec![-1.0, 1.0]) };
+/// let data = collect(&line, &line, &Committed, 20, 5);
+/// assert_eq!((data.len(), data.episode_count()), (200, 20));
+/// // The settings reach every `act` of their episode: one action per episode.
+/// let first: Vec<usize> = data.iter().filter(|t| t.step == 0).map(|t| t.action).collect();
+/// assert!(data.iter().all(|t| t.action == first[t.episode as usize]));
+/// assert!(first.contains(&0) && first.contains(&1), "and they vary across episodes");
+/// ```
 pub trait BehaviourPolicy: Send + Sync {
+    /// Draw the settings of one episode (none by default), called once
+    /// before its first step with the episode's own generator.
     fn begin_episode(&self, _rng: &mut SimRng) -> Vec<f64> {
         Vec::new()
     }
+    /// The action index to take in `s`, given the episode's settings.
     fn act(&self, episode: &[f64], s: &[f64], rng: &mut SimRng) -> usize;
 }
 
 /// Picks every action with equal probability.
 #[derive(Clone, Copy, Debug)]
 pub struct UniformRandom {
+    /// The number of actions to choose among (the task's action count).
     pub actions: usize,
 }
 
@@ -43,8 +115,12 @@ impl BehaviourPolicy for UniformRandom {
 /// The outcome of one episode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct EpisodeSummary {
+    /// The return: the sum of `R(s)` over the states the episode left.
     pub ret: f64,
+    /// Steps taken (the horizon if it never terminated; 0 if it started in
+    /// a terminal state).
     pub steps: usize,
+    /// Whether it ended at a terminal state rather than at the horizon.
     pub terminated: bool,
 }
 
@@ -153,7 +229,9 @@ pub fn collect(
 /// True-system performance of a policy.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Evaluation {
+    /// Mean return over the rollouts.
     pub mean_return: f64,
+    /// Standard error of that mean (over independent rollouts).
     pub standard_error: f64,
     /// Per rollout, in rollout order.
     pub episodes: Vec<EpisodeSummary>,

@@ -76,6 +76,8 @@ pub struct RbmsObjective<'a> {
 }
 
 impl<'a> RbmsObjective<'a> {
+    /// The objective for `class` on `task`: plans with `planner`, scores
+    /// with `mfmc` (whose data and start states fix what `J` means).
     pub fn new(
         task: &'a dyn Task,
         class: &'a dyn ModelClass,
@@ -91,6 +93,7 @@ impl<'a> RbmsObjective<'a> {
         }
     }
 
+    /// The model class searched over.
     pub fn class(&self) -> &dyn ModelClass {
         self.class
     }
@@ -162,11 +165,49 @@ impl<'a> RbmsObjective<'a> {
 /// The point a strategy proposes, in unit coordinates, and what it scored.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Probe {
+    /// The point, one coordinate in `[0, 1]` per parameter.
     pub unit: Vec<f64>,
+    /// Its objective value (`-inf` if the evaluation failed).
     pub score: f64,
 }
 
 /// What a strategy may ask of the executor.
+///
+/// A strategy gets a score for every point of a batch, or `None`: the
+/// budget ended (the executor may have evaluated part of the batch, which
+/// still counts toward the best point) and the strategy should return. A
+/// toy context with a budget of 30 points on `-|u - 0.7|`, climbed by the
+/// built-in compass search:
+///
+/// ```
+/// use rbms_core::search::{CompassSearch, Probe, SearchContext, SearchStrategy};
+///
+/// struct Budgeted { left: usize, best: (f64, f64) }
+/// impl SearchContext for Budgeted {
+///     fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+///         if units.len() > self.left {
+///             return None;
+///         }
+///         self.left -= units.len();
+///         let scores: Vec<f64> = units.iter().map(|u| -(u[0] - 0.7).abs()).collect();
+///         for (u, &s) in units.iter().zip(&scores) {
+///             assert!((0.0..=1.0).contains(&u[0]), "strategies stay in the unit cube");
+///             if s > self.best.1 {
+///                 self.best = (u[0], s);
+///             }
+///         }
+///         Some(scores)
+///     }
+/// }
+/// let mut ctx = Budgeted { left: 30, best: (0.5, -0.2) };
+/// let start = Probe { unit: vec![0.5], score: -0.2 };
+/// CompassSearch::default().climb(start, &mut ctx);
+/// assert!((ctx.best.0 - 0.7).abs() < 0.02, "{:?}", ctx.best);
+/// // With no budget the strategy gets `None` at once and leaves the start.
+/// let mut empty = Budgeted { left: 0, best: (0.5, -0.2) };
+/// CompassSearch::default().climb(Probe { unit: vec![0.5], score: -0.2 }, &mut empty);
+/// assert_eq!(empty.best, (0.5, -0.2));
+/// ```
 pub trait SearchContext {
     /// Scores of unit-cube points (failures are `-inf`), or `None` once the
     /// start's evaluation budget is spent.
@@ -174,9 +215,55 @@ pub trait SearchContext {
 }
 
 /// A local search over the unit cube from one start.
+///
+/// A strategy only proposes points; the context scores them, counts the
+/// budget and remembers the best point, so a strategy keeps no result. A
+/// minimal pattern search on a toy objective peaked at `u = 0.3`:
+///
+/// ```
+/// use rbms_core::search::{Probe, SearchContext, SearchStrategy};
+///
+/// /// Tries `u +- step` on every coordinate, moves on improvement,
+/// /// otherwise halves the step; stops below `1e-3`.
+/// struct Halving;
+/// impl SearchStrategy for Halving {
+///     fn name(&self) -> &str { "halving" }
+///     fn climb(&self, start: Probe, ctx: &mut dyn SearchContext) {
+///         let (mut u, mut best, mut step) = (start.unit, start.score, 0.25);
+///         while step >= 1e-3 {
+///             let mut probes = Vec::new();
+///             for k in 0..u.len() {
+///                 for d in [step, -step] {
+///                     let mut p = u.clone();
+///                     p[k] = (p[k] + d).clamp(0.0, 1.0);
+///                     probes.push(p);
+///                 }
+///             }
+///             let Some(scores) = ctx.evaluate(&probes) else { return };
+///             let (i, &s) = scores.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap();
+///             if s > best { (u, best) = (probes[i].clone(), s) } else { step /= 2.0 }
+///         }
+///     }
+/// }
+/// /// Scores `-(u - 0.3)^2` and records the best point it was asked for.
+/// struct Peak { best: Vec<f64>, calls: usize }
+/// impl SearchContext for Peak {
+///     fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+///         self.calls += 1;
+///         let f = |u: &Vec<f64>| -(u[0] - 0.3).powi(2);
+///         for u in units { if f(u) > f(&self.best) { self.best = u.clone() } }
+///         Some(units.iter().map(f).collect())
+///     }
+/// }
+/// let mut ctx = Peak { best: vec![0.9], calls: 0 };
+/// Halving.climb(Probe { unit: vec![0.9], score: -0.36 }, &mut ctx);
+/// assert!((ctx.best[0] - 0.3).abs() < 2e-3, "{:?}", ctx.best);
+/// assert!(ctx.calls < 100, "it converges on its own without a budget");
+/// ```
 pub trait SearchStrategy: Send + Sync {
+    /// The name used on the command line and in traces.
     fn name(&self) -> &str;
-    /// Climb from `start` (already evaluated at `start_score`) until the
+    /// Climb from `start` (already evaluated: `start.score`) until the
     /// strategy converges or the context's budget runs out.
     fn climb(&self, start: Probe, ctx: &mut dyn SearchContext);
 }
@@ -236,10 +323,15 @@ impl SearchKind {
 /// find the edge of the plateau.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GradientAscent {
+    /// Initial step length in the unit cube (halved on every rejection).
     pub step: f64,
+    /// Initial finite-difference perturbation per coordinate.
     pub h: f64,
+    /// Largest perturbation tried when the gradient is zero (plateau).
     pub max_h: f64,
+    /// The search stops once the step falls below this.
     pub tolerance: f64,
+    /// A step must improve `J` by more than this to be accepted.
     pub margin: f64,
 }
 
@@ -329,8 +421,11 @@ impl SearchStrategy for GradientAscent {
 /// `margin`, otherwise halve the step; stop below `tolerance`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CompassSearch {
+    /// Initial step along each coordinate of the unit cube.
     pub step: f64,
+    /// The search stops once the step falls below this.
     pub tolerance: f64,
+    /// A move must improve `J` by more than this to be taken.
     pub margin: f64,
 }
 
@@ -409,6 +504,7 @@ impl Default for RbmsConfig {
 }
 
 impl RbmsConfig {
+    /// Check the settings; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.budget >= 1, "budget", "must be >= 1")
     }
@@ -419,18 +515,26 @@ impl RbmsConfig {
 pub struct TraceEntry {
     /// Which start (0 = the first given start, e.g. ML) it belongs to.
     pub start: usize,
+    /// The parameters evaluated.
     pub theta: Vec<f64>,
+    /// `J(theta)`, or `None` if the evaluation failed.
     pub value: Option<f64>,
 }
 
 /// The outcome of a search.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RbmsResult {
+    /// The best point seen; the earliest wins ties, so the first start
+    /// (ML) is kept unless something strictly beats it.
     pub best: Evaluated,
     /// The objective at the first start (ML), for comparison.
     pub first_start: Evaluated,
+    /// Every point evaluated (start points and memo hits included), in
+    /// order.
     pub trace: Vec<TraceEntry>,
+    /// Fresh objective evaluations used (at most the budget).
     pub evaluations: usize,
+    /// Distinct points of the trace whose evaluation failed.
     pub failed_evaluations: usize,
 }
 
@@ -440,8 +544,11 @@ const REQUESTS_PER_EVALUATION: usize = 20;
 
 /// The executor: runs a strategy from every start under a shared budget.
 pub struct Rbms<'a> {
+    /// `J(theta)`, shared by every start (so its memo is too).
     pub objective: &'a RbmsObjective<'a>,
+    /// The local search run from each start.
     pub strategy: &'a dyn SearchStrategy,
+    /// Restarts, budget and seed.
     pub config: RbmsConfig,
 }
 

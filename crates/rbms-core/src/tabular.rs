@@ -151,7 +151,9 @@ impl Backup for TabularModel {
 
 /// Acts by the greedy action of the state's nearest node.
 pub struct TabularPolicy<'a> {
+    /// The counts the plan was solved with (its rows are the backup).
     pub model: &'a TabularModel,
+    /// The plan of that model ([`TabularModel::plan`]) on the same grid.
     pub plan: &'a Plan,
 }
 

@@ -17,12 +17,19 @@ use crate::rng::SimRng;
 /// used for range normalisation (MFMC distance, sparsity); states may leave it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StateSpace {
+    /// One name per dimension (`"x"`, `"psi"`, ...); dataset files name
+    /// their columns after them.
     pub names: Vec<String>,
+    /// Lower end of each dimension's natural range.
     pub lo: Vec<f64>,
+    /// Upper end of each dimension's natural range; `hi[d] > lo[d]` is
+    /// expected, since distances divide by the width.
     pub hi: Vec<f64>,
 }
 
 impl StateSpace {
+    /// A state space from per-dimension names and bounds. Panics if the
+    /// three slices differ in length (domain code, not user data).
     pub fn new(names: &[&str], lo: &[f64], hi: &[f64]) -> Self {
         assert!(names.len() == lo.len() && lo.len() == hi.len());
         Self {
@@ -32,6 +39,7 @@ impl StateSpace {
         }
     }
 
+    /// The number of observed state dimensions.
     pub fn dim(&self) -> usize {
         self.names.len()
     }
@@ -66,18 +74,23 @@ impl ActionSet {
         Self { values }
     }
 
+    /// The number of actions (2 to 21).
     pub fn len(&self) -> usize {
         self.values.len()
     }
 
+    /// Always `false`: a set has at least 2 actions. Present for clippy's
+    /// `len_without_is_empty`.
     pub fn is_empty(&self) -> bool {
         self.values.is_empty()
     }
 
+    /// The physical value of action index `a`; panics if `a >= len()`.
     pub fn value(&self, a: usize) -> f64 {
         self.values[a]
     }
 
+    /// Every action's value, in index order.
     pub fn values(&self) -> &[f64] {
         &self.values
     }
@@ -115,8 +128,49 @@ impl ActionSet {
 }
 
 /// The decision problem: shared by the true system and all its models.
+///
+/// The return of an episode is the undiscounted sum of `R(s_t)` over the
+/// states it leaves, for at most `horizon()` steps; it stops at the first
+/// terminal state.
+///
+/// ```
+/// use rbms_core::rng::{rng_for, SimRng, Stream};
+/// use rbms_core::task::{ActionSet, StateSpace, Task};
+///
+/// /// Keep `x` near 0: reward `1 - |x| / 2`, terminal beyond `|x| > 2`.
+/// struct Balance { space: StateSpace, actions: ActionSet }
+/// impl Task for Balance {
+///     fn state_space(&self) -> &StateSpace { &self.space }
+///     fn actions(&self) -> &ActionSet { &self.actions }
+///     fn reward(&self, s: &[f64]) -> f64 { 1.0 - s[0].abs() / 2.0 }
+///     fn reward_bounds(&self) -> (f64, f64) { (0.0, 1.0) }
+///     fn is_terminal(&self, s: &[f64]) -> bool { s[0].abs() > 2.0 }
+///     fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
+///         s[0] = rand::Rng::random_range(rng, -0.5..=0.5);
+///     }
+///     fn horizon(&self) -> usize { 100 }
+/// }
+/// let task = Balance {
+///     space: StateSpace::new(&["x"], &[-2.0], &[2.0]),
+///     actions: ActionSet::new(vec![-1.0, 1.0]),
+/// };
+/// assert_eq!(task.state_dim(), 1, "the default reads the state space");
+/// // Every non-terminal state's reward lies within `reward_bounds`, which
+/// // the pessimistic rules (tabular, MFMC) rely on.
+/// let (lo, hi) = task.reward_bounds();
+/// for x in (-20..=20).map(|i| i as f64 / 10.0) {
+///     assert!(!task.is_terminal(&[x]));
+///     assert!((lo..=hi).contains(&task.reward(&[x])));
+/// }
+/// // Starts are drawn from an explicit, seeded generator and are not terminal.
+/// let mut s = [0.0];
+/// task.sample_start(&mut rng_for(3, Stream::Evaluation, 0), &mut s);
+/// assert!(!task.is_terminal(&s) && s[0].abs() <= 0.5);
+/// ```
 pub trait Task: Send + Sync {
+    /// Names and natural ranges of the observed state.
     fn state_space(&self) -> &StateSpace;
+    /// The finite action set; a policy returns indices into it.
     fn actions(&self) -> &ActionSet;
     /// `R(s)`, the reward for being in (non-terminal) state `s`.
     fn reward(&self, s: &[f64]) -> f64;
@@ -130,6 +184,7 @@ pub trait Task: Send + Sync {
     /// The episode length `T`.
     fn horizon(&self) -> usize;
 
+    /// The observed state's dimension (from [`Task::state_space`]).
     fn state_dim(&self) -> usize {
         self.state_space().dim()
     }
@@ -139,9 +194,54 @@ pub trait Task: Send + Sync {
 ///
 /// `hidden` is state the learner does not observe (fluid memory, actuator
 /// lag); systems without any return `hidden_dim() == 0` and ignore it.
+/// All randomness must come from the `rng` passed in, so that an episode is
+/// fixed by its seed.
+///
+/// ```
+/// use rand::Rng;
+/// use rbms_core::rng::{rng_for, SimRng, Stream};
+/// use rbms_core::rollout::run_episode;
+/// use rbms_core::task::{ActionSet, StateSpace, Task, TrueSystem};
+///
+/// /// A walker on a line: reward -1 per step until `x >= 3`.
+/// struct Walk { space: StateSpace, actions: ActionSet }
+/// impl Task for Walk {
+///     fn state_space(&self) -> &StateSpace { &self.space }
+///     fn actions(&self) -> &ActionSet { &self.actions }
+///     fn reward(&self, _s: &[f64]) -> f64 { -1.0 }
+///     fn reward_bounds(&self) -> (f64, f64) { (-1.0, -1.0) }
+///     fn is_terminal(&self, s: &[f64]) -> bool { s[0] >= 3.0 }
+///     fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) { s[0] = 0.0 }
+///     fn horizon(&self) -> usize { 50 }
+/// }
+/// /// Moves by the action's value plus a slip drawn from `U[-0.5, 0.5]`.
+/// impl TrueSystem for Walk {
+///     fn task(&self) -> &dyn Task { self }
+///     fn step(&self, s: &[f64], _h: &mut [f64], a: usize, rng: &mut SimRng, next: &mut [f64]) {
+///         next[0] = s[0] + self.actions.value(a) + rng.random_range(-0.5..=0.5);
+///     }
+/// }
+/// let walk = Walk {
+///     space: StateSpace::new(&["x"], &[0.0], &[3.0]),
+///     actions: ActionSet::new(vec![-1.0, 1.0]),
+/// };
+/// let episode = |seed| {
+///     let mut rng = rng_for(seed, Stream::Data, 0);
+///     let mut last_terminated = false;
+///     let summary = run_episode(&walk, &[0.0], &mut rng, |_, _| 1, |_, _, _, _, _, t, _| last_terminated = t);
+///     (summary, last_terminated)
+/// };
+/// let (summary, last_terminated) = episode(7);
+/// // Always `+1` moves at least 0.5 a step: the goal is reached within 6.
+/// assert!(summary.terminated && last_terminated && (2..=6).contains(&summary.steps));
+/// assert_eq!(summary.ret, -(summary.steps as f64));
+/// assert_eq!(episode(7).0, summary, "the seed fixes the episode");
+/// ```
 pub trait TrueSystem: Send + Sync {
+    /// The decision problem this system poses.
     fn task(&self) -> &dyn Task;
 
+    /// Length of the hidden state `step` carries (0: none).
     fn hidden_dim(&self) -> usize {
         0
     }
@@ -155,7 +255,38 @@ pub trait TrueSystem: Send + Sync {
 }
 
 /// Deterministic one-step dynamics `s' = f(s, a)` over the observed state.
+///
+/// Same input, same output: the planner discretises a model once, so a
+/// `Dynamics` must not hide randomness or state.
+///
+/// ```
+/// use rbms_core::task::Dynamics;
+///
+/// /// A double integrator with step `dt`: velocity first, then position.
+/// struct Integrator { dt: f64, accel: [f64; 2] }
+/// impl Dynamics for Integrator {
+///     fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
+///         next[1] = s[1] + self.accel[a] * self.dt;
+///         next[0] = s[0] + next[1] * self.dt;
+///     }
+/// }
+/// fn rollout(f: &dyn Dynamics, a: usize, steps: usize) -> Vec<f64> {
+///     let (mut s, mut next) = (vec![0.0, 0.0], vec![0.0; 2]);
+///     for _ in 0..steps {
+///         f.step(&s, a, &mut next);
+///         std::mem::swap(&mut s, &mut next);
+///     }
+///     s
+/// }
+/// let f = Integrator { dt: 0.5, accel: [-1.0, 1.0] };
+/// let s = rollout(&f, 1, 4);
+/// // v_k = k a dt, x_n = a dt^2 n (n + 1) / 2 = 0.25 * 10.
+/// assert_eq!(s, [2.5, 2.0]);
+/// assert_eq!(rollout(&f, 1, 4), s, "deterministic");
+/// assert_eq!(rollout(&f, 0, 4), [-2.5, -2.0]);
+/// ```
 pub trait Dynamics: Send + Sync {
+    /// Write `f(s, a)` to `next` (same length as `s`).
     fn step(&self, s: &[f64], a: usize, next: &mut [f64]);
 }
 
@@ -163,13 +294,19 @@ pub trait Dynamics: Send + Sync {
 /// searched (and fitted) in `ln` space, which suits masses and lengths.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamSpec {
+    /// Stable name, written to model files and reports (`"theta1"`, `"m_c"`).
     pub name: String,
+    /// Smallest value in the box (`> 0` when `log_scale`).
     pub lo: f64,
+    /// Largest value in the box (`> lo`).
     pub hi: f64,
+    /// Whether the unit-cube coordinate is linear in `ln v` rather than `v`.
     pub log_scale: bool,
 }
 
 impl ParamSpec {
+    /// A parameter with box `[lo, hi]`. Panics unless `lo < hi` and, on a
+    /// log scale, `lo > 0` (domain code, not user data).
     pub fn new(name: &str, lo: f64, hi: f64, log_scale: bool) -> Self {
         assert!(lo < hi && (!log_scale || lo > 0.0));
         Self {
@@ -201,15 +338,53 @@ impl ParamSpec {
         v.clamp(self.lo, self.hi)
     }
 
+    /// Whether `v` is finite and inside the box (ends included).
     pub fn contains(&self, v: f64) -> bool {
         v.is_finite() && v >= self.lo && v <= self.hi
     }
 }
 
 /// A parameterised family of deterministic dynamics over a task's state.
+///
+/// The fit and the search only call `predict` with `theta` inside the box
+/// of [`ModelClass::params`] (through the sine transform and
+/// [`ParamSpec::from_unit`]); [`check_params`] guards parameters from
+/// elsewhere, such as a model file's. Inside the box a class may still
+/// predict non-finite states: the fit and the planner treat those as a
+/// diverged model, not a bug.
+///
+/// ```
+/// use rbms_core::task::{check_params, named, Bound, Dynamics, ModelClass, ParamError, ParamSpec};
+///
+/// /// `x' = x + gain * u` with an unknown `gain` in `[0.1, 10]`, log scale.
+/// struct Gain { params: Vec<ParamSpec> }
+/// impl ModelClass for Gain {
+///     fn name(&self) -> &str { "gain" }
+///     fn params(&self) -> &[ParamSpec] { &self.params }
+///     fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+///         next[0] = s[0] + theta[0] * [-1.0, 1.0][a];
+///     }
+/// }
+/// let class = Gain { params: vec![ParamSpec::new("gain", 0.1, 10.0, true)] };
+/// assert!(check_params(&class, &[2.0]).is_ok());
+/// assert!(matches!(
+///     check_params(&class, &[20.0]),
+///     Err(ParamError::OutOfBox { value, .. }) if value == 20.0
+/// ));
+/// assert!(matches!(check_params(&class, &[1.0, 1.0]), Err(ParamError::Count { expected: 1, got: 2, .. })));
+/// // Bound at fixed parameters, the class is a `Dynamics`.
+/// let model = Bound { class: &class, theta: &[2.0] };
+/// let mut next = [0.0];
+/// model.step(&[1.0], 1, &mut next);
+/// assert_eq!(next, [3.0]);
+/// assert_eq!(named(&class, &[2.0])["gain"], 2.0);
+/// // The log-scale box centre is the geometric mean of its ends.
+/// assert!((class.params()[0].from_unit(0.5) - 1.0).abs() < 1e-12);
+/// ```
 pub trait ModelClass: Send + Sync {
     /// A stable identifier, written to model files.
     fn name(&self) -> &str;
+    /// The parameters, in the order of `theta`, with their search boxes.
     fn params(&self) -> &[ParamSpec];
     /// `next = f_theta(s, a)`.
     fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]);
@@ -230,7 +405,10 @@ pub fn named(class: &dyn ModelClass, theta: &[f64]) -> Named {
 
 /// A model class at fixed parameters, usable wherever [`Dynamics`] is.
 pub struct Bound<'a> {
+    /// The model class.
     pub class: &'a dyn ModelClass,
+    /// Its parameters, one per [`ModelClass::params`] entry (not checked
+    /// here: see [`check_params`]).
     pub theta: &'a [f64],
 }
 
@@ -263,25 +441,74 @@ pub fn check_params(class: &dyn ModelClass, theta: &[f64]) -> Result<(), ParamEr
     Ok(())
 }
 
+/// Why a parameter vector does not fit a model class (from
+/// [`check_params`], e.g. on a model file's parameters).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
+    /// The vector's length is not the class's parameter count.
     #[error("model class `{class}` has {expected} parameters, got {got}")]
     Count {
+        /// The class's [`ModelClass::name`].
         class: String,
+        /// The class's parameter count.
         expected: usize,
+        /// The vector's length.
         got: usize,
     },
+    /// A value is non-finite or outside its parameter's box.
     #[error("parameter `{name}` = {value} is outside its box [{lo}, {hi}]")]
     OutOfBox {
+        /// The parameter's name.
         name: String,
+        /// The offending value.
         value: f64,
+        /// The box's lower end.
         lo: f64,
+        /// The box's upper end.
         hi: f64,
     },
 }
 
 /// A deterministic policy on observed states.
+///
+/// ```
+/// use rbms_core::rng::SimRng;
+/// use rbms_core::rollout::evaluate;
+/// use rbms_core::task::{ActionSet, Policy, StateSpace, Task, TrueSystem};
+///
+/// /// Deterministic walker: `x' = x + u`, reward -1 a step until `x >= 3`.
+/// struct Walk { space: StateSpace, actions: ActionSet }
+/// impl Task for Walk {
+///     fn state_space(&self) -> &StateSpace { &self.space }
+///     fn actions(&self) -> &ActionSet { &self.actions }
+///     fn reward(&self, _s: &[f64]) -> f64 { -1.0 }
+///     fn reward_bounds(&self) -> (f64, f64) { (-1.0, -1.0) }
+///     fn is_terminal(&self, s: &[f64]) -> bool { s[0] >= 3.0 }
+///     fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) { s[0] = 0.0 }
+///     fn horizon(&self) -> usize { 20 }
+/// }
+/// impl TrueSystem for Walk {
+///     fn task(&self) -> &dyn Task { self }
+///     fn step(&self, s: &[f64], _h: &mut [f64], a: usize, _r: &mut SimRng, next: &mut [f64]) {
+///         next[0] = s[0] + self.actions.value(a);
+///     }
+/// }
+/// /// Pushes toward `target` (action 1 is `+1`).
+/// struct Toward(f64);
+/// impl Policy for Toward {
+///     fn act(&self, s: &[f64]) -> usize { usize::from(s[0] < self.0) }
+/// }
+/// let walk = Walk {
+///     space: StateSpace::new(&["x"], &[0.0], &[3.0]),
+///     actions: ActionSet::new(vec![-1.0, 1.0]),
+/// };
+/// let goal = evaluate(&walk, &Toward(10.0), 5, 0);
+/// assert_eq!((goal.mean_return, goal.standard_error), (-3.0, 0.0));
+/// // Hovering around 0 never reaches the goal: the full horizon's cost.
+/// assert_eq!(evaluate(&walk, &Toward(0.0), 5, 0).mean_return, -20.0);
+/// ```
 pub trait Policy: Send + Sync {
+    /// The action index (below the task's action count) to take in `s`.
     fn act(&self, s: &[f64]) -> usize;
 }
 

@@ -43,14 +43,19 @@ pub enum WindForm {
 pub struct CartPoleConfig {
     /// Wind strength `f` (N), the misspecification knob.
     pub wind: f64,
+    /// How the wind acts: the saturating torque (default) or the literal
+    /// downward force.
     pub wind_form: WindForm,
     /// Angle scale of the tanh wind (rad).
     pub wind_width: f64,
     /// Standard deviation of the noise added to `psi` each step (rad).
     pub noise: f64,
-    /// True cart mass, pole mass (kg) and pivot-to-centre-of-mass length (m).
+    /// True cart mass `m_c` (kg).
     pub cart_mass: f64,
+    /// True pole mass `m_p` (kg).
     pub pole_mass: f64,
+    /// True pivot-to-centre-of-mass length `l` of the pole (m), half the
+    /// pole's length in the Barto-Sutton-Anderson form.
     pub pole_length: f64,
     /// Gravity (m/s^2).
     pub gravity: f64,
@@ -62,12 +67,16 @@ pub struct CartPoleConfig {
     pub fail_angle: f64,
     /// Episode length `T`.
     pub horizon: usize,
-    /// Planner grid points along `psi`, `xdot`, `psidot`.
+    /// Planner grid points along `psi` (over `[-fail_angle, fail_angle]`;
+    /// `x` is not on the grid, the value does not depend on it).
     pub grid_psi: usize,
+    /// Planner grid points along `xdot`.
     pub grid_xdot: usize,
+    /// Planner grid points along `psidot`.
     pub grid_psidot: usize,
-    /// Planner (and distance) ranges `[-limit, limit]` of `xdot`, `psidot`.
+    /// Planner (and distance) range `[-limit, limit]` of `xdot` (m/s).
     pub xdot_limit: f64,
+    /// Planner (and distance) range `[-limit, limit]` of `psidot` (rad/s).
     pub psidot_limit: f64,
     /// Whether `xdot` enters the MFMC distance.
     pub distance_xdot: bool,
@@ -106,6 +115,7 @@ fn positive(v: f64, field: &str) -> Result<(), ConfigError> {
 }
 
 impl CartPoleConfig {
+    /// Check every constant; the error names the first bad field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(
             self.wind.is_finite() && self.wind >= 0.0,
@@ -175,6 +185,9 @@ pub struct CartPole {
 }
 
 impl CartPole {
+    /// The cart-pole for `cfg`, after [`CartPoleConfig::validate`]. The
+    /// state is `(x, psi, xdot, psidot)` (m, rad, m/s, rad/s); `x` has a
+    /// nominal range of `[-5, 5]` m but no walls.
     pub fn new(cfg: CartPoleConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let a = cfg.fail_angle;
@@ -194,6 +207,7 @@ impl CartPole {
         })
     }
 
+    /// The constants it was built from.
     pub fn config(&self) -> &CartPoleConfig {
         &self.cfg
     }
@@ -282,6 +296,8 @@ pub struct StandardCartPole {
 }
 
 impl StandardCartPole {
+    /// The class with `cfg`'s gravity, time step and force; the true
+    /// masses and length are what it does not know.
     pub fn new(cfg: &CartPoleConfig) -> Self {
         Self {
             gravity: cfg.gravity,
@@ -319,6 +335,7 @@ pub struct CartPoleDomain {
 }
 
 impl CartPoleDomain {
+    /// The domain for `cfg` (validated), with uniform random behaviour.
     pub fn new(cfg: CartPoleConfig) -> Result<Self, ConfigError> {
         let class = StandardCartPole::new(&cfg);
         Ok(Self {

@@ -164,21 +164,28 @@ pub struct HydroConfig {
     /// Episode length `T` (steps): 500 steps are 10 s.
     pub horizon: usize,
     // ---- planner grid and distance ranges ----
-    /// Planner grid points along `x`, `psi`, `xdot`, `psidot`.
+    /// Planner grid points along `x`.
     pub grid_x: usize,
+    /// Planner grid points along `psi`.
     pub grid_psi: usize,
+    /// Planner grid points along `xdot`.
     pub grid_xdot: usize,
+    /// Planner grid points along `psidot`.
     pub grid_psidot: usize,
-    /// Grid (and MFMC distance, and state-space) ranges `[-limit, limit]`
-    /// of `x` (m), `psi` (rad), `xdot` (m/s), `psidot` (rad/s). The spec
-    /// says "ranges from the observed data"; the defaults are the bounds
-    /// the prototype of this surrogate observed (`|x| <= 0.08` is the track
+    /// Grid (and MFMC distance, and state-space) range `[-limit, limit]`
+    /// of `x` (m). For this and the three limits below, the spec says
+    /// "ranges from the observed data"; the defaults are the bounds the
+    /// prototype of this surrogate observed (`|x| <= 0.08` is the track
     /// itself, `|psi| <= pi/15` the terminal angle, `|xdot| <= 0.2`,
     /// `|psidot| <= 3`), fixed here so that the grid does not depend on
     /// which dataset is loaded.
     pub grid_x_limit: f64,
+    /// Grid, distance and state-space range `[-limit, limit]` of `psi` (rad).
     pub grid_psi_limit: f64,
+    /// Grid, distance and state-space range `[-limit, limit]` of `xdot` (m/s).
     pub grid_xdot_limit: f64,
+    /// Grid, distance and state-space range `[-limit, limit]` of `psidot`
+    /// (rad/s).
     pub grid_psidot_limit: f64,
     /// Tabular model: what (node, action) pairs without data lead to.
     pub unvisited: Unvisited,
@@ -193,12 +200,18 @@ pub struct HydroConfig {
     /// only, so a fitted force scale would be a flat direction.
     pub model_force_scale: f64,
     // ---- behaviour controllers (training data) ----
-    /// Per-episode gain ranges `[lo, hi]` (drawn uniformly) of the poor
-    /// linear controllers `u = kp psi + kd psidot + kx x + kv xdot + noise`,
-    /// on `psi` (1/rad), `psidot` (s/rad), `x` (1/m) and `xdot` (s/m).
+    /// Per-episode range `[lo, hi]` (drawn uniformly) of `kp`, the gain on
+    /// `psi` (1/rad) of the poor linear controllers
+    /// `u = kp psi + kd psidot + kx x + kv xdot + noise` that log the
+    /// training data.
     pub behaviour_kp: [f64; 2],
+    /// Per-episode range of `kd`, the gain on `psidot` (s/rad); the
+    /// default keeps it `<= 0.3`, too little derivative action.
     pub behaviour_kd: [f64; 2],
+    /// Per-episode range of `kx`, the gain on `x` (1/m).
     pub behaviour_kx: [f64; 2],
+    /// Per-episode range of `kv`, the gain on `xdot` (s/m); the default
+    /// keeps it `>= 0`, positive cart-velocity feedback.
     pub behaviour_kv: [f64; 2],
     /// Range `[lo, hi]` of the per-episode standard deviation of the
     /// Gaussian noise added to the command `u` (dimensionless).
@@ -274,6 +287,7 @@ fn range(r: [f64; 2], field: &str) -> Result<(), ConfigError> {
 }
 
 impl HydroConfig {
+    /// Check every constant; the error names the first bad field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive(self.chord, "chord")?;
         positive(self.model_force_scale, "model_force_scale")?;
@@ -457,6 +471,8 @@ pub struct HydroCartPole {
 }
 
 impl HydroCartPole {
+    /// The surrogate for `cfg`, after [`HydroConfig::validate`]; derives
+    /// the physical constants once ([`Derived`]).
     pub fn new(cfg: HydroConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let space = StateSpace::new(
@@ -483,10 +499,13 @@ impl HydroCartPole {
         })
     }
 
+    /// The constants it was built from.
     pub fn config(&self) -> &HydroConfig {
         &self.cfg
     }
 
+    /// The physical constants derived from the config (added mass,
+    /// inertia, coupling, ...).
     pub fn derived(&self) -> &Derived {
         &self.derived
     }
@@ -711,6 +730,8 @@ pub struct StandardCartPoleForHydro {
 pub const MODEL_GRAVITY: f64 = 9.8;
 
 impl StandardCartPoleForHydro {
+    /// The class for `cfg`'s control period and action set, with
+    /// [`MODEL_BOXES`] on a log scale.
     pub fn new(cfg: &HydroConfig) -> Self {
         Self {
             gravity: MODEL_GRAVITY,
@@ -773,6 +794,8 @@ pub struct HydroBehaviour {
 }
 
 impl HydroBehaviour {
+    /// The controller family with `cfg`'s gain and noise ranges, acting on
+    /// `cfg.actions`.
     pub fn new(cfg: &HydroConfig) -> Self {
         Self {
             actions: ActionSet::new(cfg.actions.clone()),
@@ -818,6 +841,8 @@ pub struct HydroDomain {
 }
 
 impl HydroDomain {
+    /// The domain for `cfg` (validated), with the poor-controller
+    /// behaviour family.
     pub fn new(cfg: HydroConfig) -> Result<Self, ConfigError> {
         // The system validates the config; the others assume a valid one.
         let system = HydroCartPole::new(cfg)?;

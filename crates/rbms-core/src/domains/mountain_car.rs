@@ -50,11 +50,14 @@ pub struct MountainCarConfig {
     pub goal: f64,
     /// Episode length `T`.
     pub horizon: usize,
-    /// Evaluation starts: `x ~ U[start_center -+ start_half_width]`, `v = 0`.
+    /// Centre of the evaluation starts in `x`:
+    /// `x ~ U[start_center -+ start_half_width]`, `v = 0`.
     pub start_center: f64,
+    /// Half-width of the evaluation start interval in `x` (0: a fixed start).
     pub start_half_width: f64,
-    /// Planner grid points along `x` and `v`.
+    /// Planner grid points along `x` (over `[x_min, x_max]`).
     pub grid_x: usize,
+    /// Planner grid points along `v` (over `[-max_speed, max_speed]`).
     pub grid_v: usize,
     /// Tabular model: what (node, action) pairs without data lead to.
     pub unvisited: Unvisited,
@@ -85,6 +88,7 @@ impl Default for MountainCarConfig {
 }
 
 impl MountainCarConfig {
+    /// Check every constant; the error names the first bad field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(
             self.rock.is_finite() && self.rock >= 0.0,
@@ -187,6 +191,8 @@ pub struct MountainCar {
 }
 
 impl MountainCar {
+    /// The car for `cfg`, after [`MountainCarConfig::validate`]. The state
+    /// space is `x in [x_min, x_max]`, `v in [-max_speed, max_speed]`.
     pub fn new(cfg: MountainCarConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let space = StateSpace::new(
@@ -202,6 +208,7 @@ impl MountainCar {
         })
     }
 
+    /// The constants it was built from.
     pub fn config(&self) -> &MountainCarConfig {
         &self.cfg
     }
@@ -281,6 +288,9 @@ pub struct StandardMountainCar {
 }
 
 impl StandardMountainCar {
+    /// The class over `cfg`'s track, actions and speed limit, with
+    /// `theta1 in [-0.03, 0]` and `theta2 in [1, 5]` (the paper's box); the
+    /// right valley's truth is `(gravity_right, frequency)`.
     pub fn new(cfg: MountainCarConfig) -> Self {
         Self {
             cfg,
@@ -317,6 +327,7 @@ pub struct MountainCarDomain {
 }
 
 impl MountainCarDomain {
+    /// The domain for `cfg` (validated), with uniform random behaviour.
     pub fn new(cfg: MountainCarConfig) -> Result<Self, ConfigError> {
         let system = MountainCar::new(cfg.clone())?;
         Ok(Self {
