@@ -8,11 +8,15 @@ use std::path::PathBuf;
 
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
+use rbms_core::method::DEFAULT_ROLLOUTS;
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::search::SearchKind;
 use rbms_core::Method;
 
 use crate::experiment::runner::Shard;
+
+/// Training episodes of `collect` and `demo` when not given.
+const DEFAULT_EPISODES: usize = 500;
 
 /// A clap parser over a core enum's name table (canonical names and
 /// aliases).
@@ -167,7 +171,7 @@ pub struct CollectArgs {
     #[command(flatten)]
     pub domain: DomainArgs,
     /// Number of episodes.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = DEFAULT_EPISODES)]
     pub episodes: usize,
     /// Seed of the data.
     #[arg(long, default_value_t = 1)]
@@ -246,7 +250,7 @@ pub struct EvaluateArgs {
     #[arg(long)]
     pub model: String,
     /// Number of true-system rollouts.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = DEFAULT_ROLLOUTS)]
     pub rollouts: usize,
     /// Seed of the evaluation rollouts (independent of the data's).
     #[arg(long, default_value_t = 1)]
@@ -282,13 +286,13 @@ pub struct DemoArgs {
     #[command(flatten)]
     pub domain: DomainArgs,
     /// Training episodes.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = DEFAULT_EPISODES)]
     pub episodes: usize,
     /// Seed of the data, the fits and the evaluation.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Number of true-system rollouts per method.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = DEFAULT_ROLLOUTS)]
     pub rollouts: usize,
     #[command(flatten)]
     pub output: OutputArgs,

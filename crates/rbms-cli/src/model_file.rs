@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use rbms_core::domains::registry::{Registry, Settings};
+use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
 use rbms_core::method::{self, FitReport, Method, Model};
 use rbms_core::task::check_params;
 use rbms_core::Domain;
@@ -128,8 +128,9 @@ impl ModelFile {
         &self,
         path: &Path,
         registry: &Registry,
-        domain: &dyn Domain,
+        built: &BuiltDomain,
     ) -> Result<(), ModelFileError> {
+        let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
         if self.format != FORMAT {
             return Err(ModelFileError::Format {
@@ -137,23 +138,24 @@ impl ModelFile {
                 found: self.format.clone(),
             });
         }
-        if self.domain != domain.name() {
+        if self.domain != built.name {
             return Err(ModelFileError::Domain {
                 path: p(),
-                expected: domain.name().into(),
+                expected: built.name.clone(),
                 found: self.domain.clone(),
             });
         }
         // A file without the setting was fitted under the default set.
-        let fitted = match self.domain_config.get(ACTIONS_KEY) {
-            Some(v) => Some(v.clone()),
+        let fitted: Option<Vec<f64>> = match self.domain_config.get(ACTIONS_KEY) {
+            Some(v) => Some(
+                serde_json::from_value(v.clone())
+                    .map_err(|source| ModelFileError::Json { path: p(), source })?,
+            ),
             None => registry
                 .default_setting(&self.domain, ACTIONS_KEY)
                 .unwrap_or(None),
         };
         if let Some(fitted) = fitted {
-            let fitted: Vec<f64> = serde_json::from_value(fitted)
-                .map_err(|source| ModelFileError::Json { path: p(), source })?;
             let now = domain.task().actions().values();
             if fitted != now {
                 return Err(ModelFileError::Actions {
@@ -210,8 +212,9 @@ impl ModelFile {
     /// The model, checked against `domain`. A tabular model is rebuilt from
     /// the dataset it was fitted on (its table is a deterministic function
     /// of the data), which must not have changed since.
-    pub fn model(&self, path: &Path, registry: &Registry, domain: &dyn Domain) -> Result<Model> {
-        self.check_domain(path, registry, domain)?;
+    pub fn model(&self, path: &Path, registry: &Registry, built: &BuiltDomain) -> Result<Model> {
+        self.check_domain(path, registry, built)?;
+        let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
         match (self.method, &self.fit.report) {
             (Method::MlTabular, FitReport::Tabular(report)) => {
@@ -275,10 +278,10 @@ impl ModelFile {
 
 /// The model named on the command line: `true` for the true-model
 /// planner, or a model file.
-pub fn load(spec: &str, registry: &Registry, domain: &dyn Domain) -> Result<Model> {
+pub fn load(spec: &str, registry: &Registry, built: &BuiltDomain) -> Result<Model> {
     if spec == "true" {
         return Ok(Model::TrueModel);
     }
     let path = Path::new(spec);
-    ModelFile::read(path)?.model(path, registry, domain)
+    ModelFile::read(path)?.model(path, registry, built)
 }

@@ -336,36 +336,33 @@ fn collect_fit_evaluate_happy_path() {
     assert!(out.contains("mean return"), "{out}");
 }
 
+/// The README's demo claim, at its settings (`demo --set rock=0.005`, 500
+/// episodes): the true-model planner near -104, ML on all data at -500
+/// (its policy never reaches the goal), trimmed ML near -103.
 #[test]
-fn demo_runs() {
+fn demo_shows_ml_failing_where_trimmed_ml_and_the_true_model_succeed() {
     let dir = tempdir();
     let out = ok(
         dir.path(),
-        &[
-            "demo",
-            "--set",
-            ROCK,
-            "--episodes",
-            "10",
-            "--rollouts",
-            "2",
-            "--json",
-        ],
+        &["demo", "--set", ROCK, "--rollouts", "20", "--json"],
     );
     let rows = json(&out);
-    let methods: Vec<&str> = rows
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|r| r["method"].as_str().unwrap())
-        .collect();
-    for m in ["true-model", "ml", "ml-trimmed"] {
-        assert!(methods.contains(&m), "demo lacks {m}: {out}");
-    }
-    for r in rows.as_array().unwrap() {
-        let ret = r["mean_return"].as_f64().unwrap();
-        assert!((-500.0..=0.0).contains(&ret), "{r}");
-    }
+    let ret = |method: &str| {
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["method"] == method)
+            .unwrap_or_else(|| panic!("demo lacks {method}: {out}"))["mean_return"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!((-110.0..=-98.0).contains(&ret("true-model")), "{out}");
+    assert_eq!(
+        ret("ml"),
+        -500.0,
+        "ML's policy never reaches the goal: {out}"
+    );
+    assert!((-110.0..=-98.0).contains(&ret("ml-trimmed")), "{out}");
 }
 
 // ---------------------------------------------------------------- 2. determinism

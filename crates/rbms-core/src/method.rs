@@ -665,6 +665,9 @@ impl Model {
     }
 }
 
+/// True-system rollouts per policy when a caller does not say.
+pub const DEFAULT_ROLLOUTS: usize = 100;
+
 /// Mean return of `rollouts` episodes of `policy` on the domain's true
 /// system, seeded by `seed` alone.
 pub fn evaluate(

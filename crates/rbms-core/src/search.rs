@@ -765,6 +765,49 @@ mod tests {
         }
     }
 
+    /// A smooth concave objective with a memo-free, budgeted context that
+    /// remembers the best point it served.
+    struct Bowl {
+        calls: usize,
+        best: (Vec<f64>, f64),
+    }
+
+    impl SearchContext for Bowl {
+        fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+            self.calls += units.len();
+            if self.calls > 400 {
+                return None;
+            }
+            let scores: Vec<f64> = units
+                .iter()
+                .map(|u| -(u[0] - 0.8).powi(2) - (u[1] - 0.3).powi(2))
+                .collect();
+            for (u, &s) in units.iter().zip(&scores) {
+                if s > self.best.1 {
+                    self.best = (u.clone(), s);
+                }
+            }
+            Some(scores)
+        }
+    }
+
+    #[test]
+    fn gradient_ascent_climbs_to_the_optimum() {
+        let mut bowl = Bowl {
+            calls: 0,
+            best: (vec![], f64::NEG_INFINITY),
+        };
+        let start = vec![0.2, 0.9];
+        let score = -(0.6f64.powi(2)) - 0.6f64.powi(2);
+        GradientAscent::default().climb(Probe { unit: start, score }, &mut bowl);
+        let (u, _) = &bowl.best;
+        assert!(
+            (u[0] - 0.8).abs() < 0.03 && (u[1] - 0.3).abs() < 0.03,
+            "ended at {u:?} after {} evaluations",
+            bowl.calls
+        );
+    }
+
     #[test]
     fn compass_climbs_a_slope() {
         struct Slope(usize);

@@ -28,7 +28,7 @@ pub fn run(registry: &Registry, a: CollectArgs) -> Result<()> {
     let data = training_data(d, a.episodes, a.seed)?;
     dataset_file::write(&a.out, d.task(), &data)?;
     let report = CollectReport {
-        domain: d.name(),
+        domain: &built.name,
         out: a.out.display().to_string(),
         episodes: a.episodes,
         transitions: data.len(),

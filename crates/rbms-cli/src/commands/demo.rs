@@ -47,7 +47,7 @@ pub fn run(registry: &Registry, a: DemoArgs) -> Result<()> {
     }
     println!(
         "{} with {}; {} training episodes ({} transitions), {} rollouts per method, seed {}",
-        d.name(),
+        built.name,
         if a.domain.sets.is_empty() {
             "default settings".to_string()
         } else {

@@ -41,7 +41,7 @@ pub fn run(registry: &Registry, a: EvaluateArgs) -> Result<()> {
     if a.rollouts == 0 {
         anyhow::bail!("--rollouts must be at least 1");
     }
-    let model = model_file::load(&a.model, registry, d)?;
+    let model = model_file::load(&a.model, registry, &built)?;
     let policy = model.plan(d)?;
     let eval = method::evaluate(d, &policy, a.rollouts, a.seed)?;
     let report = EvaluateReport::new(a.model.clone(), &eval, a.seed);

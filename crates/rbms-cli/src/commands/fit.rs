@@ -56,7 +56,7 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
         .unwrap_or_default();
     let model = ModelFile {
         format: model_file::FORMAT.into(),
-        domain: d.name().into(),
+        domain: built.name.clone(),
         domain_config: built.settings.clone(),
         model_class: match fit.model {
             Model::Tabular(_) => model_file::TABULAR_CLASS.into(),

@@ -26,7 +26,7 @@ pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
     let built = settings::build_for_data(registry, &a.domain, &a.data)?;
     let d = built.domain.as_ref();
     let data = dataset_file::read(&a.data, d.task())?;
-    let model = model_file::load(&a.model, registry, d)?;
+    let model = model_file::load(&a.model, registry, &built)?;
     let policy = model.plan(d)?;
     let report = method::estimate(d, &data, &policy, &mfmc_settings)?;
     let e = &report.estimate;

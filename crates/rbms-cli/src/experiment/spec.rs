@@ -97,7 +97,7 @@ pub struct Profile {
 }
 
 fn default_rollouts() -> usize {
-    100
+    rbms_core::method::DEFAULT_ROLLOUTS
 }
 
 impl ExperimentSpec {

@@ -1121,8 +1121,11 @@ mod tests {
             quiet.integrate(&mut y, 0.0);
         }
         let rate = (y[PSI] / before).ln() / 0.5;
+        // The surrogate's own rate (README): 3.9 1/s. The spec's 5.8 is the
+        // quasi-steady stiffness alone, without the Wagner lag and the
+        // pitch-rate terms, so the full model must be well below it.
         println!("open-loop divergence rate {rate:.2} 1/s");
-        assert!((3.0..6.5).contains(&rate), "{rate}");
+        assert!((3.7..4.1).contains(&rate), "{rate}");
     }
 
     #[test]

@@ -24,6 +24,10 @@ pub type Settings = serde_json::Map<String, serde_json::Value>;
 /// A domain and the effective settings it was built from (defaults
 /// included), which model files and results record.
 pub struct BuiltDomain {
+    /// The name it was registered under: its identity in files and stores
+    /// (a registered variant of a built-in keeps the built-in's
+    /// `Domain::name`, so that is not enough).
+    pub name: String,
     /// The domain.
     pub domain: Box<dyn Domain>,
     /// Every setting's value.
@@ -153,6 +157,7 @@ impl Registry {
                 source,
             })?;
             Ok(BuiltDomain {
+                name: domain.clone(),
                 domain: Box::new(built),
                 settings: effective,
             })
@@ -190,14 +195,22 @@ impl Registry {
         (self.entry(name)?.build)(settings)
     }
 
-    /// The value of setting `key` of domain `name` by default; `None` if
-    /// the domain has no such setting.
-    pub fn default_setting(
+    /// The default value of setting `key` of domain `name`; `None` if the
+    /// domain has no such setting.
+    pub fn default_setting<T: DeserializeOwned>(
         &self,
         name: &str,
         key: &str,
-    ) -> Result<Option<serde_json::Value>, DomainError> {
-        Ok(self.build(name, Settings::new())?.settings.remove(key))
+    ) -> Result<Option<T>, DomainError> {
+        let Some(value) = self.build(name, Settings::new())?.settings.remove(key) else {
+            return Ok(None);
+        };
+        serde_json::from_value(value)
+            .map(Some)
+            .map_err(|e| DomainError::Settings {
+                domain: name.to_string(),
+                message: format!("`{key}`: {e}"),
+            })
     }
 }
 
@@ -246,14 +259,14 @@ mod tests {
     #[test]
     fn defaults_are_read_from_the_config() {
         let r = Registry::builtin();
-        assert_eq!(
-            r.default_setting("mountain-car", "rock").unwrap(),
-            Some(0.0.into())
-        );
-        assert_eq!(r.default_setting("mountain-car", "actions").unwrap(), None);
-        assert!(r
+        let rock: Option<f64> = r.default_setting("mountain-car", "rock").unwrap();
+        assert_eq!(rock, Some(0.0));
+        let none: Option<Vec<f64>> = r.default_setting("mountain-car", "actions").unwrap();
+        assert_eq!(none, None);
+        let hydro: Vec<f64> = r
             .default_setting("hydro-cart-pole", "actions")
             .unwrap()
-            .is_some());
+            .unwrap();
+        assert_eq!(hydro.len(), 21);
     }
 }
