@@ -1,7 +1,17 @@
 //! Planner throughput in interpolated backups per second: mountain car on
 //! its 500 x 250 grid and cart-pole on its 50 x 30 x 30 grid, 2 actions,
 //! T = 500 (the paper's settings), on one thread and on all threads.
-//! Discretisation (successor computation) is measured separately.
+//! Throughput counts all `T - 1` sweeps; a plan whose values stop changing
+//! ends early (exactly), so its figure is an effective rate, and each
+//! plan's sweep count is printed. Mountain car is planned with two models
+//! of its class: an ML fit (all 499 sweeps: the kernel's own rate) and the
+//! true parameters (the early stop ends it sooner). The ML fit's plan is
+//! also timed with the reference kernel (a plain scalar loop of the same
+//! plan, `reference/`) in the same run, so the one-thread ratio of the two
+//! is measured under the same load. Discretisation (successor computation)
+//! is measured separately.
+
+mod reference;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
@@ -19,6 +29,11 @@ fn solve_on_each_thread_count(
     successors: &rbms_core::planner::Successors,
 ) {
     g.throughput(Throughput::Elements(vi.backups(task.actions().len())));
+    eprintln!(
+        "{name}: {} of {} sweeps",
+        vi.solve(task, successors).sweeps(),
+        vi.horizon() - 1
+    );
     for threads in [1, rayon::current_num_threads()] {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -33,26 +48,37 @@ fn solve_on_each_thread_count(
 fn planning(c: &mut Criterion) {
     let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
     let vi = ValueIteration::new(d.grid(), d.task()).unwrap();
-    let theta = [-0.0025, 3.0];
-    let model = Bound {
-        class: d.model_class(),
-        theta: &theta,
-    };
-    let successors = vi.successors(d.task(), &model).unwrap();
-
     let mut g = c.benchmark_group("planning");
     g.sample_size(10);
-    solve_on_each_thread_count(
-        &mut g,
-        "mountain_car_500x250_T500_solve",
-        &vi,
-        d.task(),
-        &successors,
-    );
-    g.throughput(Throughput::Elements((vi.grid().len() * 2) as u64));
-    g.bench_function("mountain_car_500x250_successors", |b| {
-        b.iter(|| vi.successors(d.task(), &model))
-    });
+    for (name, theta) in [
+        ("ml_fit", [-0.0073, 3.008]),
+        ("true_params", [-0.0025, 3.0]),
+    ] {
+        let model = Bound {
+            class: d.model_class(),
+            theta: &theta,
+        };
+        let successors = vi.successors(d.task(), &model).unwrap();
+        solve_on_each_thread_count(
+            &mut g,
+            &format!("mountain_car_500x250_T500_solve_{name}"),
+            &vi,
+            d.task(),
+            &successors,
+        );
+        if name == "ml_fit" {
+            let scalar = reference::Reference::new(vi.grid(), d.task(), &model);
+            g.bench_function(
+                format!("mountain_car_500x250_T500_reference_scalar_{name}/1_threads"),
+                |b| b.iter(|| scalar.solve()),
+            );
+        } else {
+            g.throughput(Throughput::Elements((vi.grid().len() * 2) as u64));
+            g.bench_function("mountain_car_500x250_successors", |b| {
+                b.iter(|| vi.successors(d.task(), &model))
+            });
+        }
+    }
 
     // Cart-pole: trilinear backups on the 50 x 30 x 30 grid.
     let cp = CartPoleDomain::new(CartPoleConfig::default()).unwrap();
