@@ -4,7 +4,9 @@
 //! The tree is built once per dataset; removal state (which points are used,
 //! how many live points each subtree holds) is kept in a separate
 //! [`Removals`] so that several estimates can run at once over one tree and
-//! the tree itself never changes. Ties in distance are broken toward the
+//! the tree itself never changes. A `Removals` logs its removals, so
+//! [`KdTree::reset`] makes it fresh again in time proportional to the
+//! removals rather than to the tree, and one state serves many estimates. Ties in distance are broken toward the
 //! lowest point id, which makes the result identical to a brute-force scan
 //! ([`brute_force_nearest`]), the test oracle.
 
@@ -38,10 +40,13 @@ pub struct KdTree {
 }
 
 /// Mutable removal state over one [`KdTree`].
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Removals {
     used: Vec<bool>,
     alive: Vec<u32>,
+    /// Positions removed since the state was fresh (the undo log of
+    /// [`KdTree::reset`]); a position restored since may still be listed.
+    removed: Vec<u32>,
 }
 
 impl KdTree {
@@ -128,7 +133,21 @@ impl KdTree {
         Removals {
             used: vec![false; self.len()],
             alive: self.nodes.iter().map(|n| n.end - n.start).collect(),
+            removed: Vec::new(),
         }
+    }
+
+    /// Restore every point removed from `rm`, leaving it equal to a fresh
+    /// [`KdTree::removals`] (it must come from this tree).
+    pub fn reset(&self, rm: &mut Removals) {
+        let mut log = std::mem::take(&mut rm.removed);
+        for &p in &log {
+            if rm.used[p as usize] {
+                self.restore(p as usize, rm);
+            }
+        }
+        log.clear();
+        rm.removed = log;
     }
 
     /// The nearest live point to `q`: `(position, id, distance)`, or `None`
@@ -200,6 +219,7 @@ impl KdTree {
     pub fn remove(&self, position: usize, rm: &mut Removals) {
         debug_assert!(!rm.used[position]);
         rm.used[position] = true;
+        rm.removed.push(position as u32);
         let mut n = self.leaf_of[position];
         while n != u32::MAX {
             rm.alive[n as usize] -= 1;
@@ -295,6 +315,9 @@ mod tests {
                     other => prop_assert!(false, "mismatch {:?}", other),
                 }
             }
+            // The undo log restores exactly what was removed.
+            tree.reset(&mut rm);
+            prop_assert_eq!(rm, tree.removals());
         }
     }
 
@@ -315,6 +338,17 @@ mod tests {
             tree.remove(p, &mut all);
         }
         assert!(tree.nearest(&[0.0], &all).is_none());
+        // Reset undoes removals, including after a restore in between.
+        let mut rm = tree.removals();
+        let mut last = 0;
+        for q in [0.0, 3.0, 1.0] {
+            (last, _, _) = tree.nearest(&[q], &rm).unwrap();
+            tree.remove(last, &mut rm);
+        }
+        tree.restore(last, &mut rm);
+        tree.remove(last, &mut rm);
+        tree.reset(&mut rm);
+        assert_eq!(rm, tree.removals());
         assert!(KdTree::build(2, &[], &[])
             .nearest(&[0.0, 0.0], &tree.removals())
             .is_none());

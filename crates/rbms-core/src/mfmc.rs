@@ -10,8 +10,14 @@
 //!
 //! [`MfmcIndex`] holds the data's kd-trees (one per action when actions
 //! must match exactly, one over state and action otherwise); it is built
-//! once per dataset and never mutated: each estimate works on its own
-//! removal state, so the dataset and index are unchanged after a call.
+//! once per dataset and never mutated: each estimate works on removal state
+//! of its own, so the dataset and index are unchanged after a call. The
+//! estimator keeps a pool of those states (one per estimate in flight, so
+//! concurrent calls never share one); a finished estimate resets its state
+//! by its undo log ([`KdTree::reset`]) and returns it, sparing the next
+//! call an allocation and initialisation the size of the index.
+
+use std::sync::{Mutex, PoisonError};
 
 use rand::Rng;
 
@@ -198,6 +204,8 @@ pub struct MfmcEstimator<'a> {
     index: &'a MfmcIndex,
     config: MfmcConfig,
     starts: Vec<Vec<f64>>,
+    /// Fresh removal states (one per tree) for the next estimates.
+    pool: Mutex<Vec<Vec<Removals>>>,
 }
 
 impl<'a> MfmcEstimator<'a> {
@@ -225,6 +233,7 @@ impl<'a> MfmcEstimator<'a> {
             index,
             config,
             starts,
+            pool: Mutex::new(Vec::new()),
         })
     }
 
@@ -238,11 +247,31 @@ impl<'a> MfmcEstimator<'a> {
 
     /// Estimate the return of `policy`.
     pub fn estimate(&self, policy: &dyn Policy) -> Result<MfmcEstimate, MfmcError> {
+        // The lock is held only to pop and push, which cannot panic, so a
+        // poisoned pool is still consistent.
+        let pool = || self.pool.lock().unwrap_or_else(PoisonError::into_inner);
+        let taken = pool().pop();
+        let mut removals =
+            taken.unwrap_or_else(|| self.index.trees.iter().map(KdTree::removals).collect());
+        let estimate = self.estimate_with(policy, &mut removals);
+        // Reset on success and on error alike (a panic drops the state).
+        for (tree, rm) in self.index.trees.iter().zip(&mut removals) {
+            tree.reset(rm);
+        }
+        pool().push(removals);
+        estimate
+    }
+
+    /// [`MfmcEstimator::estimate`] with fresh removal state `removals`.
+    fn estimate_with(
+        &self,
+        policy: &dyn Policy,
+        removals: &mut [Removals],
+    ) -> Result<MfmcEstimate, MfmcError> {
         let index = self.index;
         let horizon = self.task.horizon();
         let worst = self.task.reward_bounds().0;
         let values = self.task.actions().values();
-        let mut removals: Vec<Removals> = index.trees.iter().map(KdTree::removals).collect();
         let mut q = vec![0.0; index.coords_len()];
         let mut returns = Vec::with_capacity(self.starts.len());
         let mut trace = Vec::new();

@@ -255,3 +255,52 @@ fn running_out_of_data_is_an_error_or_an_explicit_fill() {
     assert!(fill.returns.iter().any(|&r| r == -100.0));
     assert!(MfmcIndex::new(&Dataset::new(2, 2), d.task(), d.distance()).is_err());
 }
+
+/// Another deterministic policy, to use other transitions than [`Wiggle`].
+struct Contrary;
+impl Policy for Contrary {
+    fn act(&self, s: &[f64]) -> usize {
+        1 - Wiggle.act(s)
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(20))]
+
+    /// The estimator reuses its removal states (reset by their undo log):
+    /// estimates after other policies' estimates, successful or out of data,
+    /// equal the first one bit for bit, and so do estimates run
+    /// concurrently from rayon threads.
+    #[test]
+    fn reused_removal_state_gives_the_first_estimate_again(
+        n in 50usize..600,
+        seed in 0u64..1000,
+        p in 1usize..5,
+        horizon in 5usize..60,
+        pessimistic in prop::bool::ANY,
+    ) {
+        use rayon::prelude::*;
+        let d = domain(MountainCarConfig { horizon, ..Default::default() });
+        let task = d.task();
+        let data = random_data(&d, n, seed, 0.1);
+        let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+        let on_exhausted = if pessimistic { Exhaustion::Pessimistic } else { Exhaustion::Fail };
+        let config = MfmcConfig { episodes: p, seed, trace: true, on_exhausted };
+        let est = MfmcEstimator::new(task, &data, &index, config).unwrap();
+        let first = est.estimate(&Wiggle);
+        let contrary = est.estimate(&Contrary);
+        let second = est.estimate(&Wiggle);
+        prop_assert_eq!(est.estimate(&Contrary), contrary.clone());
+        let third = est.estimate(&Wiggle);
+        prop_assert_eq!(&second, &first);
+        prop_assert_eq!(&third, &first);
+        let policies: [&(dyn Policy + Sync); 2] = [&Wiggle, &Contrary];
+        let concurrent: Vec<_> = (0..8)
+            .into_par_iter()
+            .map(|i| est.estimate(policies[i % 2]))
+            .collect();
+        for (i, e) in concurrent.iter().enumerate() {
+            prop_assert_eq!(e, if i % 2 == 0 { &first } else { &contrary });
+        }
+    }
+}
