@@ -15,7 +15,10 @@
 //! set is configurable). Reading validates every field and reports the
 //! file and line of the first problem.
 
+use std::cell::RefCell;
+use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 use rbms_core::{Dataset, DatasetError, Task, Transition};
 
@@ -159,7 +162,6 @@ fn split_declaration<'a>(path: &Path, input: &'a [u8]) -> Result<Body<'a>, Datas
 /// The action set a dataset file declares, reading only its first line;
 /// `None` if it declares none.
 pub fn declared_actions(path: &Path) -> Result<Option<Vec<f64>>, DatasetFileError> {
-    use std::io::BufRead;
     let io = |source| DatasetFileError::Io {
         path: path.to_path_buf(),
         source,
@@ -193,52 +195,93 @@ pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> anyhow::Result<()>
     })
 }
 
-/// Read and validate a dataset for `task`.
+/// Read and validate a dataset for `task`, streaming: memory holds the
+/// dataset and a few buffers, never the whole file.
 pub fn read(path: &Path, task: &dyn Task) -> Result<Dataset, DatasetFileError> {
-    let bytes = std::fs::read(path).map_err(|source| DatasetFileError::Io {
+    let file = std::fs::File::open(path).map_err(|source| DatasetFileError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    parse(path, &bytes, task)
+    parse(path, std::io::BufReader::new(file), task)
+}
+
+/// The input the CSV reader has read but the [`LineCounter`] has not yet
+/// passed: `bytes` starts at byte `base` of the input, and lines are counted
+/// up to byte `counted`.
+struct Window {
+    bytes: Vec<u8>,
+    base: usize,
+    counted: usize,
+}
+
+/// Hands the input to the CSV reader, keeping a copy in the [`Window`] of
+/// what the line counter still needs; bytes before its count are dropped
+/// first, so the window stays about one read buffer long.
+struct Tee<R> {
+    inner: R,
+    window: Rc<RefCell<Window>>,
+}
+
+impl<R: Read> Read for Tee<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        let mut w = self.window.borrow_mut();
+        let passed = w.counted - w.base;
+        w.bytes.drain(..passed);
+        w.base = w.counted;
+        w.bytes.extend_from_slice(&buf[..n]);
+        Ok(n)
+    }
 }
 
 /// Counts lines up to increasing byte offsets. Line numbers come from the
 /// raw bytes rather than the CSV reader, which miscounts around blank lines
 /// and CRLF line ends.
-struct LineCounter<'a> {
-    bytes: &'a [u8],
-    offset: usize,
+struct LineCounter {
+    window: Rc<RefCell<Window>>,
     line: u64,
 }
 
-impl LineCounter<'_> {
+impl LineCounter {
     /// The 1-based line of the record starting at `offset` (offsets must
     /// not decrease). The reader's offset may sit before the blank lines
     /// that precede a record; they are skipped.
     fn line_at(&mut self, offset: usize) -> u64 {
-        let mut end = offset.min(self.bytes.len());
-        while end < self.bytes.len() && matches!(self.bytes[end], b'\r' | b'\n') {
+        let mut w = self.window.borrow_mut();
+        let read = w.base + w.bytes.len();
+        // Never before what is already counted (nor, on odd input, before
+        // the window).
+        let mut end = offset.clamp(w.counted, read);
+        while end < read && matches!(w.bytes[end - w.base], b'\r' | b'\n') {
             end += 1;
         }
-        if end > self.offset {
-            self.line += self.bytes[self.offset..end]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count() as u64;
-            self.offset = end;
+        if end > w.counted {
+            let (from, to) = (w.counted - w.base, end - w.base);
+            self.line += w.bytes[from..to].iter().filter(|&&b| b == b'\n').count() as u64;
+            w.counted = end;
         }
         self.line
     }
 }
 
-/// Parse dataset CSV from memory; `path` is only used in messages.
-pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, DatasetFileError> {
+/// Parse dataset CSV from `input` (a file's reader, or bytes in memory:
+/// `&[u8]` reads as one), one buffer at a time; `path` is only used in
+/// messages.
+pub fn parse(
+    path: &Path,
+    mut input: impl BufRead,
+    task: &dyn Task,
+) -> Result<Dataset, DatasetFileError> {
     let p = || path.to_path_buf();
+    let mut first = Vec::new();
+    input
+        .read_until(b'\n', &mut first)
+        .map_err(|source| DatasetFileError::Io { path: p(), source })?;
     let Body {
         declared,
-        rest: input,
+        rest,
         first_line,
-    } = split_declaration(path, input)?;
+    } = split_declaration(path, &first)?;
     if let Some(declared) = declared {
         if declared != task.actions().values() {
             return Err(DatasetFileError::Actions {
@@ -248,10 +291,19 @@ pub fn parse(path: &Path, input: &[u8], task: &dyn Task) -> Result<Dataset, Data
             });
         }
     }
+    // Without a declaration, the first line is the header: read it again.
+    let window = Rc::new(RefCell::new(Window {
+        bytes: Vec::new(),
+        base: 0,
+        counted: 0,
+    }));
     let mut lines = LineCounter {
-        bytes: input,
-        offset: 0,
+        window: window.clone(),
         line: first_line,
+    };
+    let input = Tee {
+        inner: rest.chain(input),
+        window,
     };
     let expected = header(task);
     let dim = task.state_dim();
@@ -548,7 +600,7 @@ mod fuzz {
 
         #[test]
         fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
-            let _ = parse(Path::new("f.csv"), &bytes, &car());
+            let _ = parse(Path::new("f.csv"), &bytes[..], &car());
         }
 
         #[test]
