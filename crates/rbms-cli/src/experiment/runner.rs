@@ -1,5 +1,6 @@
 //! Runs an experiment's jobs into a store: resumable (jobs already stored
-//! are skipped), shardable (`--shard K/N` takes every N-th group of jobs),
+//! are skipped), cooperative (jobs another run on the store claimed are
+//! skipped too), shardable (`--shard K/N` takes every N-th group of jobs),
 //! with a progress bar. Jobs are grouped by (condition, seed) so the
 //! methods of a group share one training dataset; groups run concurrently
 //! (a single job's search leaves cores idle between its parallel loops).
@@ -163,7 +164,9 @@ pub fn run(
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let (records, received) = mpsc::channel::<Result<Record>>();
-    std::thread::scope(|scope| -> Result<()> {
+    // Jobs skipped because another run on the store claimed them.
+    let elsewhere = AtomicUsize::new(0);
+    let ran = std::thread::scope(|scope| -> Result<()> {
         for _ in 0..workers {
             let records = records.clone();
             let (work, next, stop) = (&work, &next, &stop);
@@ -174,16 +177,38 @@ pub fn run(
                 bar: &bar,
                 stop,
             };
+            let elsewhere = &elsewhere;
             scope.spawn(move || {
-                while !stop.load(Ordering::Relaxed) {
-                    let Some((group, pending)) = work.get(next.fetch_add(1, Ordering::Relaxed))
-                    else {
-                        break;
-                    };
-                    if let Err(e) = run.group(group, pending, &records) {
-                        let _ = records.send(Err(e));
-                        break;
+                // Claim each group's jobs just before running them, so runs
+                // sharing the store split the work; each worker has its own
+                // connection for that.
+                let worked = (|| -> Result<()> {
+                    let mut claims = Store::open(store_path)?;
+                    while !stop.load(Ordering::Relaxed) {
+                        let Some((group, pending)) = work.get(next.fetch_add(1, Ordering::Relaxed))
+                        else {
+                            break;
+                        };
+                        let keys: Vec<String> = pending
+                            .iter()
+                            .map(|m| record_key(spec, profile_name, group.x, m, group.seed))
+                            .collect();
+                        let claimed = claims.claim(&keys)?;
+                        let mine: Vec<&String> = pending
+                            .iter()
+                            .zip(claimed)
+                            .filter_map(|(&m, c)| c.then_some(m))
+                            .collect();
+                        elsewhere.fetch_add(pending.len() - mine.len(), Ordering::Relaxed);
+                        run.bar.inc((pending.len() - mine.len()) as u64);
+                        if !mine.is_empty() {
+                            run.group(group, &mine, &records)?;
+                        }
                     }
+                    Ok(())
+                })();
+                if let Err(e) = worked {
+                    let _ = records.send(Err(e));
                 }
             });
         }
@@ -205,8 +230,20 @@ pub fn run(
             stop.store(true, Ordering::Relaxed);
         }
         written
-    })?;
+    });
+    // Jobs claimed but not finished (after an error) are free again.
+    let released = store.release_claims();
+    ran?;
+    released?;
     bar.finish_and_clear();
+    let elsewhere = elsewhere.into_inner();
+    summary.skipped += elsewhere;
+    if elsewhere > 0 && !quiet {
+        eprintln!(
+            "{elsewhere} of the skipped jobs were being computed by another run on {}",
+            store_path.display()
+        );
+    }
     Ok(summary)
 }
 

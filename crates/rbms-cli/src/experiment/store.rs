@@ -3,11 +3,19 @@
 //! in its own transaction, so a run killed at any moment loses at most the
 //! record in flight; the primary key makes a record impossible to store
 //! twice.
+//!
+//! Runs that share a store cooperate through claims: before computing a
+//! job a run claims its key, and skips keys that are stored or claimed by
+//! another live run. Storing a record drops its claim. A claim names its
+//! run's host, pid and process start time, so the claims of a run that was
+//! killed (or of an older process that reused its pid) are dead and taken
+//! over by the next run on the same host; claims from other hosts cannot
+//! be checked and are respected until their run releases them.
 
 use std::path::Path;
 
 use anyhow::{bail, Context, Result};
-use rusqlite::{params, Connection, OptionalExtension};
+use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
 
 /// Format of the store, checked on open.
 const SCHEMA_VERSION: &str = "rbms-results/1";
@@ -68,7 +76,9 @@ impl Store {
                 x REAL NOT NULL, method TEXT NOT NULL, seed INTEGER NOT NULL,
                 theta TEXT, true_return REAL, true_se REAL, mean_steps REAL, mfmc REAL,
                 evaluations INTEGER, transitions INTEGER NOT NULL, wall_seconds REAL NOT NULL,
-                code_version TEXT NOT NULL, status TEXT NOT NULL, error TEXT, extra TEXT);",
+                code_version TEXT NOT NULL, status TEXT NOT NULL, error TEXT, extra TEXT);
+             CREATE TABLE IF NOT EXISTS claims (
+                key TEXT PRIMARY KEY, host TEXT NOT NULL, pid INTEGER NOT NULL, started TEXT NOT NULL);",
         )
         .with_context(|| {
             format!(
@@ -107,9 +117,10 @@ impl Store {
             .is_some())
     }
 
-    /// Insert one record in its own transaction.
+    /// Insert one record in its own transaction, dropping its claim.
     pub fn insert(&mut self, r: &Record) -> Result<()> {
         let tx = self.conn.transaction()?;
+        tx.execute("DELETE FROM claims WHERE key = ?1", [&r.key])?;
         tx.execute(
             "INSERT INTO records (key, experiment, profile, condition, x, method, seed, theta, true_return,
                 true_se, mean_steps, mfmc, evaluations, transitions, wall_seconds, code_version, status, error, extra)
@@ -138,6 +149,56 @@ impl Store {
         )
         .with_context(|| format!("storing record {}", r.key))?;
         tx.commit()?;
+        Ok(())
+    }
+
+    /// Claim the `keys` that are neither stored nor claimed by another live
+    /// run, in one transaction (so two runs never claim the same key);
+    /// returns which were claimed.
+    pub fn claim(&mut self, keys: &[String]) -> Result<Vec<bool>> {
+        let me = Process::this();
+        let tx = self
+            .conn
+            .transaction_with_behavior(TransactionBehavior::Immediate)?;
+        let mut claimed = Vec::with_capacity(keys.len());
+        for key in keys {
+            let stored = tx
+                .query_row("SELECT 1 FROM records WHERE key = ?1", [key], |_| Ok(()))
+                .optional()?
+                .is_some();
+            let holder = tx
+                .query_row(
+                    "SELECT host, pid, started FROM claims WHERE key = ?1",
+                    [key],
+                    |r| {
+                        Ok(Process {
+                            host: r.get(0)?,
+                            pid: r.get(1)?,
+                            started: r.get(2)?,
+                        })
+                    },
+                )
+                .optional()?;
+            let free = !stored && holder.is_none_or(|h| !h.is_alive());
+            if free {
+                tx.execute(
+                    "INSERT OR REPLACE INTO claims (key, host, pid, started) VALUES (?1, ?2, ?3, ?4)",
+                    params![key, me.host, me.pid, me.started],
+                )?;
+            }
+            claimed.push(free);
+        }
+        tx.commit()?;
+        Ok(claimed)
+    }
+
+    /// Drop this process's remaining claims (of jobs it did not finish).
+    pub fn release_claims(&self) -> Result<()> {
+        let me = Process::this();
+        self.conn.execute(
+            "DELETE FROM claims WHERE host = ?1 AND pid = ?2 AND started = ?3",
+            params![me.host, me.pid, me.started],
+        )?;
         Ok(())
     }
 
@@ -205,6 +266,64 @@ impl Store {
         }
         Ok((added, same))
     }
+}
+
+/// A process, identified across pid reuse by its start time.
+#[derive(Clone, Debug, PartialEq)]
+struct Process {
+    host: String,
+    pid: u32,
+    /// The boot and the start time in clock ticks after it, from `/proc`
+    /// (empty where there is no `/proc`).
+    started: String,
+}
+
+impl Process {
+    fn this() -> &'static Process {
+        static THIS: std::sync::OnceLock<Process> = std::sync::OnceLock::new();
+        THIS.get_or_init(|| {
+            let pid = std::process::id();
+            Process {
+                host: host_name(),
+                pid,
+                started: start_time(pid).unwrap_or_default(),
+            }
+        })
+    }
+
+    /// Whether the process still runs. Only checkable on this host; a
+    /// process elsewhere counts as alive.
+    fn is_alive(&self) -> bool {
+        let me = Process::this();
+        if self.host != me.host {
+            return true;
+        }
+        self == me || start_time(self.pid).is_some_and(|s| s == self.started)
+    }
+}
+
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "localhost".into())
+}
+
+/// `boot id:start ticks` of a running process, `None` if it is not running
+/// (or there is no `/proc`).
+fn start_time(pid: u32) -> Option<String> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which may hold spaces and parentheses):
+    // the state is field 3, the start time field 22. A zombie has ended.
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    if matches!(fields.first(), Some(&("Z" | "X" | "x"))) {
+        return None;
+    }
+    let ticks = fields.get(19)?;
+    let boot = std::fs::read_to_string("/proc/sys/kernel/random/boot_id").unwrap_or_default();
+    Some(format!("{}:{ticks}", boot.trim()))
 }
 
 /// Equal apart from timing and the code version that computed it (a
