@@ -7,9 +7,13 @@ use crate::config::{check, ConfigError};
 /// values from `lo` to `hi` inclusive.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Axis {
+    /// Index of the state dimension; distinct across a grid's axes.
     pub dim: usize,
+    /// First node's coordinate, in the state's units; finite.
     pub lo: f64,
+    /// Last node's coordinate; finite and above `lo`.
     pub hi: f64,
+    /// Nodes along the axis, at least 2.
     pub points: usize,
 }
 
@@ -18,7 +22,10 @@ pub struct Axis {
 /// which the pole's dynamics and the reward ignore).
 #[derive(Clone, Debug, PartialEq)]
 pub struct GridSpec {
+    /// 2 to 4 axes, in node-numbering order (the last varies fastest).
     pub axes: Vec<Axis>,
+    /// A full state (the state's dimension); the axes overwrite their
+    /// dimensions.
     pub fill: Vec<f64>,
 }
 
@@ -30,10 +37,15 @@ pub const MAX_NODES: usize = 20_000_000;
 pub const GRID_DIMS: std::ops::RangeInclusive<usize> = 2..=4;
 
 impl GridSpec {
+    /// Unchecked; see [`GridSpec::validate`].
     pub fn new(axes: Vec<Axis>, fill: Vec<f64>) -> Self {
         Self { axes, fill }
     }
 
+    /// Check the spec against a state of `state_dim` dimensions: 2 to 4
+    /// axes on distinct existing dimensions, finite bounds with `lo < hi`,
+    /// at least 2 points per axis, at most [`MAX_NODES`] nodes, and `fill`
+    /// of the state's dimension.
     pub fn validate(&self, state_dim: usize) -> Result<(), ConfigError> {
         check(
             GRID_DIMS.contains(&self.axes.len()),
@@ -86,6 +98,8 @@ pub struct Grid {
 }
 
 impl Grid {
+    /// Validate `spec` (see [`GridSpec::validate`]) and precompute strides
+    /// and node spacing.
     pub fn new(spec: GridSpec, state_dim: usize) -> Result<Self, ConfigError> {
         spec.validate(state_dim)?;
         let d = spec.axes.len();
@@ -107,18 +121,23 @@ impl Grid {
         })
     }
 
+    /// The validated spec.
     pub fn spec(&self) -> &GridSpec {
         &self.spec
     }
 
+    /// The axes, in node-numbering order.
     pub fn axes(&self) -> &[Axis] {
         &self.spec.axes
     }
 
+    /// Number of axes (2 to 4), not the state's dimension.
     pub fn dims(&self) -> usize {
         self.spec.axes.len()
     }
 
+    /// Per axis, the node-index distance between neighbours along it (1 for
+    /// the last axis).
     pub fn strides(&self) -> &[usize] {
         &self.strides
     }
@@ -128,6 +147,7 @@ impl Grid {
         self.len
     }
 
+    /// Always false: a valid grid has at least 4 nodes.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }

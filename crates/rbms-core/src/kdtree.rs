@@ -25,6 +25,9 @@ struct Node {
     parent: u32,
 }
 
+/// Points of `k` coordinates in leaves of at most 12, each split at the
+/// median of its box's widest dimension. Immutable once built: queries and
+/// removals go through a [`Removals`] of the caller's.
 #[derive(Clone, Debug)]
 pub struct KdTree {
     k: usize,
@@ -120,10 +123,12 @@ impl KdTree {
         me
     }
 
+    /// Points the tree was built over; removals do not change it.
     pub fn len(&self) -> usize {
         self.ids.len()
     }
 
+    /// Whether it was built over no points (then every query is `None`).
     pub fn is_empty(&self) -> bool {
         self.ids.is_empty()
     }

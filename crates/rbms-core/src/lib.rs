@@ -12,14 +12,10 @@ pub mod distance;
 pub mod domains;
 pub mod experiment;
 pub mod fit;
-#[allow(missing_docs)] // documented after the speed branch merges
 pub mod grid;
-#[allow(missing_docs)] // documented after the speed branch merges
 pub mod kdtree;
 pub mod method;
-#[allow(missing_docs)] // documented after the speed branch merges
 pub mod mfmc;
-#[allow(missing_docs)] // documented after the speed branch merges
 pub mod planner;
 pub mod rng;
 pub mod rollout;

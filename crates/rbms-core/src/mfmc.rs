@@ -45,6 +45,7 @@ pub enum Exhaustion {
 pub struct MfmcConfig {
     /// Number of artificial episodes `p`.
     pub episodes: usize,
+    /// What a step does when no unused transition is left for its action.
     pub on_exhausted: Exhaustion,
     /// Seed of the start states (common to every policy it evaluates).
     pub seed: u64,
@@ -87,29 +88,47 @@ impl Default for MfmcConfig {
 }
 
 impl MfmcConfig {
+    /// At least one episode (reported as field `episodes_p`).
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.episodes >= 1, "episodes_p", "must be >= 1")
     }
 }
 
+/// Why an index or an estimate could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MfmcError {
+    /// Under [`Exhaustion::Fail`], a step found every transition it may
+    /// match already used by this estimate.
     #[error(
         "MFMC ran out of data: episode {episode}, step {step} needs a transition with action {action} and none is left \
          ({available} such transitions in the dataset; p * T = {needed} steps may be needed); \
          use more data, fewer episodes (p), or the pessimistic exhaustion rule"
     )]
     OutOfData {
+        /// Artificial episode, from 0.
         episode: usize,
+        /// Step within the episode, from 0.
         step: usize,
+        /// Index of the policy's action at that step.
         action: usize,
+        /// Transitions that action may match in the whole dataset (all of
+        /// them when actions are weighted rather than exact).
         available: usize,
+        /// `p * T`, the most steps an estimate can take.
         needed: usize,
     },
+    /// No transitions to index or probe.
     #[error("the dataset has no transitions")]
     Empty,
+    /// The dataset's state dimension is not the task's.
     #[error("the dataset's states have dimension {got}, the distance expects {expected}")]
-    Dimension { expected: usize, got: usize },
+    Dimension {
+        /// The task's state dimension.
+        expected: usize,
+        /// The dataset's.
+        got: usize,
+    },
+    /// Invalid settings: the estimator's config or the distance.
     #[error(transparent)]
     Config(#[from] ConfigError),
 }
@@ -117,10 +136,14 @@ pub enum MfmcError {
 /// One matched step of an artificial episode.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Match {
+    /// Artificial episode, from 0.
     pub episode: usize,
+    /// Step within the episode, from 0.
     pub step: usize,
     /// Index of the matched transition in the dataset.
     pub transition: usize,
+    /// Distance from the query `(state, action)` to the transition's, under
+    /// the index's distance.
     pub distance: f64,
 }
 
@@ -128,11 +151,16 @@ pub struct Match {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MfmcEstimate {
+    /// Mean of the `p` episode returns: the estimate of the policy's return.
     pub mean_return: f64,
     /// Standard error over the `p` episode returns.
     pub standard_error: f64,
+    /// Return of each artificial episode, in start-state order (including
+    /// any pessimistic fill).
     pub returns: Vec<f64>,
+    /// Mean distance over all matched steps (0 if none).
     pub mean_match_distance: f64,
+    /// Largest distance of any matched step (0 if none).
     pub max_match_distance: f64,
     /// Transitions consumed (= matched steps).
     pub transitions_used: usize,
@@ -153,6 +181,12 @@ pub struct MfmcIndex {
 }
 
 impl MfmcIndex {
+    /// Index every transition of `data` by its state and action under
+    /// `distance`: one tree per action of `task` when actions must match
+    /// exactly, else one tree with the weighted action value as a
+    /// coordinate; zero-weight state dimensions are left out. Errors if the
+    /// distance does not fit the task, the data's dimension is not the
+    /// task's, or the data is empty.
     pub fn new(data: &Dataset, task: &dyn Task, distance: DistanceSpec) -> Result<Self, MfmcError> {
         distance.validate(task.state_dim())?;
         if data.dim() != task.state_dim() {
@@ -263,10 +297,13 @@ impl<'a> MfmcEstimator<'a> {
         })
     }
 
+    /// The `p` start states, in episode order; shared by every policy this
+    /// estimator evaluates.
     pub fn starts(&self) -> &[Vec<f64>] {
         &self.starts
     }
 
+    /// The settings it was built with.
     pub fn config(&self) -> &MfmcConfig {
         &self.config
     }

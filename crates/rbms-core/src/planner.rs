@@ -37,10 +37,18 @@ const CHUNK: usize = 2048;
 /// with the same values.
 const CHECK_EVERY: usize = 8;
 
+/// Why a model could not be discretised.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum PlanError {
+    /// The model's step returned a NaN or infinite coordinate on part of
+    /// the grid.
     #[error("the model predicts a non-finite state for {count} of {rows} grid (node, action) pairs (it diverges)")]
-    NonFinite { count: usize, rows: usize },
+    NonFinite {
+        /// Rows whose successor is non-finite.
+        count: usize,
+        /// All rows: nodes x actions.
+        rows: usize,
+    },
 }
 
 /// How a row `(node, action)` reads the expected next value.
@@ -52,7 +60,7 @@ pub trait Backup: Sync {
     /// Whether [`Backup::expected`] ignores `k`. Then a sweep is the same
     /// map every time, so once a sweep leaves every value bit-identical all
     /// later sweeps would too, and backward induction stops (at the next
-    /// check, see [`CHECK_EVERY`]) with the exact result of the full loop.
+    /// check, every 8 sweeps) with the exact result of the full loop.
     fn stationary(&self) -> bool {
         false
     }
@@ -78,8 +86,8 @@ impl<const D: usize> Default for Cell<D> {
 /// Interpolation cells of a deterministic model's successors, one per row.
 ///
 /// Terminal successors point at a block of zeros appended after the grid's
-/// nodes in the value vector (see [`zero_padding`]), so the hot loop has no
-/// branch for them.
+/// nodes in the value vector (sized by the crate-private `zero_padding`), so
+/// the hot loop has no branch for them.
 pub struct InterpolatedSuccessors<const D: usize> {
     cells: Vec<Cell<D>>,
     offs: [usize; 16],
@@ -107,8 +115,11 @@ fn zero_padding(grid: &Grid) -> usize {
 /// A discretised deterministic model, one variant per grid dimension so the
 /// interpolation kernel is specialised.
 pub enum Successors {
+    /// A grid of 2 axes.
     D2(InterpolatedSuccessors<2>),
+    /// A grid of 3 axes.
     D3(InterpolatedSuccessors<3>),
+    /// A grid of 4 axes.
     D4(InterpolatedSuccessors<4>),
 }
 
@@ -120,6 +131,8 @@ pub struct ValueIteration {
 }
 
 impl ValueIteration {
+    /// A planner over `spec`, validated against the task's state dimension,
+    /// with the task's horizon `T` (at least 1; `T = 1` plans zero sweeps).
     pub fn new(spec: GridSpec, task: &dyn Task) -> Result<Self, ConfigError> {
         let horizon = task.horizon();
         check(horizon >= 1, "horizon", "must be >= 1")?;
@@ -129,10 +142,12 @@ impl ValueIteration {
         })
     }
 
+    /// The grid whose nodes are planned.
     pub fn grid(&self) -> &Grid {
         &self.grid
     }
 
+    /// `T`, in steps: backward induction runs at most `T - 1` sweeps.
     pub fn horizon(&self) -> usize {
         self.horizon
     }
@@ -333,6 +348,7 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// The grid the values live on (the planner's).
     pub fn grid(&self) -> &Grid {
         &self.grid
     }
