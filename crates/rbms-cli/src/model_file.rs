@@ -25,11 +25,21 @@ pub const TABULAR_CLASS: &str = "tabular";
 /// FNV-1a (64-bit) of a file's bytes, as 16 hex digits: identifies the
 /// dataset a tabular model must be rebuilt from.
 pub fn file_hash(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
+    use std::io::BufRead;
+    let ctx = || format!("{}", path.display());
+    let mut r = std::io::BufReader::new(std::fs::File::open(path).with_context(ctx)?);
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in &bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    loop {
+        let buf = r.fill_buf().with_context(ctx)?;
+        if buf.is_empty() {
+            break;
+        }
+        for &b in buf {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        let n = buf.len();
+        r.consume(n);
     }
     Ok(format!("{h:016x}"))
 }
