@@ -268,9 +268,6 @@ pub enum MethodError {
     /// Collecting data or scoring a policy needs a simulator.
     #[error("domain `{0}` has no simulator (true system) to {1}")]
     NoSimulator(String, &'static str),
-    /// A method that needs data got none.
-    #[error("the dataset has no transitions")]
-    EmptyData,
     /// The least-squares fit failed.
     #[error(transparent)]
     Fit(#[from] FitError),
