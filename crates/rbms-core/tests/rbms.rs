@@ -2,7 +2,7 @@
 //! same result for any number of threads.
 
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-use rbms_core::method::{fit, FitReport, Method, MethodSettings, RbmsSettings};
+use rbms_core::method::{evaluate, fit, FitReport, Method, MethodSettings, RbmsSettings};
 use rbms_core::search::SearchKind;
 use rbms_core::task::named;
 use rbms_core::Domain;
@@ -76,5 +76,48 @@ fn rbms_is_never_below_its_ml_start_and_is_thread_count_independent() {
             "1 and 2 threads differ"
         );
         assert_eq!(one.model, two.model);
+    }
+}
+
+/// The paper's claim on mountain car, on the true system: with the left
+/// valley's data in the set (c = 0.005), ML's policy never reaches the goal
+/// while RBMS's, chosen by its MFMC return, does. A coarse grid, 300
+/// episodes and a 16-evaluation search keep it to seconds; two data seeds.
+#[test]
+fn rbms_policy_beats_ml_on_the_true_mountain_car() {
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        grid_x: 150,
+        grid_v: 75,
+        ..Default::default()
+    })
+    .unwrap();
+    let settings = MethodSettings {
+        rbms: RbmsSettings {
+            budget: 16,
+            restarts: 1,
+            ..RbmsSettings::default()
+        },
+        ..MethodSettings::default()
+    };
+    for seed in [1, 2] {
+        let data = d.simulator().unwrap().collect(300, seed);
+        let true_return = |method| {
+            let f = fit(&d, method, &data, &settings, seed, &|_| {}).unwrap();
+            evaluate(&d, &f.model.plan(&d).unwrap(), 20, seed).unwrap()
+        };
+        let ml = true_return(Method::Ml);
+        let rbms = true_return(Method::Rbms);
+        assert_eq!(
+            ml.mean_return, -500.0,
+            "seed {seed}: ML's policy never reaches the goal"
+        );
+        assert!(
+            rbms.mean_return > ml.mean_return + 250.0,
+            "seed {seed}: RBMS {} +- {} against ML {}",
+            rbms.mean_return,
+            rbms.standard_error,
+            ml.mean_return
+        );
     }
 }
