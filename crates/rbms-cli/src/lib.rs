@@ -17,9 +17,9 @@
 mod args;
 mod atomic;
 mod commands;
-mod dataset_file;
+pub mod dataset_file;
 mod experiment;
-mod model_file;
+pub mod model_file;
 mod plot;
 mod render;
 mod settings;

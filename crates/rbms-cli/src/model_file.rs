@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
-use rbms_core::method::{self, FitReport, Method, Model};
-use rbms_core::task::check_params;
+use rbms_core::method::{self, Fit, FitReport, Method, Model};
+use rbms_core::task::{check_params, named};
 use rbms_core::Domain;
 use serde::{Deserialize, Serialize};
 
@@ -132,6 +132,40 @@ pub enum ModelFileError {
 }
 
 impl ModelFile {
+    /// The file recording `fit` on `built`, trained on the dataset `data`
+    /// (a file, for a tabular model: it is rebuilt from there, so its hash
+    /// is recorded). `report` is the fit's report as it should be written
+    /// (with or without timings).
+    pub fn of_fit(
+        built: &BuiltDomain,
+        fit: &Fit,
+        report: FitReport,
+        data: DataSource,
+    ) -> Result<Self> {
+        let class = built.domain.model_class();
+        let data_hash = match fit.model {
+            Model::Tabular(_) => Some(file_hash(Path::new(&data.path))?),
+            _ => None,
+        };
+        Ok(Self {
+            format: FORMAT.into(),
+            domain: built.name.clone(),
+            domain_config: built.settings.clone(),
+            model_class: match fit.model {
+                Model::Tabular(_) => TABULAR_CLASS.into(),
+                _ => class.name().into(),
+            },
+            parameters: fit
+                .model
+                .theta()
+                .map(|t| named(class, t))
+                .unwrap_or_default(),
+            method: fit.method,
+            fit: FitSection { report, data_hash },
+            data,
+        })
+    }
+
     /// The file is of our format and was fitted for `domain` with the same
     /// action set (where the action set is a setting).
     fn check_domain(

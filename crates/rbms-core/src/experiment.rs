@@ -9,6 +9,7 @@ use crate::dataset::Dataset;
 use crate::domains::Domain;
 use crate::method::{self, fit, Method, MethodError, MethodSettings, MfmcSettings};
 use crate::mfmc::{Exhaustion, MfmcEstimate};
+use crate::monitor::Monitor;
 use crate::rollout::Evaluation;
 
 /// What a job's outcome holds: the fitted parameters (parametric methods),
@@ -59,10 +60,10 @@ pub fn run_job(
     data: &Dataset,
     seed: u64,
     settings: &JobSettings,
-    progress: &(dyn Fn(usize) + Sync),
+    monitor: &dyn Monitor,
 ) -> Result<JobOutcome, MethodError> {
     let started = Instant::now();
-    let fitted = fit(domain, method, data, &settings.methods, seed, progress)?;
+    let fitted = fit(domain, method, data, &settings.methods, seed, monitor)?;
     let policy = fitted.model.plan(domain)?;
     let evaluation = method::evaluate(domain, &policy, settings.rollouts, seed)?;
     let mfmc = if data.is_empty() {

@@ -223,15 +223,21 @@ impl Residuals<'_> {
     fn at(&self, theta: &[f64]) -> Option<Vec<f64>> {
         let d = self.data.dim();
         let mut r = vec![0.0; self.data.len() * d];
-        let ok = r.par_chunks_mut(d * 4096).enumerate().all(|(c, chunk)| {
-            let mut pred = vec![0.0; d];
-            for (j, row) in chunk.chunks_mut(d).enumerate() {
-                let i = c * 4096 + j;
-                self.class
-                    .predict(theta, self.data.state(i), self.data.action(i), &mut pred);
-                let obs = self.data.next_state(i);
+        let block = self.class.batch_rows().min(self.data.len()).max(1);
+        let states = self.data.states();
+        let ok = r.par_chunks_mut(d * block).enumerate().all(|(c, chunk)| {
+            let rows = c * block..c * block + chunk.len() / d;
+            let actions: Vec<usize> = rows.clone().map(|i| self.data.action(i)).collect();
+            self.class.predict_batch(
+                theta,
+                &states[rows.start * d..rows.end * d],
+                &actions,
+                chunk,
+            );
+            let observed = &self.data.next_states()[rows.start * d..rows.end * d];
+            for (row, obs) in chunk.chunks_exact_mut(d).zip(observed.chunks_exact(d)) {
                 for k in 0..d {
-                    row[k] = (pred[k] - obs[k]) / self.scales[k];
+                    row[k] = (row[k] - obs[k]) / self.scales[k];
                 }
             }
             chunk.iter().all(|v| v.is_finite())

@@ -16,6 +16,7 @@ pub mod grid;
 pub mod kdtree;
 pub mod method;
 pub mod mfmc;
+pub mod monitor;
 pub mod planner;
 pub mod rng;
 pub mod rollout;

@@ -23,9 +23,10 @@ use crate::fit::{FitError, MlFit};
 use crate::mfmc::{
     sparsity, Exhaustion, MfmcConfig, MfmcError, MfmcEstimate, MfmcEstimator, MfmcIndex,
 };
+use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{Plan, PlanError, ValueIteration};
 use crate::rollout::Evaluation;
-use crate::search::{Rbms, RbmsConfig, RbmsObjective, SearchKind};
+use crate::search::{Rbms, RbmsConfig, RbmsObjective, SearchError, SearchKind};
 use crate::tabular::{TabularModel, TabularPolicy, Unvisited};
 use crate::task::{named, Bound, Dynamics, Named, Policy};
 
@@ -280,6 +281,18 @@ pub enum MethodError {
     /// A setting is out of range.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The monitor asked the fit to stop.
+    #[error(transparent)]
+    Interrupted(#[from] Interrupted),
+}
+
+impl From<SearchError> for MethodError {
+    fn from(e: SearchError) -> Self {
+        match e {
+            SearchError::Config(e) => Self::Config(e),
+            SearchError::Interrupted(e) => Self::Interrupted(e),
+        }
+    }
 }
 
 /// A fitted model: what a method returns and a planner consumes.
@@ -425,15 +438,15 @@ pub fn simulator<'d>(
 }
 
 /// Run `method` on `data`. `seed` drives the least-squares starts, RBMS's
-/// restarts and (unless set) its MFMC start states; `progress` is called
-/// with the evaluations used as RBMS searches.
+/// restarts and (unless set) its MFMC start states; `monitor` hears the
+/// evaluations used as RBMS searches and can stop it.
 pub fn fit(
     domain: &dyn Domain,
     method: Method,
     data: &Dataset,
     settings: &MethodSettings,
     seed: u64,
-    progress: &(dyn Fn(usize) + Sync),
+    monitor: &dyn Monitor,
 ) -> Result<Fit, MethodError> {
     settings.validate()?;
     let started = Instant::now();
@@ -495,7 +508,7 @@ pub fn fit(
                     seed,
                 },
             }
-            .run(&start, progress)?;
+            .run(&start, monitor)?;
             let report = RbmsReport {
                 value: search.best.value(),
                 value_ml: search.first_start.value(),

@@ -23,8 +23,9 @@
 use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
+use crate::grid::GRID_DIMS;
 use crate::grid::{multilinear, Grid, GridSpec};
-use crate::task::{Dynamics, Policy, Task};
+use crate::task::{Dynamics, Policy, Task, ACTION_COUNT_RANGE};
 
 /// Nodes per parallel work item: large enough to amortise scheduling, small
 /// enough to balance two to a few dozen cores.
@@ -183,24 +184,34 @@ impl ValueIteration {
         let rows = self.grid.len() * actions;
         let zeros = self.grid.len() as u32;
         let mut cells = vec![Cell::<D>::default(); rows];
+        // Whole nodes per block, as many as the model wants in one call.
+        let block = (model.batch_rows() / actions).max(1) * actions;
         let non_finite: usize = cells
-            .par_chunks_mut(CHUNK * actions)
+            .par_chunks_mut(block)
             .enumerate()
             .map(|(c, cells)| {
-                let mut s = vec![0.0; dim];
-                let mut next = vec![0.0; dim];
+                let first = c * block;
+                let mut states = vec![0.0; cells.len() * dim];
+                let mut acts = vec![0; cells.len()];
+                for (i, (s, a)) in states.chunks_exact_mut(dim).zip(&mut acts).enumerate() {
+                    self.grid.node_state((first + i) / actions, s);
+                    *a = (first + i) % actions;
+                }
+                let mut next = vec![0.0; states.len()];
+                model.step_batch(&states, &acts, &mut next);
+                let mut terminal = vec![false; cells.len()];
+                task.terminal_batch(&next, &mut terminal);
                 let mut bad = 0;
-                for (i, cell) in cells.iter_mut().enumerate() {
-                    let row = c * CHUNK * actions + i;
-                    self.grid.node_state(row / actions, &mut s);
-                    model.step(&s, row % actions, &mut next);
+                for ((cell, next), &terminal) in
+                    cells.iter_mut().zip(next.chunks_exact(dim)).zip(&terminal)
+                {
                     if next.iter().any(|v| !v.is_finite()) {
                         bad += 1;
                         cell.base = zeros;
-                    } else if task.is_terminal(&next) {
+                    } else if terminal {
                         cell.base = zeros;
                     } else {
-                        cell.base = self.grid.locate(&next, &mut cell.frac);
+                        cell.base = self.grid.locate(next, &mut cell.frac);
                     }
                 }
                 bad
@@ -238,18 +249,21 @@ impl ValueIteration {
         let n = self.grid.len();
         // Per node: its reward, or NaN for terminal nodes (value always 0).
         let mut reward = vec![0f32; n];
+        let dim = task.state_dim();
         reward
             .par_chunks_mut(CHUNK)
             .enumerate()
             .for_each(|(c, chunk)| {
-                let mut s = vec![0.0; task.state_dim()];
-                for (i, r) in chunk.iter_mut().enumerate() {
-                    self.grid.node_state(c * CHUNK + i, &mut s);
-                    *r = if task.is_terminal(&s) {
-                        f32::NAN
-                    } else {
-                        task.reward(&s) as f32
-                    };
+                let mut states = vec![0.0; chunk.len() * dim];
+                for (i, s) in states.chunks_exact_mut(dim).enumerate() {
+                    self.grid.node_state(c * CHUNK + i, s);
+                }
+                let mut rewards = vec![0.0; chunk.len()];
+                let mut terminal = vec![false; chunk.len()];
+                task.reward_batch(&states, &mut rewards);
+                task.terminal_batch(&states, &mut terminal);
+                for ((r, &value), &terminal) in chunk.iter_mut().zip(&rewards).zip(&terminal) {
+                    *r = if terminal { f32::NAN } else { value as f32 };
                 }
             });
         let mut v = vec![0f32; n + zero_padding(&self.grid)];
@@ -409,14 +423,28 @@ pub struct LookaheadPolicy<'a> {
 
 impl Policy for LookaheadPolicy<'_> {
     fn act(&self, s: &[f64]) -> usize {
-        let mut next = vec![0.0; s.len()];
+        // Every action's successor in one model call, on the stack: a
+        // planned state has at most 4 dimensions (the grid's) and 21 actions.
+        const ROWS: usize = *ACTION_COUNT_RANGE.end();
+        let (actions, d) = (self.task.actions().len(), s.len());
+        let mut states = [0.0; ROWS * *GRID_DIMS.end()];
+        for row in states[..actions * d].chunks_exact_mut(d) {
+            row.copy_from_slice(s);
+        }
+        let acts: [usize; ROWS] = std::array::from_fn(|a| a);
+        let mut next = [0.0; ROWS * *GRID_DIMS.end()];
+        let next = &mut next[..actions * d];
+        self.model
+            .step_batch(&states[..actions * d], &acts[..actions], next);
+        let mut terminal = [false; ROWS];
+        let terminal = &mut terminal[..actions];
+        self.task.terminal_batch(next, terminal);
         let mut best = (0, f64::NEG_INFINITY);
-        for a in 0..self.task.actions().len() {
-            self.model.step(s, a, &mut next);
-            let q = if self.task.is_terminal(&next) {
+        for (a, (next, &terminal)) in next.chunks_exact(d).zip(terminal.iter()).enumerate() {
+            let q = if terminal {
                 0.0
             } else {
-                self.plan.value_at(&next)
+                self.plan.value_at(next)
             };
             if q > best.1 {
                 best = (a, q);

@@ -22,6 +22,7 @@ use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
 use crate::mfmc::{MfmcError, MfmcEstimate, MfmcEstimator};
+use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{PlanError, ValueIteration};
 use crate::rng::{rng_for, Stream};
 use crate::task::{Bound, ModelClass, Task};
@@ -542,6 +543,17 @@ pub struct RbmsResult {
 /// evaluation of its budget share.
 const REQUESTS_PER_EVALUATION: usize = 20;
 
+/// Why a search returned no result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SearchError {
+    /// A setting is out of range.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The monitor asked the search to stop.
+    #[error(transparent)]
+    Interrupted(#[from] Interrupted),
+}
+
 /// The executor: runs a strategy from every start under a shared budget.
 pub struct Rbms<'a> {
     /// `J(theta)`, shared by every start (so its memo is too).
@@ -562,7 +574,9 @@ struct Context<'o, 'p> {
     used: &'p mut usize,
     trace: &'p mut Vec<TraceEntry>,
     best: &'p mut Option<Evaluated>,
-    progress: &'p (dyn Fn(usize) + Sync),
+    monitor: &'p dyn Monitor,
+    /// Set when the monitor asked to stop: the search then fails.
+    stopped: &'p mut bool,
 }
 
 impl Context<'_, '_> {
@@ -582,7 +596,7 @@ impl Context<'_, '_> {
                 *self.best = Some(e.clone());
             }
         }
-        (self.progress)(*self.used);
+        self.monitor.advance(*self.used);
         evals
     }
 }
@@ -595,6 +609,10 @@ impl SearchContext for Context<'_, '_> {
         // Memo hits cost no budget, so a strategy revisiting points could
         // run forever; requests are capped too.
         if self.remaining == 0 || self.requests_left < units.len() {
+            return None;
+        }
+        if self.monitor.should_stop() {
+            *self.stopped = true;
             return None;
         }
         self.requests_left -= units.len();
@@ -640,13 +658,10 @@ impl Rbms<'_> {
         starts
     }
 
-    /// Run the search from `first` and the random restarts; `progress` is
-    /// called with the number of evaluations used after every batch.
-    pub fn run(
-        &self,
-        first: &[f64],
-        progress: &(dyn Fn(usize) + Sync),
-    ) -> Result<RbmsResult, ConfigError> {
+    /// Run the search from `first` and the random restarts; `monitor`
+    /// hears the number of evaluations used after every batch and is asked
+    /// before each whether to stop.
+    pub fn run(&self, first: &[f64], monitor: &dyn Monitor) -> Result<RbmsResult, SearchError> {
         self.config.validate()?;
         let specs = self.objective.class().params();
         let starts = self.starts(first);
@@ -654,6 +669,7 @@ impl Rbms<'_> {
         let mut trace = Vec::new();
         let mut best = None;
         let mut first_start = None;
+        let mut stopped = false;
         for (i, theta) in starts.into_iter().enumerate() {
             let left = self.config.budget.saturating_sub(used);
             if left == 0 {
@@ -669,7 +685,8 @@ impl Rbms<'_> {
                 used: &mut used,
                 trace: &mut trace,
                 best: &mut best,
-                progress,
+                monitor,
+                stopped: &mut stopped,
             };
             let at_start = ctx.run(vec![theta.clone()]).remove(0);
             if i == 0 {
@@ -687,6 +704,9 @@ impl Rbms<'_> {
                 },
                 &mut ctx,
             );
+        }
+        if stopped {
+            return Err(SearchError::Interrupted(Interrupted));
         }
         let failed_evaluations = {
             let mut seen = std::collections::HashSet::new();

@@ -188,6 +188,24 @@ pub trait Task: Send + Sync {
     fn state_dim(&self) -> usize {
         self.state_space().dim()
     }
+
+    /// [`Task::reward`] of many states (row-major in `states`), as the
+    /// planner reads them over its grid: override it when one call over
+    /// many states is cheaper than many calls.
+    fn reward_batch(&self, states: &[f64], reward: &mut [f64]) {
+        let d = self.state_dim();
+        for (s, r) in states.chunks_exact(d).zip(reward) {
+            *r = self.reward(s);
+        }
+    }
+
+    /// [`Task::is_terminal`] of many states, like [`Task::reward_batch`].
+    fn terminal_batch(&self, states: &[f64], terminal: &mut [bool]) {
+        let d = self.state_dim();
+        for (s, t) in states.chunks_exact(d).zip(terminal) {
+            *t = self.is_terminal(s);
+        }
+    }
 }
 
 /// The real system: a stochastic simulator, driven by an explicit generator.
@@ -288,6 +306,17 @@ pub trait TrueSystem: Send + Sync {
 pub trait Dynamics: Send + Sync {
     /// Write `f(s, a)` to `next` (same length as `s`).
     fn step(&self, s: &[f64], a: usize, next: &mut [f64]);
+
+    /// [`Dynamics::step`] for many pairs at once (rows as in
+    /// [`ModelClass::predict_batch`]).
+    fn step_batch(&self, states: &[f64], actions: &[usize], next: &mut [f64]) {
+        for_each_row(states, actions, next, |s, a, n| self.step(s, a, n));
+    }
+
+    /// The largest block [`Dynamics::step_batch`] should get.
+    fn batch_rows(&self) -> usize {
+        DEFAULT_BATCH_ROWS
+    }
 }
 
 /// One model parameter: its name and search box. `log_scale` parameters are
@@ -388,6 +417,48 @@ pub trait ModelClass: Send + Sync {
     fn params(&self) -> &[ParamSpec];
     /// `next = f_theta(s, a)`.
     fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]);
+
+    /// [`ModelClass::predict`] for many pairs at once: `states` holds
+    /// `actions.len()` states row-major, `next` receives as many. The
+    /// planner and the least-squares fit call this over blocks of at most
+    /// [`ModelClass::batch_rows`] rows; override it when one call over
+    /// many states is cheaper than many calls (a class written in Python).
+    fn predict_batch(&self, theta: &[f64], states: &[f64], actions: &[usize], next: &mut [f64]) {
+        for_each_row(states, actions, next, |s, a, n| {
+            self.predict(theta, s, a, n)
+        });
+    }
+
+    /// The largest block [`ModelClass::predict_batch`] should get: small
+    /// for a native class, so parallel work stays balanced; unbounded for a
+    /// class that pays per call.
+    fn batch_rows(&self) -> usize {
+        DEFAULT_BATCH_ROWS
+    }
+}
+
+/// Rows per batch of a native model: a few thousand states amortise the
+/// call and still split evenly over a few dozen cores.
+pub const DEFAULT_BATCH_ROWS: usize = 4096;
+
+/// Run `f(state, action, next)` over the rows of a batch.
+fn for_each_row(
+    states: &[f64],
+    actions: &[usize],
+    next: &mut [f64],
+    mut f: impl FnMut(&[f64], usize, &mut [f64]),
+) {
+    if actions.is_empty() {
+        return;
+    }
+    let d = states.len() / actions.len();
+    for ((s, &a), n) in states
+        .chunks_exact(d)
+        .zip(actions)
+        .zip(next.chunks_exact_mut(d))
+    {
+        f(s, a, n);
+    }
 }
 
 /// Parameter values by name.
@@ -415,6 +486,14 @@ pub struct Bound<'a> {
 impl Dynamics for Bound<'_> {
     fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
         self.class.predict(self.theta, s, a, next)
+    }
+
+    fn step_batch(&self, states: &[f64], actions: &[usize], next: &mut [f64]) {
+        self.class.predict_batch(self.theta, states, actions, next)
+    }
+
+    fn batch_rows(&self) -> usize {
+        self.class.batch_rows()
     }
 }
 

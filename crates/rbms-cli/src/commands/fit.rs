@@ -2,12 +2,12 @@
 
 use anyhow::{bail, Result};
 use rbms_core::domains::registry::Registry;
-use rbms_core::method::{self, FitReport, Model};
-use rbms_core::task::{named, Named};
+use rbms_core::method::{self, FitReport};
+use rbms_core::task::Named;
 use serde::Serialize;
 
 use crate::args::FitArgs;
-use crate::model_file::{self, DataSource, FitSection, ModelFile};
+use crate::model_file::{DataSource, FitSection, ModelFile};
 use crate::render::{self, print_json, progress_bar, value_or_failed};
 use crate::{dataset_file, settings};
 
@@ -45,43 +45,27 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
     } else {
         fit.report.clone()
     };
-    let data_hash = match fit.model {
-        Model::Tabular(_) => Some(model_file::file_hash(&a.data)?),
-        _ => None,
-    };
-    let parameters = fit
-        .model
-        .theta()
-        .map(|t| named(d.model_class(), t))
-        .unwrap_or_default();
-    let model = ModelFile {
-        format: model_file::FORMAT.into(),
-        domain: built.name.clone(),
-        domain_config: built.settings.clone(),
-        model_class: match fit.model {
-            Model::Tabular(_) => model_file::TABULAR_CLASS.into(),
-            _ => d.model_class().name().into(),
-        },
-        parameters: parameters.clone(),
-        method: a.method,
-        fit: FitSection { report, data_hash },
-        data: DataSource {
+    let model = ModelFile::of_fit(
+        &built,
+        &fit,
+        report,
+        DataSource {
             path: a.data.display().to_string(),
             transitions: data.len(),
             episodes: data.episode_count(),
         },
-    };
+    )?;
     model.write(&a.out)?;
     let out = FitOutput {
         method: a.method.name(),
-        parameters: &parameters,
+        parameters: &model.parameters,
         fit: &model.fit,
         out: a.out.display().to_string(),
     };
     if a.output.json {
         return print_json(&out);
     }
-    let params = render::parameters(&parameters, " = ", 6);
+    let params = render::parameters(&model.parameters, " = ", 6);
     match &model.fit.report {
         FitReport::Tabular(t) => println!(
             "tabular: {} visited (node, action) pairs, {} successor entries, {:.1} MiB -> {}",

@@ -1,0 +1,398 @@
+//! The core's traits implemented by a user's Python objects.
+//!
+//! Every callback is vectorised: the core hands over whole blocks of states
+//! ([`ModelClass::batch_rows`] is unbounded here, so the planner makes one
+//! call per plan and the least-squares fit one per residual), and results
+//! are checked for dtype and shape before they are copied back. A callback
+//! that raises, or returns the wrong thing, records a Python exception in
+//! the domain's [`Guard`] and writes its input back as a finite placeholder
+//! (the core never sees NaN from us); the call in progress then stops and
+//! raises that exception.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use rbms_core::rng::SimRng;
+use rbms_core::task::{ActionSet, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
+
+use crate::guard::Guard;
+
+/// Calls into Python and rows passed, for the closing measurements and
+/// `Domain.callback_stats`.
+#[derive(Default)]
+pub struct CallCount {
+    pub calls: AtomicU64,
+    pub rows: AtomicU64,
+}
+
+impl CallCount {
+    fn add(&self, rows: usize) {
+        self.calls.fetch_add(1, Ordering::Relaxed);
+        self.rows.fetch_add(rows as u64, Ordering::Relaxed);
+    }
+}
+
+/// `obj` as a C-contiguous float64 array of exactly `shape`, or a
+/// `ValueError` naming `who` and what came back.
+fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
+    // The common case, checked without building any string.
+    if let Ok(typed) = obj.downcast::<numpy::PyArrayDyn<f64>>() {
+        if typed.shape() == shape {
+            if let Ok(values) = typed.readonly().as_slice() {
+                return Ok(values.to_vec());
+            }
+        }
+    }
+    let array = obj.downcast::<PyUntypedArray>().map_err(|_| {
+        PyValueError::new_err(format!(
+            "{who} must return a numpy array of shape {shape:?}, got {}",
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        ))
+    })?;
+    let dtype = array.dtype().to_string();
+    if array.shape() != shape || dtype != "float64" {
+        return Err(PyValueError::new_err(format!(
+            "{who} returned an array of shape {:?} and dtype {dtype}, expected shape {shape:?} and dtype float64",
+            array.shape()
+        )));
+    }
+    let typed = obj.downcast::<numpy::PyArrayDyn<f64>>()?;
+    Ok(typed
+        .to_vec()
+        .unwrap_or_else(|_| typed.readonly().as_array().iter().copied().collect()))
+}
+
+/// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values).
+fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<bool>> {
+    let np = obj.py().import("numpy")?;
+    let array = np.call_method1("asarray", (obj,))?;
+    let shape: Vec<usize> = array.getattr("shape")?.extract()?;
+    if shape != [n] {
+        return Err(PyValueError::new_err(format!(
+            "{who} returned shape {shape:?}, expected ({n},)"
+        )));
+    }
+    array
+        .call_method1("astype", ("bool",))?
+        .call_method0("tolist")?
+        .extract()
+}
+
+/// The 2-D numpy array `[rows, d]` holding `values`.
+fn matrix<'py>(py: Python<'py>, values: &[f64], d: usize) -> PyResult<Bound<'py, PyAny>> {
+    Ok(PyArray1::from_slice(py, values)
+        .reshape([values.len() / d.max(1), d])?
+        .into_any())
+}
+
+/// Parameter boxes read from a Python sequence of `rbms.Param`-like
+/// objects (`name`, `lo`, `hi`, `log`), checked before the core sees them.
+pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<ParamSpec>> {
+    let mut specs = Vec::new();
+    for (i, p) in params.try_iter()?.enumerate() {
+        let p = p?;
+        let field = |name: &str| {
+            p.getattr(name).map_err(|_| {
+                PyValueError::new_err(format!("{owner}.params[{i}] has no attribute `{name}`"))
+            })
+        };
+        let name: String = field("name")?.extract()?;
+        let lo: f64 = field("lo")?.extract()?;
+        let hi: f64 = field("hi")?.extract()?;
+        let log: bool = field("log")?.extract()?;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) || (log && lo <= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "{owner}.params[{i}] `{name}`: need finite lo < hi (and lo > 0 for log), got lo={lo}, hi={hi}, log={log}"
+            )));
+        }
+        specs.push(ParamSpec::new(&name, lo, hi, log));
+    }
+    if specs.is_empty() {
+        return Err(PyValueError::new_err(format!("{owner}.params is empty")));
+    }
+    Ok(specs)
+}
+
+/// A user's `rbms.ModelClass`: `predict(theta, states, actions)` over
+/// action *values*, returning next states.
+pub struct PyModelClass {
+    object: Py<PyAny>,
+    name: String,
+    params: Vec<ParamSpec>,
+    dim: usize,
+    action_values: Vec<f64>,
+    guard: Arc<Guard>,
+    pub count: CallCount,
+}
+
+impl PyModelClass {
+    /// Read `name` and `params` from `object` for a task of state
+    /// dimension `dim` and these action values.
+    pub fn new(
+        object: &Bound<'_, PyAny>,
+        dim: usize,
+        action_values: Vec<f64>,
+        guard: Arc<Guard>,
+    ) -> PyResult<Self> {
+        if !object.hasattr("predict")? {
+            return Err(PyValueError::new_err(
+                "the model class has no `predict` method",
+            ));
+        }
+        let name: String = object
+            .getattr("name")
+            .map_err(|_| PyValueError::new_err("the model class has no `name`"))?
+            .extract()?;
+        let params = param_specs(&format!("model class `{name}`"), &object.getattr("params")?)?;
+        Ok(Self {
+            object: object.clone().unbind(),
+            name,
+            params,
+            dim,
+            action_values,
+            guard,
+            count: CallCount::default(),
+        })
+    }
+
+    fn call(
+        &self,
+        theta: &[f64],
+        states: &[f64],
+        actions: &[usize],
+        next: &mut [f64],
+    ) -> PyResult<()> {
+        Python::with_gil(|py| {
+            let values: Vec<f64> = actions.iter().map(|&a| self.action_values[a]).collect();
+            let out = self.object.bind(py).call_method1(
+                "predict",
+                (
+                    PyArray1::from_slice(py, theta),
+                    matrix(py, states, self.dim)?,
+                    PyArray1::from_vec(py, values),
+                ),
+            )?;
+            let who = format!("model class `{}`.predict", self.name);
+            next.copy_from_slice(&checked_f64(&out, &who, &[actions.len(), self.dim])?);
+            Ok(())
+        })
+    }
+}
+
+impl ModelClass for PyModelClass {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn params(&self) -> &[ParamSpec] {
+        &self.params
+    }
+
+    fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+        self.predict_batch(theta, s, &[a], next)
+    }
+
+    fn predict_batch(&self, theta: &[f64], states: &[f64], actions: &[usize], next: &mut [f64]) {
+        if actions.is_empty() {
+            return;
+        }
+        if !self.guard.stopped() {
+            self.count.add(actions.len());
+            match self.call(theta, states, actions, next) {
+                Ok(()) => return,
+                Err(e) => self.guard.fail(e),
+            }
+        }
+        next.copy_from_slice(states);
+    }
+
+    fn batch_rows(&self) -> usize {
+        usize::MAX
+    }
+}
+
+/// A task defined in Python (`rbms.Task`): vectorised `reward(states)` and
+/// `is_terminal(states)`, evaluation starts drawn uniformly from a list.
+pub struct PyTask {
+    space: StateSpace,
+    actions: ActionSet,
+    horizon: usize,
+    reward: Py<PyAny>,
+    is_terminal: Py<PyAny>,
+    starts: Vec<f64>,
+    reward_bounds: (f64, f64),
+    guard: Arc<Guard>,
+    pub count: CallCount,
+}
+
+/// What [`PyTask::new`] reads from an `rbms.Task`.
+pub struct TaskParts {
+    pub names: Vec<String>,
+    pub low: Vec<f64>,
+    pub high: Vec<f64>,
+    pub action_values: Vec<f64>,
+    pub horizon: usize,
+    pub reward: Py<PyAny>,
+    pub is_terminal: Py<PyAny>,
+    pub starts: Vec<f64>,
+    pub reward_bounds: (f64, f64),
+}
+
+impl PyTask {
+    pub fn new(parts: TaskParts, guard: Arc<Guard>) -> Self {
+        let names: Vec<&str> = parts.names.iter().map(String::as_str).collect();
+        Self {
+            space: StateSpace::new(&names, &parts.low, &parts.high),
+            actions: ActionSet::new(parts.action_values),
+            horizon: parts.horizon,
+            reward: parts.reward,
+            is_terminal: parts.is_terminal,
+            starts: parts.starts,
+            reward_bounds: parts.reward_bounds,
+            guard,
+            count: CallCount::default(),
+        }
+    }
+
+    fn call<T: Default + Clone>(
+        &self,
+        which: &str,
+        states: &[f64],
+        out: &mut [T],
+        read: impl Fn(&Bound<'_, PyAny>, &str, usize) -> PyResult<Vec<T>>,
+    ) {
+        if !self.guard.stopped() {
+            self.count.add(out.len());
+            let result = Python::with_gil(|py| {
+                let f = if which == "reward" {
+                    &self.reward
+                } else {
+                    &self.is_terminal
+                };
+                let got = f.bind(py).call1((matrix(py, states, self.space.dim())?,))?;
+                read(&got, &format!("task.{which}"), out.len())
+            });
+            match result {
+                Ok(values) => return out.clone_from_slice(&values),
+                Err(e) => self.guard.fail(e),
+            }
+        }
+        out.fill(T::default());
+    }
+}
+
+impl Task for PyTask {
+    fn state_space(&self) -> &StateSpace {
+        &self.space
+    }
+
+    fn actions(&self) -> &ActionSet {
+        &self.actions
+    }
+
+    fn reward(&self, s: &[f64]) -> f64 {
+        let mut r = [0.0];
+        self.reward_batch(s, &mut r);
+        r[0]
+    }
+
+    fn reward_bounds(&self) -> (f64, f64) {
+        self.reward_bounds
+    }
+
+    fn is_terminal(&self, s: &[f64]) -> bool {
+        let mut t = [false];
+        self.terminal_batch(s, &mut t);
+        t[0]
+    }
+
+    fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
+        let d = self.space.dim();
+        let i = rand::Rng::random_range(rng, 0..self.starts.len() / d);
+        s.copy_from_slice(&self.starts[i * d..(i + 1) * d]);
+    }
+
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    fn reward_batch(&self, states: &[f64], reward: &mut [f64]) {
+        self.call("reward", states, reward, |got, who, n| {
+            let v = checked_f64(
+                &got.py()
+                    .import("numpy")?
+                    .call_method1("asarray", (got, "float64"))?,
+                who,
+                &[n],
+            )?;
+            match v.iter().find(|r| !r.is_finite()) {
+                Some(r) => Err(PyValueError::new_err(format!(
+                    "{who} returned a non-finite reward {r}"
+                ))),
+                None => Ok(v),
+            }
+        })
+    }
+
+    fn terminal_batch(&self, states: &[f64], terminal: &mut [bool]) {
+        self.call("is_terminal", states, terminal, checked_bool)
+    }
+}
+
+/// A true system given as `true_step(state, action_value, rng)` (a numpy
+/// `Generator` seeded from the rollout's own stream at every step, so
+/// results do not depend on threads).
+pub struct PyTrueSystem<T: Task> {
+    pub task: Arc<T>,
+    step: Py<PyAny>,
+    guard: Arc<Guard>,
+}
+
+impl<T: Task> PyTrueSystem<T> {
+    pub fn new(task: Arc<T>, step: Py<PyAny>, guard: Arc<Guard>) -> Self {
+        Self { task, step, guard }
+    }
+}
+
+impl<T: Task> TrueSystem for PyTrueSystem<T> {
+    fn task(&self) -> &dyn Task {
+        self.task.as_ref()
+    }
+
+    fn step(&self, s: &[f64], _hidden: &mut [f64], a: usize, rng: &mut SimRng, next: &mut [f64]) {
+        let seed: u64 = rand::Rng::random(rng);
+        if !self.guard.stopped() {
+            let result = Python::with_gil(|py| -> PyResult<Vec<f64>> {
+                let generator = py
+                    .import("numpy.random")?
+                    .call_method1("default_rng", (seed,))?;
+                let value = self.task.actions().value(a);
+                let out =
+                    self.step
+                        .bind(py)
+                        .call1((PyArray1::from_slice(py, s), value, generator))?;
+                let out = py
+                    .import("numpy")?
+                    .call_method1("asarray", (out, "float64"))?;
+                let v = checked_f64(&out, "true_step", &[s.len()])?;
+                if v.iter().any(|x| !x.is_finite()) {
+                    return Err(PyValueError::new_err(format!(
+                        "true_step returned a non-finite state {v:?}"
+                    )));
+                }
+                Ok(v)
+            });
+            match result {
+                Ok(v) => return next.copy_from_slice(&v),
+                Err(e) => self.guard.fail(e),
+            }
+        }
+        next.copy_from_slice(s);
+    }
+}

@@ -1,0 +1,100 @@
+//! Python values ⇄ the core's JSON-like settings, and core errors as
+//! Python exceptions.
+
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use serde_json::Value;
+
+/// A keyword argument's value as JSON (bool, int, float, str, and lists,
+/// tuples and dicts of those); `key` names it in errors.
+pub fn to_json(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Value> {
+    if v.is_none() {
+        return Ok(Value::Null);
+    }
+    if v.is_instance_of::<PyBool>() {
+        return Ok(Value::Bool(v.extract()?));
+    }
+    if v.is_instance_of::<PyInt>() {
+        return Ok(match v.extract::<i64>() {
+            Ok(i) => Value::from(i),
+            Err(_) => Value::from(v.extract::<u64>()?),
+        });
+    }
+    if v.is_instance_of::<PyString>() {
+        return Ok(Value::String(v.extract()?));
+    }
+    if v.is_instance_of::<PyList>()
+        || v.is_instance_of::<PyTuple>()
+        || v.hasattr("tolist")? && !v.is_instance_of::<PyFloat>()
+    {
+        let items = if v.hasattr("tolist")? {
+            v.call_method0("tolist")?
+        } else {
+            v.clone()
+        };
+        if !(items.is_instance_of::<PyList>() || items.is_instance_of::<PyTuple>()) {
+            return to_json(key, &items);
+        }
+        return items
+            .try_iter()?
+            .enumerate()
+            .map(|(i, x)| to_json(&format!("{key}[{i}]"), &x?))
+            .collect::<PyResult<Vec<_>>>()
+            .map(Value::Array);
+    }
+    if let Ok(d) = v.downcast::<PyDict>() {
+        let mut map = serde_json::Map::new();
+        for (k, x) in d.iter() {
+            let k: String = k.extract()?;
+            let value = to_json(&format!("{key}.{k}"), &x)?;
+            map.insert(k, value);
+        }
+        return Ok(Value::Object(map));
+    }
+    if let Ok(f) = v.extract::<f64>() {
+        return serde_json::Number::from_f64(f)
+            .map(Value::Number)
+            .ok_or_else(|| PyValueError::new_err(format!("`{key}`: {f} is not a finite number")));
+    }
+    Err(PyValueError::new_err(format!(
+        "`{key}`: unsupported value of type {}",
+        v.get_type().name()?
+    )))
+}
+
+/// Keyword arguments as a settings map.
+pub fn kwargs_to_map(
+    kwargs: Option<&Bound<'_, PyDict>>,
+) -> PyResult<serde_json::Map<String, Value>> {
+    let mut map = serde_json::Map::new();
+    if let Some(kwargs) = kwargs {
+        for (k, v) in kwargs.iter() {
+            let k: String = k.extract()?;
+            let value = to_json(&k, &v)?;
+            map.insert(k, value);
+        }
+    }
+    Ok(map)
+}
+
+/// A serialisable value as a Python object (through `json`).
+pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
+    let text = serde_json::to_string(value).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// A core error as the `ValueError` Python users expect for bad input or a
+/// model that cannot be used, with the full cause chain on one line.
+pub fn value_error(e: impl std::error::Error) -> PyErr {
+    let mut message = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        let more = s.to_string();
+        if !message.contains(&more) {
+            message = format!("{message}: {more}");
+        }
+        source = s.source();
+    }
+    PyValueError::new_err(message)
+}

@@ -1,0 +1,341 @@
+//! `rbms.Dataset`: logged transitions, from numpy arrays, CSV files or
+//! Minari-style episodes (the last in the Python layer).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rbms_core::dataset::{Dataset, Transition};
+
+use crate::convert::value_error;
+use crate::domain::PyDomain;
+
+/// Logged transitions `(s, a, r, s', terminated, truncated)` grouped in
+/// episodes; `a` indexes the domain's action values.
+#[pyclass(name = "Dataset", module = "rbms._native", frozen)]
+pub struct PyDataset {
+    pub data: Arc<Dataset>,
+    /// The CSV file it was read from: a tabular fit is saved against it.
+    pub source: Option<PathBuf>,
+}
+
+impl PyDataset {
+    pub fn new(data: Dataset, source: Option<PathBuf>) -> Self {
+        Self {
+            data: Arc::new(data),
+            source,
+        }
+    }
+
+    /// The transitions checked against `domain`: the state dimension must
+    /// match and every action index must exist there.
+    pub fn for_domain(&self, domain: &PyDomain) -> PyResult<Arc<Dataset>> {
+        let task = domain.domain().task();
+        let (d, actions) = (task.state_dim(), task.actions().len());
+        let data = &self.data;
+        if data.dim() != d {
+            return Err(PyValueError::new_err(format!(
+                "the dataset's states have {} dimensions, domain `{}` has {d}",
+                data.dim(),
+                domain.built.name
+            )));
+        }
+        if data.action_count() == actions {
+            return Ok(data.clone());
+        }
+        let mut out = Dataset::new(d, actions);
+        for t in data.iter() {
+            out.push(t).map_err(|e| {
+                PyValueError::new_err(format!(
+                    "domain `{}` has {actions} actions: {e}",
+                    domain.built.name
+                ))
+            })?;
+        }
+        Ok(Arc::new(out))
+    }
+}
+
+fn column<'py, T: numpy::Element + Copy>(
+    name: &str,
+    a: &Bound<'py, PyAny>,
+    n: usize,
+) -> PyResult<Vec<T>> {
+    let a: PyReadonlyArray1<T> = a.extract().map_err(|_| {
+        PyValueError::new_err(format!(
+            "`{name}` must be a 1-D numpy array of {}",
+            std::any::type_name::<T>()
+        ))
+    })?;
+    if a.len()? != n {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` has {} entries, observations have {n}",
+            a.len()?
+        )));
+    }
+    Ok(a.as_array().iter().copied().collect())
+}
+
+fn matrix_rows(name: &str, a: &Bound<'_, PyAny>) -> PyResult<(usize, usize, Vec<f64>)> {
+    let a: PyReadonlyArray2<f64> = a.extract().map_err(|_| {
+        PyValueError::new_err(format!("`{name}` must be a 2-D float64 numpy array [N, d]"))
+    })?;
+    let shape = a.as_array().shape().to_vec();
+    Ok((shape[0], shape[1], a.as_array().iter().copied().collect()))
+}
+
+/// `x` as a numpy array of `dtype`, so lists and other dtypes are accepted.
+fn as_array<'py>(x: &Bound<'py, PyAny>, dtype: &str) -> PyResult<Bound<'py, PyAny>> {
+    x.py()
+        .import("numpy")?
+        .call_method1("ascontiguousarray", (x, dtype))
+}
+
+#[pymethods]
+impl PyDataset {
+    /// From arrays: `observations[N, d]`, `actions[N]` (indices),
+    /// `rewards[N]`, `next_observations[N, d]`, `terminated[N]`,
+    /// `truncated[N]`, and `episode_ids[N]` (default: a new episode after
+    /// every terminated or truncated transition). With `domain`, actions
+    /// are checked against its action set.
+    #[staticmethod]
+    #[pyo3(signature = (observations, actions, rewards, next_observations, terminated, truncated, episode_ids=None, domain=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_arrays(
+        observations: &Bound<'_, PyAny>,
+        actions: &Bound<'_, PyAny>,
+        rewards: &Bound<'_, PyAny>,
+        next_observations: &Bound<'_, PyAny>,
+        terminated: &Bound<'_, PyAny>,
+        truncated: &Bound<'_, PyAny>,
+        episode_ids: Option<&Bound<'_, PyAny>>,
+        domain: Option<PyRef<'_, PyDomain>>,
+    ) -> PyResult<Self> {
+        let (n, d, states) = matrix_rows("observations", &as_array(observations, "float64")?)?;
+        let (n2, d2, next) = matrix_rows(
+            "next_observations",
+            &as_array(next_observations, "float64")?,
+        )?;
+        if (n2, d2) != (n, d) {
+            return Err(PyValueError::new_err(format!(
+                "`next_observations` has shape ({n2}, {d2}), observations ({n}, {d})"
+            )));
+        }
+        let actions: Vec<i64> = column("actions", &as_array(actions, "int64")?, n)?;
+        let rewards: Vec<f64> = column("rewards", &as_array(rewards, "float64")?, n)?;
+        let terminated: Vec<bool> = column("terminated", &as_array(terminated, "bool")?, n)?;
+        let truncated: Vec<bool> = column("truncated", &as_array(truncated, "bool")?, n)?;
+        let episodes: Option<Vec<i64>> = episode_ids
+            .map(|e| column("episode_ids", &as_array(e, "int64")?, n))
+            .transpose()?;
+        if let Some(i) = actions.iter().position(|&a| a < 0) {
+            return Err(PyValueError::new_err(format!(
+                "actions[{i}] = {} is negative",
+                actions[i]
+            )));
+        }
+        let count = match &domain {
+            Some(dom) => dom.domain().task().actions().len(),
+            None => (actions.iter().copied().max().unwrap_or(0) as usize + 1).max(2),
+        };
+        let mut data = Dataset::new(d, count);
+        let (mut episode, mut step) = (0i64, 0u32);
+        for i in 0..n {
+            let id = match &episodes {
+                Some(ids) => ids[i],
+                None => episode,
+            };
+            if i > 0 && episodes.as_ref().is_some_and(|ids| ids[i] != ids[i - 1]) {
+                step = 0;
+            }
+            if !(0..=u32::MAX as i64).contains(&id) {
+                return Err(PyValueError::new_err(format!(
+                    "episode_ids[{i}] = {id} is out of range"
+                )));
+            }
+            data.push(Transition {
+                episode: id as u32,
+                step,
+                state: &states[i * d..(i + 1) * d],
+                action: actions[i] as usize,
+                reward: rewards[i],
+                next_state: &next[i * d..(i + 1) * d],
+                terminated: terminated[i],
+                truncated: truncated[i],
+            })
+            .map_err(value_error)?;
+            step += 1;
+            if episodes.is_none() && (terminated[i] || truncated[i]) {
+                episode += 1;
+                step = 0;
+            }
+        }
+        Ok(Self::new(data, None))
+    }
+
+    /// From Minari-style episodes: an iterable of mappings with
+    /// `observations[T+1, d]`, `actions[T]`, `rewards[T]`,
+    /// `terminations[T]` and `truncations[T]` (duck-typed: any object
+    /// indexable by those keys whose values numpy can read).
+    #[staticmethod]
+    #[pyo3(signature = (episodes, domain=None))]
+    fn from_episodes(
+        py: Python<'_>,
+        episodes: &Bound<'_, PyAny>,
+        domain: Option<PyRef<'_, PyDomain>>,
+    ) -> PyResult<Self> {
+        let np = py.import("numpy")?;
+        let columns = [
+            "observations",
+            "next_observations",
+            "actions",
+            "rewards",
+            "terminated",
+            "truncated",
+            "episode_ids",
+        ];
+        let mut parts: Vec<Vec<Bound<'_, PyAny>>> = vec![Vec::new(); columns.len()];
+        for (i, ep) in episodes.try_iter()?.enumerate() {
+            let ep = ep?;
+            let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+                let v = ep
+                    .get_item(key)
+                    .map_err(|_| PyValueError::new_err(format!("episode {i} has no `{key}`")))?;
+                np.call_method1("asarray", (v,))
+            };
+            let obs = get("observations")?;
+            let actions = get("actions")?;
+            let t: usize = actions.len()?;
+            let shape: Vec<usize> = obs.getattr("shape")?.extract()?;
+            if shape.len() != 2 || shape[0] != t + 1 {
+                return Err(PyValueError::new_err(format!(
+                    "episode {i}: observations have shape {shape:?}, expected ({}, d) for {t} actions",
+                    t + 1
+                )));
+            }
+            let slice = |a: Option<usize>, b: Option<usize>| {
+                pyo3::types::PySlice::new(
+                    py,
+                    a.unwrap_or(0) as isize,
+                    b.map_or(isize::MAX, |b| b as isize),
+                    1,
+                )
+            };
+            parts[0].push(obs.get_item(slice(None, Some(t)))?);
+            parts[1].push(obs.get_item(slice(Some(1), None))?);
+            parts[2].push(actions);
+            for (k, key) in [(3, "rewards"), (4, "terminations"), (5, "truncations")] {
+                let v = get(key)?;
+                if v.len()? != t {
+                    return Err(PyValueError::new_err(format!(
+                        "episode {i}: `{key}` has {} entries, actions have {t}",
+                        v.len()?
+                    )));
+                }
+                parts[k].push(v);
+            }
+            parts[6].push(np.call_method1("full", (t, i))?);
+        }
+        if parts[0].is_empty() {
+            return Err(PyValueError::new_err("no episodes"));
+        }
+        let cat = |k: usize| np.call_method1("concatenate", (parts[k].clone(),));
+        Self::from_arrays(
+            &cat(0)?,
+            &cat(2)?,
+            &cat(3)?,
+            &cat(1)?,
+            &cat(4)?,
+            &cat(5)?,
+            Some(&cat(6)?),
+            domain,
+        )
+    }
+
+    /// Read the CLI's CSV format for `domain` (errors name the file, line
+    /// and field).
+    #[staticmethod]
+    fn from_csv(py: Python<'_>, path: PathBuf, domain: PyRef<'_, PyDomain>) -> PyResult<Self> {
+        let task = domain.domain().task();
+        let data = py
+            .allow_threads(|| rbms::dataset_file::read(&path, task))
+            .map_err(value_error)?;
+        Ok(Self::new(data, Some(path)))
+    }
+
+    /// Write the CLI's CSV format (column names from `domain`).
+    fn to_csv(&self, py: Python<'_>, path: PathBuf, domain: PyRef<'_, PyDomain>) -> PyResult<()> {
+        let data = self.for_domain(&domain)?;
+        let task = domain.domain().task();
+        py.allow_threads(|| rbms::dataset_file::write(&path, task, &data))
+            .map_err(|e| PyValueError::new_err(format!("{e:#}")))
+    }
+
+    /// The columns as numpy arrays: `observations`, `actions`, `rewards`,
+    /// `next_observations`, `terminated`, `truncated`, `episode_ids`,
+    /// `steps`.
+    fn to_arrays<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let data = &self.data;
+        let (n, d) = (data.len(), data.dim());
+        let out = PyDict::new(py);
+        let ints = |f: &dyn Fn(Transition<'_>) -> i64| -> Vec<i64> { data.iter().map(f).collect() };
+        let bools =
+            |f: &dyn Fn(Transition<'_>) -> bool| -> Vec<bool> { data.iter().map(f).collect() };
+        out.set_item(
+            "observations",
+            PyArray1::from_slice(py, data.states()).reshape([n, d])?,
+        )?;
+        out.set_item(
+            "actions",
+            PyArray1::from_vec(py, ints(&|t| t.action as i64)),
+        )?;
+        out.set_item(
+            "rewards",
+            PyArray1::from_vec(py, data.iter().map(|t| t.reward).collect()),
+        )?;
+        out.set_item(
+            "next_observations",
+            PyArray1::from_slice(py, data.next_states()).reshape([n, d])?,
+        )?;
+        out.set_item(
+            "terminated",
+            PyArray1::from_vec(py, bools(&|t| t.terminated)),
+        )?;
+        out.set_item("truncated", PyArray1::from_vec(py, bools(&|t| t.truncated)))?;
+        out.set_item(
+            "episode_ids",
+            PyArray1::from_vec(py, ints(&|t| t.episode as i64)),
+        )?;
+        out.set_item("steps", PyArray1::from_vec(py, ints(&|t| t.step as i64)))?;
+        Ok(out)
+    }
+
+    /// Transitions.
+    fn __len__(&self) -> usize {
+        self.data.len()
+    }
+
+    /// Episodes (runs of one episode id).
+    #[getter]
+    fn episodes(&self) -> usize {
+        self.data.episode_count()
+    }
+
+    /// The state dimension.
+    #[getter]
+    fn dim(&self) -> usize {
+        self.data.dim()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Dataset({} transitions, {} episodes, dim {})",
+            self.data.len(),
+            self.data.episode_count(),
+            self.data.dim()
+        )
+    }
+}

@@ -1,0 +1,446 @@
+//! `rbms.Domain`: a built-in domain (optionally with the user's model
+//! class), or a custom one from an `rbms.Task` and a model class.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rbms_core::distance::{ActionTerm, DistanceSpec};
+use rbms_core::domains::registry::{BuiltDomain, Registry};
+use rbms_core::domains::{Domain, DomainOptions, Simulator};
+use rbms_core::grid::{Axis, Grid, GridSpec};
+use rbms_core::rng::SimRng;
+use rbms_core::rollout::{StartDistribution, UniformRandom};
+use rbms_core::task::{ModelClass, Task};
+
+use crate::callbacks::{PyModelClass, PyTask, PyTrueSystem, TaskParts};
+use crate::convert::{kwargs_to_map, to_py, value_error};
+use crate::guard::Guard;
+
+/// A built-in domain whose model class is the user's.
+struct WithClass {
+    inner: Box<dyn Domain>,
+    class: Arc<PyModelClass>,
+}
+
+impl Domain for WithClass {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn task(&self) -> &dyn Task {
+        self.inner.task()
+    }
+    fn model_class(&self) -> &dyn ModelClass {
+        self.class.as_ref()
+    }
+    fn grid(&self) -> GridSpec {
+        self.inner.grid()
+    }
+    fn distance(&self) -> DistanceSpec {
+        self.inner.distance()
+    }
+    fn simulator(&self) -> Option<Simulator<'_>> {
+        self.inner.simulator()
+    }
+    fn options(&self) -> DomainOptions<'_> {
+        self.inner.options()
+    }
+}
+
+/// Training episodes of a custom domain start where evaluations do.
+struct TaskStarts(Arc<PyTask>);
+
+impl StartDistribution for TaskStarts {
+    fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
+        self.0.sample_start(rng, s)
+    }
+}
+
+/// A domain defined in Python: task, model class, grid, distance and an
+/// optional true step (then data can be collected with a uniformly random
+/// policy and policies evaluated).
+struct CustomDomain {
+    name: String,
+    task: Arc<PyTask>,
+    class: Arc<PyModelClass>,
+    grid: GridSpec,
+    distance: DistanceSpec,
+    system: Option<(PyTrueSystem<PyTask>, TaskStarts, UniformRandom)>,
+}
+
+impl Domain for CustomDomain {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn task(&self) -> &dyn Task {
+        self.task.as_ref()
+    }
+    fn model_class(&self) -> &dyn ModelClass {
+        self.class.as_ref()
+    }
+    fn grid(&self) -> GridSpec {
+        self.grid.clone()
+    }
+    fn distance(&self) -> DistanceSpec {
+        self.distance.clone()
+    }
+    fn simulator(&self) -> Option<Simulator<'_>> {
+        self.system
+            .as_ref()
+            .map(|(system, starts, behaviour)| Simulator {
+                system,
+                training_starts: starts,
+                behaviour,
+                true_dynamics: None,
+            })
+    }
+}
+
+/// A decision problem, a model class and a planner grid: what every other
+/// call of the package takes.
+#[pyclass(name = "Domain", module = "rbms._native", frozen)]
+pub struct PyDomain {
+    pub built: BuiltDomain,
+    pub guard: Arc<Guard>,
+    class: Option<Arc<PyModelClass>>,
+    task: Option<Arc<PyTask>>,
+}
+
+impl PyDomain {
+    pub fn domain(&self) -> &dyn Domain {
+        self.built.domain.as_ref()
+    }
+}
+
+fn floats(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
+    let v: Vec<f64> = obj
+        .py()
+        .import("numpy")?
+        .call_method1("asarray", (obj, "float64"))?
+        .call_method1("reshape", (-1,))?
+        .call_method0("tolist")?
+        .extract()
+        .map_err(|_| PyValueError::new_err(format!("{what} must be numbers")))?;
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "{what} holds a non-finite value {x}"
+        )));
+    }
+    Ok(v)
+}
+
+/// Read and check an `rbms.Task`.
+fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
+    let get = |name: &str| {
+        task.getattr(name)
+            .map_err(|_| PyValueError::new_err(format!("task has no attribute `{name}`")))
+    };
+    let names: Vec<String> = get("state_names")?.extract()?;
+    let low = floats(&get("low")?, "task.low")?;
+    let high = floats(&get("high")?, "task.high")?;
+    let d = names.len();
+    if d == 0 || low.len() != d || high.len() != d {
+        return Err(PyValueError::new_err(format!(
+            "task: state_names, low and high need one entry per state dimension (got {d}, {}, {})",
+            low.len(),
+            high.len()
+        )));
+    }
+    if let Some(i) = (0..d).find(|&i| low[i] >= high[i]) {
+        return Err(PyValueError::new_err(format!(
+            "task: low[{i}] = {} must be below high[{i}] = {}",
+            low[i], high[i]
+        )));
+    }
+    let action_values = floats(&get("action_values")?, "task.action_values")?;
+    if !rbms_core::task::ACTION_COUNT_RANGE.contains(&action_values.len()) {
+        return Err(PyValueError::new_err(format!(
+            "task.action_values: need 2 to 21 actions, got {}",
+            action_values.len()
+        )));
+    }
+    let horizon: usize = get("horizon")?.extract()?;
+    if horizon == 0 {
+        return Err(PyValueError::new_err("task.horizon must be >= 1"));
+    }
+    let starts = floats(&get("start_states")?, "task.start_states")?;
+    if starts.is_empty() || starts.len() % d != 0 {
+        return Err(PyValueError::new_err(format!(
+            "task.start_states must have shape (M, {d}) with M >= 1"
+        )));
+    }
+    let reward = get("reward")?.unbind();
+    let is_terminal = get("is_terminal")?.unbind();
+    let range = get("reward_range")?;
+    let reward_bounds = if range.is_none() {
+        // The planner grid covers the states that matter: the rewards there.
+        let py = task.py();
+        let mut nodes = vec![0.0; grid.len() * d];
+        for (n, s) in nodes.chunks_exact_mut(d).enumerate() {
+            grid.node_state(n, s);
+        }
+        let states = PyArray1::from_vec(py, nodes).reshape([grid.len(), d])?;
+        let r = floats(
+            &reward.bind(py).call1((states,))?,
+            "task.reward(grid nodes)",
+        )?;
+        r.iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+                (l.min(x), h.max(x))
+            })
+    } else {
+        let r: (f64, f64) = range.extract()?;
+        if !(r.0.is_finite() && r.1.is_finite() && r.0 <= r.1) {
+            return Err(PyValueError::new_err(
+                "task.reward_range must be finite (lo, hi), lo <= hi",
+            ));
+        }
+        r
+    };
+    Ok(TaskParts {
+        names,
+        low,
+        high,
+        action_values,
+        horizon,
+        reward,
+        is_terminal,
+        starts,
+        reward_bounds,
+    })
+}
+
+#[pymethods]
+impl PyDomain {
+    /// `Domain(name, model_class=None, **settings)`: a built-in domain with
+    /// the CLI's `--set` settings, optionally with the user's model class.
+    #[new]
+    #[pyo3(signature = (name, model_class=None, **settings))]
+    fn new(
+        name: &str,
+        model_class: Option<&Bound<'_, PyAny>>,
+        settings: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let built = Registry::builtin()
+            .build(name, kwargs_to_map(settings)?)
+            .map_err(value_error)?;
+        let guard = Arc::new(Guard::default());
+        let Some(object) = model_class else {
+            return Ok(Self {
+                built,
+                guard,
+                class: None,
+                task: None,
+            });
+        };
+        let task = built.domain.task();
+        let class = Arc::new(PyModelClass::new(
+            object,
+            task.state_dim(),
+            task.actions().values().to_vec(),
+            guard.clone(),
+        )?);
+        let BuiltDomain {
+            name,
+            domain,
+            settings,
+        } = built;
+        Ok(Self {
+            built: BuiltDomain {
+                name,
+                domain: Box::new(WithClass {
+                    inner: domain,
+                    class: class.clone(),
+                }),
+                settings,
+            },
+            guard,
+            class: Some(class),
+            task: None,
+        })
+    }
+
+    /// `Domain.custom(task, model_class, grid, distance_weights=None,
+    /// true_step=None, name="custom")`: a domain known by its logs.
+    #[staticmethod]
+    #[pyo3(signature = (task, model_class, grid, distance_weights=None, true_step=None, name="custom"))]
+    fn custom(
+        task: &Bound<'_, PyAny>,
+        model_class: &Bound<'_, PyAny>,
+        grid: Vec<usize>,
+        distance_weights: Option<&Bound<'_, PyAny>>,
+        true_step: Option<&Bound<'_, PyAny>>,
+        name: &str,
+    ) -> PyResult<Self> {
+        let low = floats(&task.getattr("low")?, "task.low")?;
+        let high = floats(&task.getattr("high")?, "task.high")?;
+        if grid.len() != low.len() || low.len() != high.len() {
+            return Err(PyValueError::new_err(format!(
+                "grid: one point count per state dimension ({}), got {}",
+                low.len(),
+                grid.len()
+            )));
+        }
+        let axes = grid
+            .iter()
+            .enumerate()
+            .map(|(dim, &points)| Axis {
+                dim,
+                lo: low[dim],
+                hi: high[dim],
+                points,
+            })
+            .collect();
+        let spec = GridSpec::new(axes, low.clone());
+        let checked = Grid::new(spec.clone(), low.len())
+            .map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
+        let guard = Arc::new(Guard::default());
+        let parts = task_parts(task, &checked)?;
+        let task = Arc::new(PyTask::new(parts, guard.clone()));
+        let class = Arc::new(PyModelClass::new(
+            model_class,
+            task.state_dim(),
+            task.actions().values().to_vec(),
+            guard.clone(),
+        )?);
+        let distance = match distance_weights {
+            None => DistanceSpec::range_normalised(task.state_space()),
+            Some(w) => {
+                let weights = floats(w, "distance_weights")?;
+                if weights.len() != task.state_dim() || weights.iter().any(|&x| x < 0.0) {
+                    return Err(PyValueError::new_err(format!(
+                        "distance_weights: {} non-negative weights, one per state dimension",
+                        task.state_dim()
+                    )));
+                }
+                DistanceSpec {
+                    weights,
+                    action: ActionTerm::Exact,
+                }
+            }
+        };
+        let system = true_step.map(|step| {
+            (
+                PyTrueSystem::new(task.clone(), step.clone().unbind(), guard.clone()),
+                TaskStarts(task.clone()),
+                UniformRandom {
+                    actions: task.actions().len(),
+                },
+            )
+        });
+        Ok(Self {
+            built: BuiltDomain {
+                name: name.to_string(),
+                domain: Box::new(CustomDomain {
+                    name: name.to_string(),
+                    task: task.clone(),
+                    class: class.clone(),
+                    grid: spec,
+                    distance,
+                    system,
+                }),
+                settings: Default::default(),
+            },
+            guard,
+            class: Some(class),
+            task: Some(task),
+        })
+    }
+
+    /// The registered name (or the custom domain's).
+    #[getter]
+    fn name(&self) -> String {
+        self.built.name.clone()
+    }
+
+    /// Every setting's effective value (defaults included).
+    #[getter]
+    fn settings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_py(py, &self.built.settings)
+    }
+
+    /// Names of the observed state's dimensions.
+    #[getter]
+    fn state_names(&self) -> Vec<String> {
+        self.domain().task().state_space().names.clone()
+    }
+
+    /// The state space's lower corner.
+    #[getter]
+    fn low<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.domain().task().state_space().lo)
+    }
+
+    /// The state space's upper corner.
+    #[getter]
+    fn high<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.domain().task().state_space().hi)
+    }
+
+    /// The action values; datasets and policies use indices into them.
+    #[getter]
+    fn action_values(&self) -> Vec<f64> {
+        self.domain().task().actions().values().to_vec()
+    }
+
+    /// The episode length `T`.
+    #[getter]
+    fn horizon(&self) -> usize {
+        self.domain().task().horizon()
+    }
+
+    /// The model class's name.
+    #[getter]
+    fn model_class(&self) -> String {
+        self.domain().model_class().name().to_string()
+    }
+
+    /// The model class's parameters as `(name, lo, hi, log)`.
+    #[getter]
+    fn params(&self) -> Vec<(String, f64, f64, bool)> {
+        self.domain()
+            .model_class()
+            .params()
+            .iter()
+            .map(|p| (p.name.clone(), p.lo, p.hi, p.log_scale))
+            .collect()
+    }
+
+    /// Whether the domain has a true system (to collect data and evaluate).
+    #[getter]
+    fn has_true_system(&self) -> bool {
+        self.domain().simulator().is_some()
+    }
+
+    /// Calls into Python so far: `{"predict_calls", "predict_rows",
+    /// "task_calls", "task_rows"}` (zeros for built-in callbacks).
+    fn callback_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let get = |c: Option<&crate::callbacks::CallCount>| {
+            c.map_or((0, 0), |c| {
+                (
+                    c.calls.load(Ordering::Relaxed),
+                    c.rows.load(Ordering::Relaxed),
+                )
+            })
+        };
+        let (pc, pr) = get(self.class.as_deref().map(|c| &c.count));
+        let (tc, tr) = get(self.task.as_deref().map(|t| &t.count));
+        d.set_item("predict_calls", pc)?;
+        d.set_item("predict_rows", pr)?;
+        d.set_item("task_calls", tc)?;
+        d.set_item("task_rows", tr)?;
+        Ok(d)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Domain({:?}, model_class={:?})",
+            self.built.name,
+            self.domain().model_class().name()
+        )
+    }
+}

@@ -1,0 +1,486 @@
+//! Fitting, estimating and evaluating: `rbms.fit`, `rbms.mfmc`,
+//! `Domain.collect`, `Domain.evaluate`, `rbms.load_fit`, and the stepwise
+//! `Simulation` behind the Gymnasium environments.
+
+use numpy::PyArray1;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use rbms::model_file::{DataSource, ModelFile};
+use rbms_core::domains::registry::Registry;
+use rbms_core::method::{
+    self, Fit, FitReport, Method, MethodError, MethodSettings, MfmcSettings, Model,
+    DEFAULT_ROLLOUTS,
+};
+use rbms_core::mfmc::Exhaustion;
+use rbms_core::rng::{rng_for, SimRng, Stream};
+use rbms_core::task::named;
+use serde_json::json;
+use std::path::PathBuf;
+
+use crate::convert::{kwargs_to_map, to_py, value_error};
+use crate::data::PyDataset;
+use crate::domain::PyDomain;
+
+/// Keyword arguments of `rbms.fit` and the settings section each sets.
+const FIT_KEYS: &[(&str, &str)] = &[
+    ("starts", "ml"),
+    ("search", "rbms"),
+    ("restarts", "rbms"),
+    ("budget", "rbms"),
+    ("episodes_p", "rbms"),
+    ("on_exhausted", "rbms"),
+    ("mfmc_seed", "rbms"),
+];
+
+/// A method's error as a Python exception: bad settings and unusable
+/// models are `ValueError`s.
+fn method_error(e: MethodError) -> PyErr {
+    match e {
+        MethodError::Interrupted(_) => PyRuntimeError::new_err("interrupted"),
+        e => value_error(e),
+    }
+}
+
+/// A fitted model of one domain.
+#[pyclass(name = "Fit", module = "rbms._native", frozen)]
+pub struct PyFit {
+    fit: Fit,
+    domain: Py<PyDomain>,
+    data: DataSource,
+}
+
+/// The model a call should plan: a `Fit` of this domain, or `"true"`.
+fn model_of(domain: &Bound<'_, PyDomain>, fit: &Bound<'_, PyAny>) -> PyResult<Model> {
+    if let Ok(s) = fit.extract::<String>() {
+        return match s.as_str() {
+            "true" => Ok(Model::TrueModel),
+            _ => Err(PyValueError::new_err(format!(
+                "expected a Fit or \"true\", got {s:?}"
+            ))),
+        };
+    }
+    let fit = fit
+        .downcast::<PyFit>()
+        .map_err(|_| PyValueError::new_err("expected a Fit or \"true\""))?
+        .get();
+    if !fit.domain.bind(domain.py()).is(domain) {
+        let theirs = fit.domain.get();
+        let ours = domain.get();
+        if theirs.built.name != ours.built.name
+            || theirs.domain().model_class().name() != ours.domain().model_class().name()
+        {
+            return Err(PyValueError::new_err(format!(
+                "the fit is for domain `{}` (class `{}`), not `{}` (class `{}`)",
+                theirs.built.name,
+                theirs.domain().model_class().name(),
+                ours.built.name,
+                ours.domain().model_class().name()
+            )));
+        }
+    }
+    Ok(fit.fit.model.clone())
+}
+
+/// `rbms.fit(domain, data, method="ml", seed=0, **settings)`.
+#[pyfunction]
+#[pyo3(signature = (domain, data, method="ml", seed=0, **settings))]
+pub fn fit(
+    py: Python<'_>,
+    domain: Bound<'_, PyDomain>,
+    data: PyRef<'_, PyDataset>,
+    method: &str,
+    seed: u64,
+    settings: Option<&Bound<'_, PyDict>>,
+) -> PyResult<PyFit> {
+    let method = Method::parse(method).map_err(value_error)?;
+    if !method.learns() {
+        return Err(PyValueError::new_err(
+            "method true-model learns nothing; pass \"true\" to evaluate or mfmc instead",
+        ));
+    }
+    let mut sections = json!({"ml": {}, "rbms": {}});
+    for (key, value) in kwargs_to_map(settings)? {
+        let Some((_, section)) = FIT_KEYS.iter().find(|(k, _)| *k == key) else {
+            let known: Vec<&str> = FIT_KEYS.iter().map(|(k, _)| *k).collect();
+            return Err(PyValueError::new_err(format!(
+                "unknown setting `{key}` for fit (known: {})",
+                known.join(", ")
+            )));
+        };
+        sections[section][&key] = value;
+    }
+    let method_settings: MethodSettings = serde_path_to_error::deserialize(sections)
+        .map_err(|e| PyValueError::new_err(format!("bad setting `{}`: {}", e.path(), e.inner())))?;
+    method_settings.validate().map_err(value_error)?;
+    let d = domain.get();
+    let set = data.for_domain(d)?;
+    let fitted = d
+        .guard
+        .run(py, || {
+            method::fit(
+                d.domain(),
+                method,
+                &set,
+                &method_settings,
+                seed,
+                d.guard.as_ref(),
+            )
+        })?
+        .map_err(method_error)?;
+    Ok(PyFit {
+        data: DataSource {
+            path: data
+                .source
+                .as_ref()
+                .map_or_else(|| "<arrays>".into(), |p| p.display().to_string()),
+            transitions: set.len(),
+            episodes: set.episode_count(),
+        },
+        fit: fitted,
+        domain: domain.unbind(),
+    })
+}
+
+/// `rbms.load_fit(path, domain)`: a model file written by `Fit.save` or
+/// `rbms fit`, checked against the domain.
+#[pyfunction]
+pub fn load_fit(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<PyFit> {
+    let d = domain.get();
+    let file = ModelFile::read(&path).map_err(value_error)?;
+    let model = d
+        .guard
+        .run(py, || file.model(&path, &Registry::builtin(), &d.built))?
+        .map_err(|e| PyValueError::new_err(format!("{e:#}")))?;
+    Ok(PyFit {
+        fit: Fit {
+            method: file.method,
+            model,
+            report: file.fit.report.clone(),
+        },
+        data: file.data.clone(),
+        domain: domain.unbind(),
+    })
+}
+
+#[pymethods]
+impl PyFit {
+    /// The method's canonical name.
+    #[getter]
+    fn method(&self) -> &'static str {
+        self.fit.method.name()
+    }
+
+    /// Parameters by name (`None` for a tabular model).
+    #[getter]
+    fn theta(&self) -> Option<std::collections::BTreeMap<String, f64>> {
+        let class = self.domain.get().domain().model_class();
+        self.fit.model.theta().map(|t| named(class, t))
+    }
+
+    /// RBMS's search: one dict per evaluated point (`start`, `theta`,
+    /// `value`: the MFMC estimate, `None` where planning failed); empty
+    /// for other methods.
+    #[getter]
+    fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        match &self.fit.report {
+            FitReport::Rbms(r) => to_py(py, &r.trace)?
+                .downcast_into::<PyList>()
+                .map_err(Into::into),
+            _ => Ok(PyList::empty(py)),
+        }
+    }
+
+    /// The fit's report as a dict (the model file's `fit` section).
+    #[getter]
+    fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        to_py(py, &self.fit.report)
+    }
+
+    /// Write the CLI's model-file JSON. A tabular model is rebuilt from
+    /// its dataset file when loaded, so it must come from `Dataset.from_csv`.
+    fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
+        let d = self.domain.get();
+        if matches!(self.fit.model, Model::Tabular(_)) && self.data.path == "<arrays>" {
+            return Err(PyValueError::new_err(
+                "a tabular model is saved against its dataset file: read the data with Dataset.from_csv",
+            ));
+        }
+        py.allow_threads(|| {
+            ModelFile::of_fit(
+                &d.built,
+                &self.fit,
+                self.fit.report.clone(),
+                self.data.clone(),
+            )?
+            .write(&path)
+        })
+        .map_err(|e| PyValueError::new_err(format!("{e:#}")))
+    }
+
+    fn __repr__(&self) -> String {
+        match self.theta() {
+            Some(t) => format!("Fit(method={:?}, theta={t:?})", self.fit.method.name()),
+            None => format!("Fit(method={:?})", self.fit.method.name()),
+        }
+    }
+}
+
+/// A policy's mean return on the true system.
+#[pyclass(name = "Evaluation", module = "rbms._native", frozen, get_all)]
+pub struct PyEvaluation {
+    /// Mean return over the rollouts.
+    mean: f64,
+    /// Its standard error.
+    stderr: f64,
+    /// Number of rollouts.
+    rollouts: usize,
+    /// Each rollout's return.
+    returns: Vec<f64>,
+    /// Mean steps per rollout.
+    mean_steps: f64,
+}
+
+#[pymethods]
+impl PyEvaluation {
+    fn __repr__(&self) -> String {
+        format!(
+            "Evaluation(mean={:.3}, stderr={:.3}, rollouts={})",
+            self.mean, self.stderr, self.rollouts
+        )
+    }
+}
+
+/// An MFMC estimate of a policy's return from logged data.
+#[pyclass(name = "MfmcEstimate", module = "rbms._native", frozen, get_all)]
+pub struct PyMfmc {
+    /// Mean of the artificial episodes' returns.
+    mean: f64,
+    /// Standard error over them.
+    stderr: f64,
+    /// Each artificial episode's return.
+    returns: Vec<f64>,
+    /// Mean and largest distance of a matched step.
+    mean_match_distance: f64,
+    max_match_distance: f64,
+    /// Transitions consumed.
+    transitions_used: usize,
+    /// Episodes filled pessimistically when the data ran out.
+    exhausted_episodes: usize,
+    /// The data's sparsity `alpha_pT(D)`, when `sparsity_probes > 0`.
+    alpha_pt: Option<f64>,
+}
+
+#[pymethods]
+impl PyMfmc {
+    fn __repr__(&self) -> String {
+        format!(
+            "MfmcEstimate(mean={:.3}, stderr={:.3})",
+            self.mean, self.stderr
+        )
+    }
+}
+
+/// `rbms.mfmc(domain, data, fit, episodes=10, on_exhausted="pessimistic",
+/// seed=0, sparsity_probes=0)`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)] // the Python signature
+#[pyo3(signature = (domain, data, fit, episodes=None, on_exhausted=None, seed=None, sparsity_probes=0))]
+pub fn mfmc(
+    py: Python<'_>,
+    domain: Bound<'_, PyDomain>,
+    data: PyRef<'_, PyDataset>,
+    fit: &Bound<'_, PyAny>,
+    episodes: Option<usize>,
+    on_exhausted: Option<&str>,
+    seed: Option<u64>,
+    sparsity_probes: usize,
+) -> PyResult<PyMfmc> {
+    let model = model_of(&domain, fit)?;
+    let d = domain.get();
+    let set = data.for_domain(d)?;
+    let defaults = MfmcSettings::default();
+    let on_exhausted = match on_exhausted {
+        None => defaults.on_exhausted,
+        Some(name) => *Exhaustion::ALL
+            .iter()
+            .find(|e| e.name() == name)
+            .ok_or_else(|| {
+                let known: Vec<&str> = Exhaustion::ALL.iter().map(|e| e.name()).collect();
+                PyValueError::new_err(format!(
+                    "on_exhausted: unknown `{name}` (known: {})",
+                    known.join(", ")
+                ))
+            })?,
+    };
+    let settings = MfmcSettings {
+        episodes_p: episodes.unwrap_or(defaults.episodes_p),
+        on_exhausted,
+        seed: seed.unwrap_or(defaults.seed),
+        sparsity_probes,
+        trace: false,
+    };
+    let report = d
+        .guard
+        .run(py, || {
+            let policy = model.plan(d.domain())?;
+            method::estimate(d.domain(), &set, &policy, &settings)
+        })?
+        .map_err(method_error)?;
+    let e = report.estimate;
+    Ok(PyMfmc {
+        mean: e.mean_return,
+        stderr: e.standard_error,
+        returns: e.returns,
+        mean_match_distance: e.mean_match_distance,
+        max_match_distance: e.max_match_distance,
+        transitions_used: e.transitions_used,
+        exhausted_episodes: e.exhausted_episodes,
+        alpha_pt: report.sparsity_alpha_pt,
+    })
+}
+
+/// A true system stepped one action at a time (what a Gymnasium
+/// environment wraps).
+#[pyclass(name = "Simulation", module = "rbms._native")]
+pub struct Simulation {
+    domain: Py<PyDomain>,
+    state: Vec<f64>,
+    hidden: Vec<f64>,
+    rng: SimRng,
+    t: usize,
+}
+
+#[pymethods]
+impl Simulation {
+    /// Start an episode from the task's evaluation start distribution
+    /// (stream `seed`); returns the observation.
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let d = self.domain.get();
+        let sim = d.domain().simulator().expect("checked when created");
+        let task = d.domain().task();
+        self.rng = rng_for(seed, Stream::Evaluation, 0);
+        self.state = vec![0.0; task.state_dim()];
+        task.sample_start(&mut self.rng, &mut self.state);
+        self.hidden = vec![0.0; sim.system.hidden_dim()];
+        sim.system
+            .reset_hidden(&self.state, &mut self.hidden, &mut self.rng);
+        self.t = 0;
+        Ok(PyArray1::from_slice(py, &self.state))
+    }
+
+    /// Take action index `action`: `(observation, reward, terminated,
+    /// truncated)`; the reward is `R(s)` of the state left, and the episode
+    /// is truncated at the horizon.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: usize,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64, bool, bool)> {
+        let d = self.domain.get();
+        let task = d.domain().task();
+        if self.state.is_empty() {
+            return Err(PyRuntimeError::new_err("call reset() before step()"));
+        }
+        if action >= task.actions().len() {
+            return Err(PyValueError::new_err(format!(
+                "action {action} is not in 0..{}",
+                task.actions().len()
+            )));
+        }
+        let sim = d.domain().simulator().expect("checked when created");
+        let reward = task.reward(&self.state);
+        let mut next = vec![0.0; self.state.len()];
+        sim.system.step(
+            &self.state,
+            &mut self.hidden,
+            action,
+            &mut self.rng,
+            &mut next,
+        );
+        self.state = next;
+        self.t += 1;
+        let terminated = task.is_terminal(&self.state);
+        let truncated = !terminated && self.t >= task.horizon();
+        Ok((
+            PyArray1::from_slice(py, &self.state),
+            reward,
+            terminated,
+            truncated,
+        ))
+    }
+}
+
+#[pymethods]
+impl PyDomain {
+    /// `episodes` episodes of the domain's behaviour policy on its true
+    /// system; episode `i` draws from stream `(seed, i)`.
+    #[pyo3(signature = (episodes, seed=0))]
+    fn collect(
+        slf: Bound<'_, Self>,
+        py: Python<'_>,
+        episodes: usize,
+        seed: u64,
+    ) -> PyResult<PyDataset> {
+        let d = slf.get();
+        let sim = d.domain().simulator().ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "domain `{}` has no true system to collect data from",
+                d.built.name
+            ))
+        })?;
+        let data = d.guard.run(py, || sim.collect(episodes, seed))?;
+        Ok(PyDataset::new(data, None))
+    }
+
+    /// Mean return of `rollouts` true-system episodes of the policy planned
+    /// from `fit` (a `Fit`, or `"true"` for the true-model planner).
+    #[pyo3(signature = (fit, rollouts=DEFAULT_ROLLOUTS, seed=1))]
+    fn evaluate(
+        slf: Bound<'_, Self>,
+        py: Python<'_>,
+        fit: &Bound<'_, PyAny>,
+        rollouts: usize,
+        seed: u64,
+    ) -> PyResult<PyEvaluation> {
+        let model = model_of(&slf, fit)?;
+        let d = slf.get();
+        let e = d
+            .guard
+            .run(py, || {
+                let policy = model.plan(d.domain())?;
+                method::evaluate(d.domain(), &policy, rollouts, seed)
+            })?
+            .map_err(method_error)?;
+        Ok(PyEvaluation {
+            mean: e.mean_return,
+            stderr: e.standard_error,
+            rollouts: e.episodes.len(),
+            mean_steps: e.mean_steps(),
+            returns: e.episodes.iter().map(|x| x.ret).collect(),
+        })
+    }
+
+    /// A stepwise true system (for `rbms.make_env`).
+    fn simulation(slf: Bound<'_, Self>) -> PyResult<Simulation> {
+        let d = slf.get();
+        if d.domain().simulator().is_none() {
+            return Err(PyValueError::new_err(format!(
+                "domain `{}` has no true system to simulate",
+                d.built.name
+            )));
+        }
+        Ok(Simulation {
+            domain: slf.unbind(),
+            state: Vec::new(),
+            hidden: Vec::new(),
+            rng: rng_for(0, Stream::Evaluation, 0),
+            t: 0,
+        })
+    }
+}
+
+/// The keyword settings `rbms.fit` accepts.
+pub fn fit_keys() -> Vec<&'static str> {
+    FIT_KEYS.iter().map(|(k, _)| *k).collect()
+}

@@ -1,0 +1,56 @@
+//! The `rbms._native` extension module: the Rust core behind the `rbms`
+//! Python package (see `python/rbms/__init__.py` for the public surface).
+//!
+//! Module map: `guard` (running core work off the GIL, Ctrl-C, callback
+//! errors), `callbacks` (a user's Python model class, task and true step
+//! as the core's traits), `domain` (`Domain`), `data` (`Dataset`), `learn`
+//! (`fit`, `mfmc`, `load_fit`, `Fit`, evaluation, `Simulation`), `convert`
+//! (Python values as settings, core errors as exceptions).
+
+mod callbacks;
+mod convert;
+mod data;
+mod domain;
+mod guard;
+mod learn;
+
+use pyo3::prelude::*;
+
+/// The built-in domains' names.
+#[pyfunction]
+fn domains() -> Vec<String> {
+    rbms_core::domains::registry::Registry::builtin()
+        .names()
+        .into_iter()
+        .map(String::from)
+        .collect()
+}
+
+/// The learners' canonical names.
+#[pyfunction]
+fn methods() -> Vec<&'static str> {
+    rbms_core::Method::names()
+}
+
+/// The keyword settings `fit` accepts.
+#[pyfunction]
+fn fit_settings() -> Vec<&'static str> {
+    learn::fit_keys()
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<domain::PyDomain>()?;
+    m.add_class::<data::PyDataset>()?;
+    m.add_class::<learn::PyFit>()?;
+    m.add_class::<learn::PyEvaluation>()?;
+    m.add_class::<learn::PyMfmc>()?;
+    m.add_class::<learn::Simulation>()?;
+    m.add_function(wrap_pyfunction!(domains, m)?)?;
+    m.add_function(wrap_pyfunction!(methods, m)?)?;
+    m.add_function(wrap_pyfunction!(fit_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(learn::fit, m)?)?;
+    m.add_function(wrap_pyfunction!(learn::load_fit, m)?)?;
+    m.add_function(wrap_pyfunction!(learn::mfmc, m)?)?;
+    Ok(())
+}

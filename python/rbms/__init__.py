@@ -1,0 +1,125 @@
+"""Reward Based Model Search (Joseph et al., ICRA 2013) from Python.
+
+Fit the parameters of a small, wrong model class two ways and compare:
+maximum likelihood (least prediction error) and RBMS (the parameters whose
+planned policy earns the highest return, estimated from the same logged
+data by Model-Free Monte Carlo). The numerics run in Rust; a model class,
+a task and a true system can be written in numpy.
+
+>>> import rbms
+>>> d = rbms.Domain("mountain-car", rock=0.005)
+>>> data = d.collect(episodes=50, seed=1)
+>>> ml = rbms.fit(d, data, method="ml")
+>>> sorted(ml.theta)
+['theta1', 'theta2']
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ._native import (
+    Dataset,
+    Domain,
+    Evaluation,
+    Fit,
+    MfmcEstimate,
+    Simulation,
+    domains,
+    fit,
+    fit_settings,
+    load_fit,
+    methods,
+    mfmc,
+)
+
+__all__ = [
+    "Dataset",
+    "Domain",
+    "Evaluation",
+    "Fit",
+    "MfmcEstimate",
+    "ModelClass",
+    "Param",
+    "Simulation",
+    "Task",
+    "domains",
+    "fit",
+    "fit_settings",
+    "load_fit",
+    "make_env",
+    "methods",
+    "mfmc",
+]
+
+
+@dataclass(frozen=True)
+class Param:
+    """One model parameter and its search box ``[lo, hi]``; ``log=True``
+    searches it on a log scale (then ``lo > 0``)."""
+
+    name: str
+    lo: float
+    hi: float
+    log: bool = False
+
+
+class ModelClass:
+    """Base class of a user's model class.
+
+    Set ``name`` (written to model files) and ``params`` (a list of
+    :class:`Param`), and implement :meth:`predict`. rbms calls ``predict``
+    with large batches: the whole planner grid per plan, the whole dataset
+    per least-squares residual, and all actions of one state when a policy
+    acts.
+    """
+
+    name: str = ""
+    params: Sequence[Param] = ()
+
+    def predict(self, theta: np.ndarray, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Next states ``[N, d]`` (float64) for ``theta[k]``, ``states[N, d]``
+        and ``actions[N]`` (action *values*, not indices)."""
+        raise NotImplementedError(f"{type(self).__name__}.predict")
+
+
+@dataclass
+class Task:
+    """A decision problem defined in Python, for :meth:`Domain.custom`.
+
+    ``reward(states[N, d]) -> [N]`` is the reward for being in each
+    (non-terminal) state; ``is_terminal(states[N, d]) -> bool[N]``;
+    evaluation (and MFMC) episodes start at rows of ``start_states[M, d]``
+    drawn uniformly. ``reward_range`` bounds the per-step reward, used when
+    data run out (pessimistic fill); by default the extremes of ``reward``
+    over the planner grid.
+    """
+
+    state_names: Sequence[str]
+    low: Sequence[float]
+    high: Sequence[float]
+    action_values: Sequence[float]
+    horizon: int
+    reward: Callable[[np.ndarray], np.ndarray]
+    is_terminal: Callable[[np.ndarray], np.ndarray]
+    start_states: np.ndarray
+    reward_range: Optional[Tuple[float, float]] = field(default=None)
+
+
+def make_env(name: str, **settings):
+    """A Gymnasium environment of a built-in domain's true system (needs
+    ``gymnasium``). Settings are the domain's, as for :class:`Domain`."""
+    from .envs import RbmsEnv
+
+    return RbmsEnv(domain=name, **settings)
+
+
+try:  # Register the environments when Gymnasium is installed.
+    from .envs import register_envs as _register_envs
+
+    _register_envs()
+except ImportError:  # pragma: no cover - gymnasium is optional
+    pass

@@ -1,0 +1,142 @@
+"""Type stubs of the Rust extension module behind :mod:`rbms`."""
+
+from os import PathLike
+from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import numpy.typing as npt
+
+_Path = Union[str, PathLike]
+_FitOrTrue = Union["Fit", str]
+
+def domains() -> List[str]:
+    """The built-in domains' names."""
+
+def methods() -> List[str]:
+    """The learners' canonical names."""
+
+def fit_settings() -> List[str]:
+    """The keyword settings :func:`fit` accepts."""
+
+class Domain:
+    """A decision problem, a model class and a planner grid."""
+
+    def __init__(self, name: str, model_class: Optional[Any] = None, **settings: Any) -> None:
+        """A built-in domain with the CLI's ``--set`` settings; ``model_class``
+        (an :class:`rbms.ModelClass`) replaces the built-in class. Bad keys
+        and values raise ``ValueError`` naming the key."""
+    @staticmethod
+    def custom(
+        task: Any,
+        model_class: Any,
+        grid: Sequence[int],
+        distance_weights: Optional[Sequence[float]] = None,
+        true_step: Optional[Any] = None,
+        name: str = "custom",
+    ) -> "Domain":
+        """A domain from an :class:`rbms.Task`, a model class and grid point
+        counts per state dimension. ``true_step(state, action_value, rng)``
+        makes ``collect`` and ``evaluate`` available."""
+    @property
+    def name(self) -> str: ...
+    @property
+    def settings(self) -> Dict[str, Any]: ...
+    @property
+    def state_names(self) -> List[str]: ...
+    @property
+    def low(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def high(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def action_values(self) -> List[float]: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def model_class(self) -> str: ...
+    @property
+    def params(self) -> List[Tuple[str, float, float, bool]]: ...
+    @property
+    def has_true_system(self) -> bool: ...
+    def collect(self, episodes: int, seed: int = 0) -> "Dataset":
+        """Episodes of the behaviour policy on the true system."""
+    def evaluate(self, fit: _FitOrTrue, rollouts: int = 100, seed: int = 1) -> "Evaluation":
+        """The planned policy's mean return on the true system."""
+    def simulation(self) -> "Simulation": ...
+    def callback_stats(self) -> Dict[str, int]:
+        """Python calls so far: predict_calls, predict_rows, task_calls, task_rows."""
+
+class Dataset:
+    """Logged transitions grouped in episodes."""
+
+    @staticmethod
+    def from_arrays(
+        observations: npt.ArrayLike,
+        actions: npt.ArrayLike,
+        rewards: npt.ArrayLike,
+        next_observations: npt.ArrayLike,
+        terminated: npt.ArrayLike,
+        truncated: npt.ArrayLike,
+        episode_ids: Optional[npt.ArrayLike] = None,
+        domain: Optional[Domain] = None,
+    ) -> "Dataset": ...
+    @staticmethod
+    def from_episodes(episodes: Iterable[Mapping[str, Any]], domain: Optional[Domain] = None) -> "Dataset": ...
+    @staticmethod
+    def from_csv(path: _Path, domain: Domain) -> "Dataset": ...
+    def to_csv(self, path: _Path, domain: Domain) -> None: ...
+    def to_arrays(self) -> Dict[str, np.ndarray]: ...
+    def __len__(self) -> int: ...
+    @property
+    def episodes(self) -> int: ...
+    @property
+    def dim(self) -> int: ...
+
+class Fit:
+    """A fitted model of one domain."""
+
+    @property
+    def method(self) -> str: ...
+    @property
+    def theta(self) -> Optional[Dict[str, float]]: ...
+    @property
+    def trace(self) -> List[Dict[str, Any]]: ...
+    @property
+    def report(self) -> Dict[str, Any]: ...
+    def save(self, path: _Path) -> None: ...
+
+class Evaluation:
+    mean: float
+    stderr: float
+    rollouts: int
+    returns: List[float]
+    mean_steps: float
+
+class MfmcEstimate:
+    mean: float
+    stderr: float
+    returns: List[float]
+    mean_match_distance: float
+    max_match_distance: float
+    transitions_used: int
+    exhausted_episodes: int
+    alpha_pt: Optional[float]
+
+class Simulation:
+    def reset(self, seed: int) -> npt.NDArray[np.float64]: ...
+    def step(self, action: int) -> Tuple[npt.NDArray[np.float64], float, bool, bool]: ...
+
+def fit(domain: Domain, data: Dataset, method: str = "ml", seed: int = 0, **settings: Any) -> Fit:
+    """Fit ``method`` (ml, ml-trimmed, rbms, ml-tabular) on ``data``."""
+
+def load_fit(path: _Path, domain: Domain) -> Fit: ...
+
+def mfmc(
+    domain: Domain,
+    data: Dataset,
+    fit: _FitOrTrue,
+    episodes: Optional[int] = None,
+    on_exhausted: Optional[str] = None,
+    seed: Optional[int] = None,
+    sparsity_probes: int = 0,
+) -> MfmcEstimate:
+    """The MFMC estimate of the planned policy's return from ``data``."""
