@@ -22,12 +22,14 @@ from typing import Callable, Optional, Sequence, Tuple
 import numpy as np
 
 from ._native import (
+    Comparison,
     Dataset,
     Domain,
     Evaluation,
     Fit,
     MfmcEstimate,
     Simulation,
+    compare,
     domains,
     fit,
     fit_settings,
@@ -37,6 +39,7 @@ from ._native import (
 )
 
 __all__ = [
+    "Comparison",
     "Dataset",
     "Domain",
     "Evaluation",
@@ -46,6 +49,7 @@ __all__ = [
     "Param",
     "Simulation",
     "Task",
+    "compare",
     "domains",
     "fit",
     "fit_settings",

@@ -120,13 +120,27 @@ class MfmcEstimate:
     transitions_used: int
     exhausted_episodes: int
     alpha_pt: Optional[float]
+    #: ``(lo, hi)``, the bootstrap interval (``bootstrap > 0``).
+    interval: Optional[Tuple[float, float]]
+    #: ``C * alpha_pT`` (with ``lipschitz``).
+    bias_bound: Optional[float]
+
+class Comparison:
+    first: MfmcEstimate
+    second: MfmcEstimate
+    #: ``J(first) - J(second)`` on the same start states.
+    difference: float
+    #: ``(lo, hi)``, its paired bootstrap interval.
+    difference_interval: Optional[Tuple[float, float]]
 
 class Simulation:
     def reset(self, seed: int) -> npt.NDArray[np.float64]: ...
     def step(self, action: int) -> Tuple[npt.NDArray[np.float64], float, bool, bool]: ...
 
 def fit(domain: Domain, data: Dataset, method: str = "ml", seed: int = 0, **settings: Any) -> Fit:
-    """Fit ``method`` (ml, ml-trimmed, rbms, ml-tabular) on ``data``."""
+    """Fit ``method`` (ml, ml-trimmed, rbms, rbms-safe, ml-tabular) on
+    ``data``. RBMS's ``accept`` is ``"confident"`` unless set to
+    ``"always"`` (the paper's rule) or ``"margin"`` (needs ``lipschitz``)."""
 
 def load_fit(path: _Path, domain: Domain) -> Fit: ...
 
@@ -137,6 +151,24 @@ def mfmc(
     episodes: Optional[int] = None,
     on_exhausted: Optional[str] = None,
     seed: Optional[int] = None,
-    sparsity_probes: int = 0,
+    sparsity_probes: Optional[int] = None,
+    bootstrap: int = 0,
+    confidence: Optional[float] = None,
+    lipschitz: Optional[float] = None,
 ) -> MfmcEstimate:
-    """The MFMC estimate of the planned policy's return from ``data``."""
+    """The MFMC estimate of the planned policy's return from ``data``;
+    with ``bootstrap`` resamples of the logged episodes, its interval."""
+
+def compare(
+    domain: Domain,
+    data: Dataset,
+    first: _FitOrTrue,
+    second: _FitOrTrue,
+    bootstrap: int = 200,
+    confidence: Optional[float] = None,
+    episodes: Optional[int] = None,
+    on_exhausted: Optional[str] = None,
+    seed: Optional[int] = None,
+) -> Comparison:
+    """Both policies on the same start states and resamples, with the
+    paired interval of ``J(first) - J(second)``."""

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Args, Parser, Subcommand};
-use rbms_core::method::DEFAULT_ROLLOUTS;
+use rbms_core::method::{Acceptance, DEFAULT_ROLLOUTS};
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::search::SearchKind;
 use rbms_core::Method;
@@ -48,6 +48,15 @@ fn search_choice() -> impl TypedValueParser<Value = SearchKind> {
         SearchKind::name,
         |_| &[],
         SearchKind::summary,
+    )
+}
+
+fn acceptance_choice() -> impl TypedValueParser<Value = Acceptance> {
+    choice(
+        &Acceptance::ALL,
+        Acceptance::name,
+        |_| &[],
+        Acceptance::summary,
     )
 }
 
@@ -209,8 +218,29 @@ pub struct SearchArgs {
     /// What MFMC does when the data run out during the search [default: pessimistic].
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
+    /// When the search's answer replaces ML's fit [default: confident;
+    /// `always` is the paper's experiments' rule].
+    #[arg(long, value_parser = acceptance_choice())]
+    pub accept: Option<Acceptance>,
     #[command(flatten)]
     pub mfmc: MfmcArgs,
+    #[command(flatten)]
+    pub bootstrap: BootstrapArgs,
+}
+
+/// The bootstrap interval and the bias bound.
+#[derive(Args, Debug, Clone)]
+pub struct BootstrapArgs {
+    /// Bootstrap resamples of the logged episodes [fit: 200; mfmc: none].
+    #[arg(long)]
+    pub bootstrap: Option<usize>,
+    /// Confidence of the interval or bound, in (0, 1) [default: 0.95].
+    #[arg(long)]
+    pub confidence: Option<f64>,
+    /// A Lipschitz constant C of the return: report (and require gains
+    /// above) the bias bound 2 C alpha_pT.
+    #[arg(long)]
+    pub lipschitz: Option<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -274,9 +304,15 @@ pub struct MfmcCmdArgs {
     /// What MFMC does when the data run out [default: fail].
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
-    /// Also estimate the data's k-sparsity alpha_{pT} from this many random probes per action (0: skip).
-    #[arg(long = "sparsity-probes", default_value_t = 0)]
-    pub sparsity_probes: usize,
+    /// Also estimate the data's k-sparsity alpha_{pT} from this many random probes per action (0: skip; 20 when --lipschitz is given).
+    #[arg(long = "sparsity-probes")]
+    pub sparsity_probes: Option<usize>,
+    #[command(flatten)]
+    pub bootstrap: BootstrapArgs,
+    /// A second model (file or `true`): also estimate it on the same
+    /// resamples and report the paired difference (model minus this).
+    #[arg(long)]
+    pub against: Option<String>,
     #[command(flatten)]
     pub output: OutputArgs,
 }

@@ -85,11 +85,12 @@ const GRID_COLOUR: RGBColor = RGBColor(242, 242, 242);
 const BOLD_GRID_COLOUR: RGBColor = RGBColor(210, 210, 210);
 
 /// The paper's colour for a method: RBMS yellow (a gold readable on white),
-/// ML blue, trimmed ML gray, tabular ML green, the true model red; any other
-/// method black.
+/// ML blue, trimmed ML gray, tabular ML green, the true model red; safe
+/// RBMS (not in the paper) purple; any other method black.
 pub fn method_colour(method: &str) -> RGBColor {
     match method {
         "rbms" => RGBColor(230, 180, 0),
+        "rbms-safe" => RGBColor(150, 0, 200),
         "ml" => RGBColor(0, 0, 255),
         "ml-trimmed" => RGBColor(128, 128, 128),
         "ml-tabular" => RGBColor(0, 160, 0),

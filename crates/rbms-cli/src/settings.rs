@@ -107,6 +107,17 @@ impl FitArgs {
             s.rbms.episodes_p = v;
         }
         s.rbms.mfmc_seed = a.mfmc.mfmc_seed;
+        if let Some(v) = a.accept {
+            s.rbms.accept = v;
+        }
+        let b = &a.bootstrap;
+        if let Some(v) = b.bootstrap {
+            s.rbms.bootstrap = v;
+        }
+        if let Some(v) = b.confidence {
+            s.rbms.confidence = v;
+        }
+        s.rbms.lipschitz = b.lipschitz;
         s
     }
 }
@@ -124,7 +135,20 @@ impl MfmcCmdArgs {
         if let Some(v) = self.on_exhausted {
             s.on_exhausted = v;
         }
-        s.sparsity_probes = self.sparsity_probes;
+        let b = &self.bootstrap;
+        if let Some(v) = b.bootstrap {
+            s.bootstrap = v;
+        }
+        if let Some(v) = b.confidence {
+            s.confidence = v;
+        }
+        s.lipschitz = b.lipschitz;
+        // The bias bound needs alpha_pT: probe by default when it is asked for.
+        s.sparsity_probes = self.sparsity_probes.unwrap_or(if b.lipschitz.is_some() {
+            rbms_core::method::DEFAULT_SPARSITY_PROBES
+        } else {
+            0
+        });
         s
     }
 }

@@ -158,11 +158,24 @@ impl KdTree {
     /// The nearest live point to `q`: `(position, id, distance)`, or `None`
     /// if every point is removed. Ties go to the lowest id.
     pub fn nearest(&self, q: &[f64], rm: &Removals) -> Option<(usize, u32, f64)> {
+        self.nearest_live(q, rm, |_| false)
+    }
+
+    /// [`KdTree::nearest`] among the live points that `absent` (by
+    /// position) does not exclude: how a bootstrap resample leaves out the
+    /// transitions it did not draw without removing them first. Subtree
+    /// counts still include absent points, which only weakens pruning.
+    pub fn nearest_live(
+        &self,
+        q: &[f64],
+        rm: &Removals,
+        absent: impl Fn(usize) -> bool + Copy,
+    ) -> Option<(usize, u32, f64)> {
         if self.is_empty() || rm.alive[0] == 0 {
             return None;
         }
         let mut best = (f64::INFINITY, u32::MAX, usize::MAX);
-        self.search(0, q, rm, &mut best);
+        self.search(0, q, rm, absent, &mut best);
         (best.2 != usize::MAX).then_some((best.2, best.1, best.0))
     }
 
@@ -188,12 +201,19 @@ impl KdTree {
         s
     }
 
-    fn search(&self, n: usize, q: &[f64], rm: &Removals, best: &mut (f64, u32, usize)) {
+    fn search(
+        &self,
+        n: usize,
+        q: &[f64],
+        rm: &Removals,
+        absent: impl Fn(usize) -> bool + Copy,
+        best: &mut (f64, u32, usize),
+    ) {
         let node = &self.nodes[n];
         if node.left == 0 {
             let k = self.k;
             for j in node.start as usize..node.end as usize {
-                if rm.used[j] {
+                if rm.used[j] || absent(j) {
                     continue;
                 }
                 let d = l1(q, &self.coords[j * k..(j + 1) * k]);
@@ -213,10 +233,10 @@ impl KdTree {
         };
         // `<=` keeps tied subtrees in play: they may hold a lower id.
         if rm.alive[first] > 0 && bf <= best.0 {
-            self.search(first, q, rm, best);
+            self.search(first, q, rm, absent, best);
         }
         if rm.alive[second] > 0 && bs <= best.0 {
-            self.search(second, q, rm, best);
+            self.search(second, q, rm, absent, best);
         }
     }
 

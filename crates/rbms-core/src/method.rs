@@ -27,6 +27,7 @@ use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{Plan, PlanError, ValueIteration};
 use crate::rollout::Evaluation;
 use crate::search::{Rbms, RbmsConfig, RbmsObjective, SearchError, SearchKind};
+use crate::stats::{quantile, recentred_interval, Interval};
 use crate::tabular::{TabularModel, TabularPolicy, Unvisited};
 use crate::task::{named, Bound, Dynamics, Named, Policy};
 
@@ -41,6 +42,9 @@ pub enum Method {
     MlTrimmed,
     /// Reward Based Model Search, started from the ML fit.
     Rbms,
+    /// RBMS whose answer must beat ML's with confidence
+    /// ([`Acceptance::Confident`], whatever the settings say).
+    RbmsSafe,
     /// The large tabular Markov model over the planner's grid.
     MlTabular,
 }
@@ -54,7 +58,7 @@ struct MethodInfo {
     summary: &'static str,
 }
 
-const METHODS: [MethodInfo; 5] = [
+const METHODS: [MethodInfo; 6] = [
     MethodInfo {
         method: Method::TrueModel,
         name: "true-model",
@@ -77,7 +81,14 @@ const METHODS: [MethodInfo; 5] = [
         method: Method::Rbms,
         name: "rbms",
         aliases: &[],
-        summary: "Reward Based Model Search, started from the ML fit",
+        summary:
+            "Reward Based Model Search, started from the ML fit (answer rule: the `accept` setting)",
+    },
+    MethodInfo {
+        method: Method::RbmsSafe,
+        name: "rbms-safe",
+        aliases: &[],
+        summary: "RBMS that keeps ML's parameters unless its answer beats them with confidence",
     },
     MethodInfo {
         method: Method::MlTabular,
@@ -94,11 +105,12 @@ pub struct UnknownMethod(pub String);
 
 impl Method {
     /// Every method, in the table's order.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::TrueModel,
         Method::Ml,
         Method::MlTrimmed,
         Method::Rbms,
+        Method::RbmsSafe,
         Method::MlTabular,
     ];
 
@@ -141,6 +153,11 @@ impl Method {
     /// Whether the method learns from data (all but the true model).
     pub fn learns(self) -> bool {
         self != Method::TrueModel
+    }
+
+    /// Whether it runs an RBMS search (whose progress is evaluations).
+    pub fn searches(self) -> bool {
+        matches!(self, Method::Rbms | Method::RbmsSafe)
     }
 }
 
@@ -196,6 +213,52 @@ impl MlSettings {
     }
 }
 
+/// How RBMS decides that a point beats the incumbent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Acceptance {
+    /// Any higher estimate wins: the paper's experiments.
+    Always,
+    /// The paper's Sec. IV-B rule: a step, and the final answer over ML's
+    /// parameters, must gain more than the bias bound `2 C alpha_pT`
+    /// (`lipschitz` = `C`; `alpha_pT` estimated from the data).
+    Margin,
+    /// The search runs as with `always`; its answer replaces ML's
+    /// parameters only when the one-sided lower confidence bound of the
+    /// improvement, from a paired bootstrap over the logged episodes with
+    /// fresh start states, is above zero (above `2 C alpha_pT` when
+    /// `lipschitz` is set). What a user with a real system should get.
+    #[default]
+    Confident,
+}
+
+impl Acceptance {
+    /// Every rule.
+    pub const ALL: [Acceptance; 3] = [
+        Acceptance::Always,
+        Acceptance::Margin,
+        Acceptance::Confident,
+    ];
+
+    /// The name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Acceptance::Always => "always",
+            Acceptance::Margin => "margin",
+            Acceptance::Confident => "confident",
+        }
+    }
+
+    /// A one-line description.
+    pub fn summary(self) -> &'static str {
+        match self {
+            Acceptance::Always => "any higher MFMC estimate wins (the paper's experiments)",
+            Acceptance::Margin => "gains must exceed the bias bound 2 C alpha_pT (the paper's Sec. IV-B; needs lipschitz)",
+            Acceptance::Confident => "the answer must beat ML with confidence (paired bootstrap), else ML",
+        }
+    }
+}
+
 /// Settings of RBMS's search and of its MFMC objective.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -212,6 +275,17 @@ pub struct RbmsSettings {
     pub on_exhausted: Exhaustion,
     /// Seed of the MFMC start states; the fit's seed when `None`.
     pub mfmc_seed: Option<u64>,
+    /// When a point beats the incumbent (and the answer beats ML).
+    pub accept: Acceptance,
+    /// Bootstrap resamples of the `confident` rule's final comparison.
+    pub bootstrap: usize,
+    /// Confidence of that comparison's lower bound, in (0, 1).
+    pub confidence: f64,
+    /// A Lipschitz constant `C` of the return (the paper's bias bound
+    /// `C alpha_pT`); required by `margin`, optional for `confident`.
+    pub lipschitz: Option<f64>,
+    /// Random probes per action for `alpha_pT` (when `lipschitz` is set).
+    pub sparsity_probes: usize,
 }
 
 impl Default for RbmsSettings {
@@ -224,15 +298,58 @@ impl Default for RbmsSettings {
             episodes_p: MfmcConfig::default().episodes,
             on_exhausted: Exhaustion::Pessimistic,
             mfmc_seed: None,
+            accept: Acceptance::default(),
+            bootstrap: DEFAULT_BOOTSTRAP,
+            confidence: DEFAULT_CONFIDENCE,
+            lipschitz: None,
+            sparsity_probes: DEFAULT_SPARSITY_PROBES,
         }
     }
+}
+
+/// Bootstrap resamples when a caller does not say: enough for a 95 %
+/// one-sided bound to rest on 10 replicates in its tail.
+pub const DEFAULT_BOOTSTRAP: usize = 200;
+/// Confidence of intervals and bounds when a caller does not say.
+pub const DEFAULT_CONFIDENCE: f64 = 0.95;
+/// Random probes per action for `alpha_pT` when the bias bound is needed.
+pub const DEFAULT_SPARSITY_PROBES: usize = 20;
+
+/// Check the settings of a bootstrap interval, naming the field.
+fn check_bootstrap(
+    resamples: usize,
+    confidence: f64,
+    lipschitz: Option<f64>,
+) -> Result<(), ConfigError> {
+    check(resamples >= 1, "bootstrap", "must be >= 1")?;
+    check(
+        confidence > 0.0 && confidence < 1.0,
+        "confidence",
+        "must be in (0, 1)",
+    )?;
+    check(
+        lipschitz.is_none_or(|c| c.is_finite() && c >= 0.0),
+        "lipschitz",
+        "must be finite and >= 0",
+    )
 }
 
 impl RbmsSettings {
     /// Check the ranges, naming the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.budget >= 1, "budget", "must be >= 1")?;
-        check(self.episodes_p >= 1, "episodes_p", "must be >= 1")
+        check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
+        check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
+        check(
+            self.accept != Acceptance::Margin || self.lipschitz.is_some(),
+            "lipschitz",
+            "is required by accept = margin",
+        )?;
+        check(
+            self.lipschitz.is_none() || self.sparsity_probes >= 1,
+            "sparsity_probes",
+            "must be >= 1 when lipschitz is set",
+        )
     }
 }
 
@@ -372,6 +489,40 @@ pub struct RbmsReport {
     pub wall_seconds: Option<f64>,
     /// Every evaluated point, in order.
     pub trace: Vec<SearchPoint>,
+    /// How the answer was chosen from the search's best point (absent in
+    /// files written before acceptance rules existed: `always`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection: Option<Selection>,
+}
+
+/// Why RBMS answered what it did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Selection {
+    /// The rule applied.
+    pub rule: Acceptance,
+    /// The search's best point by its estimate: the answer unless rejected.
+    pub candidate: Named,
+    /// Its `J`.
+    #[serde(rename = "J_candidate")]
+    pub candidate_value: Option<f64>,
+    /// `alpha_pT(D)`, when the bias bound was needed.
+    pub alpha_pt: Option<f64>,
+    /// The gain required: `2 C alpha_pT` (0 without a Lipschitz constant).
+    pub margin: f64,
+    /// `confident`: mean of the paired bootstrap replicates of
+    /// `J(candidate) - J(ML)`.
+    pub improvement_mean: Option<f64>,
+    /// `confident`: their one-sided lower bound at `confidence`.
+    pub improvement_lower_bound: Option<f64>,
+    /// `confident`: resamples and confidence used.
+    pub resamples: Option<usize>,
+    /// `confident`: the bound's confidence.
+    pub confidence: Option<f64>,
+    /// Whether the candidate was accepted (else the answer is ML's fit).
+    pub accepted: bool,
+    /// One line saying why.
+    pub reason: String,
 }
 
 /// The tabular model's size.
@@ -483,61 +634,23 @@ pub fn fit(
             let (theta, report) = ml(&kept)?;
             (Model::Parametric(theta), FitReport::Ml(report))
         }
-        Method::Rbms => {
-            let rbms = &settings.rbms;
+        Method::Rbms | Method::RbmsSafe => {
+            let accept = match method {
+                Method::RbmsSafe => Acceptance::Confident,
+                _ => settings.rbms.accept,
+            };
             let (start, ml_report) = ml(data)?;
-            let task = domain.task();
-            let planner = ValueIteration::new(domain.grid(), task)?;
-            let index = MfmcIndex::new(data, task, domain.distance())?;
-            let mfmc_seed = rbms.mfmc_seed.unwrap_or(seed);
-            let mfmc_config = MfmcConfig {
-                episodes: rbms.episodes_p,
-                on_exhausted: rbms.on_exhausted,
-                seed: mfmc_seed,
-                trace: false,
-            };
-            let mfmc = MfmcEstimator::new(task, data, &index, mfmc_config)?;
-            let objective = RbmsObjective::new(task, class, &planner, &mfmc);
-            let strategy = rbms.search.strategy();
-            let search = Rbms {
-                objective: &objective,
-                strategy: strategy.as_ref(),
-                config: RbmsConfig {
-                    restarts: rbms.restarts,
-                    budget: rbms.budget,
-                    seed,
-                },
-            }
-            .run(&start, monitor)?;
-            let report = RbmsReport {
-                value: search.best.value(),
-                value_ml: search.first_start.value(),
-                ml_parameters: named(class, &start),
-                ml_mse: ml_report.mse,
-                search: rbms.search,
-                restarts: rbms.restarts,
-                budget: rbms.budget,
-                evaluations: search.evaluations,
-                failed_evaluations: search.failed_evaluations,
-                episodes_p: rbms.episodes_p,
-                mfmc_seed,
-                mfmc: search.best.outcome.clone().ok(),
+            let (theta, report) = fit_rbms(
+                domain,
+                data,
+                &settings.rbms,
+                accept,
+                start,
+                ml_report,
                 seed,
-                wall_seconds: Some(started.elapsed().as_secs_f64()),
-                trace: search
-                    .trace
-                    .iter()
-                    .map(|t| SearchPoint {
-                        start: t.start,
-                        theta: named(class, &t.theta),
-                        value: t.value,
-                    })
-                    .collect(),
-            };
-            (
-                Model::Parametric(search.best.theta),
-                FitReport::Rbms(Box::new(report)),
-            )
+                monitor,
+            )?;
+            (Model::Parametric(theta), FitReport::Rbms(Box::new(report)))
         }
         Method::MlTabular => {
             let unvisited = domain.options().unvisited;
@@ -557,6 +670,175 @@ pub fn fit(
         model,
         report,
     })
+}
+
+/// RBMS from the ML fit `start`: the search, then the acceptance rule's
+/// choice between its best point and `start`.
+#[allow(clippy::too_many_arguments)]
+fn fit_rbms(
+    domain: &dyn Domain,
+    data: &Dataset,
+    rbms: &RbmsSettings,
+    accept: Acceptance,
+    start: Vec<f64>,
+    ml_report: MlReport,
+    seed: u64,
+    monitor: &dyn Monitor,
+) -> Result<(Vec<f64>, RbmsReport), MethodError> {
+    let started = Instant::now();
+    let class = domain.model_class();
+    let task = domain.task();
+    let planner = ValueIteration::new(domain.grid(), task)?;
+    let index = MfmcIndex::new(data, task, domain.distance())?;
+    let mfmc_seed = rbms.mfmc_seed.unwrap_or(seed);
+    let mfmc_config = MfmcConfig {
+        episodes: rbms.episodes_p,
+        on_exhausted: rbms.on_exhausted,
+        seed: mfmc_seed,
+        trace: false,
+    };
+    let mfmc = MfmcEstimator::new(task, data, &index, mfmc_config)?;
+    // The bias bound 2 C alpha_pT, where a rule uses it.
+    let alpha_pt = match (accept, rbms.lipschitz) {
+        (Acceptance::Always, _) | (_, None) => None,
+        (_, Some(_)) => Some(sparsity(
+            data,
+            task,
+            &domain.distance(),
+            rbms.episodes_p * task.horizon(),
+            rbms.sparsity_probes,
+            mfmc_seed,
+        )?),
+    };
+    let margin = match (alpha_pt, rbms.lipschitz) {
+        (Some(alpha), Some(c)) => 2.0 * c * alpha,
+        _ => 0.0,
+    };
+    let objective = RbmsObjective::new(task, class, &planner, &mfmc);
+    let step_margin = if accept == Acceptance::Margin {
+        margin
+    } else {
+        0.0
+    };
+    let strategy = rbms.search.strategy_with_margin(step_margin);
+    let search = Rbms {
+        objective: &objective,
+        strategy: strategy.as_ref(),
+        config: RbmsConfig {
+            restarts: rbms.restarts,
+            budget: rbms.budget,
+            seed,
+        },
+    }
+    .run(&start, monitor)?;
+    let selection = select(
+        domain, &mfmc, rbms, accept, margin, alpha_pt, &search, mfmc_seed,
+    )?;
+    let chosen = if selection.accepted {
+        &search.best
+    } else {
+        &search.first_start
+    };
+    let report = RbmsReport {
+        value: chosen.value(),
+        value_ml: search.first_start.value(),
+        ml_parameters: named(class, &start),
+        ml_mse: ml_report.mse,
+        search: rbms.search,
+        restarts: rbms.restarts,
+        budget: rbms.budget,
+        evaluations: search.evaluations,
+        failed_evaluations: search.failed_evaluations,
+        episodes_p: rbms.episodes_p,
+        mfmc_seed,
+        mfmc: chosen.outcome.clone().ok(),
+        seed,
+        wall_seconds: Some(started.elapsed().as_secs_f64()),
+        trace: search
+            .trace
+            .iter()
+            .map(|t| SearchPoint {
+                start: t.start,
+                theta: named(class, &t.theta),
+                value: t.value,
+            })
+            .collect(),
+        selection: Some(selection),
+    };
+    Ok((chosen.theta.clone(), report))
+}
+
+/// Apply the acceptance rule to the search's best point against ML's.
+#[allow(clippy::too_many_arguments)]
+fn select(
+    domain: &dyn Domain,
+    mfmc: &MfmcEstimator<'_>,
+    rbms: &RbmsSettings,
+    accept: Acceptance,
+    margin: f64,
+    alpha_pt: Option<f64>,
+    search: &crate::search::RbmsResult,
+    mfmc_seed: u64,
+) -> Result<Selection, MethodError> {
+    let class = domain.model_class();
+    let (best, ml) = (&search.best, &search.first_start);
+    let mut selection = Selection {
+        rule: accept,
+        candidate: named(class, &best.theta),
+        candidate_value: best.value(),
+        alpha_pt,
+        margin,
+        improvement_mean: None,
+        improvement_lower_bound: None,
+        resamples: None,
+        confidence: None,
+        accepted: true,
+        reason: String::new(),
+    };
+    if best.theta == ml.theta {
+        selection.reason = "the search's best point is ML's fit".into();
+        return Ok(selection);
+    }
+    match accept {
+        Acceptance::Always => selection.reason = "always: the highest estimate wins".into(),
+        Acceptance::Margin => {
+            let gain = best.score() - ml.score();
+            selection.accepted = gain > margin;
+            selection.reason = format!(
+                "margin: its estimate beats ML's by {gain:.4}, {} the bias bound {margin:.4}",
+                if selection.accepted {
+                    "above"
+                } else {
+                    "not above"
+                }
+            );
+        }
+        Acceptance::Confident => {
+            let candidate = Model::Parametric(best.theta.clone());
+            let baseline = Model::Parametric(ml.theta.clone());
+            let (candidate, baseline) = (candidate.plan(domain)?, baseline.plan(domain)?);
+            let replicates = mfmc.bootstrap(&[&candidate, &baseline], rbms.bootstrap, mfmc_seed)?;
+            let gains: Vec<f64> = replicates[0]
+                .iter()
+                .zip(&replicates[1])
+                .map(|(c, m)| c - m)
+                .collect();
+            let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+            let lower = quantile(&gains, 1.0 - rbms.confidence);
+            selection.improvement_mean = Some(mean);
+            selection.improvement_lower_bound = Some(lower);
+            selection.resamples = Some(rbms.bootstrap);
+            selection.confidence = Some(rbms.confidence);
+            selection.accepted = lower > margin;
+            selection.reason = format!(
+                "confident: the {:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4}){}",
+                100.0 * rbms.confidence,
+                if selection.accepted { "above" } else { "not above" },
+                if selection.accepted { "" } else { "; keeping ML's fit" }
+            );
+        }
+    }
+    Ok(selection)
 }
 
 /// The tabular model of `data` on the domain's planner grid, with the rule
@@ -705,6 +987,34 @@ pub struct MfmcSettings {
     pub sparsity_probes: usize,
     /// Keep every match (for plots).
     pub trace: bool,
+    /// Bootstrap resamples of the logged episodes for a confidence
+    /// interval (0: none).
+    pub bootstrap: usize,
+    /// The interval's confidence, in (0, 1).
+    pub confidence: f64,
+    /// A Lipschitz constant `C` of the return: with `alpha_pT`, the bias
+    /// bound `C alpha_pT` is reported.
+    pub lipschitz: Option<f64>,
+}
+
+impl MfmcSettings {
+    /// Check the ranges, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
+        if self.bootstrap > 0 {
+            check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
+        }
+        check(
+            self.lipschitz.is_none_or(|c| c.is_finite() && c >= 0.0),
+            "lipschitz",
+            "must be finite and >= 0",
+        )?;
+        check(
+            self.lipschitz.is_none() || self.sparsity_probes >= 1,
+            "sparsity_probes",
+            "must be >= 1 when lipschitz is set",
+        )
+    }
 }
 
 impl Default for MfmcSettings {
@@ -716,6 +1026,9 @@ impl Default for MfmcSettings {
             seed: config.seed,
             sparsity_probes: 0,
             trace: config.trace,
+            bootstrap: 0,
+            confidence: DEFAULT_CONFIDENCE,
+            lipschitz: None,
         }
     }
 }
@@ -727,6 +1040,23 @@ pub struct MfmcReport {
     pub estimate: MfmcEstimate,
     /// `alpha_{pT}(D)`, when probes were asked for.
     pub sparsity_alpha_pt: Option<f64>,
+    /// The bootstrap interval of the return, when resamples were asked for.
+    pub interval: Option<Interval>,
+    /// The bias bound `C alpha_pT`, when both are known.
+    pub bias_bound: Option<f64>,
+}
+
+/// Two policies estimated on the same data, start states and resamples.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    /// The first policy's estimate.
+    pub first: MfmcReport,
+    /// The second's.
+    pub second: MfmcReport,
+    /// `J(first) - J(second)` on the estimator's start states.
+    pub difference: f64,
+    /// Its paired bootstrap interval, when resamples were asked for.
+    pub difference_interval: Option<Interval>,
 }
 
 /// The MFMC estimate of `policy`'s return from `data`.
@@ -736,6 +1066,44 @@ pub fn estimate(
     policy: &dyn Policy,
     settings: &MfmcSettings,
 ) -> Result<MfmcReport, MethodError> {
+    let (mut reports, _) = estimate_all(domain, data, &[policy], settings)?;
+    Ok(reports.remove(0))
+}
+
+/// Estimate `first` and `second` on the same start states (and, with
+/// `bootstrap`, the same resamples), with their paired difference.
+pub fn compare(
+    domain: &dyn Domain,
+    data: &Dataset,
+    first: &dyn Policy,
+    second: &dyn Policy,
+    settings: &MfmcSettings,
+) -> Result<Comparison, MethodError> {
+    let (mut reports, replicates) = estimate_all(domain, data, &[first, second], settings)?;
+    let second = reports.remove(1);
+    let first = reports.remove(0);
+    let difference = first.estimate.mean_return - second.estimate.mean_return;
+    let difference_interval = replicates.map(|r| {
+        let gains: Vec<f64> = r[0].iter().zip(&r[1]).map(|(a, b)| a - b).collect();
+        recentred_interval(difference, &gains, settings.confidence)
+    });
+    Ok(Comparison {
+        first,
+        second,
+        difference,
+        difference_interval,
+    })
+}
+
+/// Each policy's report, and the bootstrap replicates when asked for.
+#[allow(clippy::type_complexity)]
+fn estimate_all(
+    domain: &dyn Domain,
+    data: &Dataset,
+    policies: &[&dyn Policy],
+    settings: &MfmcSettings,
+) -> Result<(Vec<MfmcReport>, Option<Vec<Vec<f64>>>), MethodError> {
+    settings.validate()?;
     let task = domain.task();
     let index = MfmcIndex::new(data, task, domain.distance())?;
     let config = MfmcConfig {
@@ -744,7 +1112,7 @@ pub fn estimate(
         seed: settings.seed,
         trace: settings.trace,
     };
-    let estimate = MfmcEstimator::new(task, data, &index, config)?.estimate(policy)?;
+    let mfmc = MfmcEstimator::new(task, data, &index, config)?;
     let sparsity_alpha_pt = if settings.sparsity_probes > 0 {
         let k = settings.episodes_p * task.horizon();
         Some(sparsity(
@@ -758,10 +1126,29 @@ pub fn estimate(
     } else {
         None
     };
-    Ok(MfmcReport {
-        estimate,
-        sparsity_alpha_pt,
-    })
+    let bias_bound = sparsity_alpha_pt
+        .zip(settings.lipschitz)
+        .map(|(a, c)| a * c);
+    let replicates = (settings.bootstrap > 0)
+        .then(|| mfmc.bootstrap(policies, settings.bootstrap, settings.seed))
+        .transpose()?;
+    let reports = policies
+        .iter()
+        .enumerate()
+        .map(|(k, policy)| {
+            let estimate = mfmc.estimate(*policy)?;
+            let interval = replicates
+                .as_ref()
+                .map(|r| recentred_interval(estimate.mean_return, &r[k], settings.confidence));
+            Ok(MfmcReport {
+                estimate,
+                sparsity_alpha_pt,
+                interval,
+                bias_bound,
+            })
+        })
+        .collect::<Result<Vec<_>, MethodError>>()?;
+    Ok((reports, replicates))
 }
 
 /// The paper's Fig. 2: the true-model policy's `episodes_p` MFMC episodes

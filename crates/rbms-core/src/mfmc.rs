@@ -20,6 +20,7 @@
 use std::sync::{Mutex, PoisonError};
 
 use rand::Rng;
+use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
 use crate::dataset::Dataset;
@@ -178,6 +179,8 @@ pub struct MfmcIndex {
     dims: Vec<usize>,
     /// One tree per action ([`ActionTerm::Exact`]) or a single tree.
     trees: Vec<KdTree>,
+    /// Per transition: its tree and position there.
+    position: Vec<(u32, u32)>,
 }
 
 impl MfmcIndex {
@@ -206,6 +209,7 @@ impl MfmcIndex {
             distance,
             dims,
             trees: Vec::new(),
+            position: vec![(0, 0); data.len()],
         };
         let groups = match index.distance.action {
             ActionTerm::Exact => task.actions().len(),
@@ -227,6 +231,11 @@ impl MfmcIndex {
             .zip(&ids)
             .map(|(p, id)| KdTree::build(k, p, id))
             .collect();
+        for (g, tree) in index.trees.iter().enumerate() {
+            for pos in 0..tree.len() {
+                index.position[tree.id(pos) as usize] = (g as u32, pos as u32);
+            }
+        }
         Ok(index)
     }
 
@@ -310,37 +319,115 @@ impl<'a> MfmcEstimator<'a> {
 
     /// Estimate the return of `policy`.
     pub fn estimate(&self, policy: &dyn Policy) -> Result<MfmcEstimate, MfmcError> {
-        // The lock is held only to pop and push, which cannot panic, so a
-        // poisoned pool is still consistent.
-        let pool = || self.pool.lock().unwrap_or_else(PoisonError::into_inner);
-        let taken = pool().pop();
-        let mut removals =
-            taken.unwrap_or_else(|| self.index.trees.iter().map(KdTree::removals).collect());
-        let estimate = self.estimate_with(policy, &mut removals);
-        // Reset on success and on error alike (a panic drops the state).
-        for (tree, rm) in self.index.trees.iter().zip(&mut removals) {
-            tree.reset(rm);
-        }
-        pool().push(removals);
+        let mut removals = self.take_removals();
+        let estimate = self.estimate_with(policy, &mut removals, &self.starts, None);
+        // Given back on success and on error alike (a panic drops it).
+        self.give_back(removals);
         estimate
     }
 
-    /// [`MfmcEstimator::estimate`] with fresh removal state `removals`.
+    /// A removal state for one estimate, from the pool or fresh. The lock
+    /// is held only to pop and push, which cannot panic, so a poisoned
+    /// pool is still consistent.
+    fn take_removals(&self) -> Vec<Removals> {
+        let taken = self
+            .pool
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .pop();
+        taken.unwrap_or_else(|| self.index.trees.iter().map(KdTree::removals).collect())
+    }
+
+    /// Reset `removals` and return it to the pool.
+    fn give_back(&self, mut removals: Vec<Removals>) {
+        for (tree, rm) in self.index.trees.iter().zip(&mut removals) {
+            tree.reset(rm);
+        }
+        self.pool
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .push(removals);
+    }
+
+    /// Bootstrap replicates of the estimates of `policies`: for each of
+    /// `resamples` resamples of the dataset's episodes (drawn with
+    /// replacement, as many as it has) and fresh start states, each
+    /// policy's MFMC mean, so `out[k][b]` is policy `k` on resample `b`.
+    /// The policies share every resample and start state (paired), so
+    /// differences of their replicates give the interval of their
+    /// difference. A transition drawn `m` times can be matched `m` times;
+    /// the kd-trees are reused (undrawn transitions are skipped, not
+    /// removed). Resample `b` draws from stream `(seed, b)` alone, so the
+    /// result does not depend on the thread count.
+    pub fn bootstrap(
+        &self,
+        policies: &[&dyn Policy],
+        resamples: usize,
+        seed: u64,
+    ) -> Result<Vec<Vec<f64>>, MfmcError> {
+        let runs = episode_runs(self.data);
+        let by_resample: Vec<Vec<f64>> = (0..resamples)
+            .into_par_iter()
+            .map(|b| {
+                let mut rng = rng_for(seed, Stream::Bootstrap, b as u64);
+                let mut draws = vec![0u32; runs.len()];
+                for _ in 0..runs.len() {
+                    draws[rng.random_range(0..runs.len())] += 1;
+                }
+                let mut copies: Vec<Vec<u32>> =
+                    self.index.trees.iter().map(|t| vec![0; t.len()]).collect();
+                for (run, &n) in runs.iter().zip(&draws) {
+                    for i in run.clone() {
+                        let (g, pos) = self.index.position[i];
+                        copies[g as usize][pos as usize] = n;
+                    }
+                }
+                let starts: Vec<Vec<f64>> = (0..self.config.episodes)
+                    .map(|_| {
+                        let mut s = vec![0.0; self.task.state_dim()];
+                        self.task.sample_start(&mut rng, &mut s);
+                        s
+                    })
+                    .collect();
+                policies
+                    .iter()
+                    .map(|policy| {
+                        let mut removals = self.take_removals();
+                        let mut left = copies.clone();
+                        let e =
+                            self.estimate_with(*policy, &mut removals, &starts, Some(&mut left));
+                        self.give_back(removals);
+                        e.map(|e| e.mean_return)
+                    })
+                    .collect::<Result<Vec<f64>, MfmcError>>()
+            })
+            .collect::<Result<_, _>>()?;
+        Ok((0..policies.len())
+            .map(|k| by_resample.iter().map(|r| r[k]).collect())
+            .collect())
+    }
+
+    /// One estimate with fresh removal state `removals` from `starts`;
+    /// with `copies` (per tree and position, how often a bootstrap
+    /// resample drew the transition) only drawn transitions match, each as
+    /// often as drawn.
     fn estimate_with(
         &self,
         policy: &dyn Policy,
         removals: &mut [Removals],
+        starts: &[Vec<f64>],
+        mut copies: Option<&mut [Vec<u32>]>,
     ) -> Result<MfmcEstimate, MfmcError> {
         let index = self.index;
         let horizon = self.task.horizon();
         let worst = self.task.reward_bounds().0;
         let values = self.task.actions().values();
         let mut q = vec![0.0; index.coords_len()];
-        let mut returns = Vec::with_capacity(self.starts.len());
+        let mut returns = Vec::with_capacity(starts.len());
         let mut trace = Vec::new();
         let (mut used, mut exhausted, mut dist_sum, mut dist_max) =
             (0usize, 0usize, 0.0f64, 0.0f64);
-        for (episode, start) in self.starts.iter().enumerate() {
+        for (episode, start) in starts.iter().enumerate() {
             let mut s: &[f64] = start;
             let mut ret = 0.0;
             for step in 0..horizon {
@@ -348,7 +435,11 @@ impl<'a> MfmcEstimator<'a> {
                 let g = index.group(a);
                 index.coords(s, values[a], &mut q);
                 let tree = &index.trees[g];
-                let Some((pos, id, d)) = tree.nearest(&q, &removals[g]) else {
+                let found = match copies.as_deref() {
+                    Some(c) => tree.nearest_live(&q, &removals[g], |j| c[g][j] == 0),
+                    None => tree.nearest(&q, &removals[g]),
+                };
+                let Some((pos, id, d)) = found else {
                     match self.config.on_exhausted {
                         Exhaustion::Fail => {
                             return Err(MfmcError::OutOfData {
@@ -356,7 +447,7 @@ impl<'a> MfmcEstimator<'a> {
                                 step,
                                 action: a,
                                 available: index.available(a),
-                                needed: self.starts.len().saturating_mul(horizon),
+                                needed: starts.len().saturating_mul(horizon),
                             })
                         }
                         Exhaustion::Pessimistic => {
@@ -366,7 +457,10 @@ impl<'a> MfmcEstimator<'a> {
                         }
                     }
                 };
-                tree.remove(pos, &mut removals[g]);
+                match copies.as_deref_mut() {
+                    Some(c) if c[g][pos] > 1 => c[g][pos] -= 1,
+                    _ => tree.remove(pos, &mut removals[g]),
+                }
                 let i = id as usize;
                 used += 1;
                 dist_sum += d;
@@ -403,6 +497,19 @@ impl<'a> MfmcEstimator<'a> {
             trace,
         })
     }
+}
+
+/// The index ranges of a dataset's episodes (runs of one episode id).
+fn episode_runs(data: &Dataset) -> Vec<std::ops::Range<usize>> {
+    let mut runs = Vec::new();
+    let mut start = 0;
+    for i in 1..=data.len() {
+        if i == data.len() || data.get(i).episode != data.get(i - 1).episode {
+            runs.push(start..i);
+            start = i;
+        }
+    }
+    runs
 }
 
 /// The `k`-sparsity `alpha_k(D)` of a dataset (Fonteneau et al.): the

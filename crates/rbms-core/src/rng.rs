@@ -32,6 +32,8 @@ pub enum Stream {
     Search = 4,
     /// The ML fit's random starts.
     Fit = 5,
+    /// MFMC bootstrap resamples: one child per resample.
+    Bootstrap = 6,
 }
 
 /// The seed of child `index` of `stream` under `parent`.

@@ -293,9 +293,21 @@ impl SearchKind {
 
     /// The strategy with its default settings.
     pub fn strategy(self) -> Box<dyn SearchStrategy> {
+        self.strategy_with_margin(0.0)
+    }
+
+    /// The strategy, stepping only on gains above `margin` (the paper's
+    /// Sec. IV-B acceptance rule).
+    pub fn strategy_with_margin(self, margin: f64) -> Box<dyn SearchStrategy> {
         match self {
-            SearchKind::Gradient => Box::new(GradientAscent::default()),
-            SearchKind::Compass => Box::new(CompassSearch::default()),
+            SearchKind::Gradient => Box::new(GradientAscent {
+                margin,
+                ..GradientAscent::default()
+            }),
+            SearchKind::Compass => Box::new(CompassSearch {
+                margin,
+                ..CompassSearch::default()
+            }),
         }
     }
 
@@ -672,7 +684,9 @@ impl Rbms<'_> {
         let mut stopped = false;
         for (i, theta) in starts.into_iter().enumerate() {
             let left = self.config.budget.saturating_sub(used);
-            if left == 0 {
+            // A stop request ends the whole search, not just this climb.
+            stopped = stopped || monitor.should_stop();
+            if left == 0 || stopped {
                 break;
             }
             // An even share of what is left, so later restarts always run.

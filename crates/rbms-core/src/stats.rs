@@ -15,8 +15,74 @@ pub fn mean_and_standard_error(xs: &[f64]) -> (f64, f64) {
     (mean, (var / n as f64).sqrt())
 }
 
+/// A confidence interval `[lo, hi]` at level `confidence`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Interval {
+    /// Lower end.
+    pub lo: f64,
+    /// Upper end.
+    pub hi: f64,
+    /// Nominal coverage, in (0, 1).
+    pub confidence: f64,
+}
+
+/// The `q`-quantile of `xs` (linear between order statistics; NaN if
+/// empty).
+pub fn quantile(xs: &[f64], q: f64) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    let at = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (i, f) = (at.floor() as usize, at.fract());
+    if i + 1 < v.len() {
+        v[i] + f * (v[i + 1] - v[i])
+    } else {
+        v[i]
+    }
+}
+
+/// The two-sided percentile interval of bootstrap replicates `xs`.
+pub fn percentile_interval(xs: &[f64], confidence: f64) -> Interval {
+    let tail = (1.0 - confidence) / 2.0;
+    Interval {
+        lo: quantile(xs, tail),
+        hi: quantile(xs, 1.0 - tail),
+        confidence,
+    }
+}
+
+/// The percentile interval of `replicates`, shifted so that it is centred
+/// on `estimate` as the replicates are on their mean. MFMC replicates that
+/// redraw the start states are centred on the estimator's mean given the
+/// data (smoother than one estimate), while their spread is one estimate's
+/// (data and start states): the plain percentile interval then covers far
+/// more often than nominal; re-centred, it covers at about the nominal
+/// rate (`tests/bootstrap.rs`).
+pub fn recentred_interval(estimate: f64, replicates: &[f64], confidence: f64) -> Interval {
+    let i = percentile_interval(replicates, confidence);
+    let shift = estimate - replicates.iter().sum::<f64>() / replicates.len() as f64;
+    Interval {
+        lo: i.lo + shift,
+        hi: i.hi + shift,
+        confidence,
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn quantiles_interpolate_between_order_statistics() {
+        let xs = [3.0, 1.0, 2.0, 4.0, 5.0];
+        assert_eq!(super::quantile(&xs, 0.0), 1.0);
+        assert_eq!(super::quantile(&xs, 0.5), 3.0);
+        assert_eq!(super::quantile(&xs, 0.125), 1.5);
+        assert_eq!(super::quantile(&xs, 1.0), 5.0);
+        let i = super::percentile_interval(&xs, 0.5);
+        assert_eq!((i.lo, i.hi), (2.0, 4.0));
+    }
+
     #[test]
     fn known_values() {
         let (m, se) = super::mean_and_standard_error(&[1.0, 2.0, 3.0, 4.0]);

@@ -40,7 +40,7 @@ impl CallCount {
 fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
     // The common case, checked without building any string.
     if let Ok(typed) = obj.downcast::<numpy::PyArrayDyn<f64>>() {
-        if typed.shape() == shape {
+        if typed.shape() == shape && typed.is_c_contiguous() {
             if let Ok(values) = typed.readonly().as_slice() {
                 return Ok(values.to_vec());
             }
@@ -62,10 +62,9 @@ fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyRe
             array.shape()
         )));
     }
+    // Any layout (Fortran order, a transposed view): read in index order.
     let typed = obj.downcast::<numpy::PyArrayDyn<f64>>()?;
-    Ok(typed
-        .to_vec()
-        .unwrap_or_else(|_| typed.readonly().as_array().iter().copied().collect()))
+    Ok(typed.readonly().as_array().iter().copied().collect())
 }
 
 /// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values).

@@ -124,7 +124,19 @@ impl PyDataset {
                 "`next_observations` has shape ({n2}, {d2}), observations ({n}, {d})"
             )));
         }
-        let actions: Vec<i64> = column("actions", &as_array(actions, "int64")?, n)?;
+        // Read as numbers first: a fractional index is an error, never
+        // truncated.
+        let actions: Vec<f64> = column("actions", &as_array(actions, "float64")?, n)?;
+        if let Some(i) = actions
+            .iter()
+            .position(|a| !a.is_finite() || a.fract() != 0.0)
+        {
+            return Err(PyValueError::new_err(format!(
+                "actions[{i}] = {} is not an action index (an integer)",
+                actions[i]
+            )));
+        }
+        let actions: Vec<i64> = actions.iter().map(|&a| a as i64).collect();
         let rewards: Vec<f64> = column("rewards", &as_array(rewards, "float64")?, n)?;
         let terminated: Vec<bool> = column("terminated", &as_array(terminated, "bool")?, n)?;
         let truncated: Vec<bool> = column("truncated", &as_array(truncated, "bool")?, n)?;
@@ -318,7 +330,7 @@ impl PyDataset {
         self.data.len()
     }
 
-    /// Episodes (runs of one episode id).
+    /// Episodes (distinct episode ids).
     #[getter]
     fn episodes(&self) -> usize {
         self.data.episode_count()

@@ -166,12 +166,18 @@ fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
     if horizon == 0 {
         return Err(PyValueError::new_err("task.horizon must be >= 1"));
     }
-    let starts = floats(&get("start_states")?, "task.start_states")?;
-    if starts.is_empty() || starts.len() % d != 0 {
+    let start_states = get("start_states")?;
+    let shape: Vec<usize> = task
+        .py()
+        .import("numpy")?
+        .call_method1("shape", (&start_states,))?
+        .extract()?;
+    if shape.len() != 2 || shape[1] != d || shape[0] == 0 {
         return Err(PyValueError::new_err(format!(
-            "task.start_states must have shape (M, {d}) with M >= 1"
+            "task.start_states must have shape (M, {d}) with M >= 1, got {shape:?}"
         )));
     }
+    let starts = floats(&start_states, "task.start_states")?;
     let reward = get("reward")?.unbind();
     let is_terminal = get("is_terminal")?.unbind();
     let range = get("reward_range")?;

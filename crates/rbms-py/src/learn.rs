@@ -9,8 +9,8 @@ use pyo3::types::{PyDict, PyList};
 use rbms::model_file::{DataSource, ModelFile};
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{
-    self, Fit, FitReport, Method, MethodError, MethodSettings, MfmcSettings, Model,
-    DEFAULT_ROLLOUTS,
+    self, Fit, FitReport, Method, MethodError, MethodSettings, MfmcReport, MfmcSettings, Model,
+    DEFAULT_BOOTSTRAP, DEFAULT_ROLLOUTS, DEFAULT_SPARSITY_PROBES,
 };
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::rng::{rng_for, SimRng, Stream};
@@ -31,6 +31,11 @@ const FIT_KEYS: &[(&str, &str)] = &[
     ("episodes_p", "rbms"),
     ("on_exhausted", "rbms"),
     ("mfmc_seed", "rbms"),
+    ("accept", "rbms"),
+    ("bootstrap", "rbms"),
+    ("confidence", "rbms"),
+    ("lipschitz", "rbms"),
+    ("sparsity_probes", "rbms"),
 ];
 
 /// A method's error as a Python exception: bad settings and unusable
@@ -178,9 +183,9 @@ impl PyFit {
         self.fit.model.theta().map(|t| named(class, t))
     }
 
-    /// RBMS's search: one dict per evaluated point (`start`, `theta`,
-    /// `value`: the MFMC estimate, `None` where planning failed); empty
-    /// for other methods.
+    /// RBMS's search: one dict per evaluated point (`start`, `theta`, `J`:
+    /// the MFMC estimate, `None` where planning failed); empty for other
+    /// methods.
     #[getter]
     fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         match &self.fit.report {
@@ -269,36 +274,73 @@ pub struct PyMfmc {
     exhausted_episodes: usize,
     /// The data's sparsity `alpha_pT(D)`, when `sparsity_probes > 0`.
     alpha_pt: Option<f64>,
+    /// `(lo, hi)`: the bootstrap interval, when `bootstrap > 0`.
+    interval: Option<(f64, f64)>,
+    /// `C alpha_pT`, when `lipschitz` and `alpha_pT` are known.
+    bias_bound: Option<f64>,
+}
+
+impl From<MfmcReport> for PyMfmc {
+    fn from(report: MfmcReport) -> Self {
+        let e = report.estimate;
+        Self {
+            mean: e.mean_return,
+            stderr: e.standard_error,
+            returns: e.returns,
+            mean_match_distance: e.mean_match_distance,
+            max_match_distance: e.max_match_distance,
+            transitions_used: e.transitions_used,
+            exhausted_episodes: e.exhausted_episodes,
+            alpha_pt: report.sparsity_alpha_pt,
+            interval: report.interval.map(|i| (i.lo, i.hi)),
+            bias_bound: report.bias_bound,
+        }
+    }
 }
 
 #[pymethods]
 impl PyMfmc {
     fn __repr__(&self) -> String {
         format!(
-            "MfmcEstimate(mean={:.3}, stderr={:.3})",
-            self.mean, self.stderr
+            "MfmcEstimate(mean={:.3}, stderr={:.3}, interval={:?})",
+            self.mean, self.stderr, self.interval
         )
     }
 }
 
-/// `rbms.mfmc(domain, data, fit, episodes=10, on_exhausted="pessimistic",
-/// seed=0, sparsity_probes=0)`.
-#[pyfunction]
-#[allow(clippy::too_many_arguments)] // the Python signature
-#[pyo3(signature = (domain, data, fit, episodes=None, on_exhausted=None, seed=None, sparsity_probes=0))]
-pub fn mfmc(
-    py: Python<'_>,
-    domain: Bound<'_, PyDomain>,
-    data: PyRef<'_, PyDataset>,
-    fit: &Bound<'_, PyAny>,
+/// Two policies estimated on the same data, start states and resamples.
+#[pyclass(name = "Comparison", module = "rbms._native", frozen, get_all)]
+pub struct PyComparison {
+    /// The first policy's estimate.
+    first: Py<PyMfmc>,
+    /// The second's.
+    second: Py<PyMfmc>,
+    /// `J(first) - J(second)`.
+    difference: f64,
+    /// `(lo, hi)`: its paired bootstrap interval, when `bootstrap > 0`.
+    difference_interval: Option<(f64, f64)>,
+}
+
+#[pymethods]
+impl PyComparison {
+    fn __repr__(&self) -> String {
+        format!(
+            "Comparison(difference={:.3}, interval={:?})",
+            self.difference, self.difference_interval
+        )
+    }
+}
+
+/// MFMC settings from keyword arguments over the core's defaults.
+fn mfmc_settings(
     episodes: Option<usize>,
     on_exhausted: Option<&str>,
     seed: Option<u64>,
-    sparsity_probes: usize,
-) -> PyResult<PyMfmc> {
-    let model = model_of(&domain, fit)?;
-    let d = domain.get();
-    let set = data.for_domain(d)?;
+    sparsity_probes: Option<usize>,
+    bootstrap: usize,
+    confidence: Option<f64>,
+    lipschitz: Option<f64>,
+) -> PyResult<MfmcSettings> {
     let defaults = MfmcSettings::default();
     let on_exhausted = match on_exhausted {
         None => defaults.on_exhausted,
@@ -317,9 +359,50 @@ pub fn mfmc(
         episodes_p: episodes.unwrap_or(defaults.episodes_p),
         on_exhausted,
         seed: seed.unwrap_or(defaults.seed),
-        sparsity_probes,
+        sparsity_probes: sparsity_probes.unwrap_or(if lipschitz.is_some() {
+            DEFAULT_SPARSITY_PROBES
+        } else {
+            0
+        }),
         trace: false,
+        bootstrap,
+        confidence: confidence.unwrap_or(defaults.confidence),
+        lipschitz,
     };
+    settings.validate().map_err(value_error)?;
+    Ok(settings)
+}
+
+/// `rbms.mfmc(domain, data, fit, episodes=10, on_exhausted="fail", seed=0,
+/// sparsity_probes=0, bootstrap=0, confidence=0.95, lipschitz=None)`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)] // the Python signature
+#[pyo3(signature = (domain, data, fit, episodes=None, on_exhausted=None, seed=None, sparsity_probes=None, bootstrap=0, confidence=None, lipschitz=None))]
+pub fn mfmc(
+    py: Python<'_>,
+    domain: Bound<'_, PyDomain>,
+    data: PyRef<'_, PyDataset>,
+    fit: &Bound<'_, PyAny>,
+    episodes: Option<usize>,
+    on_exhausted: Option<&str>,
+    seed: Option<u64>,
+    sparsity_probes: Option<usize>,
+    bootstrap: usize,
+    confidence: Option<f64>,
+    lipschitz: Option<f64>,
+) -> PyResult<PyMfmc> {
+    let settings = mfmc_settings(
+        episodes,
+        on_exhausted,
+        seed,
+        sparsity_probes,
+        bootstrap,
+        confidence,
+        lipschitz,
+    )?;
+    let model = model_of(&domain, fit)?;
+    let d = domain.get();
+    let set = data.for_domain(d)?;
     let report = d
         .guard
         .run(py, || {
@@ -327,16 +410,51 @@ pub fn mfmc(
             method::estimate(d.domain(), &set, &policy, &settings)
         })?
         .map_err(method_error)?;
-    let e = report.estimate;
-    Ok(PyMfmc {
-        mean: e.mean_return,
-        stderr: e.standard_error,
-        returns: e.returns,
-        mean_match_distance: e.mean_match_distance,
-        max_match_distance: e.max_match_distance,
-        transitions_used: e.transitions_used,
-        exhausted_episodes: e.exhausted_episodes,
-        alpha_pt: report.sparsity_alpha_pt,
+    Ok(report.into())
+}
+
+/// `rbms.compare(domain, data, first, second, bootstrap=200, ...)`: both
+/// policies on the same start states and resamples, with the paired
+/// interval of `J(first) - J(second)`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)] // the Python signature
+#[pyo3(signature = (domain, data, first, second, bootstrap=DEFAULT_BOOTSTRAP, confidence=None, episodes=None, on_exhausted=None, seed=None))]
+pub fn compare(
+    py: Python<'_>,
+    domain: Bound<'_, PyDomain>,
+    data: PyRef<'_, PyDataset>,
+    first: &Bound<'_, PyAny>,
+    second: &Bound<'_, PyAny>,
+    bootstrap: usize,
+    confidence: Option<f64>,
+    episodes: Option<usize>,
+    on_exhausted: Option<&str>,
+    seed: Option<u64>,
+) -> PyResult<PyComparison> {
+    let settings = mfmc_settings(
+        episodes,
+        on_exhausted,
+        seed,
+        Some(0),
+        bootstrap,
+        confidence,
+        None,
+    )?;
+    let (a, b) = (model_of(&domain, first)?, model_of(&domain, second)?);
+    let d = domain.get();
+    let set = data.for_domain(d)?;
+    let c = d
+        .guard
+        .run(py, || {
+            let (pa, pb) = (a.plan(d.domain())?, b.plan(d.domain())?);
+            method::compare(d.domain(), &set, &pa, &pb, &settings)
+        })?
+        .map_err(method_error)?;
+    Ok(PyComparison {
+        first: Py::new(py, PyMfmc::from(c.first))?,
+        second: Py::new(py, PyMfmc::from(c.second))?,
+        difference: c.difference,
+        difference_interval: c.difference_interval.map(|i| (i.lo, i.hi)),
     })
 }
 

@@ -45,6 +45,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<learn::PyFit>()?;
     m.add_class::<learn::PyEvaluation>()?;
     m.add_class::<learn::PyMfmc>()?;
+    m.add_class::<learn::PyComparison>()?;
     m.add_class::<learn::Simulation>()?;
     m.add_function(wrap_pyfunction!(domains, m)?)?;
     m.add_function(wrap_pyfunction!(methods, m)?)?;
@@ -52,5 +53,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(learn::fit, m)?)?;
     m.add_function(wrap_pyfunction!(learn::load_fit, m)?)?;
     m.add_function(wrap_pyfunction!(learn::mfmc, m)?)?;
+    m.add_function(wrap_pyfunction!(learn::compare, m)?)?;
     Ok(())
 }

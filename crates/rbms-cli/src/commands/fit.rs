@@ -31,7 +31,7 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
     let data = dataset_file::read(&a.data, d.task())?;
     let bar = progress_bar(
         method_settings.rbms.budget,
-        a.quiet || a.output.json || a.method != rbms_core::Method::Rbms,
+        a.quiet || a.output.json || !a.method.searches(),
         "evaluations",
         "RBMS search",
     );
@@ -74,14 +74,20 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
             t.memory_bytes as f64 / (1024.0 * 1024.0),
             out.out
         ),
-        FitReport::Rbms(r) => println!(
-            "rbms: {params}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {}",
-            value_or_failed(r.value),
-            value_or_failed(r.value_ml),
-            r.evaluations,
-            r.failed_evaluations,
-            out.out
-        ),
+        FitReport::Rbms(r) => {
+            println!(
+                "{}: {params}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {}",
+                out.method,
+                value_or_failed(r.value),
+                value_or_failed(r.value_ml),
+                r.evaluations,
+                r.failed_evaluations,
+                out.out
+            );
+            if let Some(s) = &r.selection {
+                println!("  {}", s.reason);
+            }
+        }
         FitReport::Ml(m) => println!(
             "{}: {params}  (mean squared scaled residual {:.4e} over {} transitions) -> {}",
             out.method, m.mse, m.transitions, out.out

@@ -1,9 +1,12 @@
-//! `rbms mfmc`: the MFMC estimate of a model's policy from a dataset.
+//! `rbms mfmc`: the MFMC estimate of a model's policy from a dataset, with
+//! its bootstrap interval and, against a second model, the paired
+//! difference.
 
 use anyhow::Result;
 use rbms_core::domains::registry::Registry;
-use rbms_core::method;
+use rbms_core::method::{self, MfmcReport};
 use rbms_core::mfmc::MfmcEstimate;
+use rbms_core::stats::Interval;
 use serde::Serialize;
 
 use crate::args::MfmcCmdArgs;
@@ -11,43 +14,55 @@ use crate::render::print_json;
 use crate::{dataset_file, model_file, settings};
 
 #[derive(Serialize)]
-struct MfmcOutput<'a> {
+struct Estimate<'a> {
     #[serde(flatten)]
     estimate: &'a MfmcEstimate,
     model: &'a str,
+    interval: Option<Interval>,
+}
+
+#[derive(Serialize)]
+struct MfmcOutput<'a> {
+    #[serde(flatten)]
+    first: Estimate<'a>,
     episodes_p: usize,
     dataset_transitions: usize,
     #[serde(rename = "sparsity_alpha_pT")]
     sparsity_alpha_pt: Option<f64>,
+    /// `C alpha_pT`, with `--lipschitz`.
+    bias_bound: Option<f64>,
+    /// With `--against`: that model's estimate and the paired difference.
+    against: Option<Against<'a>>,
 }
 
-pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
-    let mfmc_settings = a.mfmc_settings();
-    let built = settings::build_for_data(registry, &a.domain, &a.data)?;
-    let d = built.domain.as_ref();
-    let data = dataset_file::read(&a.data, d.task())?;
-    let model = model_file::load(&a.model, registry, &built)?;
-    let policy = model.plan(d)?;
-    let report = method::estimate(d, &data, &policy, &mfmc_settings)?;
-    let e = &report.estimate;
-    let out = MfmcOutput {
-        estimate: e,
-        model: &a.model,
-        episodes_p: mfmc_settings.episodes_p,
-        dataset_transitions: data.len(),
-        sparsity_alpha_pt: report.sparsity_alpha_pt,
-    };
-    if a.output.json {
-        return print_json(&out);
-    }
-    println!(
-        "{}: MFMC estimate {:.2} +- {:.2} over p = {} episodes; {} transitions used of {}; match distance mean {:.4}, max {:.4}{}{}",
-        a.model,
+#[derive(Serialize)]
+struct Against<'a> {
+    #[serde(flatten)]
+    estimate: Estimate<'a>,
+    /// `J(model) - J(against)` on the same start states.
+    difference: f64,
+    difference_interval: Option<Interval>,
+}
+
+fn interval_text(i: Option<Interval>) -> String {
+    i.map_or_else(String::new, |i| {
+        format!(
+            " ({:.0} % interval {:.2} to {:.2})",
+            100.0 * i.confidence,
+            i.lo,
+            i.hi
+        )
+    })
+}
+
+fn line(model: &str, r: &MfmcReport, p: usize, of: usize) -> String {
+    let e = &r.estimate;
+    format!(
+        "{model}: MFMC estimate {:.2} +- {:.2} over p = {p} episodes{}; {} transitions used of {of}; match distance mean {:.4}, max {:.4}{}",
         e.mean_return,
         e.standard_error,
-        out.episodes_p,
+        interval_text(r.interval),
         e.transitions_used,
-        data.len(),
         e.mean_match_distance,
         e.max_match_distance,
         if e.exhausted_episodes > 0 {
@@ -55,8 +70,71 @@ pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
         } else {
             String::new()
         },
+    )
+}
+
+pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
+    let mfmc_settings = a.mfmc_settings();
+    mfmc_settings.validate()?;
+    let built = settings::build_for_data(registry, &a.domain, &a.data)?;
+    let d = built.domain.as_ref();
+    let data = dataset_file::read(&a.data, d.task())?;
+    let model = model_file::load(&a.model, registry, &built)?;
+    let policy = model.plan(d)?;
+    let (first, against) = match &a.against {
+        None => (method::estimate(d, &data, &policy, &mfmc_settings)?, None),
+        Some(spec) => {
+            let other = model_file::load(spec, registry, &built)?;
+            let other_policy = other.plan(d)?;
+            let c = method::compare(d, &data, &policy, &other_policy, &mfmc_settings)?;
+            (
+                c.first,
+                Some((spec.as_str(), c.second, c.difference, c.difference_interval)),
+            )
+        }
+    };
+    let out = MfmcOutput {
+        first: Estimate {
+            estimate: &first.estimate,
+            model: &a.model,
+            interval: first.interval,
+        },
+        episodes_p: mfmc_settings.episodes_p,
+        dataset_transitions: data.len(),
+        sparsity_alpha_pt: first.sparsity_alpha_pt,
+        bias_bound: first.bias_bound,
+        against: against
+            .as_ref()
+            .map(|(model, r, difference, interval)| Against {
+                estimate: Estimate {
+                    estimate: &r.estimate,
+                    model,
+                    interval: r.interval,
+                },
+                difference: *difference,
+                difference_interval: *interval,
+            }),
+    };
+    if a.output.json {
+        return print_json(&out);
+    }
+    let p = out.episodes_p;
+    println!(
+        "{}{}{}",
+        line(&a.model, &first, p, data.len()),
         out.sparsity_alpha_pt
-            .map_or_else(String::new, |v| format!("; sparsity alpha_pT ~ {v:.4}"))
+            .map_or_else(String::new, |v| format!("; sparsity alpha_pT ~ {v:.4}")),
+        out.bias_bound
+            .map_or_else(String::new, |v| format!("; bias bound C alpha_pT ~ {v:.4}")),
     );
+    if let Some((model, r, difference, interval)) = &against {
+        println!("{}", line(model, r, p, data.len()));
+        println!(
+            "difference {} - {}: {difference:.2}{}",
+            a.model,
+            model,
+            interval_text(*interval)
+        );
+    }
     Ok(())
 }

@@ -1,0 +1,245 @@
+"""`rbms.Dataset`: arrays, CSV files and Minari-style episodes all hold
+the same transitions, and collecting is reproducible."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rbms
+from conftest import ALL_COLUMNS, COLUMNS, assert_arrays_equal
+
+
+def _random_arrays(rng, n=40, d=3, actions=3):
+    """Arbitrary transitions (not a real system's) in 4 episodes, the last
+    truncated, one terminated."""
+    ids = np.repeat([0, 1, 2, 3], n // 4)
+    terminated = np.zeros(n, bool)
+    truncated = np.zeros(n, bool)
+    ends = np.flatnonzero(np.diff(ids)).tolist() + [n - 1]
+    terminated[ends[1]] = True
+    truncated[[ends[0], ends[2], ends[3]]] = True
+    return {
+        "observations": rng.normal(size=(n, d)),
+        "actions": rng.integers(0, actions, size=n),
+        "rewards": rng.normal(size=n),
+        "next_observations": rng.normal(size=(n, d)),
+        "terminated": terminated,
+        "truncated": truncated,
+        "episode_ids": ids,
+    }
+
+
+def _episodes_of(arrays):
+    """Split a collected dataset's columns into Minari-style episodes
+    (observations[T+1, d], actions[T], rewards[T], terminations[T],
+    truncations[T])."""
+    ids = arrays["episode_ids"]
+    out = []
+    for e in np.unique(ids):
+        rows = np.flatnonzero(ids == e)
+        obs = arrays["observations"][rows]
+        last = arrays["next_observations"][rows[-1]]
+        # Within an episode each transition starts where the previous ended.
+        np.testing.assert_array_equal(obs[1:], arrays["next_observations"][rows[:-1]])
+        out.append(
+            {
+                "observations": np.vstack([obs, last]),
+                "actions": arrays["actions"][rows],
+                "rewards": arrays["rewards"][rows],
+                "terminations": arrays["terminated"][rows],
+                "truncations": arrays["truncated"][rows],
+            }
+        )
+    return out
+
+
+def test_from_arrays_to_arrays_round_trip():
+    """Arrays -> Dataset -> to_arrays gives back every column exactly
+    (float64 states and rewards, int64 actions and ids, bool flags), with
+    steps counted from 0 within each episode."""
+    a = _random_arrays(np.random.default_rng(0))
+    data = rbms.Dataset.from_arrays(**a)
+    assert len(data) == 40 and data.episodes == 4 and data.dim == 3
+    got = data.to_arrays()
+    assert set(got) == set(ALL_COLUMNS)
+    assert_arrays_equal(got, a, keys=COLUMNS + ("episode_ids",))
+    np.testing.assert_array_equal(got["steps"], np.tile(np.arange(10), 4))
+    assert got["observations"].dtype == np.float64
+    assert got["actions"].dtype == np.int64
+    assert got["terminated"].dtype == np.bool_
+
+
+def test_from_arrays_accepts_lists_and_other_dtypes():
+    """Lists and other numeric dtypes are read as the documented dtypes."""
+    a = _random_arrays(np.random.default_rng(1), n=8, d=2, actions=2)
+    lists = {k: v.tolist() for k, v in a.items()}
+    lists["observations"] = np.asarray(a["observations"], np.float32)
+    data = rbms.Dataset.from_arrays(**lists)
+    got = data.to_arrays()
+    np.testing.assert_array_equal(got["observations"], a["observations"].astype(np.float32).astype(np.float64))
+    assert_arrays_equal(got, a, keys=("actions", "rewards", "next_observations", "terminated", "truncated"))
+
+
+def test_default_episode_ids_split_after_every_end():
+    """Without episode_ids, a new episode starts after every terminated or
+    truncated transition (and only there); steps restart at 0."""
+    n = 7
+    terminated = np.array([0, 1, 0, 0, 0, 0, 0], bool)
+    truncated = np.array([0, 0, 0, 1, 0, 0, 1], bool)
+    data = rbms.Dataset.from_arrays(
+        np.arange(2 * n, dtype=float).reshape(n, 2),
+        np.zeros(n, int),
+        np.zeros(n),
+        np.arange(2 * n, dtype=float).reshape(n, 2) + 1,
+        terminated,
+        truncated,
+    )
+    got = data.to_arrays()
+    np.testing.assert_array_equal(got["episode_ids"], [0, 0, 1, 1, 2, 2, 2])
+    np.testing.assert_array_equal(got["steps"], [0, 1, 0, 1, 0, 1, 2])
+    assert data.episodes == 3
+
+
+def test_default_episode_ids_match_collected(car, car_data):
+    """Dropping a collected dataset's episode ids and letting from_arrays
+    infer them recovers the same episodes (collected episodes end only by
+    termination or truncation)."""
+    a = car_data.to_arrays()
+    inferred = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS}, domain=car)
+    assert inferred.episodes == car_data.episodes == 30
+    assert_arrays_equal(inferred.to_arrays(), a)
+
+
+def test_csv_round_trip(tmp_path, car, car_data):
+    """to_csv -> from_csv gives back every column bit for bit (floats are
+    written with enough digits to read back exactly)."""
+    path = tmp_path / "car.csv"
+    car_data.to_csv(path, car)
+    header = path.read_text().splitlines()[:2]
+    assert header[1] == "episode,step,x,v,action,reward,next_x,next_v,terminated,truncated"
+    back = rbms.Dataset.from_csv(path, car)
+    assert len(back) == len(car_data)
+    assert_arrays_equal(back.to_arrays(), car_data.to_arrays())
+    # And str paths work as well as pathlib paths.
+    assert len(rbms.Dataset.from_csv(str(path), car)) == len(car_data)
+
+
+def test_csv_round_trip_four_dimensional(tmp_path):
+    """The CSV round trip holds for a 4-D domain (cart-pole) too."""
+    pole = rbms.Domain("cart-pole")
+    data = pole.collect(5, seed=2)
+    path = tmp_path / "pole.csv"
+    data.to_csv(path, pole)
+    assert_arrays_equal(rbms.Dataset.from_csv(path, pole).to_arrays(), data.to_arrays())
+
+
+def test_from_episodes_equals_from_arrays(car, car_data):
+    """Minari-style episodes built from a collected dataset give the same
+    Dataset as from_arrays of its columns: same transitions, episode ids
+    0..n-1 and steps."""
+    a = car_data.to_arrays()
+    episodes = _episodes_of(a)
+    assert len(episodes) == 30
+    from_eps = rbms.Dataset.from_episodes(episodes, domain=car)
+    from_arr = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS}, episode_ids=a["episode_ids"], domain=car)
+    assert_arrays_equal(from_eps.to_arrays(), from_arr.to_arrays())
+    assert_arrays_equal(from_eps.to_arrays(), a)
+    # A generator of duck-typed mappings is accepted too.
+
+    class Episode:
+        def __init__(self, d):
+            self.d = d
+
+        def __getitem__(self, key):
+            return self.d[key]
+
+    duck = rbms.Dataset.from_episodes(Episode(e) for e in episodes)
+    assert_arrays_equal(duck.to_arrays(), a)
+
+
+def test_from_episodes_checks_lengths():
+    """An episode whose observations are not one longer than its actions is
+    a ValueError naming the episode; so is a missing key."""
+    ep = {
+        "observations": np.zeros((4, 2)),
+        "actions": np.zeros(4, int),
+        "rewards": np.zeros(4),
+        "terminations": np.zeros(4, bool),
+        "truncations": np.zeros(4, bool),
+    }
+    with pytest.raises(ValueError, match="episode 0"):
+        rbms.Dataset.from_episodes([ep])
+    good = dict(ep, actions=np.zeros(3, int), rewards=np.zeros(3), terminations=np.zeros(3, bool), truncations=np.zeros(3, bool))
+    assert len(rbms.Dataset.from_episodes([good])) == 3
+    missing = {k: v for k, v in good.items() if k != "rewards"}
+    with pytest.raises(ValueError, match="rewards"):
+        rbms.Dataset.from_episodes([good, missing])
+
+
+def test_from_arrays_validation():
+    """Bad arrays are ValueErrors saying what is wrong: mismatched lengths,
+    negative or out-of-range actions (with a domain), non-finite states."""
+    z = np.zeros((2, 2))
+    flags = np.zeros(2, bool)
+    with pytest.raises(ValueError, match="actions"):
+        rbms.Dataset.from_arrays(z, [0], [0.0, 0.0], z, flags, flags)
+    with pytest.raises(ValueError, match="negative"):
+        rbms.Dataset.from_arrays(z, [0, -1], [0.0, 0.0], z, flags, flags)
+    with pytest.raises(ValueError, match="out of range"):
+        rbms.Dataset.from_arrays(z, [0, 2], [0.0, 0.0], z, flags, flags, domain=rbms.Domain("mountain-car"))
+    with pytest.raises(ValueError, match="finite"):
+        rbms.Dataset.from_arrays(np.full((2, 2), np.nan), [0, 1], [0.0, 0.0], z, flags, flags)
+    with pytest.raises(ValueError, match="next_observations"):
+        rbms.Dataset.from_arrays(z, [0, 1], [0.0, 0.0], np.zeros((2, 3)), flags, flags)
+
+
+def test_dataset_of_other_dimension_is_rejected(car):
+    """A dataset whose states have another dimension than the domain's is a
+    ValueError when fitting, not a silent reshape."""
+    pole_data = rbms.Domain("cart-pole").collect(2, seed=0)
+    with pytest.raises(ValueError, match="dimensions"):
+        rbms.fit(car, pole_data)
+
+
+def test_collect_is_reproducible(car):
+    """collect(n, seed) is a function of (n, seed): the same seed gives the
+    same data; another seed other data; episode i is the same whatever n."""
+    a = car.collect(6, seed=4).to_arrays()
+    assert_arrays_equal(car.collect(6, seed=4).to_arrays(), a)
+    assert not np.array_equal(car.collect(6, seed=5).to_arrays()["observations"][:10], a["observations"][:10])
+    # Episode i draws from stream (seed, i): a longer collection extends it.
+    longer = car.collect(8, seed=4).to_arrays()
+    keep = longer["episode_ids"] < 6
+    assert_arrays_equal({k: v[keep] for k, v in longer.items()}, a)
+
+
+def test_collected_data_is_consistent(car, car_data):
+    """Collected transitions chain within an episode, rewards are the
+    mountain car's -1 per step, and each episode ends with exactly one
+    terminated-or-truncated flag, truncation at the horizon."""
+    a = car_data.to_arrays()
+    np.testing.assert_array_equal(a["rewards"], -1.0)
+    for e in np.unique(a["episode_ids"]):
+        rows = np.flatnonzero(a["episode_ids"] == e)
+        np.testing.assert_array_equal(a["steps"][rows], np.arange(len(rows)))
+        ends = a["terminated"][rows] | a["truncated"][rows]
+        assert ends[-1] and not ends[:-1].any()
+        assert not (a["terminated"][rows[-1]] and a["truncated"][rows[-1]])
+        if a["truncated"][rows[-1]]:
+            assert len(rows) == car.horizon
+        else:
+            assert len(rows) <= car.horizon
+            assert a["next_observations"][rows[-1], 0] >= car.settings["goal"]
+
+
+def test_non_integer_action_index_is_rejected():
+    """Actions are indices: a fractional action such as 1.7 is a ValueError
+    (as the CSV reader's "not a non-negative integer"), not silently
+    truncated to action 1. Integer-valued floats may be accepted."""
+    z = np.zeros((2, 2))
+    flags = np.zeros(2, bool)
+    exact = rbms.Dataset.from_arrays(z, np.array([0.0, 1.0]), [0.0, 0.0], z, flags, flags)
+    np.testing.assert_array_equal(exact.to_arrays()["actions"], [0, 1])
+    with pytest.raises(ValueError, match="action"):
+        rbms.Dataset.from_arrays(z, np.array([0.0, 1.7]), [0.0, 0.0], z, flags, flags)

@@ -1,0 +1,376 @@
+"""Errors reach Python as the right exceptions with useful messages: a
+user's exception from predict comes back as itself, bad returns, settings,
+files and fits are ValueErrors naming the culprit, and Ctrl-C stops a long
+fit promptly."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import rbms
+from conftest import CAR
+from rbms.examples import MountainCarModel
+
+#: Rows of one plan on the coarse grid: every node with both actions.
+GRID_ROWS = CAR["grid_x"] * CAR["grid_v"] * 2
+
+#: How soon after Ctrl-C a fit must have returned.
+INTERRUPT_LATENCY = 2.0
+
+
+class Boom(Exception):
+    """A user's own exception type."""
+
+
+class Armed(MountainCarModel):
+    """The numpy mountain car that raises Boom from predict, once armed,
+    on the calls `when(rows)` selects."""
+
+    name = "armed-mountain-car"
+
+    def __init__(self, when=lambda rows: True):
+        super().__init__()
+        self.armed = True
+        self.when = when
+
+    def predict(self, theta, states, actions):
+        if self.armed and self.when(len(actions)):
+            raise Boom(f"boom on {len(actions)} rows")
+        return super().predict(theta, states, actions)
+
+
+class Returns(MountainCarModel):
+    """The numpy mountain car whose predict returns `bad(good_result)`."""
+
+    def __init__(self, name, bad):
+        super().__init__()
+        self.name = name
+        self.bad = bad
+
+    def predict(self, theta, states, actions):
+        return self.bad(super().predict(theta, states, actions))
+
+
+def _assert_predict_in_traceback(excinfo):
+    """The traceback reaches the user's predict (this file's Armed.predict)."""
+    frames = [(e.name, str(e.path)) for e in excinfo.traceback]
+    assert any(name == "predict" and path.endswith("test_errors.py") for name, path in frames), frames
+
+
+# --- a user's exception from predict ---------------------------------------
+
+
+def test_predict_exception_propagates_from_ml_fit(car_data):
+    """An exception raised in predict during an ML fit comes back as that
+    exception (type and message), with a traceback through predict; the
+    domain works again afterwards."""
+    cls = Armed()
+    domain = rbms.Domain("mountain-car", model_class=cls, **CAR)
+    with pytest.raises(Boom, match=f"boom on {len(car_data)} rows") as excinfo:
+        rbms.fit(domain, car_data, method="ml")
+    _assert_predict_in_traceback(excinfo)
+    cls.armed = False
+    assert rbms.fit(domain, car_data, method="ml").theta is not None
+
+
+def test_predict_exception_propagates_from_rbms_planning(car_data):
+    """An exception raised in predict while RBMS plans (a whole-grid call,
+    after the ML start has been fitted, on a worker thread) comes back as
+    that exception with a traceback through predict."""
+    cls = Armed(when=lambda rows: rows == GRID_ROWS)
+    domain = rbms.Domain("mountain-car", model_class=cls, **CAR)
+    with pytest.raises(Boom, match=f"boom on {GRID_ROWS} rows") as excinfo:
+        rbms.fit(domain, car_data, method="rbms", budget=4, restarts=1)
+    _assert_predict_in_traceback(excinfo)
+    cls.armed = False
+    assert rbms.fit(domain, car_data, method="rbms", budget=2, restarts=0).method == "rbms"
+
+
+def test_predict_exception_propagates_from_evaluate(car_data):
+    """An exception raised in predict while the policy acts in evaluate
+    (one state's actions per call) comes back as that exception with a
+    traceback through predict; so does one raised while mfmc plans."""
+    cls = Armed(when=lambda rows: rows <= 2)
+    cls.armed = False
+    domain = rbms.Domain("mountain-car", model_class=cls, **CAR)
+    fit = rbms.fit(domain, car_data, method="ml")
+    cls.armed = True
+    with pytest.raises(Boom, match="boom on [12] rows") as excinfo:
+        domain.evaluate(fit, rollouts=2)
+    _assert_predict_in_traceback(excinfo)
+    cls.when = lambda rows: rows == GRID_ROWS
+    with pytest.raises(Boom) as excinfo:
+        rbms.mfmc(domain, car_data, fit, on_exhausted="pessimistic")
+    _assert_predict_in_traceback(excinfo)
+    cls.armed = False
+    assert domain.evaluate(fit, rollouts=2).rollouts == 2
+
+
+# --- predict returning the wrong thing -------------------------------------
+
+
+def test_wrong_shape_is_a_value_error_naming_class_and_shape(car_data):
+    """predict returning [N, 3] for a 2-D task is a ValueError naming the
+    class and the shape it returned."""
+    domain = rbms.Domain("mountain-car", model_class=Returns("three-columns", lambda y: np.zeros((len(y), 3))), **CAR)
+    with pytest.raises(ValueError, match="three-columns") as excinfo:
+        rbms.fit(domain, car_data)
+    assert re.search(rf"\b{len(car_data)},\s*3\b", str(excinfo.value)), str(excinfo.value)
+    flat = rbms.Domain("mountain-car", model_class=Returns("flat", lambda y: y.ravel()), **CAR)
+    with pytest.raises(ValueError, match="flat"):
+        rbms.fit(flat, car_data)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.int64])
+def test_wrong_dtype_is_a_value_error(car_data, dtype):
+    """predict returning float32 or int is a ValueError naming the class
+    and the dtype, not a silent conversion."""
+    name = f"returns-{np.dtype(dtype).name}"
+    domain = rbms.Domain("mountain-car", model_class=Returns(name, lambda y: y.astype(dtype)), **CAR)
+    with pytest.raises(ValueError, match=name) as excinfo:
+        rbms.fit(domain, car_data)
+    assert np.dtype(dtype).name in str(excinfo.value)
+
+
+def test_non_array_is_a_value_error(car_data):
+    """predict returning a list is a ValueError naming the class."""
+    domain = rbms.Domain("mountain-car", model_class=Returns("returns-list", lambda y: y.tolist()), **CAR)
+    with pytest.raises(ValueError, match="returns-list"):
+        rbms.fit(domain, car_data)
+
+
+def test_non_finite_prediction_everywhere_is_a_value_error(car_data):
+    """A class predicting NaN everywhere cannot be fitted (ValueError from
+    the fit, ML and RBMS alike) nor planned (ValueError from evaluate)."""
+    nan = Returns("all-nan", lambda y: np.full_like(y, np.nan))
+    domain = rbms.Domain("mountain-car", model_class=nan, **CAR)
+    for method in ("ml", "rbms"):
+        with pytest.raises(ValueError, match="finite"):
+            rbms.fit(domain, car_data, method=method, budget=2)
+    ok = rbms.Domain("mountain-car", model_class=Returns("all-nan", lambda y: y), **CAR)
+    fit = rbms.fit(ok, car_data)
+    with pytest.raises(ValueError, match="non-finite"):
+        domain.evaluate(fit, rollouts=1)
+
+
+def test_bad_model_class_is_rejected_when_the_domain_is_built():
+    """A model class without predict, without params, or with an empty or
+    inverted parameter box is a ValueError at Domain(...)."""
+
+    class NoPredict:
+        name = "no-predict"
+        params = [rbms.Param("a", 0.0, 1.0)]
+
+    class NoParams(rbms.ModelClass):
+        name = "no-params"
+
+        def predict(self, theta, states, actions):
+            return states
+
+    class Inverted(NoParams):
+        name = "inverted"
+        params = [rbms.Param("a", 1.0, 0.0)]
+
+    class LogAtZero(NoParams):
+        name = "log-at-zero"
+        params = [rbms.Param("a", 0.0, 1.0, log=True)]
+
+    with pytest.raises(ValueError, match="predict"):
+        rbms.Domain("mountain-car", model_class=NoPredict())
+    for cls in (NoParams, Inverted, LogAtZero):
+        with pytest.raises(ValueError, match=cls.name):
+            rbms.Domain("mountain-car", model_class=cls())
+
+
+# --- settings ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "domain, settings, key",
+    [
+        ("mountain-car", {"bogus": 1}, "bogus"),
+        ("mountain-car", {"grid_x": "abc"}, "grid_x"),
+        ("mountain-car", {"grid_x": -5}, "grid_x"),
+        ("mountain-car", {"grid_x": 1}, "grid_x"),
+        ("mountain-car", {"horizon": 0}, "horizon"),
+        ("mountain-car", {"rock": float("nan")}, "rock"),
+        ("mountain-car", {"rock": [1, 2]}, "rock"),
+        ("cart-pole", {"wind_form": "nope"}, "wind_form"),
+        ("hydro-cart-pole", {"grid_psi": 0}, "grid_psi"),
+    ],
+)
+def test_bad_domain_setting_names_the_key(domain, settings, key):
+    """A bad domain setting key or value is a ValueError naming the key."""
+    with pytest.raises(ValueError, match=re.escape(key)):
+        rbms.Domain(domain, **settings)
+
+
+def test_unknown_domain_lists_the_known_ones():
+    """An unknown domain name is a ValueError listing the built-in ones."""
+    with pytest.raises(ValueError, match="mountain-car"):
+        rbms.Domain("moon-car")
+
+
+@pytest.mark.parametrize(
+    "settings, key",
+    [
+        ({"bogus": 1}, "bogus"),
+        ({"search": "nope"}, "search"),
+        ({"budget": -1}, "budget"),
+        ({"budget": "many"}, "budget"),
+        ({"starts": 0}, "starts"),
+        ({"on_exhausted": "nope"}, "on_exhausted"),
+    ],
+)
+def test_bad_fit_setting_names_the_key(car, car_data, settings, key):
+    """A bad fit setting key or value is a ValueError naming the key."""
+    with pytest.raises(ValueError, match=re.escape(key)):
+        rbms.fit(car, car_data, method="rbms", **settings)
+
+
+def test_bad_method(car, car_data):
+    """An unknown method is a ValueError listing the known ones; the
+    true-model 'method' learns nothing and is refused."""
+    with pytest.raises(ValueError, match="ml-trimmed"):
+        rbms.fit(car, car_data, method="maximum-likelihood")
+    with pytest.raises(ValueError, match="true"):
+        rbms.fit(car, car_data, method="true-model")
+
+
+# --- files -------------------------------------------------------------------
+
+
+def test_bad_csv_names_file_and_line(tmp_path, car, car_data):
+    """A CSV with a bad number on line 3 is a ValueError naming the file,
+    the line and the column."""
+    good = tmp_path / "good.csv"
+    car_data.to_csv(good, car)
+    lines = good.read_text().splitlines()
+    assert lines[0].startswith("# actions") and lines[1].startswith("episode,")
+    fields = lines[2].split(",")
+    fields[3] = "0.0.1"  # column `v` of the first transition
+    lines[2] = ",".join(fields)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError) as excinfo:
+        rbms.Dataset.from_csv(bad, car)
+    message = str(excinfo.value)
+    assert str(bad) in message and "line 3" in message and "`v`" in message, message
+
+
+def test_csv_of_another_domain_is_rejected(tmp_path, car):
+    """A cart-pole CSV read as mountain-car data is a ValueError about the
+    header (or the declared actions), naming the file."""
+    pole = rbms.Domain("cart-pole")
+    path = tmp_path / "pole.csv"
+    pole.collect(2).to_csv(path, pole)
+    with pytest.raises(ValueError, match=re.escape(str(path))):
+        rbms.Dataset.from_csv(path, car)
+
+
+def test_missing_csv_names_the_file(tmp_path, car):
+    """A missing CSV file is an error naming the file."""
+    path = tmp_path / "missing.csv"
+    with pytest.raises((ValueError, OSError), match=re.escape(str(path))):
+        rbms.Dataset.from_csv(path, car)
+
+
+def test_corrupted_model_file_names_the_file(tmp_path, car, car_data):
+    """load_fit of a truncated (invalid JSON) model file is a ValueError
+    naming the file; so is a valid file of another domain."""
+    good = tmp_path / "fit.json"
+    rbms.fit(car, car_data).save(good)
+    bad = tmp_path / "corrupt.json"
+    bad.write_text(good.read_text()[:120])
+    with pytest.raises(ValueError, match=re.escape(str(bad))):
+        rbms.load_fit(bad, car)
+    with pytest.raises(ValueError, match=re.escape(str(good))):
+        rbms.load_fit(good, rbms.Domain("cart-pole"))
+    edited = json.loads(good.read_text())
+    edited["parameters"]["theta1"] = 5.0  # outside its box [-0.03, 0]
+    out_of_box = tmp_path / "box.json"
+    out_of_box.write_text(json.dumps(edited))
+    with pytest.raises(ValueError, match="theta1"):
+        rbms.load_fit(out_of_box, car)
+
+
+def test_fit_of_another_domain_is_refused(car, car_data):
+    """A fit of another domain or model class passed to evaluate or mfmc is
+    a ValueError, not a policy planned with the wrong model; neither Fit
+    nor "true" is accepted from anything else."""
+    fit = rbms.fit(car, car_data)
+    pole = rbms.Domain("cart-pole")
+    with pytest.raises(ValueError, match="cart-pole"):
+        pole.evaluate(fit, rollouts=1)
+    with pytest.raises(ValueError, match="cart-pole"):
+        rbms.mfmc(pole, pole.collect(2), fit)
+    numpy_car = rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR)
+    with pytest.raises(ValueError, match="numpy-mountain-car"):
+        numpy_car.evaluate(fit, rollouts=1)
+    for wrong in ("false", 3, None):
+        with pytest.raises(ValueError, match="Fit"):
+            car.evaluate(wrong, rollouts=1)
+
+
+# --- Ctrl-C ------------------------------------------------------------------
+
+
+def _interrupted_fit(domain, data):
+    """Run an RBMS fit that would take hours, send SIGINT 0.5 s in; return
+    the seconds from the signal to the fit's return."""
+    sent = []
+
+    def interrupt():
+        sent.append(time.perf_counter())
+        os.kill(os.getpid(), signal.SIGINT)
+
+    timer = threading.Timer(0.5, interrupt)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            rbms.fit(domain, data, method="rbms", budget=1_000_000, restarts=10)
+        returned = time.perf_counter()
+    finally:
+        timer.cancel()
+    assert sent, "the fit ended before the signal"
+    return returned - sent[0]
+
+
+@pytest.fixture
+def default_sigint():
+    """Python's default SIGINT handler (raise KeyboardInterrupt)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_ctrl_c_stops_a_long_rbms_fit(default_sigint):
+    """Ctrl-C during a long RBMS fit (default 500 x 250 grid, a budget of a
+    million evaluations, 10 restarts) raises KeyboardInterrupt within
+    INTERRUPT_LATENCY seconds of the signal -- however many restarts are
+    left -- and the domain fits normally afterwards."""
+    domain = rbms.Domain("mountain-car", rock=0.005)
+    data = domain.collect(30, seed=1)
+    latency = _interrupted_fit(domain, data)
+    assert latency < INTERRUPT_LATENCY, f"the fit returned {latency:.2f} s after Ctrl-C"
+    assert rbms.fit(domain, data, method="ml").theta is not None
+
+
+def test_ctrl_c_stops_a_long_rbms_fit_with_a_numpy_class(default_sigint):
+    """The same with the numpy model class, where the signal may arrive
+    while Python code runs in predict on a worker thread: KeyboardInterrupt
+    within INTERRUPT_LATENCY seconds, and the domain (and its class) work
+    afterwards."""
+    domain = rbms.Domain("mountain-car", model_class=MountainCarModel(), rock=0.005)
+    data = domain.collect(30, seed=1)
+    latency = _interrupted_fit(domain, data)
+    assert latency < INTERRUPT_LATENCY, f"the fit returned {latency:.2f} s after Ctrl-C"
+    assert rbms.fit(domain, data, method="ml").theta is not None

@@ -1,0 +1,279 @@
+"""Fitting (ML, trimmed ML, RBMS, tabular), evaluating and MFMC, and the
+numpy mountain-car class against the built-in one it re-implements."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import rbms
+from conftest import CAR
+from rbms.examples import MountainCarModel
+
+
+def _value(entry):
+    """An RBMS trace entry's MFMC value. The `Fit.trace` docstring calls it
+    `value`; the implementation names it `J`: accept exactly one."""
+    keys = {"value", "J"} & set(entry)
+    assert len(keys) == 1, f"trace entry {entry} has no (single) value key"
+    return entry[keys.pop()]
+
+
+def _theta_vector(fit, domain):
+    return np.array([fit.theta[name] for name, *_ in domain.params])
+
+
+def test_methods_and_settings_are_listed():
+    """The documented learners and fit settings are what the package lists."""
+    assert rbms.methods() == ["true-model", "ml", "ml-trimmed", "rbms", "rbms-safe", "ml-tabular"]
+    assert rbms.fit_settings() == [
+        "starts", "search", "restarts", "budget", "episodes_p", "on_exhausted", "mfmc_seed",
+        "accept", "bootstrap", "confidence", "lipschitz", "sparsity_probes",
+    ]
+
+
+@pytest.mark.parametrize(
+    "method, canonical",
+    [("ml", "ml"), ("ml-trimmed", "ml-trimmed"), ("rbms", "rbms"), ("ml-tabular", "ml-tabular"), ("tabular", "ml-tabular")],
+)
+def test_every_method_fits(car, car_data, method, canonical):
+    """Every learner (and the `tabular` alias) returns a Fit with its
+    canonical name; parametric fits have theta inside the class's box, the
+    tabular fit has none; only RBMS has a trace; the fit can be evaluated."""
+    fit = rbms.fit(car, car_data, method=method, budget=3)
+    assert fit.method == canonical
+    if canonical == "ml-tabular":
+        assert fit.theta is None
+    else:
+        assert sorted(fit.theta) == ["theta1", "theta2"]
+        for name, lo, hi, _ in car.params:
+            assert lo <= fit.theta[name] <= hi
+    assert isinstance(fit.report, dict)
+    assert (len(fit.trace) > 0) == (canonical == "rbms")
+    e = car.evaluate(fit, rollouts=3)
+    assert e.rollouts == 3 and -car.horizon <= e.mean <= 0
+
+
+def test_rbms_trace_and_report(car, car_data):
+    """RBMS starts from theta_ML (the first trace entry, start 0), spends at
+    most `budget` fresh evaluations, and returns the best point it saw: its
+    theta is a trace entry with the highest value, which is report["J"].
+    (theta_ML is the ML fit's with the same seed: the seed also draws ML's
+    starts.)"""
+    ml = rbms.fit(car, car_data, method="ml", seed=3)
+    fit = rbms.fit(car, car_data, method="rbms", budget=6, restarts=1, seed=3)
+    trace = fit.trace
+    assert trace[0]["start"] == 0
+    assert trace[0]["theta"] == pytest.approx(ml.theta, rel=1e-12)
+    assert {e["start"] for e in trace} <= {0, 1}
+    distinct = {tuple(sorted(e["theta"].items())) for e in trace}
+    assert len(distinct) <= 6
+    assert fit.report["evaluations"] <= 6
+    values = [_value(e) for e in trace if _value(e) is not None]
+    best = max(values)
+    assert fit.report["J"] == pytest.approx(best)
+    assert any(e["theta"] == fit.theta and _value(e) == best for e in trace)
+
+
+def test_fit_is_deterministic(car, car_data):
+    """The same data, method, settings and seed give the same theta and
+    trace; the seed matters to RBMS's restarts."""
+    a = rbms.fit(car, car_data, method="rbms", budget=4, restarts=1, seed=5)
+    b = rbms.fit(car, car_data, method="rbms", budget=4, restarts=1, seed=5)
+    assert a.theta == b.theta
+    assert a.trace == b.trace
+    c = rbms.fit(car, car_data, method="rbms", budget=4, restarts=1, seed=6)
+    assert [e["theta"] for e in c.trace if e["start"] == 1] != [e["theta"] for e in a.trace if e["start"] == 1]
+
+
+def test_numpy_class_ml_matches_builtin_and_batches_calls():
+    """The numpy MountainCarModel is the built-in class in numpy: on the
+    same 300 episodes (rock=0.005) its ML theta equals the built-in's to
+    1e-6 relative. And rbms calls predict in large batches: an ML fit makes
+    few calls (< 1000) that together pass more rows than the dataset has,
+    on average >= 10,000 rows per call (the whole dataset, or its screening
+    subsample, per residual) -- not one call per transition."""
+    builtin = rbms.Domain("mountain-car", **CAR)
+    numpy_domain = rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR)
+    assert numpy_domain.model_class == "numpy-mountain-car"
+    assert numpy_domain.params == builtin.params
+    data = builtin.collect(300, seed=1)
+    assert numpy_domain.callback_stats()["predict_calls"] == 0
+    want = rbms.fit(builtin, data, method="ml")
+    got = rbms.fit(numpy_domain, data, method="ml")
+    np.testing.assert_allclose(_theta_vector(got, numpy_domain), _theta_vector(want, builtin), rtol=1e-6)
+    stats = numpy_domain.callback_stats()
+    assert set(stats) == {"predict_calls", "predict_rows", "task_calls", "task_rows"}
+    assert 0 < stats["predict_calls"] < 1000
+    assert stats["predict_rows"] > len(data)
+    assert stats["predict_rows"] / stats["predict_calls"] >= 10_000
+    assert stats["task_calls"] == 0  # the built-in task needs no Python
+    assert builtin.callback_stats() == dict.fromkeys(stats, 0)
+
+
+@pytest.mark.slow
+def test_numpy_class_rbms_matches_builtin_and_beats_ml():
+    """RBMS with the numpy class reaches the goal where ML cannot.
+
+    With rock=0.005, 2500 collected episodes, the coarse 150 x 75 grid and
+    method="rbms", budget=16, restarts=1, seed=1, we assert:
+
+    - the numpy class's RBMS theta equals the built-in class's to 1e-6
+      relative, and its true return (100 rollouts) is within 1.0 of the
+      built-in RBMS policy's: the numpy class is the same model, so RBMS
+      must make the same choices with it;
+    - the ML policy (built-in class, same data) never reaches the goal
+      (mean return -500: the rock pulls ML's gravity to the left valley's);
+    - the numpy RBMS policy does: mean return >= -250 and at least 200
+      above ML's.
+
+    Not -150: on this coarse grid with a budget of 16, RBMS's best policy
+    takes ~187 steps for both classes (the true-model planner on the same
+    grid ~100); -150 needs the default grid or a larger budget, which would
+    take minutes.
+    """
+    builtin = rbms.Domain("mountain-car", **CAR)
+    numpy_domain = rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR)
+    data = builtin.collect(2500, seed=1)
+    settings = dict(method="rbms", seed=1, budget=16, restarts=1)
+    rbms_builtin = rbms.fit(builtin, data, **settings)
+    rbms_numpy = rbms.fit(numpy_domain, data, **settings)
+    np.testing.assert_allclose(
+        _theta_vector(rbms_numpy, numpy_domain), _theta_vector(rbms_builtin, builtin), rtol=1e-6
+    )
+    ml = rbms.fit(builtin, data, method="ml", seed=1)
+    assert rbms_numpy.report["ml_parameters"] == pytest.approx(ml.theta, rel=1e-6)
+
+    ml_return = builtin.evaluate(ml, rollouts=100, seed=1)
+    builtin_return = builtin.evaluate(rbms_builtin, rollouts=100, seed=1)
+    numpy_return = numpy_domain.evaluate(rbms_numpy, rollouts=100, seed=1)
+    assert ml_return.mean == -500.0
+    assert abs(numpy_return.mean - builtin_return.mean) <= 1.0
+    assert numpy_return.mean >= -250.0
+    assert numpy_return.mean >= ml_return.mean + 200.0
+
+
+def test_fortran_ordered_prediction_is_read_by_index(car_data):
+    """A float64 [N, d] prediction is the same prediction whatever its
+    memory layout: a class returning a Fortran-ordered copy (or a
+    transposed view) of the numpy class's result fits the same ML theta.
+    (Reading it in memory order would scramble x and v.)"""
+
+    class Fortran(MountainCarModel):
+        name = "numpy-mountain-car-fortran"
+
+        def predict(self, theta, states, actions):
+            return np.asfortranarray(super().predict(theta, states, actions))
+
+    class TransposedView(MountainCarModel):
+        name = "numpy-mountain-car-transposed"
+
+        def predict(self, theta, states, actions):
+            return np.ascontiguousarray(super().predict(theta, states, actions).T).T
+
+    want = rbms.fit(rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR), car_data)
+    for cls in (Fortran, TransposedView):
+        domain = rbms.Domain("mountain-car", model_class=cls(), **CAR)
+        got = rbms.fit(domain, car_data)
+        assert got.theta == pytest.approx(want.theta, rel=1e-9), cls.name
+
+
+def test_save_load_round_trip(tmp_path, car, car_data):
+    """Fit.save writes the CLI's model file and load_fit reads back the
+    same fit: method, report and theta bit for bit (a model file must
+    reproduce the policy exactly), and hence the same evaluation."""
+    for method in ("ml", "rbms"):
+        fit = rbms.fit(car, car_data, method=method, budget=3)
+        path = tmp_path / f"{method}.json"
+        fit.save(path)
+        text = json.loads(path.read_text())
+        assert text["domain"] == "mountain-car" and text["model_class"] == "standard-mountain-car"
+        back = rbms.load_fit(path, car)
+        assert back.method == fit.method
+        assert back.report == fit.report
+        assert back.theta == fit.theta, f"{method}: {back.theta!r} != {fit.theta!r}"
+        assert car.evaluate(back, rollouts=5).returns == car.evaluate(fit, rollouts=5).returns
+
+
+def test_load_fit_reads_parameters_exactly(tmp_path, car, car_data):
+    """load_fit reads a model file's parameters exactly as written: for 100
+    values spread over theta1's box, written by Python's json (shortest
+    round-trip repr), the loaded theta1 is that float bit for bit. A model
+    file that moves a parameter by an ulp on reading does not reproduce its
+    fit."""
+    path = tmp_path / "ml.json"
+    rbms.fit(car, car_data).save(path)
+    model = json.loads(path.read_text())
+    wrong = []
+    for x in np.random.default_rng(0).uniform(-0.03, 0.0, 100).tolist() + [-0.009572455403961469]:
+        model["parameters"]["theta1"] = x
+        path.write_text(json.dumps(model))
+        got = rbms.load_fit(path, car).theta["theta1"]
+        if got != x:
+            wrong.append((x, got))
+    assert not wrong, f"{len(wrong)} of 101 values read back differently, e.g. {wrong[:3]}"
+
+
+def test_tabular_fit_is_saved_against_its_csv(tmp_path, car, car_data):
+    """A tabular model is rebuilt from its dataset file: saving one fitted
+    on arrays is a ValueError saying so; one fitted on Dataset.from_csv
+    saves and loads back to the same policy."""
+    with pytest.raises(ValueError, match="from_csv"):
+        rbms.fit(car, car_data, method="tabular").save(tmp_path / "t.json")
+    csv = tmp_path / "d.csv"
+    car_data.to_csv(csv, car)
+    data = rbms.Dataset.from_csv(csv, car)
+    fit = rbms.fit(car, data, method="tabular")
+    fit.save(tmp_path / "t.json")
+    back = rbms.load_fit(tmp_path / "t.json", car)
+    assert back.method == "ml-tabular" and back.theta is None
+    assert car.evaluate(back, rollouts=5).returns == car.evaluate(fit, rollouts=5).returns
+
+
+def test_evaluation_statistics(car):
+    """Evaluation reports `rollouts` returns with mean = their mean, stderr
+    = their standard error, mean_steps = the mean episode length (-return
+    for the mountain car's -1 per step); the same seed repeats them; the
+    true-model planner reaches the goal."""
+    e = car.evaluate("true", rollouts=20, seed=3)
+    r = np.array(e.returns)
+    assert e.rollouts == len(r) == 20
+    assert e.mean == pytest.approx(r.mean())
+    assert e.stderr == pytest.approx(r.std(ddof=1) / np.sqrt(len(r)))
+    assert e.mean_steps == pytest.approx(-e.mean)
+    assert e.mean > -200
+    assert car.evaluate("true", rollouts=20, seed=3).returns == e.returns
+    assert car.evaluate("true", rollouts=20, seed=4).returns != e.returns
+
+
+def test_mfmc_estimate(car, car_data):
+    """MFMC from logged data: `episodes` artificial episodes whose returns
+    average to .mean, matches at finite distances, transitions used, the
+    same seed gives the same estimate, and sparsity_probes adds alpha_pT."""
+    m = rbms.mfmc(car, car_data, "true", episodes=4, on_exhausted="pessimistic", seed=2)
+    assert len(m.returns) == 4
+    assert m.mean == pytest.approx(np.mean(m.returns))
+    assert -car.horizon <= m.mean <= 0
+    assert m.transitions_used > 0
+    assert 0 <= m.mean_match_distance <= m.max_match_distance < np.inf
+    assert m.alpha_pt is None
+    again = rbms.mfmc(car, car_data, "true", episodes=4, on_exhausted="pessimistic", seed=2)
+    assert again.returns == m.returns
+    probed = rbms.mfmc(car, car_data, "true", episodes=4, on_exhausted="pessimistic", seed=2, sparsity_probes=5)
+    assert probed.alpha_pt is not None and probed.alpha_pt >= 0
+
+
+def test_mfmc_exhaustion_rules(car):
+    """When the data run out, on_exhausted="fail" is a ValueError saying so
+    and "pessimistic" fills the episodes with the worst reward and counts
+    them; an unknown rule is a ValueError listing the known ones."""
+    few = car.collect(3, seed=0)
+    with pytest.raises(ValueError, match="ran out of data"):
+        rbms.mfmc(car, few, "true", episodes=20, on_exhausted="fail")
+    m = rbms.mfmc(car, few, "true", episodes=20, on_exhausted="pessimistic")
+    assert m.exhausted_episodes > 0
+    assert m.mean >= -car.horizon
+    with pytest.raises(ValueError, match="pessimistic"):
+        rbms.mfmc(car, few, "true", on_exhausted="optimistic")

@@ -1,0 +1,68 @@
+"""Safe selection from Python: bootstrap intervals, paired comparisons and
+the `confident` rule's record of why it answered what it did."""
+
+import pytest
+
+import rbms
+
+
+def test_mfmc_bootstrap_interval_brackets_the_estimate(car, car_data):
+    """With resamples, the estimate comes with an interval around it; the
+    same seed gives the same interval."""
+    ml = rbms.fit(car, car_data, method="ml")
+    e = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic", bootstrap=40, seed=3)
+    lo, hi = e.interval
+    assert lo <= e.mean <= hi and lo < hi
+    again = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic", bootstrap=40, seed=3)
+    assert again.interval == e.interval
+    assert rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic").interval is None
+
+
+def test_compare_of_a_policy_with_itself_is_exactly_zero(car, car_data):
+    """Paired replicates share resamples and start states: a policy against
+    itself differs by nothing, in every replicate."""
+    ml = rbms.fit(car, car_data, method="ml")
+    c = rbms.compare(car, car_data, ml, ml, bootstrap=30, on_exhausted="pessimistic")
+    assert c.difference == 0.0
+    assert c.difference_interval == (0.0, 0.0)
+    assert c.first.mean == c.second.mean
+
+
+def test_compare_sees_the_true_model_beat_ml_with_the_rock(car):
+    """On the rock car with 300 episodes ML's plan never reaches the goal:
+    its paired difference from the true-model planner is confidently
+    positive (with 30 episodes the data cannot tell)."""
+    data = car.collect(300, seed=1)
+    ml = rbms.fit(car, data, method="ml")
+    c = rbms.compare(car, data, "true", ml, bootstrap=30, on_exhausted="pessimistic")
+    assert c.difference_interval[0] > 0, c
+
+
+def test_rbms_reports_its_selection_and_safe_forces_confident(car, car_data):
+    """Every RBMS fit records the rule and why; `rbms-safe` applies the
+    confident rule even when `accept` says otherwise."""
+    for method, accept, rule in [("rbms", "always", "always"), ("rbms", "confident", "confident"),
+                                 ("rbms-safe", "always", "confident")]:
+        f = rbms.fit(car, car_data, method=method, budget=6, restarts=1, bootstrap=30, accept=accept)
+        selection = f.report["selection"]
+        assert selection["rule"] == rule
+        assert selection["reason"]
+        if not selection["accepted"]:
+            assert f.theta == f.report["ml_parameters"]
+
+
+@pytest.mark.parametrize(
+    "settings, key",
+    [({"bootstrap": 0}, "bootstrap"), ({"confidence": 1.5}, "confidence"),
+     ({"lipschitz": -1.0}, "lipschitz"), ({"accept": "margin"}, "lipschitz"), ({"accept": "sometimes"}, "accept")],
+)
+def test_bad_safe_selection_settings_raise_value_error_naming_them(car, car_data, settings, key):
+    """Out-of-range safe-selection settings are ValueErrors naming the key."""
+    with pytest.raises(ValueError, match=key):
+        rbms.fit(car, car_data, method="rbms", **settings)
+
+
+def test_bad_mfmc_bootstrap_settings_raise(car, car_data):
+    """An interval's confidence must be in (0, 1)."""
+    with pytest.raises(ValueError, match="confidence"):
+        rbms.mfmc(car, car_data, "true", bootstrap=10, confidence=0.0)
