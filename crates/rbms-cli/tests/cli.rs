@@ -928,13 +928,24 @@ fn rbms_fit_reports_its_search_and_is_deterministic() {
     assert!((1..=12).contains(&evals), "{evals}");
     let trace = f["trace"].as_array().unwrap();
     assert!(!trace.is_empty());
-    // The best J is the maximum over the trace and at least the ML start's.
+    // The default rule is `confident`: the answer is the trace's best point
+    // if the bootstrap bound accepted it, else ML's fit; never below ML's J.
+    let selection = &f["selection"];
+    assert_eq!(selection["rule"], "confident");
     let best = f["J"].as_f64().unwrap();
     let max = trace
         .iter()
         .filter_map(|t| t["J"].as_f64())
         .fold(f64::NEG_INFINITY, f64::max);
-    assert_eq!(best, max);
+    let accepted = selection["accepted"].as_bool().unwrap();
+    let lower = selection["improvement_lower_bound"].as_f64();
+    assert_eq!(accepted, lower.is_none_or(|l| l > 0.0), "{selection}");
+    if accepted {
+        assert_eq!(best, max);
+    } else {
+        assert_eq!(best, f["J_ml"].as_f64().unwrap());
+        assert_eq!(report["parameters"], f["ml_parameters"]);
+    }
     assert!(best >= f["J_ml"].as_f64().unwrap());
     // The model file evaluates, and mfmc reports diagnostics for it.
     let e = json(&ok(

@@ -322,7 +322,9 @@ fn bad_experiments_and_stores_are_clear_errors() {
     );
 }
 
-/// Every built-in figure's quick profile runs end to end and plots.
+/// Every built-in figure's quick profile runs end to end and plots. The
+/// sweeps run their first half of (condition, seed) groups (`--shard 0/2`):
+/// every method and code path, in half the time.
 #[test]
 fn quick_profiles_of_every_built_in_figure_run_and_plot() {
     let dir = tempfile::tempdir().unwrap();
@@ -334,21 +336,21 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
         .collect();
     assert_eq!(names, ["fig2", "fig3a", "fig3b", "fig4a", "fig4b", "fig5"]);
     for name in names {
-        let out = run_ok(
-            d,
-            &[
-                "experiment",
-                "run",
-                name,
-                "--profile",
-                "quick",
-                "--store",
-                "q.db",
-                "--report",
-                "res",
-            ],
-            "2",
-        );
+        let mut args = vec![
+            "experiment",
+            "run",
+            name,
+            "--profile",
+            "quick",
+            "--store",
+            "q.db",
+            "--report",
+            "res",
+        ];
+        if name != "fig2" {
+            args.extend(["--shard", "0/2"]);
+        }
+        let out = run_ok(d, &args, "2");
         assert!(out.contains(" 0 failed"), "{name}: {out}");
         let png = std::fs::read(d.join(format!("res/{name}.png"))).unwrap();
         assert!(

@@ -26,6 +26,8 @@ pub struct JobOutcome {
     pub mfmc: Option<MfmcEstimate>,
     /// Objective evaluations (RBMS only).
     pub evaluations: Option<usize>,
+    /// How RBMS chose its answer (RBMS only).
+    pub selection: Option<method::Selection>,
     /// Transitions in the training data.
     pub transitions: usize,
     /// Wall time of the whole job.
@@ -77,15 +79,16 @@ pub fn run_job(
         };
         Some(method::estimate(domain, data, &policy, &mfmc)?.estimate)
     };
-    let evaluations = match &fitted.report {
-        method::FitReport::Rbms(r) => Some(r.evaluations),
-        _ => None,
+    let (evaluations, selection) = match &fitted.report {
+        method::FitReport::Rbms(r) => (Some(r.evaluations), r.selection.clone()),
+        _ => (None, None),
     };
     Ok(JobOutcome {
         theta: fitted.model.theta().map(<[f64]>::to_vec),
         evaluation,
         mfmc,
         evaluations,
+        selection,
         transitions: data.len(),
         wall_seconds: started.elapsed().as_secs_f64(),
     })

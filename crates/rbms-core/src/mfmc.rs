@@ -17,6 +17,7 @@
 //! by its undo log ([`KdTree::reset`]) and returns it, sparing the next
 //! call an allocation and initialisation the size of the index.
 
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Mutex, PoisonError};
 
 use rand::Rng;
@@ -320,7 +321,7 @@ impl<'a> MfmcEstimator<'a> {
     /// Estimate the return of `policy`.
     pub fn estimate(&self, policy: &dyn Policy) -> Result<MfmcEstimate, MfmcError> {
         let mut removals = self.take_removals();
-        let estimate = self.estimate_with(policy, &mut removals, &self.starts, None);
+        let estimate = self.estimate_with(policy, &mut removals, &self.starts, None, None);
         // Given back on success and on error alike (a panic drops it).
         self.give_back(removals);
         estimate
@@ -366,6 +367,12 @@ impl<'a> MfmcEstimator<'a> {
         seed: u64,
     ) -> Result<Vec<Vec<f64>>, MfmcError> {
         let runs = episode_runs(self.data);
+        // Resamples revisit the same logged states: each policy's action at
+        // a transition's next state is computed once for all of them.
+        let memos: Vec<ActionMemo> = policies
+            .iter()
+            .map(|_| ActionMemo::new(self.data.len()))
+            .collect();
         let by_resample: Vec<Vec<f64>> = (0..resamples)
             .into_par_iter()
             .map(|b| {
@@ -391,11 +398,17 @@ impl<'a> MfmcEstimator<'a> {
                     .collect();
                 policies
                     .iter()
-                    .map(|policy| {
+                    .zip(&memos)
+                    .map(|(policy, memo)| {
                         let mut removals = self.take_removals();
                         let mut left = copies.clone();
-                        let e =
-                            self.estimate_with(*policy, &mut removals, &starts, Some(&mut left));
+                        let e = self.estimate_with(
+                            *policy,
+                            &mut removals,
+                            &starts,
+                            Some(&mut left),
+                            Some(memo),
+                        );
                         self.give_back(removals);
                         e.map(|e| e.mean_return)
                     })
@@ -417,6 +430,7 @@ impl<'a> MfmcEstimator<'a> {
         removals: &mut [Removals],
         starts: &[Vec<f64>],
         mut copies: Option<&mut [Vec<u32>]>,
+        memo: Option<&ActionMemo>,
     ) -> Result<MfmcEstimate, MfmcError> {
         let index = self.index;
         let horizon = self.task.horizon();
@@ -429,9 +443,14 @@ impl<'a> MfmcEstimator<'a> {
             (0usize, 0usize, 0.0f64, 0.0f64);
         for (episode, start) in starts.iter().enumerate() {
             let mut s: &[f64] = start;
+            // The transition whose next state `s` is (none at the start).
+            let mut at: Option<usize> = None;
             let mut ret = 0.0;
             for step in 0..horizon {
-                let a = policy.act(s);
+                let a = match (memo, at) {
+                    (Some(memo), Some(i)) => memo.act(i, || policy.act(s)),
+                    _ => policy.act(s),
+                };
                 let g = index.group(a);
                 index.coords(s, values[a], &mut q);
                 let tree = &index.trees[g];
@@ -478,6 +497,7 @@ impl<'a> MfmcEstimator<'a> {
                     break;
                 }
                 s = self.data.next_state(i);
+                at = Some(i);
             }
             returns.push(ret);
         }
@@ -496,6 +516,36 @@ impl<'a> MfmcEstimator<'a> {
             exhausted_episodes: exhausted,
             trace,
         })
+    }
+}
+
+/// A deterministic policy's actions at the next states of a dataset's
+/// transitions, filled as they are asked for; shared by concurrent
+/// estimates (a race only computes an action twice, with the same result).
+struct ActionMemo(Vec<AtomicU8>);
+
+impl ActionMemo {
+    const UNKNOWN: u8 = u8::MAX;
+
+    fn new(transitions: usize) -> Self {
+        Self(
+            (0..transitions)
+                .map(|_| AtomicU8::new(Self::UNKNOWN))
+                .collect(),
+        )
+    }
+
+    /// The action at transition `i`'s next state, from `act` the first time.
+    fn act(&self, i: usize, act: impl FnOnce() -> usize) -> usize {
+        match self.0[i].load(Ordering::Relaxed) {
+            Self::UNKNOWN => {
+                let a = act();
+                // Action sets hold at most 21 actions, so `a` fits below UNKNOWN.
+                self.0[i].store(a as u8, Ordering::Relaxed);
+                a
+            }
+            a => a as usize,
+        }
     }
 }
 

@@ -177,3 +177,82 @@ fn paired_replicates_of_one_policy_are_equal_and_thread_count_independent() {
     // Resamples differ from one another.
     assert!(one[0].iter().any(|&m| m != one[0][0]));
 }
+
+/// A policy counting its calls.
+struct Counted(std::sync::atomic::AtomicUsize);
+impl Policy for Counted {
+    fn act(&self, _s: &[f64]) -> usize {
+        self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        0
+    }
+}
+
+#[test]
+fn resamples_ask_a_policy_once_per_logged_state() {
+    // Two-step episodes, so the second step acts at a logged next state.
+    let task = OneStep::new();
+    let mut d = Dataset::new(1, 2);
+    let mut rng = rng_for(4, Stream::Data, 0);
+    for e in 0..200u32 {
+        let x = [rng.random::<f64>()];
+        let y = [rng.random::<f64>()];
+        for (step, s, n, terminated) in [(0, &x, &y, false), (1, &y, &x, true)] {
+            d.push(Transition {
+                episode: e,
+                step,
+                state: s,
+                action: 0,
+                reward: 1.0,
+                next_state: n,
+                terminated,
+                truncated: false,
+            })
+            .unwrap();
+        }
+    }
+    struct TwoStep(OneStep);
+    impl Task for TwoStep {
+        fn state_space(&self) -> &StateSpace {
+            self.0.state_space()
+        }
+        fn actions(&self) -> &ActionSet {
+            self.0.actions()
+        }
+        fn reward(&self, s: &[f64]) -> f64 {
+            self.0.reward(s)
+        }
+        fn reward_bounds(&self) -> (f64, f64) {
+            self.0.reward_bounds()
+        }
+        fn is_terminal(&self, s: &[f64]) -> bool {
+            self.0.is_terminal(s)
+        }
+        fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
+            self.0.sample_start(rng, s)
+        }
+        fn horizon(&self) -> usize {
+            2
+        }
+    }
+    let task = TwoStep(task);
+    let index = MfmcIndex::new(
+        &d,
+        &task,
+        DistanceSpec::range_normalised(task.state_space()),
+    )
+    .unwrap();
+    let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
+    let policy = Counted(Default::default());
+    let (resamples, p) = (100, 10);
+    let reps = mfmc.bootstrap(&[&policy], resamples, 1).unwrap();
+    assert_eq!(reps[0].len(), resamples);
+    let calls = policy.0.load(std::sync::atomic::Ordering::Relaxed);
+    // Every start state is asked once per resample; a logged next state at
+    // most once over all resamples: at most the 200 non-terminal
+    // transitions' next states. Asked per resample instead, about half of
+    // the 1000 artificial episodes would take a second step (~500 calls).
+    assert!(
+        calls >= resamples * p && calls <= resamples * p + 200,
+        "{calls} calls"
+    );
+}

@@ -343,6 +343,15 @@ fn fill_from_outcome(r: &mut Record, domain: &dyn Domain, o: &JobOutcome) {
     r.mean_steps = Some(o.evaluation.mean_steps());
     r.mfmc = o.mfmc.as_ref().map(|m| m.mean_return);
     r.evaluations = o.evaluations.map(|e| e as i64);
+    // What the columns do not hold: how many of the MFMC episodes ran out
+    // of data, and how RBMS chose its answer.
+    r.extra = Some(
+        serde_json::json!({
+            "mfmc_exhausted_episodes": o.mfmc.as_ref().map(|m| m.exhausted_episodes),
+            "selection": o.selection,
+        })
+        .to_string(),
+    );
 }
 
 /// Fig. 2: the true-model policy's MFMC episodes, with the data's states.
