@@ -243,3 +243,19 @@ def test_non_integer_action_index_is_rejected():
     np.testing.assert_array_equal(exact.to_arrays()["actions"], [0, 1])
     with pytest.raises(ValueError, match="action"):
         rbms.Dataset.from_arrays(z, np.array([0.0, 1.7]), [0.0, 0.0], z, flags, flags)
+
+
+def test_to_csv_defaults_to_the_domain_the_data_came_from(car, tmp_path):
+    """Collected data know their domain, so `to_csv(path)` needs no domain;
+    arrays without one are refused with a message saying what to pass."""
+    data = car.collect(3, seed=2)
+    data.to_csv(tmp_path / "d.csv")
+    back = rbms.Dataset.from_csv(tmp_path / "d.csv", car)
+    assert len(back) == len(data)
+    back.to_csv(tmp_path / "again.csv")
+    assert (tmp_path / "again.csv").read_text() == (tmp_path / "d.csv").read_text()
+    a = data.to_arrays()
+    loose = rbms.Dataset.from_arrays(a["observations"], a["actions"], a["rewards"],
+                                     a["next_observations"], a["terminated"], a["truncated"])
+    with pytest.raises(ValueError, match="domain="):
+        loose.to_csv(tmp_path / "x.csv")

@@ -18,13 +18,19 @@ use rbms_core::task::{ActionSet, Policy, StateSpace, Task};
 struct OneStep {
     space: StateSpace,
     actions: ActionSet,
+    horizon: usize,
 }
 
 impl OneStep {
     fn new() -> Self {
+        Self::with_horizon(1)
+    }
+
+    fn with_horizon(horizon: usize) -> Self {
         Self {
             space: StateSpace::new(&["x"], &[0.0], &[1.0]),
             actions: ActionSet::new(vec![0.0, 1.0]),
+            horizon,
         }
     }
 }
@@ -49,7 +55,7 @@ impl Task for OneStep {
         s[0] = rng.random::<f64>();
     }
     fn horizon(&self) -> usize {
-        1
+        self.horizon
     }
 }
 
@@ -190,7 +196,7 @@ impl Policy for Counted {
 #[test]
 fn resamples_ask_a_policy_once_per_logged_state() {
     // Two-step episodes, so the second step acts at a logged next state.
-    let task = OneStep::new();
+    let task = OneStep::with_horizon(2);
     let mut d = Dataset::new(1, 2);
     let mut rng = rng_for(4, Stream::Data, 0);
     for e in 0..200u32 {
@@ -210,31 +216,6 @@ fn resamples_ask_a_policy_once_per_logged_state() {
             .unwrap();
         }
     }
-    struct TwoStep(OneStep);
-    impl Task for TwoStep {
-        fn state_space(&self) -> &StateSpace {
-            self.0.state_space()
-        }
-        fn actions(&self) -> &ActionSet {
-            self.0.actions()
-        }
-        fn reward(&self, s: &[f64]) -> f64 {
-            self.0.reward(s)
-        }
-        fn reward_bounds(&self) -> (f64, f64) {
-            self.0.reward_bounds()
-        }
-        fn is_terminal(&self, s: &[f64]) -> bool {
-            self.0.is_terminal(s)
-        }
-        fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
-            self.0.sample_start(rng, s)
-        }
-        fn horizon(&self) -> usize {
-            2
-        }
-    }
-    let task = TwoStep(task);
     let index = MfmcIndex::new(
         &d,
         &task,

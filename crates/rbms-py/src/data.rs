@@ -20,13 +20,17 @@ pub struct PyDataset {
     pub data: Arc<Dataset>,
     /// The CSV file it was read from: a tabular fit is saved against it.
     pub source: Option<PathBuf>,
+    /// The domain it was collected from or read for, if any: the default
+    /// of `to_csv`.
+    domain: Option<Py<PyDomain>>,
 }
 
 impl PyDataset {
-    pub fn new(data: Dataset, source: Option<PathBuf>) -> Self {
+    pub fn new(data: Dataset, source: Option<PathBuf>, domain: Option<Py<PyDomain>>) -> Self {
         Self {
             data: Arc::new(data),
             source,
+            domain,
         }
     }
 
@@ -112,7 +116,7 @@ impl PyDataset {
         terminated: &Bound<'_, PyAny>,
         truncated: &Bound<'_, PyAny>,
         episode_ids: Option<&Bound<'_, PyAny>>,
-        domain: Option<PyRef<'_, PyDomain>>,
+        domain: Option<Bound<'_, PyDomain>>,
     ) -> PyResult<Self> {
         let (n, d, states) = matrix_rows("observations", &as_array(observations, "float64")?)?;
         let (n2, d2, next) = matrix_rows(
@@ -150,7 +154,7 @@ impl PyDataset {
             )));
         }
         let count = match &domain {
-            Some(dom) => dom.domain().task().actions().len(),
+            Some(dom) => dom.get().domain().task().actions().len(),
             None => (actions.iter().copied().max().unwrap_or(0) as usize + 1).max(2),
         };
         let mut data = Dataset::new(d, count);
@@ -185,7 +189,7 @@ impl PyDataset {
                 step = 0;
             }
         }
-        Ok(Self::new(data, None))
+        Ok(Self::new(data, None, domain.map(Bound::unbind)))
     }
 
     /// From Minari-style episodes: an iterable of mappings with
@@ -197,7 +201,7 @@ impl PyDataset {
     fn from_episodes(
         py: Python<'_>,
         episodes: &Bound<'_, PyAny>,
-        domain: Option<PyRef<'_, PyDomain>>,
+        domain: Option<Bound<'_, PyDomain>>,
     ) -> PyResult<Self> {
         let np = py.import("numpy")?;
         let columns = [
@@ -270,17 +274,33 @@ impl PyDataset {
     /// Read the CLI's CSV format for `domain` (errors name the file, line
     /// and field).
     #[staticmethod]
-    fn from_csv(py: Python<'_>, path: PathBuf, domain: PyRef<'_, PyDomain>) -> PyResult<Self> {
-        let task = domain.domain().task();
+    fn from_csv(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<Self> {
+        let task = domain.get().domain().task();
         let data = py
             .allow_threads(|| rbms::dataset_file::read(&path, task))
             .map_err(value_error)?;
-        Ok(Self::new(data, Some(path)))
+        Ok(Self::new(data, Some(path), Some(domain.unbind())))
     }
 
-    /// Write the CLI's CSV format (column names from `domain`).
-    fn to_csv(&self, py: Python<'_>, path: PathBuf, domain: PyRef<'_, PyDomain>) -> PyResult<()> {
-        let data = self.for_domain(&domain)?;
+    /// Write the CLI's CSV format (column names from `domain`, by default
+    /// the domain the data were collected from or read for).
+    #[pyo3(signature = (path, domain=None))]
+    fn to_csv(
+        &self,
+        py: Python<'_>,
+        path: PathBuf,
+        domain: Option<Bound<'_, PyDomain>>,
+    ) -> PyResult<()> {
+        let domain =
+            match (domain, &self.domain) {
+                (Some(d), _) => d,
+                (None, Some(d)) => d.bind(py).clone(),
+                (None, None) => return Err(PyValueError::new_err(
+                    "to_csv needs domain=: these data were not collected from or read for a domain",
+                )),
+            };
+        let domain = domain.get();
+        let data = self.for_domain(domain)?;
         let task = domain.domain().task();
         py.allow_threads(|| rbms::dataset_file::write(&path, task, &data))
             .map_err(|e| PyValueError::new_err(format!("{e:#}")))

@@ -548,7 +548,7 @@ impl PyDomain {
             ))
         })?;
         let data = d.guard.run(py, || sim.collect(episodes, seed))?;
-        Ok(PyDataset::new(data, None))
+        Ok(PyDataset::new(data, None, Some(slf.clone().unbind())))
     }
 
     /// Mean return of `rollouts` true-system episodes of the policy planned
