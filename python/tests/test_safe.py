@@ -66,3 +66,15 @@ def test_bad_mfmc_bootstrap_settings_raise(car, car_data):
     """An interval's confidence must be in (0, 1)."""
     with pytest.raises(ValueError, match="confidence"):
         rbms.mfmc(car, car_data, "true", bootstrap=10, confidence=0.0)
+
+
+def test_a_lipschitz_constant_brings_alpha_and_the_bias_bound(car, car_data):
+    """Asking for the bias bound C alpha_pT probes the data's sparsity by
+    default, and the bound scales with C."""
+    plain = rbms.mfmc(car, car_data, "true", on_exhausted="pessimistic")
+    assert plain.alpha_pt is None and plain.bias_bound is None
+    one = rbms.mfmc(car, car_data, "true", on_exhausted="pessimistic", lipschitz=1.0)
+    two = rbms.mfmc(car, car_data, "true", on_exhausted="pessimistic", lipschitz=2.0)
+    assert one.alpha_pt is not None and one.alpha_pt > 0
+    assert one.bias_bound == pytest.approx(one.alpha_pt)
+    assert two.bias_bound == pytest.approx(2 * one.bias_bound)

@@ -143,12 +143,9 @@ impl MfmcCmdArgs {
             s.confidence = v;
         }
         s.lipschitz = b.lipschitz;
-        // The bias bound needs alpha_pT: probe by default when it is asked for.
-        s.sparsity_probes = self.sparsity_probes.unwrap_or(if b.lipschitz.is_some() {
-            rbms_core::method::DEFAULT_SPARSITY_PROBES
-        } else {
-            0
-        });
+        if let Some(v) = self.sparsity_probes {
+            s.sparsity_probes = v;
+        }
         s
     }
 }

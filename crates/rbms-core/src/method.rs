@@ -983,7 +983,8 @@ pub struct MfmcSettings {
     /// Seed of the start states.
     pub seed: u64,
     /// Random probes per action for the data's `k`-sparsity `alpha_{pT}`
-    /// (0: not estimated).
+    /// (0: not estimated, unless `lipschitz` asks for the bias bound:
+    /// then [`DEFAULT_SPARSITY_PROBES`]).
     pub sparsity_probes: usize,
     /// Keep every match (for plots).
     pub trace: bool,
@@ -1001,19 +1002,18 @@ impl MfmcSettings {
     /// Check the ranges, naming the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
-        if self.bootstrap > 0 {
-            check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
+        // Without resamples the interval settings are unused; `bootstrap`
+        // itself is then checked as if it were 1.
+        check_bootstrap(self.bootstrap.max(1), self.confidence, self.lipschitz)
+    }
+
+    /// Probes for `alpha_pT`: as set, or the default when only the bias
+    /// bound asks for it.
+    fn probes(&self) -> usize {
+        match (self.sparsity_probes, self.lipschitz) {
+            (0, Some(_)) => DEFAULT_SPARSITY_PROBES,
+            (n, _) => n,
         }
-        check(
-            self.lipschitz.is_none_or(|c| c.is_finite() && c >= 0.0),
-            "lipschitz",
-            "must be finite and >= 0",
-        )?;
-        check(
-            self.lipschitz.is_none() || self.sparsity_probes >= 1,
-            "sparsity_probes",
-            "must be >= 1 when lipschitz is set",
-        )
     }
 }
 
@@ -1113,14 +1113,15 @@ fn estimate_all(
         trace: settings.trace,
     };
     let mfmc = MfmcEstimator::new(task, data, &index, config)?;
-    let sparsity_alpha_pt = if settings.sparsity_probes > 0 {
+    let probes = settings.probes();
+    let sparsity_alpha_pt = if probes > 0 {
         let k = settings.episodes_p * task.horizon();
         Some(sparsity(
             data,
             task,
             &domain.distance(),
             k,
-            settings.sparsity_probes,
+            probes,
             settings.seed,
         )?)
     } else {

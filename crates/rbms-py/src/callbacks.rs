@@ -259,8 +259,10 @@ impl PyTask {
         }
     }
 
+    /// Call `f` (the task's `which`) on `states`, read by `read` into `out`.
     fn call<T: Default + Clone>(
         &self,
+        f: &Py<PyAny>,
         which: &str,
         states: &[f64],
         out: &mut [T],
@@ -269,11 +271,6 @@ impl PyTask {
         if !self.guard.stopped() {
             self.count.add(out.len());
             let result = Python::with_gil(|py| {
-                let f = if which == "reward" {
-                    &self.reward
-                } else {
-                    &self.is_terminal
-                };
                 let got = f.bind(py).call1((matrix(py, states, self.space.dim())?,))?;
                 read(&got, &format!("task.{which}"), out.len())
             });
@@ -322,7 +319,7 @@ impl Task for PyTask {
     }
 
     fn reward_batch(&self, states: &[f64], reward: &mut [f64]) {
-        self.call("reward", states, reward, |got, who, n| {
+        self.call(&self.reward, "reward", states, reward, |got, who, n| {
             let v = checked_f64(
                 &got.py()
                     .import("numpy")?
@@ -340,7 +337,13 @@ impl Task for PyTask {
     }
 
     fn terminal_batch(&self, states: &[f64], terminal: &mut [bool]) {
-        self.call("is_terminal", states, terminal, checked_bool)
+        self.call(
+            &self.is_terminal,
+            "is_terminal",
+            states,
+            terminal,
+            checked_bool,
+        )
     }
 }
 

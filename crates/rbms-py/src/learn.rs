@@ -10,7 +10,7 @@ use rbms::model_file::{DataSource, ModelFile};
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{
     self, Fit, FitReport, Method, MethodError, MethodSettings, MfmcReport, MfmcSettings, Model,
-    DEFAULT_BOOTSTRAP, DEFAULT_ROLLOUTS, DEFAULT_SPARSITY_PROBES,
+    DEFAULT_BOOTSTRAP, DEFAULT_ROLLOUTS,
 };
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::rng::{rng_for, SimRng, Stream};
@@ -359,11 +359,7 @@ fn mfmc_settings(
         episodes_p: episodes.unwrap_or(defaults.episodes_p),
         on_exhausted,
         seed: seed.unwrap_or(defaults.seed),
-        sparsity_probes: sparsity_probes.unwrap_or(if lipschitz.is_some() {
-            DEFAULT_SPARSITY_PROBES
-        } else {
-            0
-        }),
+        sparsity_probes: sparsity_probes.unwrap_or(defaults.sparsity_probes),
         trace: false,
         bootstrap,
         confidence: confidence.unwrap_or(defaults.confidence),
