@@ -47,6 +47,7 @@ __all__ = [
     "MfmcEstimate",
     "ModelClass",
     "Param",
+    "PolicyClass",
     "Simulation",
     "Task",
     "compare",
@@ -88,6 +89,27 @@ class ModelClass:
         """Next states ``[N, d]`` (float64) for ``theta[k]``, ``states[N, d]``
         and ``actions[N]`` (action *values*, not indices)."""
         raise NotImplementedError(f"{type(self).__name__}.predict")
+
+
+class PolicyClass:
+    """Base class of a user's directly parameterised policy, for policy
+    search (``method="rbms-ps"``): RBMS's search and MFMC objective over
+    the policy's parameters, with no model and no planning.
+
+    Set ``name`` (written to policy files) and ``params`` (a list of
+    :class:`Param`), and implement :meth:`act`; pass an instance as
+    ``policy_class=`` to :class:`Domain` or :meth:`Domain.custom`. ``act``
+    must be deterministic. rbms calls it with one state at a time (each
+    MFMC step depends on the action before it), so keep it cheap.
+    """
+
+    name: str = ""
+    params: Sequence[Param] = ()
+
+    def act(self, theta: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """Action *indices* ``[N]`` (integers below the number of actions)
+        for ``theta[k]`` and ``states[N, d]``."""
+        raise NotImplementedError(f"{type(self).__name__}.act")
 
 
 @dataclass

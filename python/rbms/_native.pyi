@@ -21,9 +21,16 @@ def fit_settings() -> List[str]:
 class Domain:
     """A decision problem, a model class and a planner grid."""
 
-    def __init__(self, name: str, model_class: Optional[Any] = None, **settings: Any) -> None:
+    def __init__(
+        self,
+        name: str,
+        model_class: Optional[Any] = None,
+        policy_class: Optional[Any] = None,
+        **settings: Any,
+    ) -> None:
         """A built-in domain with the CLI's ``--set`` settings; ``model_class``
-        (an :class:`rbms.ModelClass`) replaces the built-in class. Bad keys
+        (an :class:`rbms.ModelClass`) and ``policy_class`` (an
+        :class:`rbms.PolicyClass`) replace the built-in classes. Bad keys
         and values raise ``ValueError`` naming the key."""
     @staticmethod
     def custom(
@@ -33,10 +40,12 @@ class Domain:
         distance_weights: Optional[Sequence[float]] = None,
         true_step: Optional[Any] = None,
         name: str = "custom",
+        policy_class: Optional[Any] = None,
     ) -> "Domain":
         """A domain from an :class:`rbms.Task`, a model class and grid point
         counts per state dimension. ``true_step(state, action_value, rng)``
-        makes ``collect`` and ``evaluate`` available."""
+        makes ``collect`` and ``evaluate`` available; ``policy_class``
+        makes ``method="rbms-ps"`` available."""
     @property
     def name(self) -> str: ...
     @property
@@ -56,6 +65,10 @@ class Domain:
     @property
     def params(self) -> List[Tuple[str, float, float, bool]]: ...
     @property
+    def policy_class(self) -> Optional[str]: ...
+    @property
+    def policy_params(self) -> List[Tuple[str, float, float, bool]]: ...
+    @property
     def has_true_system(self) -> bool: ...
     def collect(self, episodes: int, seed: int = 0) -> "Dataset":
         """Episodes of the behaviour policy on the true system."""
@@ -63,7 +76,8 @@ class Domain:
         """The planned policy's mean return on the true system."""
     def simulation(self) -> "Simulation": ...
     def callback_stats(self) -> Dict[str, int]:
-        """Python calls so far: predict_calls, predict_rows, task_calls, task_rows."""
+        """Python calls so far: predict_calls, predict_rows, task_calls,
+        task_rows, act_calls."""
 
 class Dataset:
     """Logged transitions grouped in episodes."""
@@ -98,6 +112,8 @@ class Fit:
     def method(self) -> str: ...
     @property
     def theta(self) -> Optional[Dict[str, float]]: ...
+    @property
+    def is_policy(self) -> bool: ...
     @property
     def trace(self) -> List[Dict[str, Any]]: ...
     @property

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from . import ModelClass, Param
+from . import ModelClass, Param, PolicyClass
 
 #: The two-valley mountain car's left wall (one period of sin(3x) left of
 #: the standard car's).
@@ -33,3 +33,21 @@ class MountainCarModel(ModelClass):
         v2 = np.where(wall, np.maximum(v2, 0.0), v2)
         x2 = np.where(wall, self.x_min, np.where(x2 > self.x_max, self.x_max, x2))
         return np.stack([x2, v2], axis=1)
+
+
+class SwitchingLinePolicy(PolicyClass):
+    """Mountain car's energy-pumping rule: push right when
+    ``v > slope * (x - offset)`` (the line clipped to the speed limit),
+    else left; a state on the line pushes left. The built-in
+    ``switching-line`` policy class, in numpy, with the same boxes."""
+
+    name = "numpy-switching-line"
+
+    def __init__(self, max_speed: float = 0.07, x_min: float = X_MIN, x_max: float = 0.6):
+        slope = 8.0 * max_speed / (x_max - x_min)
+        self.params = [Param("offset", x_min, x_max), Param("slope", -slope, slope)]
+        self.max_speed = max_speed
+
+    def act(self, theta, states):
+        line = np.clip(theta[1] * (states[:, 0] - theta[0]), -self.max_speed, self.max_speed)
+        return (states[:, 1] > line).astype(np.int64)

@@ -27,7 +27,9 @@ def _theta_vector(fit, domain):
 
 def test_methods_and_settings_are_listed():
     """The documented learners and fit settings are what the package lists."""
-    assert rbms.methods() == ["true-model", "ml", "ml-trimmed", "rbms", "rbms-safe", "ml-tabular"]
+    assert rbms.methods() == [
+        "true-model", "ml", "ml-trimmed", "rbms", "rbms-safe", "rbms-ps", "ml-tabular",
+    ]
     assert rbms.fit_settings() == [
         "starts", "search", "restarts", "budget", "episodes_p", "on_exhausted", "mfmc_seed",
         "accept", "bootstrap", "confidence", "lipschitz", "sparsity_probes",
@@ -105,7 +107,7 @@ def test_numpy_class_ml_matches_builtin_and_batches_calls():
     got = rbms.fit(numpy_domain, data, method="ml")
     np.testing.assert_allclose(_theta_vector(got, numpy_domain), _theta_vector(want, builtin), rtol=1e-6)
     stats = numpy_domain.callback_stats()
-    assert set(stats) == {"predict_calls", "predict_rows", "task_calls", "task_rows"}
+    assert set(stats) == {"predict_calls", "predict_rows", "task_calls", "task_rows", "act_calls"}
     assert 0 < stats["predict_calls"] < 1000
     assert stats["predict_rows"] > len(data)
     assert stats["predict_rows"] / stats["predict_calls"] >= 10_000

@@ -206,7 +206,7 @@ pub struct MfmcArgs {
 /// RBMS search settings; unset flags take the core's defaults.
 #[derive(Args, Debug, Clone)]
 pub struct SearchArgs {
-    /// Search strategy [default: gradient].
+    /// Search strategy [default: gradient; compass for rbms-ps].
     #[arg(long, value_parser = search_choice())]
     pub search: Option<SearchKind>,
     /// Random restarts in addition to the ML start [default: 4].

@@ -2,6 +2,11 @@
 //! by name, how they were fitted (the core's typed [`FitReport`]) and from
 //! which data. Reading checks every field against the domain and turns the
 //! file back into a core [`Model`].
+//!
+//! A policy file (what policy search writes when its policy is the answer)
+//! is the same document under its own format tag, [`POLICY_FORMAT`]: its
+//! `model_class` names the domain's policy class, and reading it gives a
+//! [`Model::Policy`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -9,7 +14,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
 use rbms_core::method::{self, Fit, FitReport, Method, Model};
-use rbms_core::task::{check_params, named};
+use rbms_core::task::{check_params_in, ParamSpec};
 use rbms_core::Domain;
 use serde::{Deserialize, Serialize};
 
@@ -18,6 +23,9 @@ use crate::settings::ACTIONS_KEY;
 
 /// The format tag every model file carries.
 pub const FORMAT: &str = "rbms-model/1";
+
+/// The format tag of a policy file.
+pub const POLICY_FORMAT: &str = "rbms-policy/1";
 
 /// The `model_class` of tabular model files.
 pub const TABULAR_CLASS: &str = "tabular";
@@ -51,6 +59,8 @@ pub struct ModelFile {
     pub domain: String,
     /// The effective domain settings the model was fitted under.
     pub domain_config: Settings,
+    /// The class the parameters belong to: the domain's model class,
+    /// `tabular`, or (in a policy file) the domain's policy class.
     pub model_class: String,
     /// Parameter values by name.
     pub parameters: BTreeMap<String, f64>,
@@ -91,7 +101,7 @@ pub enum ModelFileError {
         path: PathBuf,
         source: serde_json::Error,
     },
-    #[error("{path}: unsupported format `{found}` (expected `{FORMAT}`)")]
+    #[error("{path}: unsupported format `{found}` (expected `{FORMAT}` or `{POLICY_FORMAT}`)")]
     Format { path: PathBuf, found: String },
     #[error("{path}: the model is for domain `{found}`, not `{expected}`")]
     Domain {
@@ -99,7 +109,7 @@ pub enum ModelFileError {
         expected: String,
         found: String,
     },
-    #[error("{path}: the model class is `{found}`, domain `{domain}` uses `{expected}`")]
+    #[error("{path}: the class is `{found}`, domain `{domain}` uses `{expected}`")]
     Class {
         path: PathBuf,
         domain: String,
@@ -114,7 +124,7 @@ pub enum ModelFileError {
     },
     #[error("{path}: parameter `{name}` is missing")]
     Missing { path: PathBuf, name: String },
-    #[error("{path}: unknown parameter `{name}` for model class `{class}`")]
+    #[error("{path}: unknown parameter `{name}` for class `{class}`")]
     Extra {
         path: PathBuf,
         name: String,
@@ -129,6 +139,10 @@ pub enum ModelFileError {
     Method { path: PathBuf, method: Method },
     #[error("{path}: the `fit` section does not belong to method `{method}`")]
     Report { path: PathBuf, method: Method },
+    #[error("{path}: a policy file comes from rbms-ps, not `{method}`")]
+    PolicyMethod { path: PathBuf, method: Method },
+    #[error("{path}: domain `{domain}` has no policy class to read a policy file with")]
+    NoPolicyClass { path: PathBuf, domain: String },
 }
 
 impl ModelFile {
@@ -142,24 +156,27 @@ impl ModelFile {
         report: FitReport,
         data: DataSource,
     ) -> Result<Self> {
-        let class = built.domain.model_class();
+        let domain = built.domain.as_ref();
+        let class = domain.model_class();
         let data_hash = match fit.model {
             Model::Tabular(_) => Some(file_hash(Path::new(&data.path))?),
             _ => None,
         };
+        let (format, model_class) = match &fit.model {
+            Model::Tabular(_) => (FORMAT, TABULAR_CLASS),
+            Model::Policy(_) => (
+                POLICY_FORMAT,
+                domain.policy_class().map_or("", |p| p.name()),
+            ),
+            _ => (FORMAT, class.name()),
+        };
+        let parameters = fit.model.named_theta(domain)?.unwrap_or_default();
         Ok(Self {
-            format: FORMAT.into(),
+            format: format.into(),
             domain: built.name.clone(),
             domain_config: built.settings.clone(),
-            model_class: match fit.model {
-                Model::Tabular(_) => TABULAR_CLASS.into(),
-                _ => class.name().into(),
-            },
-            parameters: fit
-                .model
-                .theta()
-                .map(|t| named(class, t))
-                .unwrap_or_default(),
+            model_class: model_class.into(),
+            parameters,
             method: fit.method,
             fit: FitSection { report, data_hash },
             data,
@@ -176,7 +193,7 @@ impl ModelFile {
     ) -> Result<(), ModelFileError> {
         let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
-        if self.format != FORMAT {
+        if self.format != FORMAT && self.format != POLICY_FORMAT {
             return Err(ModelFileError::Format {
                 path: p(),
                 found: self.format.clone(),
@@ -212,31 +229,36 @@ impl ModelFile {
         Ok(())
     }
 
-    /// The parameter vector in the class's order, checked against `domain`.
-    fn theta(&self, path: &Path, domain: &dyn Domain) -> Result<Vec<f64>, ModelFileError> {
+    /// The parameter vector in the order of the class `class` with
+    /// parameters `specs` (the domain's model or policy class), checked.
+    fn theta(
+        &self,
+        path: &Path,
+        domain: &dyn Domain,
+        class: &str,
+        specs: &[ParamSpec],
+    ) -> Result<Vec<f64>, ModelFileError> {
         let p = || path.to_path_buf();
-        let class = domain.model_class();
-        if self.model_class != class.name() {
+        if self.model_class != class {
             return Err(ModelFileError::Class {
                 path: p(),
                 domain: domain.name().into(),
-                expected: class.name().into(),
+                expected: class.into(),
                 found: self.model_class.clone(),
             });
         }
         if let Some(name) = self
             .parameters
             .keys()
-            .find(|k| !class.params().iter().any(|s| &s.name == *k))
+            .find(|k| !specs.iter().any(|s| &s.name == *k))
         {
             return Err(ModelFileError::Extra {
                 path: p(),
                 name: name.clone(),
-                class: class.name().into(),
+                class: class.into(),
             });
         }
-        let theta = class
-            .params()
+        let theta = specs
             .iter()
             .map(|s| {
                 self.parameters
@@ -248,7 +270,7 @@ impl ModelFile {
                     })
             })
             .collect::<Result<Vec<_>, _>>()?;
-        check_params(class, &theta)
+        check_params_in(class, specs, &theta)
             .map_err(|source| ModelFileError::Param { path: p(), source })?;
         Ok(theta)
     }
@@ -260,6 +282,23 @@ impl ModelFile {
         self.check_domain(path, registry, built)?;
         let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
+        if self.format == POLICY_FORMAT {
+            if self.method != Method::RbmsPs {
+                return Err(ModelFileError::PolicyMethod {
+                    path: p(),
+                    method: self.method,
+                }
+                .into());
+            }
+            let policies = domain
+                .policy_class()
+                .ok_or_else(|| ModelFileError::NoPolicyClass {
+                    path: p(),
+                    domain: domain.name().into(),
+                })?;
+            let theta = self.theta(path, domain, policies.name(), policies.params())?;
+            return Ok(Model::Policy(theta));
+        }
         match (self.method, &self.fit.report) {
             (Method::MlTabular, FitReport::Tabular(report)) => {
                 let data_path = Path::new(&self.data.path);
@@ -296,7 +335,11 @@ impl ModelFile {
                 method: self.method,
             }
             .into()),
-            _ => Ok(Model::Parametric(self.theta(path, domain)?)),
+            _ => {
+                let class = domain.model_class();
+                let theta = self.theta(path, domain, class.name(), class.params())?;
+                Ok(Model::Parametric(theta))
+            }
         }
     }
 

@@ -86,11 +86,13 @@ const BOLD_GRID_COLOUR: RGBColor = RGBColor(210, 210, 210);
 
 /// The paper's colour for a method: RBMS yellow (a gold readable on white),
 /// ML blue, trimmed ML gray, tabular ML green, the true model red; safe
-/// RBMS (not in the paper) purple; any other method black.
+/// RBMS and policy search (not in the paper) purple and teal; any other
+/// method black.
 pub fn method_colour(method: &str) -> RGBColor {
     match method {
         "rbms" => RGBColor(230, 180, 0),
         "rbms-safe" => RGBColor(150, 0, 200),
+        "rbms-ps" => RGBColor(0, 170, 170),
         "ml" => RGBColor(0, 0, 255),
         "ml-trimmed" => RGBColor(128, 128, 128),
         "ml-tabular" => RGBColor(0, 160, 0),

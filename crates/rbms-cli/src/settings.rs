@@ -92,7 +92,7 @@ impl FitArgs {
             s.ml.starts = v;
         }
         if let Some(v) = a.search {
-            s.rbms.search = v;
+            s.rbms.search = Some(v);
         }
         if let Some(v) = a.restarts {
             s.rbms.restarts = v;

@@ -680,6 +680,93 @@ fn evaluate_rejects_bad_model_files() {
     evaluate_fails(d, "no-such-model.json", &["No such file"]);
 }
 
+/// Policy search writes a policy file (`rbms-policy/1`) that `evaluate`
+/// and `mfmc` read like a model file, and that is checked the same way.
+#[test]
+fn policy_files_are_written_read_and_checked() {
+    let dir = dir_with_model();
+    let d = dir.path();
+    let out = ok(
+        d,
+        &[
+            "fit",
+            "--set",
+            ROCK,
+            "--data",
+            "data.csv",
+            "--method",
+            "rbms-ps",
+            "--accept",
+            "always",
+            "--budget",
+            "12",
+            "--restarts",
+            "1",
+            "--out",
+            "policy.json",
+            "--json",
+        ],
+    );
+    let report = json(&out);
+    let policy: Value = serde_json::from_slice(&read(d, "policy.json")).unwrap();
+    assert_eq!(policy["format"], "rbms-policy/1", "{policy}");
+    assert_eq!(policy["model_class"], "switching-line");
+    assert_eq!(policy["method"], "rbms-ps");
+    assert_eq!(policy["parameters"], report["parameters"]);
+    check_evaluate_report(&evaluate_json(d, "policy.json", &[]), "policy.json");
+    let estimate = ok(
+        d,
+        &[
+            "mfmc",
+            "--set",
+            ROCK,
+            "--data",
+            "data.csv",
+            "--model",
+            "policy.json",
+            "--against",
+            "model.json",
+            "--episodes-p",
+            "2",
+            "--json",
+        ],
+    );
+    assert!(
+        json(&estimate)["against"]["difference"].is_f64(),
+        "{estimate}"
+    );
+
+    let edit = |name: &str, f: &dyn Fn(&mut Value)| {
+        let mut p = policy.clone();
+        f(&mut p);
+        write(d, name, &serde_json::to_string_pretty(&p).unwrap());
+    };
+    edit("outside.json", &|p| p["parameters"]["slope"] = 9.0.into());
+    evaluate_fails(d, "outside.json", &["`slope`", "9", "outside its box"]);
+    edit("class.json", &|p| {
+        p["model_class"] = "standard-mountain-car".into()
+    });
+    evaluate_fails(
+        d,
+        "class.json",
+        &["`standard-mountain-car`", "`switching-line`"],
+    );
+    edit("extra.json", &|p| p["parameters"]["gain"] = 1.0.into());
+    evaluate_fails(
+        d,
+        "extra.json",
+        &["`gain`", "unknown parameter", "`switching-line`"],
+    );
+    edit("missing.json", &|p| {
+        p["parameters"].as_object_mut().unwrap().remove("offset");
+    });
+    evaluate_fails(d, "missing.json", &["`offset`", "missing"]);
+    edit("method.json", &|p| p["method"] = "ml".into());
+    evaluate_fails(d, "method.json", &["policy file", "rbms-ps", "`ml`"]);
+    edit("format.json", &|p| p["format"] = "rbms-policy/2".into());
+    evaluate_fails(d, "format.json", &["`rbms-policy/2`", "rbms-policy/1"]);
+}
+
 // ---------------------------------------------------------------- 5. --set
 
 #[test]

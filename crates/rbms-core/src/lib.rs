@@ -18,6 +18,7 @@ pub mod method;
 pub mod mfmc;
 pub mod monitor;
 pub mod planner;
+pub mod policies;
 pub mod rng;
 pub mod rollout;
 pub mod search;
@@ -30,4 +31,6 @@ pub use dataset::{Dataset, DatasetError, Transition};
 pub use domains::Domain;
 pub use method::{fit, Fit, FitReport, Method, MethodError, MethodSettings, Model};
 pub use rng::SimRng;
-pub use task::{ActionSet, Dynamics, ModelClass, ParamSpec, Policy, StateSpace, Task, TrueSystem};
+pub use task::{
+    ActionSet, Dynamics, ModelClass, ParamSpec, Policy, PolicyClass, StateSpace, Task, TrueSystem,
+};

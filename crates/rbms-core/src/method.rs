@@ -26,10 +26,15 @@ use crate::mfmc::{
 use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{Plan, PlanError, ValueIteration};
 use crate::rollout::Evaluation;
-use crate::search::{Rbms, RbmsConfig, RbmsObjective, SearchError, SearchKind};
+use crate::search::{
+    Evaluated, EvaluationError, Rbms, RbmsConfig, RbmsObjective, SearchError, SearchKind,
+    SearchSpace,
+};
 use crate::stats::{quantile, recentred_interval, Interval};
 use crate::tabular::{TabularModel, TabularPolicy, Unvisited};
-use crate::task::{named, Bound, Dynamics, Named, Policy};
+use crate::task::{
+    named, named_in, Bound, BoundPolicy, Dynamics, Named, ParamSpec, Policy, PolicyClass,
+};
 
 /// The learners the paper compares, and the true-model reference.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -45,6 +50,9 @@ pub enum Method {
     /// RBMS whose answer must beat ML's with confidence
     /// ([`Acceptance::Confident`], whatever the settings say).
     RbmsSafe,
+    /// Policy search: RBMS's search and objective over the domain's
+    /// [`PolicyClass`](crate::task::PolicyClass), with no model.
+    RbmsPs,
     /// The large tabular Markov model over the planner's grid.
     MlTabular,
 }
@@ -58,7 +66,7 @@ struct MethodInfo {
     summary: &'static str,
 }
 
-const METHODS: [MethodInfo; 6] = [
+const METHODS: [MethodInfo; 7] = [
     MethodInfo {
         method: Method::TrueModel,
         name: "true-model",
@@ -91,6 +99,12 @@ const METHODS: [MethodInfo; 6] = [
         summary: "RBMS that keeps ML's parameters unless its answer beats them with confidence",
     },
     MethodInfo {
+        method: Method::RbmsPs,
+        name: "rbms-ps",
+        aliases: &["policy-search"],
+        summary: "policy search: RBMS's search and MFMC objective over the domain's policy class (answer rule: `accept`)",
+    },
+    MethodInfo {
         method: Method::MlTabular,
         name: "ml-tabular",
         aliases: &["tabular"],
@@ -105,12 +119,13 @@ pub struct UnknownMethod(pub String);
 
 impl Method {
     /// Every method, in the table's order.
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 7] = [
         Method::TrueModel,
         Method::Ml,
         Method::MlTrimmed,
         Method::Rbms,
         Method::RbmsSafe,
+        Method::RbmsPs,
         Method::MlTabular,
     ];
 
@@ -157,7 +172,7 @@ impl Method {
 
     /// Whether it runs an RBMS search (whose progress is evaluations).
     pub fn searches(self) -> bool {
-        matches!(self, Method::Rbms | Method::RbmsSafe)
+        matches!(self, Method::Rbms | Method::RbmsSafe | Method::RbmsPs)
     }
 }
 
@@ -263,8 +278,10 @@ impl Acceptance {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RbmsSettings {
-    /// The search strategy.
-    pub search: SearchKind,
+    /// The search strategy; `None`: [`SearchKind::Gradient`] (the paper's)
+    /// for model search, [`SearchKind::Compass`] for policy search (see
+    /// [`RbmsSettings::search_for`]).
+    pub search: Option<SearchKind>,
     /// Random restarts in addition to the ML start.
     pub restarts: usize,
     /// Objective evaluations for the whole search.
@@ -292,7 +309,7 @@ impl Default for RbmsSettings {
     fn default() -> Self {
         let search = RbmsConfig::default();
         Self {
-            search: SearchKind::default(),
+            search: None,
             restarts: search.restarts,
             budget: search.budget,
             episodes_p: MfmcConfig::default().episodes,
@@ -335,6 +352,20 @@ fn check_bootstrap(
 }
 
 impl RbmsSettings {
+    /// The strategy a search over models (`policies == false`) or policies
+    /// runs. Policy search defaults to compass search because it found
+    /// better policies: mountain car c = 0.005, 2500 episodes, seeds 1-4,
+    /// true returns -118, -118, -209, -115 against gradient ascent's -242,
+    /// -149, -125, -238 (the switching line's J has wide flat plateaus,
+    /// where central differences see no slope).
+    pub fn search_for(&self, policies: bool) -> SearchKind {
+        self.search.unwrap_or(if policies {
+            SearchKind::Compass
+        } else {
+            SearchKind::Gradient
+        })
+    }
+
     /// Check the ranges, naming the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.budget >= 1, "budget", "must be >= 1")?;
@@ -383,6 +414,9 @@ pub enum MethodError {
     /// The true-model reference needs the simulator's dynamics.
     #[error("domain `{0}` has no true-model dynamics")]
     NoTrueModel(String),
+    /// Policy search needs a policy class.
+    #[error("domain `{0}` has no policy class, so rbms-ps is not available")]
+    NoPolicyClass(String),
     /// Collecting data or scoring a policy needs a simulator.
     #[error("domain `{0}` has no simulator (true system) to {1}")]
     NoSimulator(String, &'static str),
@@ -412,7 +446,8 @@ impl From<SearchError> for MethodError {
     }
 }
 
-/// A fitted model: what a method returns and a planner consumes.
+/// What a method returns: a model the planner turns into a policy, or
+/// (policy search) the policy itself.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Model {
     /// The simulator's own dynamics.
@@ -421,6 +456,9 @@ pub enum Model {
     Parametric(Vec<f64>),
     /// The tabular Markov model.
     Tabular(TabularModel),
+    /// The domain's policy class at these parameters: no model, and
+    /// "planning" only binds them.
+    Policy(Vec<f64>),
 }
 
 /// The least-squares fit's numbers.
@@ -634,23 +672,29 @@ pub fn fit(
             let (theta, report) = ml(&kept)?;
             (Model::Parametric(theta), FitReport::Ml(report))
         }
-        Method::Rbms | Method::RbmsSafe => {
+        Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
             let accept = match method {
                 Method::RbmsSafe => Acceptance::Confident,
                 _ => settings.rbms.accept,
             };
+            let space = if method == Method::RbmsPs {
+                Space::Policies(policy_class(domain)?)
+            } else {
+                Space::Models
+            };
             let (start, ml_report) = ml(data)?;
-            let (theta, report) = fit_rbms(
+            let (model, report) = fit_rbms(
                 domain,
                 data,
                 &settings.rbms,
                 accept,
+                space,
                 start,
                 ml_report,
                 seed,
                 monitor,
             )?;
-            (Model::Parametric(theta), FitReport::Rbms(Box::new(report)))
+            (model, FitReport::Rbms(Box::new(report)))
         }
         Method::MlTabular => {
             let unvisited = domain.options().unvisited;
@@ -672,19 +716,37 @@ pub fn fit(
     })
 }
 
-/// RBMS from the ML fit `start`: the search, then the acceptance rule's
-/// choice between its best point and `start`.
+/// What an RBMS search is over: the domain's model class (RBMS) or its
+/// policy class (`rbms-ps`).
+#[derive(Clone, Copy)]
+enum Space<'a> {
+    Models,
+    Policies(&'a dyn PolicyClass),
+}
+
+/// The domain's policy class, or an error.
+fn policy_class(domain: &dyn Domain) -> Result<&dyn PolicyClass, MethodError> {
+    domain
+        .policy_class()
+        .ok_or_else(|| MethodError::NoPolicyClass(domain.name().into()))
+}
+
+/// RBMS with the ML fit `start` as the baseline: the search over `space`
+/// (model search starts from `start`, policy search from the policy box's
+/// centre), then the acceptance rule's choice between its best point and
+/// ML's model.
 #[allow(clippy::too_many_arguments)]
 fn fit_rbms(
     domain: &dyn Domain,
     data: &Dataset,
     rbms: &RbmsSettings,
     accept: Acceptance,
+    space: Space<'_>,
     start: Vec<f64>,
     ml_report: MlReport,
     seed: u64,
     monitor: &dyn Monitor,
-) -> Result<(Vec<f64>, RbmsReport), MethodError> {
+) -> Result<(Model, RbmsReport), MethodError> {
     let started = Instant::now();
     let class = domain.model_class();
     let task = domain.task();
@@ -714,13 +776,26 @@ fn fit_rbms(
         (Some(alpha), Some(c)) => 2.0 * c * alpha,
         _ => 0.0,
     };
-    let objective = RbmsObjective::new(task, class, &planner, &mfmc);
+    let search_space = match space {
+        Space::Models => SearchSpace::Models {
+            task,
+            class,
+            planner: &planner,
+        },
+        Space::Policies(policies) => SearchSpace::Policies(policies),
+    };
+    let objective = RbmsObjective::over(search_space, &mfmc);
     let step_margin = if accept == Acceptance::Margin {
         margin
     } else {
         0.0
     };
-    let strategy = rbms.search.strategy_with_margin(step_margin);
+    let search_kind = rbms.search_for(matches!(space, Space::Policies(_)));
+    let strategy = search_kind.strategy_with_margin(step_margin);
+    let first: Vec<f64> = match space {
+        Space::Models => start.clone(),
+        Space::Policies(policies) => policies.params().iter().map(|p| p.from_unit(0.5)).collect(),
+    };
     let search = Rbms {
         objective: &objective,
         strategy: strategy.as_ref(),
@@ -730,21 +805,53 @@ fn fit_rbms(
             seed,
         },
     }
-    .run(&start, monitor)?;
+    .run(&first, monitor)?;
+    // ML's model is the baseline: the search's first start in model
+    // search, an extra estimate on the same start states in policy search.
+    let (candidate, baseline, ml) = match space {
+        Space::Models => (
+            Model::Parametric(search.best.theta.clone()),
+            Model::Parametric(start.clone()),
+            search.first_start.clone(),
+        ),
+        Space::Policies(_) => {
+            let baseline = Model::Parametric(start.clone());
+            let outcome = mfmc
+                .estimate(&baseline.plan(domain)?)
+                .map_err(EvaluationError::from);
+            (
+                Model::Policy(search.best.theta.clone()),
+                baseline,
+                Evaluated {
+                    theta: start.clone(),
+                    outcome,
+                },
+            )
+        }
+    };
+    let specs = search_space.params();
     let selection = select(
-        domain, &mfmc, rbms, accept, margin, alpha_pt, &search, mfmc_seed,
+        domain,
+        &mfmc,
+        rbms,
+        accept,
+        Bias { margin, alpha_pt },
+        (&candidate, &search.best),
+        (&baseline, &ml),
+        specs,
+        mfmc_seed,
     )?;
-    let chosen = if selection.accepted {
-        &search.best
+    let (model, chosen) = if selection.accepted {
+        (candidate, &search.best)
     } else {
-        &search.first_start
+        (baseline, &ml)
     };
     let report = RbmsReport {
         value: chosen.value(),
-        value_ml: search.first_start.value(),
+        value_ml: ml.value(),
         ml_parameters: named(class, &start),
         ml_mse: ml_report.mse,
-        search: rbms.search,
+        search: search_kind,
         restarts: rbms.restarts,
         budget: rbms.budget,
         evaluations: search.evaluations,
@@ -759,34 +866,44 @@ fn fit_rbms(
             .iter()
             .map(|t| SearchPoint {
                 start: t.start,
-                theta: named(class, &t.theta),
+                theta: named_in(specs, &t.theta),
                 value: t.value,
             })
             .collect(),
         selection: Some(selection),
     };
-    Ok((chosen.theta.clone(), report))
+    Ok((model, report))
 }
 
-/// Apply the acceptance rule to the search's best point against ML's.
+/// The bias bound an acceptance rule adds to the required gain.
+struct Bias {
+    /// `2 C alpha_pT`, or 0 without a Lipschitz constant.
+    margin: f64,
+    alpha_pt: Option<f64>,
+}
+
+/// Apply the acceptance rule to the search's best point (`candidate`: its
+/// model or policy and its evaluation) against ML's (`baseline`); `specs`
+/// name the candidate's parameters.
 #[allow(clippy::too_many_arguments)]
 fn select(
     domain: &dyn Domain,
     mfmc: &MfmcEstimator<'_>,
     rbms: &RbmsSettings,
     accept: Acceptance,
-    margin: f64,
-    alpha_pt: Option<f64>,
-    search: &crate::search::RbmsResult,
+    bias: Bias,
+    candidate: (&Model, &Evaluated),
+    baseline: (&Model, &Evaluated),
+    specs: &[ParamSpec],
     mfmc_seed: u64,
 ) -> Result<Selection, MethodError> {
-    let class = domain.model_class();
-    let (best, ml) = (&search.best, &search.first_start);
+    let ((candidate, best), (baseline, ml)) = (candidate, baseline);
+    let margin = bias.margin;
     let mut selection = Selection {
         rule: accept,
-        candidate: named(class, &best.theta),
+        candidate: named_in(specs, &best.theta),
         candidate_value: best.value(),
-        alpha_pt,
+        alpha_pt: bias.alpha_pt,
         margin,
         improvement_mean: None,
         improvement_lower_bound: None,
@@ -795,7 +912,7 @@ fn select(
         accepted: true,
         reason: String::new(),
     };
-    if best.theta == ml.theta {
+    if candidate == baseline {
         selection.reason = "the search's best point is ML's fit".into();
         return Ok(selection);
     }
@@ -814,8 +931,6 @@ fn select(
             );
         }
         Acceptance::Confident => {
-            let candidate = Model::Parametric(best.theta.clone());
-            let baseline = Model::Parametric(ml.theta.clone());
             let (candidate, baseline) = (candidate.plan(domain)?, baseline.plan(domain)?);
             let replicates = mfmc.bootstrap(&[&candidate, &baseline], rbms.bootstrap, mfmc_seed)?;
             let gains: Vec<f64> = replicates[0]
@@ -867,12 +982,14 @@ fn true_dynamics(domain: &dyn Domain) -> Result<&dyn Dynamics, MethodError> {
         .ok_or_else(|| MethodError::NoTrueModel(domain.name().into()))
 }
 
-/// How a planned policy acts.
+/// How a fitted model's policy acts, with the plan it acts on.
 enum Acting<'a> {
-    /// One-step lookahead through these dynamics.
-    Lookahead(Lookahead<'a>),
+    /// One-step lookahead through these dynamics on the plan.
+    Lookahead(Plan, Lookahead<'a>),
     /// The greedy action of the state's nearest node.
-    Tabular(&'a TabularModel),
+    Tabular(Plan, &'a TabularModel),
+    /// A policy class at fixed parameters (nothing was planned).
+    Direct(BoundPolicy<'a>),
 }
 
 enum Lookahead<'a> {
@@ -889,71 +1006,76 @@ impl Lookahead<'_> {
     }
 }
 
-/// A fitted model's plan and the policy it gives.
+/// The policy a fitted model gives: planned on the domain's grid, or (for
+/// [`Model::Policy`]) the policy class at the fitted parameters.
 pub struct PlannedPolicy<'a> {
     domain: &'a dyn Domain,
-    plan: Plan,
     acting: Acting<'a>,
 }
 
 impl PlannedPolicy<'_> {
-    /// The value function the policy acts on.
-    pub fn plan(&self) -> &Plan {
-        &self.plan
+    /// The value function the policy acts on (`None` for a direct policy).
+    pub fn plan(&self) -> Option<&Plan> {
+        match &self.acting {
+            Acting::Lookahead(plan, _) | Acting::Tabular(plan, _) => Some(plan),
+            Acting::Direct(_) => None,
+        }
     }
 }
 
 impl Policy for PlannedPolicy<'_> {
     fn act(&self, s: &[f64]) -> usize {
         match &self.acting {
-            Acting::Lookahead(m) => self.plan.policy(self.domain.task(), m.dynamics()).act(s),
-            Acting::Tabular(model) => TabularPolicy {
-                model,
-                plan: &self.plan,
-            }
-            .act(s),
+            Acting::Lookahead(plan, m) => plan.policy(self.domain.task(), m.dynamics()).act(s),
+            Acting::Tabular(plan, model) => TabularPolicy { model, plan }.act(s),
+            Acting::Direct(policy) => policy.act(s),
         }
     }
 }
 
 impl Model {
-    /// Plan with this model on the domain's grid.
+    /// Plan with this model on the domain's grid (a [`Model::Policy`] is
+    /// only bound to its parameters).
     pub fn plan<'a>(&'a self, domain: &'a dyn Domain) -> Result<PlannedPolicy<'a>, MethodError> {
         let task = domain.task();
-        let planner = ValueIteration::new(domain.grid(), task)?;
-        let (plan, acting) = match self {
+        let planner = || ValueIteration::new(domain.grid(), task);
+        let acting = match self {
             Model::TrueModel => {
                 let m = true_dynamics(domain)?;
-                (
-                    planner.plan(task, m)?,
-                    Acting::Lookahead(Lookahead::True(m)),
-                )
+                Acting::Lookahead(planner()?.plan(task, m)?, Lookahead::True(m))
             }
             Model::Parametric(theta) => {
                 let m = Bound {
                     class: domain.model_class(),
                     theta,
                 };
-                (
-                    planner.plan(task, &m)?,
-                    Acting::Lookahead(Lookahead::Class(m)),
-                )
+                Acting::Lookahead(planner()?.plan(task, &m)?, Lookahead::Class(m))
             }
-            Model::Tabular(model) => (model.plan(&planner, task), Acting::Tabular(model)),
+            Model::Tabular(model) => Acting::Tabular(model.plan(&planner()?, task), model),
+            Model::Policy(theta) => Acting::Direct(BoundPolicy {
+                class: policy_class(domain)?,
+                theta,
+            }),
         };
-        Ok(PlannedPolicy {
-            domain,
-            plan,
-            acting,
-        })
+        Ok(PlannedPolicy { domain, acting })
     }
 
-    /// The parameters, for a parametric model.
+    /// The fitted parameters: a parametric model's, or a direct policy's.
     pub fn theta(&self) -> Option<&[f64]> {
         match self {
-            Model::Parametric(theta) => Some(theta),
-            _ => None,
+            Model::Parametric(theta) | Model::Policy(theta) => Some(theta),
+            Model::TrueModel | Model::Tabular(_) => None,
         }
+    }
+
+    /// The fitted parameters by the names of the class they belong to (the
+    /// domain's model class, or its policy class for a direct policy).
+    pub fn named_theta(&self, domain: &dyn Domain) -> Result<Option<Named>, MethodError> {
+        Ok(match self {
+            Model::Parametric(theta) => Some(named(domain.model_class(), theta)),
+            Model::Policy(theta) => Some(named_in(policy_class(domain)?.params(), theta)),
+            Model::TrueModel | Model::Tabular(_) => None,
+        })
     }
 }
 

@@ -25,7 +25,7 @@ use crate::mfmc::{MfmcError, MfmcEstimate, MfmcEstimator};
 use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{PlanError, ValueIteration};
 use crate::rng::{rng_for, Stream};
-use crate::task::{Bound, ModelClass, Task};
+use crate::task::{Bound, BoundPolicy, ModelClass, ParamSpec, PolicyClass, Task};
 
 /// Why an objective evaluation has no value.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -66,37 +66,75 @@ impl Evaluated {
     }
 }
 
-/// `J(theta)`: plan with the model at `theta`, estimate the policy's return
-/// by MFMC. Memoised by the exact bits of `theta`.
+/// What a point `theta` of the search names: the parameters of a model
+/// (planned into a policy) or of a policy (acting directly).
+#[derive(Clone, Copy)]
+pub enum SearchSpace<'a> {
+    /// Model search (RBMS): plan with the class at `theta` on `task`.
+    Models {
+        /// The task planned for.
+        task: &'a dyn Task,
+        /// The model class searched over.
+        class: &'a dyn ModelClass,
+        /// The planner.
+        planner: &'a ValueIteration,
+    },
+    /// Policy search (`rbms-ps`): the class at `theta` is the policy; no
+    /// model, no planning.
+    Policies(&'a dyn PolicyClass),
+}
+
+impl SearchSpace<'_> {
+    /// The parameters searched over, with their boxes.
+    pub fn params(&self) -> &[ParamSpec] {
+        match self {
+            SearchSpace::Models { class, .. } => class.params(),
+            SearchSpace::Policies(class) => class.params(),
+        }
+    }
+}
+
+/// `J(theta)`: the MFMC estimate of the return of the policy `theta` names
+/// (planned from the model at `theta`, or the policy class at `theta`).
+/// Memoised by the exact bits of `theta`.
 pub struct RbmsObjective<'a> {
-    task: &'a dyn Task,
-    class: &'a dyn ModelClass,
-    planner: &'a ValueIteration,
+    space: SearchSpace<'a>,
     mfmc: &'a MfmcEstimator<'a>,
     memo: Mutex<HashMap<Vec<u64>, Evaluated>>,
 }
 
 impl<'a> RbmsObjective<'a> {
-    /// The objective for `class` on `task`: plans with `planner`, scores
-    /// with `mfmc` (whose data and start states fix what `J` means).
+    /// The model-search objective for `class` on `task`: plans with
+    /// `planner`, scores with `mfmc` (whose data and start states fix what
+    /// `J` means).
     pub fn new(
         task: &'a dyn Task,
         class: &'a dyn ModelClass,
         planner: &'a ValueIteration,
         mfmc: &'a MfmcEstimator<'a>,
     ) -> Self {
+        Self::over(
+            SearchSpace::Models {
+                task,
+                class,
+                planner,
+            },
+            mfmc,
+        )
+    }
+
+    /// The objective over any search space.
+    pub fn over(space: SearchSpace<'a>, mfmc: &'a MfmcEstimator<'a>) -> Self {
         Self {
-            task,
-            class,
-            planner,
+            space,
             mfmc,
             memo: Mutex::new(HashMap::new()),
         }
     }
 
-    /// The model class searched over.
-    pub fn class(&self) -> &dyn ModelClass {
-        self.class
+    /// What the search's points name.
+    pub fn space(&self) -> SearchSpace<'a> {
+        self.space
     }
 
     fn key(theta: &[f64]) -> Vec<u64> {
@@ -112,15 +150,21 @@ impl<'a> RbmsObjective<'a> {
     }
 
     fn estimate(&self, theta: &[f64]) -> Result<MfmcEstimate, EvaluationError> {
-        let model = Bound {
-            class: self.class,
-            theta,
+        let estimate = match self.space {
+            SearchSpace::Models {
+                task,
+                class,
+                planner,
+            } => {
+                let model = Bound { class, theta };
+                let plan = planner.plan(task, &model)?;
+                if !plan.values().iter().all(|v| v.is_finite()) {
+                    return Err(EvaluationError::NonFiniteValues);
+                }
+                self.mfmc.estimate(&plan.policy(task, &model))?
+            }
+            SearchSpace::Policies(class) => self.mfmc.estimate(&BoundPolicy { class, theta })?,
         };
-        let plan = self.planner.plan(self.task, &model)?;
-        if !plan.values().iter().all(|v| v.is_finite()) {
-            return Err(EvaluationError::NonFiniteValues);
-        }
-        let estimate = self.mfmc.estimate(&plan.policy(self.task, &model))?;
         if !estimate.mean_return.is_finite() {
             return Err(EvaluationError::NonFiniteEstimate);
         }
@@ -628,7 +672,8 @@ impl SearchContext for Context<'_, '_> {
             return None;
         }
         self.requests_left -= units.len();
-        let specs = self.objective.class().params();
+        let space = self.objective.space();
+        let specs = space.params();
         let thetas: Vec<Vec<f64>> = units
             .iter()
             .map(|u| specs.iter().zip(u).map(|(p, &x)| p.from_unit(x)).collect())
@@ -656,7 +701,8 @@ impl Rbms<'_> {
     /// The start points: `first` (normally `theta_ML`), then
     /// `config.restarts` uniform points of the unit cube from the seed.
     pub fn starts(&self, first: &[f64]) -> Vec<Vec<f64>> {
-        let specs = self.objective.class().params();
+        let space = self.objective.space();
+        let specs = space.params();
         let mut rng = rng_for(self.config.seed, Stream::Search, 0);
         let mut starts = vec![first.to_vec()];
         for _ in 0..self.config.restarts {
@@ -675,7 +721,8 @@ impl Rbms<'_> {
     /// before each whether to stop.
     pub fn run(&self, first: &[f64], monitor: &dyn Monitor) -> Result<RbmsResult, SearchError> {
         self.config.validate()?;
-        let specs = self.objective.class().params();
+        let space = self.objective.space();
+        let specs = space.params();
         let starts = self.starts(first);
         let mut used = 0usize;
         let mut trace = Vec::new();

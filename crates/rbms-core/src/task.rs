@@ -464,10 +464,14 @@ fn for_each_row(
 /// Parameter values by name.
 pub type Named = std::collections::BTreeMap<String, f64>;
 
-/// A class's parameter vector by name.
+/// A model class's parameter vector by name.
 pub fn named(class: &dyn ModelClass, theta: &[f64]) -> Named {
-    class
-        .params()
+    named_in(class.params(), theta)
+}
+
+/// A parameter vector by the names of `specs` (a model or a policy class's).
+pub fn named_in(specs: &[ParamSpec], theta: &[f64]) -> Named {
+    specs
         .iter()
         .map(|s| s.name.clone())
         .zip(theta.iter().copied())
@@ -497,12 +501,18 @@ impl Dynamics for Bound<'_> {
     }
 }
 
-/// Check a parameter vector against a class: count, finiteness and box.
+/// Check a parameter vector against a model class: count, finiteness and
+/// box.
 pub fn check_params(class: &dyn ModelClass, theta: &[f64]) -> Result<(), ParamError> {
-    let specs = class.params();
+    check_params_in(class.name(), class.params(), theta)
+}
+
+/// Check a parameter vector against the parameters `specs` of the class
+/// named `class` (a model or a policy class).
+pub fn check_params_in(class: &str, specs: &[ParamSpec], theta: &[f64]) -> Result<(), ParamError> {
     if theta.len() != specs.len() {
         return Err(ParamError::Count {
-            class: class.name().to_string(),
+            class: class.to_string(),
             expected: specs.len(),
             got: theta.len(),
         });
@@ -525,9 +535,9 @@ pub fn check_params(class: &dyn ModelClass, theta: &[f64]) -> Result<(), ParamEr
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
     /// The vector's length is not the class's parameter count.
-    #[error("model class `{class}` has {expected} parameters, got {got}")]
+    #[error("class `{class}` has {expected} parameters, got {got}")]
     Count {
-        /// The class's [`ModelClass::name`].
+        /// The class's name ([`ModelClass::name`] or [`PolicyClass::name`]).
         class: String,
         /// The class's parameter count.
         expected: usize,
@@ -589,6 +599,60 @@ pub enum ParamError {
 pub trait Policy: Send + Sync {
     /// The action index (below the task's action count) to take in `s`.
     fn act(&self, s: &[f64]) -> usize;
+}
+
+/// A directly parameterised family of deterministic policies: what policy
+/// search (`rbms-ps`) chooses parameters of, with no model and no planning.
+///
+/// `act` must be a pure function of `(theta, s)` returning an index below
+/// the task's action count; the search only calls it with `theta` inside
+/// the box of [`PolicyClass::params`]. A class that thresholds a score
+/// documents which action a tie (a score exactly on the switching
+/// surface) takes.
+///
+/// ```
+/// use rbms_core::task::{check_policy_params, BoundPolicy, ParamSpec, Policy, PolicyClass};
+///
+/// /// Push right (action 1) once `x` is below a learned `threshold`.
+/// struct Threshold { params: Vec<ParamSpec> }
+/// impl PolicyClass for Threshold {
+///     fn name(&self) -> &str { "threshold" }
+///     fn params(&self) -> &[ParamSpec] { &self.params }
+///     /// Ties (`x == threshold`) push left.
+///     fn act(&self, theta: &[f64], s: &[f64]) -> usize { usize::from(s[0] < theta[0]) }
+/// }
+/// let class = Threshold { params: vec![ParamSpec::new("threshold", -1.0, 1.0, false)] };
+/// let policy = BoundPolicy { class: &class, theta: &[0.5] };
+/// assert_eq!((policy.act(&[0.0]), policy.act(&[0.5])), (1, 0));
+/// assert!(check_policy_params(&class, &[2.0]).is_err(), "outside the box");
+/// ```
+pub trait PolicyClass: Send + Sync {
+    /// A stable identifier, written to policy files.
+    fn name(&self) -> &str;
+    /// The parameters, in the order of `theta`, with their search boxes.
+    fn params(&self) -> &[ParamSpec];
+    /// The action index the policy at `theta` takes in the observed state `s`.
+    fn act(&self, theta: &[f64], s: &[f64]) -> usize;
+}
+
+/// Check a parameter vector against a policy class: count, finiteness and
+/// box.
+pub fn check_policy_params(class: &dyn PolicyClass, theta: &[f64]) -> Result<(), ParamError> {
+    check_params_in(class.name(), class.params(), theta)
+}
+
+/// A policy class at fixed parameters, usable wherever [`Policy`] is.
+pub struct BoundPolicy<'a> {
+    /// The policy class.
+    pub class: &'a dyn PolicyClass,
+    /// Its parameters (not checked here: see [`check_policy_params`]).
+    pub theta: &'a [f64],
+}
+
+impl Policy for BoundPolicy<'_> {
+    fn act(&self, s: &[f64]) -> usize {
+        self.class.act(self.theta, s)
+    }
 }
 
 #[cfg(test)]

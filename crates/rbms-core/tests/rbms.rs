@@ -21,7 +21,7 @@ fn small_domain() -> MountainCarDomain {
 fn settings(search: SearchKind) -> MethodSettings {
     MethodSettings {
         rbms: RbmsSettings {
-            search,
+            search: Some(search),
             restarts: 2,
             budget: 24,
             ..RbmsSettings::default()

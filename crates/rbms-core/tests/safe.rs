@@ -2,133 +2,15 @@
 //! `confident` rule keeps ML's fit although the search's noisy best
 //! estimate beats it; its settings are checked.
 
-use rand::Rng;
+mod common;
+
+use common::{domain, InertDomain};
 use rbms_core::config::ConfigError;
 use rbms_core::dataset::Dataset;
-use rbms_core::domains::{Domain, Simulator};
-use rbms_core::grid::{Axis, GridSpec};
+use rbms_core::domains::Domain;
 use rbms_core::method::{
     fit, Acceptance, FitReport, Method, MethodError, MethodSettings, RbmsSettings,
 };
-use rbms_core::rng::SimRng;
-use rbms_core::rollout::{StartDistribution, UniformRandom};
-use rbms_core::task::{ActionSet, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
-
-/// A plane where the reward favours `x` near 0.5, but actions do nothing:
-/// the true system drifts `y` at random and leaves `x` alone. Every policy
-/// has the same true return, so no model beats ML's in truth.
-struct Inert {
-    space: StateSpace,
-    actions: ActionSet,
-}
-
-impl Task for Inert {
-    fn state_space(&self) -> &StateSpace {
-        &self.space
-    }
-    fn actions(&self) -> &ActionSet {
-        &self.actions
-    }
-    fn reward(&self, s: &[f64]) -> f64 {
-        -(s[0] - 0.5).abs() - s[1].abs()
-    }
-    fn reward_bounds(&self) -> (f64, f64) {
-        (-3.0, 0.0)
-    }
-    fn is_terminal(&self, _s: &[f64]) -> bool {
-        false
-    }
-    fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
-        s[0] = rng.random_range(-1.0..1.0);
-        s[1] = rng.random_range(-1.0..1.0);
-    }
-    fn horizon(&self) -> usize {
-        20
-    }
-}
-
-impl TrueSystem for Inert {
-    fn task(&self) -> &dyn Task {
-        self
-    }
-    fn step(&self, s: &[f64], _h: &mut [f64], _a: usize, rng: &mut SimRng, next: &mut [f64]) {
-        next[0] = s[0];
-        next[1] = (s[1] + rng.random_range(-0.2..0.2)).clamp(-1.0, 1.0);
-    }
-}
-
-impl StartDistribution for Inert {
-    fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
-        self.sample_start(rng, s)
-    }
-}
-
-/// The (wrong) belief that actions move `x` with an unknown gain (of
-/// unknown sign: the policies of positive and negative gains are opposite).
-struct Pushed {
-    params: Vec<ParamSpec>,
-}
-
-impl ModelClass for Pushed {
-    fn name(&self) -> &str {
-        "pushed"
-    }
-    fn params(&self) -> &[ParamSpec] {
-        &self.params
-    }
-    fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
-        next[0] = (s[0] + theta[0] * [-1.0, 1.0][a]).clamp(-1.0, 1.0);
-        next[1] = s[1];
-    }
-}
-
-struct InertDomain {
-    system: Inert,
-    class: Pushed,
-    behaviour: UniformRandom,
-}
-
-impl Domain for InertDomain {
-    fn name(&self) -> &str {
-        "inert"
-    }
-    fn task(&self) -> &dyn Task {
-        &self.system
-    }
-    fn model_class(&self) -> &dyn ModelClass {
-        &self.class
-    }
-    fn grid(&self) -> GridSpec {
-        let axis = |dim| Axis {
-            dim,
-            lo: -1.0,
-            hi: 1.0,
-            points: 21,
-        };
-        GridSpec::new(vec![axis(0), axis(1)], vec![0.0, 0.0])
-    }
-    fn simulator(&self) -> Option<Simulator<'_>> {
-        Some(Simulator {
-            system: &self.system,
-            training_starts: &self.system,
-            behaviour: &self.behaviour,
-            true_dynamics: None,
-        })
-    }
-}
-
-fn domain() -> InertDomain {
-    InertDomain {
-        system: Inert {
-            space: StateSpace::new(&["x", "y"], &[-1.0, -1.0], &[1.0, 1.0]),
-            actions: ActionSet::new(vec![-1.0, 1.0]),
-        },
-        class: Pushed {
-            params: vec![ParamSpec::new("gain", -0.3, 0.3, false)],
-        },
-        behaviour: UniformRandom { actions: 2 },
-    }
-}
 
 fn settings(accept: Acceptance) -> MethodSettings {
     MethodSettings {

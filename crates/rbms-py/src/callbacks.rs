@@ -16,7 +16,9 @@ use numpy::{PyArray1, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use rbms_core::rng::SimRng;
-use rbms_core::task::{ActionSet, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
+use rbms_core::task::{
+    ActionSet, ModelClass, ParamSpec, PolicyClass, StateSpace, Task, TrueSystem,
+};
 
 use crate::guard::Guard;
 
@@ -213,6 +215,102 @@ impl ModelClass for PyModelClass {
 
     fn batch_rows(&self) -> usize {
         usize::MAX
+    }
+}
+
+/// A user's `rbms.PolicyClass`: `act(theta, states) -> action indices`.
+/// The core asks one state at a time (an MFMC episode's next state depends
+/// on the action just taken), so `states` has one row.
+pub struct PyPolicyClass {
+    object: Py<PyAny>,
+    name: String,
+    params: Vec<ParamSpec>,
+    dim: usize,
+    actions: usize,
+    guard: Arc<Guard>,
+    pub count: CallCount,
+}
+
+impl PyPolicyClass {
+    /// Read `name` and `params` from `object` for a task of state
+    /// dimension `dim` with `actions` actions.
+    pub fn new(
+        object: &Bound<'_, PyAny>,
+        dim: usize,
+        actions: usize,
+        guard: Arc<Guard>,
+    ) -> PyResult<Self> {
+        if !object.hasattr("act")? {
+            return Err(PyValueError::new_err(
+                "the policy class has no `act` method",
+            ));
+        }
+        let name: String = object
+            .getattr("name")
+            .map_err(|_| PyValueError::new_err("the policy class has no `name`"))?
+            .extract()?;
+        let params = param_specs(
+            &format!("policy class `{name}`"),
+            &object.getattr("params")?,
+        )?;
+        Ok(Self {
+            object: object.clone().unbind(),
+            name,
+            params,
+            dim,
+            actions,
+            guard,
+            count: CallCount::default(),
+        })
+    }
+
+    fn call(&self, theta: &[f64], s: &[f64]) -> PyResult<usize> {
+        Python::with_gil(|py| {
+            let out = self.object.bind(py).call_method1(
+                "act",
+                (PyArray1::from_slice(py, theta), matrix(py, s, self.dim)?),
+            )?;
+            let who = format!("policy class `{}`.act", self.name);
+            let np = py.import("numpy")?;
+            let array = np.call_method1("asarray", (&out,))?;
+            let shape: Vec<usize> = array.getattr("shape")?.extract()?;
+            let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
+            if shape != [1] || !matches!(kind.as_str(), "i" | "u") {
+                return Err(PyValueError::new_err(format!(
+                    "{who} must return an integer array of shape (1,), got shape {shape:?} of dtype kind `{kind}`"
+                )));
+            }
+            let a: i64 = array.call_method1("__getitem__", (0,))?.extract()?;
+            if a < 0 || a as usize >= self.actions {
+                return Err(PyValueError::new_err(format!(
+                    "{who} returned action index {a}, outside 0..{}",
+                    self.actions
+                )));
+            }
+            Ok(a as usize)
+        })
+    }
+}
+
+impl PolicyClass for PyPolicyClass {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn params(&self) -> &[ParamSpec] {
+        &self.params
+    }
+
+    fn act(&self, theta: &[f64], s: &[f64]) -> usize {
+        if !self.guard.stopped() {
+            self.count.add(1);
+            match self.call(theta, s) {
+                Ok(a) => return a,
+                Err(e) => self.guard.fail(e),
+            }
+        }
+        // A placeholder the core can use; the call raises the error.
+        0
     }
 }
 

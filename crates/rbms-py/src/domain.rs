@@ -14,19 +14,21 @@ use rbms_core::domains::{Domain, DomainOptions, Simulator};
 use rbms_core::grid::{Axis, Grid, GridSpec};
 use rbms_core::rng::SimRng;
 use rbms_core::rollout::{StartDistribution, UniformRandom};
-use rbms_core::task::{ModelClass, Task};
+use rbms_core::task::{ModelClass, PolicyClass, Task};
 
-use crate::callbacks::{PyModelClass, PyTask, PyTrueSystem, TaskParts};
+use crate::callbacks::{PyModelClass, PyPolicyClass, PyTask, PyTrueSystem, TaskParts};
 use crate::convert::{kwargs_to_map, to_py, value_error};
 use crate::guard::Guard;
 
-/// A built-in domain whose model class is the user's.
-struct WithClass {
+/// A built-in domain whose model class, policy class or both are the
+/// user's.
+struct WithClasses {
     inner: Box<dyn Domain>,
-    class: Arc<PyModelClass>,
+    class: Option<Arc<PyModelClass>>,
+    policies: Option<Arc<PyPolicyClass>>,
 }
 
-impl Domain for WithClass {
+impl Domain for WithClasses {
     fn name(&self) -> &str {
         self.inner.name()
     }
@@ -34,7 +36,16 @@ impl Domain for WithClass {
         self.inner.task()
     }
     fn model_class(&self) -> &dyn ModelClass {
-        self.class.as_ref()
+        match &self.class {
+            Some(c) => c.as_ref(),
+            None => self.inner.model_class(),
+        }
+    }
+    fn policy_class(&self) -> Option<&dyn PolicyClass> {
+        match &self.policies {
+            Some(p) => Some(p.as_ref()),
+            None => self.inner.policy_class(),
+        }
     }
     fn grid(&self) -> GridSpec {
         self.inner.grid()
@@ -48,6 +59,20 @@ impl Domain for WithClass {
     fn options(&self) -> DomainOptions<'_> {
         self.inner.options()
     }
+}
+
+/// The user's policy class for `task`, if one was given.
+fn policy_classes(
+    object: Option<&Bound<'_, PyAny>>,
+    task: &dyn Task,
+    guard: &Arc<Guard>,
+) -> PyResult<Option<Arc<PyPolicyClass>>> {
+    object
+        .map(|o| {
+            PyPolicyClass::new(o, task.state_dim(), task.actions().len(), guard.clone())
+                .map(Arc::new)
+        })
+        .transpose()
 }
 
 /// Training episodes of a custom domain start where evaluations do.
@@ -66,6 +91,7 @@ struct CustomDomain {
     name: String,
     task: Arc<PyTask>,
     class: Arc<PyModelClass>,
+    policies: Option<Arc<PyPolicyClass>>,
     grid: GridSpec,
     distance: DistanceSpec,
     system: Option<(PyTrueSystem<PyTask>, TaskStarts, UniformRandom)>,
@@ -80,6 +106,9 @@ impl Domain for CustomDomain {
     }
     fn model_class(&self) -> &dyn ModelClass {
         self.class.as_ref()
+    }
+    fn policy_class(&self) -> Option<&dyn PolicyClass> {
+        self.policies.as_deref().map(|p| p as &dyn PolicyClass)
     }
     fn grid(&self) -> GridSpec {
         self.grid.clone()
@@ -106,6 +135,7 @@ pub struct PyDomain {
     pub built: BuiltDomain,
     pub guard: Arc<Guard>,
     class: Option<Arc<PyModelClass>>,
+    policies: Option<Arc<PyPolicyClass>>,
     task: Option<Arc<PyTask>>,
 }
 
@@ -221,34 +251,43 @@ fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
 
 #[pymethods]
 impl PyDomain {
-    /// `Domain(name, model_class=None, **settings)`: a built-in domain with
-    /// the CLI's `--set` settings, optionally with the user's model class.
+    /// `Domain(name, model_class=None, policy_class=None, **settings)`: a
+    /// built-in domain with the CLI's `--set` settings, optionally with the
+    /// user's model class and policy class in place of its own.
     #[new]
-    #[pyo3(signature = (name, model_class=None, **settings))]
+    #[pyo3(signature = (name, model_class=None, policy_class=None, **settings))]
     fn new(
         name: &str,
         model_class: Option<&Bound<'_, PyAny>>,
+        policy_class: Option<&Bound<'_, PyAny>>,
         settings: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let built = Registry::builtin()
             .build(name, kwargs_to_map(settings)?)
             .map_err(value_error)?;
         let guard = Arc::new(Guard::default());
-        let Some(object) = model_class else {
+        if model_class.is_none() && policy_class.is_none() {
             return Ok(Self {
                 built,
                 guard,
                 class: None,
+                policies: None,
                 task: None,
             });
-        };
+        }
         let task = built.domain.task();
-        let class = Arc::new(PyModelClass::new(
-            object,
-            task.state_dim(),
-            task.actions().values().to_vec(),
-            guard.clone(),
-        )?);
+        let class = model_class
+            .map(|object| {
+                PyModelClass::new(
+                    object,
+                    task.state_dim(),
+                    task.actions().values().to_vec(),
+                    guard.clone(),
+                )
+                .map(Arc::new)
+            })
+            .transpose()?;
+        let policies = policy_classes(policy_class, task, &guard)?;
         let BuiltDomain {
             name,
             domain,
@@ -257,22 +296,26 @@ impl PyDomain {
         Ok(Self {
             built: BuiltDomain {
                 name,
-                domain: Box::new(WithClass {
+                domain: Box::new(WithClasses {
                     inner: domain,
                     class: class.clone(),
+                    policies: policies.clone(),
                 }),
                 settings,
             },
             guard,
-            class: Some(class),
+            class,
+            policies,
             task: None,
         })
     }
 
     /// `Domain.custom(task, model_class, grid, distance_weights=None,
-    /// true_step=None, name="custom")`: a domain known by its logs.
+    /// true_step=None, name="custom", policy_class=None)`: a domain known
+    /// by its logs.
     #[staticmethod]
-    #[pyo3(signature = (task, model_class, grid, distance_weights=None, true_step=None, name="custom"))]
+    #[pyo3(signature = (task, model_class, grid, distance_weights=None, true_step=None, name="custom", policy_class=None))]
+    #[allow(clippy::too_many_arguments)]
     fn custom(
         task: &Bound<'_, PyAny>,
         model_class: &Bound<'_, PyAny>,
@@ -280,6 +323,7 @@ impl PyDomain {
         distance_weights: Option<&Bound<'_, PyAny>>,
         true_step: Option<&Bound<'_, PyAny>>,
         name: &str,
+        policy_class: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let low = floats(&task.getattr("low")?, "task.low")?;
         let high = floats(&task.getattr("high")?, "task.high")?;
@@ -312,6 +356,7 @@ impl PyDomain {
             task.actions().values().to_vec(),
             guard.clone(),
         )?);
+        let policies = policy_classes(policy_class, task.as_ref(), &guard)?;
         let distance = match distance_weights {
             None => DistanceSpec::range_normalised(task.state_space()),
             Some(w) => {
@@ -344,6 +389,7 @@ impl PyDomain {
                     name: name.to_string(),
                     task: task.clone(),
                     class: class.clone(),
+                    policies: policies.clone(),
                     grid: spec,
                     distance,
                     system,
@@ -352,6 +398,7 @@ impl PyDomain {
             },
             guard,
             class: Some(class),
+            policies,
             task: Some(task),
         })
     }
@@ -415,6 +462,27 @@ impl PyDomain {
             .collect()
     }
 
+    /// The policy class's name (`None` where the domain has none).
+    #[getter]
+    fn policy_class(&self) -> Option<String> {
+        self.domain().policy_class().map(|p| p.name().to_string())
+    }
+
+    /// The policy class's parameters as `(name, lo, hi, log)` (empty where
+    /// the domain has none).
+    #[getter]
+    fn policy_params(&self) -> Vec<(String, f64, f64, bool)> {
+        self.domain()
+            .policy_class()
+            .map(|c| {
+                c.params()
+                    .iter()
+                    .map(|p| (p.name.clone(), p.lo, p.hi, p.log_scale))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
     /// Whether the domain has a true system (to collect data and evaluate).
     #[getter]
     fn has_true_system(&self) -> bool {
@@ -422,7 +490,8 @@ impl PyDomain {
     }
 
     /// Calls into Python so far: `{"predict_calls", "predict_rows",
-    /// "task_calls", "task_rows"}` (zeros for built-in callbacks).
+    /// "task_calls", "task_rows", "act_calls"}` (zeros for built-in
+    /// callbacks).
     fn callback_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let get = |c: Option<&crate::callbacks::CallCount>| {
@@ -439,6 +508,8 @@ impl PyDomain {
         d.set_item("predict_rows", pr)?;
         d.set_item("task_calls", tc)?;
         d.set_item("task_rows", tr)?;
+        let (ac, _) = get(self.policies.as_deref().map(|p| &p.count));
+        d.set_item("act_calls", ac)?;
         Ok(d)
     }
 

@@ -14,7 +14,6 @@ use rbms_core::method::{
 };
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::rng::{rng_for, SimRng, Stream};
-use rbms_core::task::named;
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -72,8 +71,11 @@ fn model_of(domain: &Bound<'_, PyDomain>, fit: &Bound<'_, PyAny>) -> PyResult<Mo
     if !fit.domain.bind(domain.py()).is(domain) {
         let theirs = fit.domain.get();
         let ours = domain.get();
+        let policy_name = |d: &PyDomain| d.domain().policy_class().map(|p| p.name().to_string());
         if theirs.built.name != ours.built.name
             || theirs.domain().model_class().name() != ours.domain().model_class().name()
+            || (matches!(fit.fit.model, Model::Policy(_))
+                && policy_name(theirs) != policy_name(ours))
         {
             return Err(PyValueError::new_err(format!(
                 "the fit is for domain `{}` (class `{}`), not `{}` (class `{}`)",
@@ -176,11 +178,23 @@ impl PyFit {
         self.fit.method.name()
     }
 
-    /// Parameters by name (`None` for a tabular model).
+    /// Parameters by name: the model class's, or the policy class's for a
+    /// policy-search answer (`None` for a tabular model).
     #[getter]
     fn theta(&self) -> Option<std::collections::BTreeMap<String, f64>> {
-        let class = self.domain.get().domain().model_class();
-        self.fit.model.theta().map(|t| named(class, t))
+        // A fit always belongs to its domain, which has the class it names.
+        self.fit
+            .model
+            .named_theta(self.domain.get().domain())
+            .ok()
+            .flatten()
+    }
+
+    /// Whether the answer is a directly parameterised policy (`rbms-ps`
+    /// whose policy was accepted) rather than a model.
+    #[getter]
+    fn is_policy(&self) -> bool {
+        matches!(self.fit.model, Model::Policy(_))
     }
 
     /// RBMS's search: one dict per evaluated point (`start`, `theta`, `J`:

@@ -22,10 +22,13 @@ use crate::config::{check, ConfigError};
 use crate::distance::{ActionTerm, DistanceSpec};
 use crate::domains::{Domain, DomainOptions, Simulator};
 use crate::grid::{Axis, GridSpec};
+use crate::policies::LinearFeedback;
 use crate::rng::SimRng;
 use crate::rollout::{StartDistribution, UniformRandom};
 use crate::tabular::Unvisited;
-use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
+use crate::task::{
+    ActionSet, Dynamics, ModelClass, ParamSpec, PolicyClass, StateSpace, Task, TrueSystem,
+};
 
 /// How the wind acts on the pole.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -331,15 +334,30 @@ pub struct CartPoleDomain {
     pub system: CartPole,
     /// The standard cart-pole model class `(m_c, m_p, l)`.
     pub class: StandardCartPole,
+    /// The policy class of policy search: bang-bang linear feedback.
+    pub policies: LinearFeedback,
     behaviour: UniformRandom,
 }
+
+/// Gain limits of the cart-pole's linear feedback, per `(x, psi, xdot,
+/// psidot)`: with two actions only the sign of `k . s` matters, so the
+/// limits fix the ratios the box can express (angle gain up to 10x the
+/// position gain, the angle-rate gain up to 4x).
+const FEEDBACK_GAIN_LIMITS: [f64; 4] = [5.0, 50.0, 10.0, 20.0];
 
 impl CartPoleDomain {
     /// The domain for `cfg` (validated), with uniform random behaviour.
     pub fn new(cfg: CartPoleConfig) -> Result<Self, ConfigError> {
         let class = StandardCartPole::new(&cfg);
+        let system = CartPole::new(cfg)?;
         Ok(Self {
-            system: CartPole::new(cfg)?,
+            policies: LinearFeedback::new(
+                "cart-pole-feedback",
+                &system.space,
+                system.actions.clone(),
+                &FEEDBACK_GAIN_LIMITS,
+            ),
+            system,
             class,
             behaviour: UniformRandom { actions: 2 },
         })
@@ -355,6 +373,9 @@ impl Domain for CartPoleDomain {
     }
     fn model_class(&self) -> &dyn ModelClass {
         &self.class
+    }
+    fn policy_class(&self) -> Option<&dyn PolicyClass> {
+        Some(&self.policies)
     }
     /// `(psi, xdot, psidot)`: `x` enters neither the reward nor the pole's
     /// dynamics, so the value function ignores it.
@@ -421,6 +442,33 @@ impl Domain for CartPoleDomain {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn the_feedback_class_contains_a_policy_that_balances_the_pole() {
+        use crate::rollout::evaluate;
+        use crate::task::BoundPolicy;
+        use rand::Rng;
+        let d = CartPoleDomain::new(CartPoleConfig {
+            wind: 0.2,
+            ..Default::default()
+        })
+        .unwrap();
+        let specs = d.policies.params();
+        let mut rng = SimRng::seed_from_u64(5);
+        let (mut best, mut good) = (f64::NEG_INFINITY, 0);
+        for _ in 0..200 {
+            let theta: Vec<f64> = specs.iter().map(|p| p.from_unit(rng.random())).collect();
+            let policy = BoundPolicy {
+                class: &d.policies,
+                theta: &theta,
+            };
+            let r = evaluate(&d.system, &policy, 10, 1).mean_return;
+            best = best.max(r);
+            good += usize::from(r >= 400.0);
+        }
+        eprintln!("{good} of 200 random feedback laws return >= 400; best {best}");
+        assert!(best >= 400.0, "best of 200 random laws: {best}");
+    }
 
     fn pole(cfg: CartPoleConfig) -> CartPole {
         CartPole::new(cfg).unwrap()

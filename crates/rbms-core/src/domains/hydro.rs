@@ -69,11 +69,12 @@ use crate::distance::{ActionTerm, DistanceSpec};
 use crate::domains::cart_pole::euler;
 use crate::domains::{Domain, DomainOptions, Simulator};
 use crate::grid::{Axis, GridSpec};
+use crate::policies::LinearFeedback;
 use crate::rng::SimRng;
 use crate::rollout::{BehaviourPolicy, StartDistribution};
 use crate::tabular::Unvisited;
 use crate::task::{
-    ActionSet, ModelClass, ParamSpec, StateSpace, Task, TrueSystem, ACTION_COUNT_RANGE,
+    ActionSet, ModelClass, ParamSpec, PolicyClass, StateSpace, Task, TrueSystem, ACTION_COUNT_RANGE,
 };
 
 /// The paper's action set: 21 commands `u in {-1, -0.9, ..., 1}`.
@@ -837,8 +838,16 @@ pub struct HydroDomain {
     pub system: HydroCartPole,
     /// The standard cart-pole class with a fixed force per unit action.
     pub class: StandardCartPoleForHydro,
+    /// The policy class of policy search: linear feedback on the command.
+    pub policies: LinearFeedback,
     behaviour: HydroBehaviour,
 }
+
+/// Gain limits of the surrogate's linear feedback on the command (in
+/// action units per unit state), per `(x, psi, xdot, psidot)`: wide enough
+/// for the spec's stabilising law (`k_x = -35.9`, `k_psi = 37.6`,
+/// `k_xdot = -50.7`, `k_psidot = 7.8`) and the behaviour family's poor ones.
+const FEEDBACK_GAIN_LIMITS: [f64; 4] = [60.0, 100.0, 100.0, 20.0];
 
 impl HydroDomain {
     /// The domain for `cfg` (validated), with the poor-controller
@@ -847,6 +856,12 @@ impl HydroDomain {
         // The system validates the config; the others assume a valid one.
         let system = HydroCartPole::new(cfg)?;
         Ok(Self {
+            policies: LinearFeedback::new(
+                "hydro-feedback",
+                &system.space,
+                system.actions.clone(),
+                &FEEDBACK_GAIN_LIMITS,
+            ),
             class: StandardCartPoleForHydro::new(&system.cfg),
             behaviour: HydroBehaviour::new(&system.cfg),
             system,
@@ -869,6 +884,9 @@ impl Domain for HydroDomain {
     }
     fn model_class(&self) -> &dyn ModelClass {
         &self.class
+    }
+    fn policy_class(&self) -> Option<&dyn PolicyClass> {
+        Some(&self.policies)
     }
     fn grid(&self) -> GridSpec {
         let c = &self.system.cfg;
@@ -940,24 +958,26 @@ mod tests {
         run_episode(h, s0, &mut rng, |s, r| act(s, r), |_, _, _, _, _, _, _| {}).steps
     }
 
-    /// `u = k . (psi, psidot, x, xdot)`, nearest action of the default set.
+    /// The domain's linear-feedback policy class at gains `k = (k_psi,
+    /// k_psidot, k_x, k_xdot)` (the spec's order).
     struct Linear {
-        k: [f64; 4],
-        actions: ActionSet,
+        class: LinearFeedback,
+        theta: [f64; 4],
     }
 
     fn linear(k: [f64; 4]) -> Linear {
+        let d = HydroDomain::new(HydroConfig::default()).unwrap();
+        let theta = [k[2], k[0], k[3], k[1]];
+        crate::task::check_policy_params(&d.policies, &theta).expect("inside the class's box");
         Linear {
-            k,
-            actions: ActionSet::new(default_actions()),
+            class: d.policies,
+            theta,
         }
     }
 
     impl Policy for Linear {
         fn act(&self, s: &[f64]) -> usize {
-            let k = &self.k;
-            self.actions
-                .nearest(k[0] * s[PSI] + k[1] * s[PSIDOT] + k[2] * s[X] + k[3] * s[XDOT])
+            self.class.act(&self.theta, s)
         }
     }
 
@@ -1128,6 +1148,7 @@ mod tests {
         assert!((3.7..4.1).contains(&rate), "{rate}");
     }
 
+    /// Also: the policy class of `rbms-ps` contains a stabilising law.
     #[test]
     fn linear_feedback_stabilises() {
         let h = system(HydroConfig::default());

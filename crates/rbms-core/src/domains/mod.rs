@@ -22,7 +22,7 @@ use crate::distance::DistanceSpec;
 use crate::grid::GridSpec;
 use crate::rollout::{BehaviourPolicy, StartDistribution};
 use crate::tabular::Unvisited;
-use crate::task::{Dynamics, ModelClass, Task, TrueSystem};
+use crate::task::{Dynamics, ModelClass, PolicyClass, Task, TrueSystem};
 
 /// One system as the learners see it.
 ///
@@ -86,6 +86,11 @@ pub trait Domain: Send + Sync {
     fn task(&self) -> &dyn Task;
     /// The model class ML and RBMS choose parameters of.
     fn model_class(&self) -> &dyn ModelClass;
+    /// The policy class policy search (`rbms-ps`) chooses parameters of;
+    /// `None` (the default) where the domain has none.
+    fn policy_class(&self) -> Option<&dyn PolicyClass> {
+        None
+    }
     /// The planner's grid over the task's state.
     fn grid(&self) -> GridSpec;
     /// The MFMC distance between (state, action) pairs; by default every

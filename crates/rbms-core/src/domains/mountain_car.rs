@@ -20,7 +20,9 @@ use crate::grid::{Axis, GridSpec};
 use crate::rng::SimRng;
 use crate::rollout::{StartDistribution, UniformRandom};
 use crate::tabular::Unvisited;
-use crate::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
+use crate::task::{
+    ActionSet, Dynamics, ModelClass, ParamSpec, PolicyClass, StateSpace, Task, TrueSystem,
+};
 
 /// Every constant of the domain; the defaults are the paper's setting.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -315,12 +317,60 @@ impl ModelClass for StandardMountainCar {
     }
 }
 
+/// The energy-pumping policy class of policy search: push right
+/// (action 1) when `v > slope * (x - offset)`, else left. At `slope = 0`
+/// it pushes with the velocity's sign, which pumps energy into the swing;
+/// the switching line through `(offset, 0)` lets the car push against its
+/// motion near a hill (to turn early, or to keep off the left valley's
+/// hill). A state on the line (`v` exactly `slope * (x - offset)`, e.g.
+/// the resting start at `slope = 0`) pushes left.
+#[derive(Clone, Debug)]
+pub struct SwitchingLine {
+    params: Vec<ParamSpec>,
+    max_speed: f64,
+}
+
+impl SwitchingLine {
+    /// The class for `cfg`'s track: `offset` over the track
+    /// `[x_min, x_max]` and `slope` in `[-s, s]` with `s = 2 max_speed /
+    /// (x_max - x_min)` times 4, so the line can cross the whole velocity
+    /// range within a quarter of the track; the box centre (`slope = 0`)
+    /// is plain energy pumping.
+    pub fn new(cfg: &MountainCarConfig) -> Self {
+        let slope = 8.0 * cfg.max_speed / (cfg.x_max - cfg.x_min);
+        Self {
+            params: vec![
+                ParamSpec::new("offset", cfg.x_min, cfg.x_max, false),
+                ParamSpec::new("slope", -slope, slope, false),
+            ],
+            max_speed: cfg.max_speed,
+        }
+    }
+}
+
+impl PolicyClass for SwitchingLine {
+    fn name(&self) -> &str {
+        "switching-line"
+    }
+    fn params(&self) -> &[ParamSpec] {
+        &self.params
+    }
+    fn act(&self, theta: &[f64], s: &[f64]) -> usize {
+        let (offset, slope) = (theta[0], theta[1]);
+        // Speeds saturate at the limit, so the line is clamped there too.
+        let line = (slope * (s[0] - offset)).clamp(-self.max_speed, self.max_speed);
+        usize::from(s[1] > line)
+    }
+}
+
 /// Mountain car bundled for the experiments and the CLI.
 pub struct MountainCarDomain {
     /// The true system (two valleys and the rock).
     pub system: MountainCar,
     /// The paper's single-valley model class.
     pub class: StandardMountainCar,
+    /// The policy class of policy search.
+    pub policies: SwitchingLine,
     behaviour: UniformRandom,
     /// The right valley, `x >= valley_boundary`.
     relevant: StateAtLeast,
@@ -336,6 +386,7 @@ impl MountainCarDomain {
                 dim: 0,
                 min: cfg.valley_boundary,
             },
+            policies: SwitchingLine::new(&cfg),
             class: StandardMountainCar::new(cfg),
             behaviour: UniformRandom { actions: 2 },
         })
@@ -351,6 +402,9 @@ impl Domain for MountainCarDomain {
     }
     fn model_class(&self) -> &dyn ModelClass {
         &self.class
+    }
+    fn policy_class(&self) -> Option<&dyn PolicyClass> {
+        Some(&self.policies)
     }
     fn grid(&self) -> GridSpec {
         let c = &self.system.cfg;
@@ -392,6 +446,46 @@ impl Domain for MountainCarDomain {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rollout::evaluate;
+    use crate::task::BoundPolicy;
+
+    /// The best switching line on a 21 x 21 grid over the box, by the true
+    /// return over 20 rollouts, with that return.
+    fn best_switching_line(rock: f64) -> (Vec<f64>, f64) {
+        let d = MountainCarDomain::new(MountainCarConfig {
+            rock,
+            ..Default::default()
+        })
+        .unwrap();
+        let specs = d.policies.params();
+        let mut best = (vec![], f64::NEG_INFINITY);
+        for i in 0..=20 {
+            for j in 0..=20 {
+                let theta = [
+                    specs[0].from_unit(i as f64 / 20.0),
+                    specs[1].from_unit(j as f64 / 20.0),
+                ];
+                let policy = BoundPolicy {
+                    class: &d.policies,
+                    theta: &theta,
+                };
+                let r = evaluate(&d.system, &policy, 20, 3).mean_return;
+                if r > best.1 {
+                    best = (theta.to_vec(), r);
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn the_switching_line_class_contains_a_policy_that_reaches_the_goal() {
+        for rock in [0.0, 0.005] {
+            let (theta, r) = best_switching_line(rock);
+            eprintln!("rock {rock}: best {theta:?} returns {r}");
+            assert!(r >= -150.0, "rock {rock}: best {theta:?} returns {r}");
+        }
+    }
 
     fn car(rock: f64) -> MountainCar {
         MountainCar::new(MountainCarConfig {

@@ -1,0 +1,152 @@
+//! Policy search (`rbms-ps`): RBMS's search and MFMC objective over a
+//! directly parameterised policy, with ML's planned model as the baseline.
+
+mod common;
+
+use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+use rbms_core::domains::Domain;
+use rbms_core::method::{
+    evaluate, fit, Acceptance, FitReport, Method, MethodError, MethodSettings, Model, RbmsSettings,
+};
+
+fn settings(accept: Acceptance, budget: usize) -> MethodSettings {
+    MethodSettings {
+        rbms: RbmsSettings {
+            accept,
+            restarts: 2,
+            budget,
+            ..RbmsSettings::default()
+        },
+        ..MethodSettings::default()
+    }
+}
+
+/// The true return of a fitted model or policy (100 rollouts).
+fn true_return(d: &dyn Domain, model: &Model) -> f64 {
+    evaluate(d, &model.plan(d).unwrap(), 100, 7)
+        .unwrap()
+        .mean_return
+}
+
+#[test]
+fn policy_search_reaches_the_goal_on_mountain_car_with_the_rock_where_ml_does_not() {
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        ..Default::default()
+    })
+    .unwrap();
+    let data = d.simulator().unwrap().collect(500, 1);
+    let ml = fit(
+        &d,
+        Method::Ml,
+        &data,
+        &settings(Acceptance::Always, 1),
+        1,
+        &|_| {},
+    )
+    .unwrap();
+    let ps = fit(
+        &d,
+        Method::RbmsPs,
+        &data,
+        &MethodSettings::default(),
+        1,
+        &|_| {},
+    )
+    .unwrap();
+    let Model::Policy(theta) = &ps.model else {
+        panic!(
+            "the switching line beats ML with confidence; got {:?}",
+            ps.report
+        )
+    };
+    let (ml_return, ps_return) = (true_return(&d, &ml.model), true_return(&d, &ps.model));
+    eprintln!("ML {ml_return}, rbms-ps {ps_return} at {theta:?}");
+    assert!(ml_return <= -400.0, "ML should miss the goal: {ml_return}");
+    assert!(ps_return >= -150.0, "rbms-ps should reach it: {ps_return}");
+    let FitReport::Rbms(r) = &ps.report else {
+        unreachable!()
+    };
+    assert!(r.trace.iter().all(|p| p.theta.contains_key("offset")));
+    assert_eq!(
+        r.search,
+        rbms_core::search::SearchKind::Compass,
+        "its default"
+    );
+}
+
+#[test]
+fn confident_policy_search_keeps_ml_where_no_policy_is_truly_better() {
+    let d = common::domain();
+    let (mut always, mut confident) = (0, 0);
+    let trials = 10;
+    for seed in 0..trials {
+        let data = d.simulator().unwrap().collect(60, seed);
+        let answer = |accept| {
+            let s = settings(accept, 16);
+            match fit(&d, Method::RbmsPs, &data, &s, seed, &|_| {})
+                .unwrap()
+                .model
+            {
+                Model::Policy(_) => 1,
+                Model::Parametric(_) => 0,
+                m => panic!("rbms-ps answers a policy or ML's model, not {m:?}"),
+            }
+        };
+        always += answer(Acceptance::Always);
+        confident += answer(Acceptance::Confident);
+    }
+    eprintln!("took the policy: always {always}, confident {confident} of {trials}");
+    assert_eq!(always, trials, "always answers the search's best policy");
+    assert!(
+        confident <= 2,
+        "confident took a policy {confident} of {trials} times"
+    );
+}
+
+#[test]
+fn policy_search_is_the_same_for_any_thread_count() {
+    let d = common::domain();
+    let data = d.simulator().unwrap().collect(60, 3);
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                let f = fit(
+                    &d,
+                    Method::RbmsPs,
+                    &data,
+                    &settings(Acceptance::Confident, 16),
+                    3,
+                    &|_| {},
+                )
+                .unwrap();
+                (f.model, f.report.without_timings())
+            })
+    };
+    assert_eq!(run(1), run(2));
+}
+
+#[test]
+fn a_domain_without_a_policy_class_cannot_run_policy_search() {
+    let mut d = common::domain();
+    d.policies = None;
+    let data = d.simulator().unwrap().collect(10, 1);
+    let err = fit(
+        &d,
+        Method::RbmsPs,
+        &data,
+        &MethodSettings::default(),
+        1,
+        &|_| {},
+    )
+    .unwrap_err();
+    assert_eq!(err, MethodError::NoPolicyClass("inert".into()));
+    assert!(err.to_string().contains("no policy class"), "{err}");
+    let Err(err) = Model::Policy(vec![0.0]).plan(&d) else {
+        panic!("a policy model needs the policy class")
+    };
+    assert_eq!(err, MethodError::NoPolicyClass("inert".into()));
+}
