@@ -767,6 +767,23 @@ fn policy_files_are_written_read_and_checked() {
     evaluate_fails(d, "format.json", &["`rbms-policy/2`", "rbms-policy/1"]);
 }
 
+/// `rbms ... | head` closes the pipe before the output is written: the
+/// process ends (by SIGPIPE, as any Unix tool) without a panic.
+#[test]
+fn a_closed_stdout_pipe_is_not_a_panic() {
+    let dir = tempdir();
+    let mut child = Command::new(BIN)
+        .args(["evaluate", "--model", "true", "--rollouts", "20", "--json"])
+        .current_dir(dir.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("failed to spawn the rbms binary");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    assert_no_panic("evaluate into a closed pipe", &text(&out.stderr));
+}
+
 // ---------------------------------------------------------------- 5. --set
 
 #[test]

@@ -2,13 +2,16 @@
 //! 500 x 250 grid, then MFMC with p = 10 on ~1M transitions), mountain car
 //! with c = 0.005, on all threads. A full search (ML start + 4 restarts,
 //! budget 200) costs about `200 / throughput` seconds plus the ML fit.
+//! Policy search's objective (`rbms-ps`: MFMC of the switching-line policy,
+//! no planning) is measured beside it on the same estimator, so the ratio
+//! of the two is the saving per evaluation.
 
 mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::planner::ValueIteration;
-use rbms_core::search::RbmsObjective;
+use rbms_core::search::{RbmsObjective, SearchSpace};
 use rbms_core::Domain;
 
 fn rbms(c: &mut Criterion) {
@@ -39,6 +42,15 @@ fn rbms(c: &mut Criterion) {
             let fresh = RbmsObjective::new(task, d.model_class(), &vi, &estimator);
             fresh.evaluate_batch(&probes)
         })
+    });
+    let policies = RbmsObjective::over(
+        SearchSpace::Policies(d.policy_class().expect("mountain car has a policy class")),
+        &estimator,
+    );
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("policy_objective_evaluation_mountain_car", |b| {
+        // Energy pumping with a switching line through (-0.4, 0): reaches the goal.
+        b.iter(|| policies.evaluate_uncached(&[-0.4, 0.03]))
     });
     g.finish();
 }

@@ -11,14 +11,16 @@ use crate::method::{self, fit, Method, MethodError, MethodSettings, MfmcSettings
 use crate::mfmc::{Exhaustion, MfmcEstimate};
 use crate::monitor::Monitor;
 use crate::rollout::Evaluation;
+use crate::task::Named;
 
 /// What a job's outcome holds: the fitted parameters (parametric methods),
 /// the true-system score, the MFMC estimate of the same policy from the
 /// training data, and the search's cost.
 #[derive(Clone, Debug, PartialEq)]
 pub struct JobOutcome {
-    /// The fitted parameters of a parametric method.
-    pub theta: Option<Vec<f64>>,
+    /// The fitted parameters by name: a parametric model's, or a direct
+    /// policy's (policy search), named by their class.
+    pub theta: Option<Named>,
     /// The policy's true-system rollouts.
     pub evaluation: Evaluation,
     /// MFMC estimate of the policy from the job's training data (pessimistic
@@ -84,7 +86,7 @@ pub fn run_job(
         _ => (None, None),
     };
     Ok(JobOutcome {
-        theta: fitted.model.theta().map(<[f64]>::to_vec),
+        theta: fitted.model.named_theta(domain)?,
         evaluation,
         mfmc,
         evaluations,

@@ -11,6 +11,11 @@
 //! parallel batches), a [`SearchStrategy`] proposes points, and
 //! [`Rbms::run`] is the executor (starts, budget, trace, best point).
 //!
+//! The same machinery searches a directly parameterised policy class
+//! (policy search, the paper's future work): over
+//! [`SearchSpace::Policies`], `J(theta)` is the MFMC estimate of the
+//! policy at `theta` itself, with no model and no planning.
+//!
 //! Strategies work in the unit cube: coordinate `u_j in [0, 1]` maps to
 //! parameter `j` linearly or logarithmically in its box.
 

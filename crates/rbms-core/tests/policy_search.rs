@@ -150,3 +150,20 @@ fn a_domain_without_a_policy_class_cannot_run_policy_search() {
     };
     assert_eq!(err, MethodError::NoPolicyClass("inert".into()));
 }
+
+#[test]
+fn a_job_names_a_policys_parameters_by_the_policy_class() {
+    use rbms_core::experiment::{run_job, JobSettings};
+    let d = common::domain();
+    let data = d.simulator().unwrap().collect(30, 2);
+    let settings = JobSettings {
+        rollouts: 5,
+        methods: settings(Acceptance::Always, 8),
+    };
+    let policy = run_job(&d, Method::RbmsPs, &data, 2, &settings, &|_| {}).unwrap();
+    let names: Vec<_> = policy.theta.unwrap().into_keys().collect();
+    assert_eq!(names, ["threshold"]);
+    let model = run_job(&d, Method::Ml, &data, 2, &settings, &|_| {}).unwrap();
+    let names: Vec<_> = model.theta.unwrap().into_keys().collect();
+    assert_eq!(names, ["gain"]);
+}

@@ -5,7 +5,7 @@ use anyhow::{bail, Result};
 use rbms_core::domains::registry::Registry;
 use rbms_core::experiment::training_data;
 use rbms_core::method::{self, Method, MethodSettings};
-use rbms_core::task::{named, Named};
+use rbms_core::task::Named;
 use serde::Serialize;
 
 use crate::args::DemoArgs;
@@ -37,7 +37,7 @@ pub fn run(registry: &Registry, a: DemoArgs) -> Result<()> {
         let e = method::evaluate(d, &fit.model.plan(d)?, a.rollouts, a.seed)?;
         rows.push(DemoRow {
             method: m,
-            parameters: fit.model.theta().map(|t| named(d.model_class(), t)),
+            parameters: fit.model.named_theta(d)?,
             mean_return: e.mean_return,
             standard_error: e.standard_error,
         });

@@ -14,7 +14,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rbms_core::domains::registry::Registry;
 use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings};
 use rbms_core::method::{mfmc_trace, MethodSettings};
-use rbms_core::task::named;
 use rbms_core::{Domain, Method};
 
 use super::spec::{ExperimentSpec, Kind, Profile};
@@ -315,7 +314,7 @@ impl RunContext<'_> {
                         },
                     };
                     run_job(domain, m, &data, group.seed, &job, &|_| {})
-                        .map(|o| fill_from_outcome(&mut record, domain, &o))
+                        .map(|o| fill_from_outcome(&mut record, &o))
                         .map_err(anyhow::Error::from)
                 }
                 Kind::MfmcTrace => trace_job(domain, &data, group.seed, profile, &mut record),
@@ -333,11 +332,11 @@ impl RunContext<'_> {
     }
 }
 
-fn fill_from_outcome(r: &mut Record, domain: &dyn Domain, o: &JobOutcome) {
+fn fill_from_outcome(r: &mut Record, o: &JobOutcome) {
     r.theta = o
         .theta
         .as_ref()
-        .map(|t| serde_json::to_string(&named(domain.model_class(), t)).expect("JSON"));
+        .map(|t| serde_json::to_string(t).expect("JSON"));
     r.true_return = Some(o.evaluation.mean_return);
     r.true_se = Some(o.evaluation.standard_error);
     r.mean_steps = Some(o.evaluation.mean_steps());
