@@ -154,9 +154,11 @@ class Simulation:
     def step(self, action: int) -> Tuple[npt.NDArray[np.float64], float, bool, bool]: ...
 
 def fit(domain: Domain, data: Dataset, method: str = "ml", seed: int = 0, **settings: Any) -> Fit:
-    """Fit ``method`` (ml, ml-trimmed, rbms, rbms-safe, ml-tabular) on
-    ``data``. RBMS's ``accept`` is ``"confident"`` unless set to
-    ``"always"`` (the paper's rule) or ``"margin"`` (needs ``lipschitz``)."""
+    """Fit ``method`` (ml, ml-trimmed, rbms, rbms-safe, rbms-ps, ml-tabular)
+    on ``data``. RBMS's ``accept`` is ``"confident"`` unless set to
+    ``"always"`` (the paper's rule) or ``"margin"`` (needs ``lipschitz``).
+    ``rbms-ps`` searches the domain's policy class; its answer is the policy
+    (``Fit.is_policy``) or, when the rule rejects it, ML's model."""
 
 def load_fit(path: _Path, domain: Domain) -> Fit: ...
 
