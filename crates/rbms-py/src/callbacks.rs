@@ -120,6 +120,26 @@ pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<Param
     Ok(specs)
 }
 
+/// The `name` and checked `params` of a user's class (`kind`: "model
+/// class" or "policy class"), which must have the method `method`.
+fn class_header(
+    object: &Bound<'_, PyAny>,
+    kind: &str,
+    method: &str,
+) -> PyResult<(String, Vec<ParamSpec>)> {
+    if !object.hasattr(method)? {
+        return Err(PyValueError::new_err(format!(
+            "the {kind} has no `{method}` method"
+        )));
+    }
+    let name: String = object
+        .getattr("name")
+        .map_err(|_| PyValueError::new_err(format!("the {kind} has no `name`")))?
+        .extract()?;
+    let params = param_specs(&format!("{kind} `{name}`"), &object.getattr("params")?)?;
+    Ok((name, params))
+}
+
 /// A user's `rbms.ModelClass`: `predict(theta, states, actions)` over
 /// action *values*, returning next states.
 pub struct PyModelClass {
@@ -141,16 +161,7 @@ impl PyModelClass {
         action_values: Vec<f64>,
         guard: Arc<Guard>,
     ) -> PyResult<Self> {
-        if !object.hasattr("predict")? {
-            return Err(PyValueError::new_err(
-                "the model class has no `predict` method",
-            ));
-        }
-        let name: String = object
-            .getattr("name")
-            .map_err(|_| PyValueError::new_err("the model class has no `name`"))?
-            .extract()?;
-        let params = param_specs(&format!("model class `{name}`"), &object.getattr("params")?)?;
+        let (name, params) = class_header(object, "model class", "predict")?;
         Ok(Self {
             object: object.clone().unbind(),
             name,
@@ -240,19 +251,7 @@ impl PyPolicyClass {
         actions: usize,
         guard: Arc<Guard>,
     ) -> PyResult<Self> {
-        if !object.hasattr("act")? {
-            return Err(PyValueError::new_err(
-                "the policy class has no `act` method",
-            ));
-        }
-        let name: String = object
-            .getattr("name")
-            .map_err(|_| PyValueError::new_err("the policy class has no `name`"))?
-            .extract()?;
-        let params = param_specs(
-            &format!("policy class `{name}`"),
-            &object.getattr("params")?,
-        )?;
+        let (name, params) = class_header(object, "policy class", "act")?;
         Ok(Self {
             object: object.clone().unbind(),
             name,
