@@ -28,6 +28,7 @@ from ._native import (
     Evaluation,
     Fit,
     MfmcEstimate,
+    Sensitivity,
     Simulation,
     compare,
     domains,
@@ -36,6 +37,7 @@ from ._native import (
     load_fit,
     methods,
     mfmc,
+    sensitivity,
 )
 
 __all__ = [
@@ -48,6 +50,7 @@ __all__ = [
     "ModelClass",
     "Param",
     "PolicyClass",
+    "Sensitivity",
     "Simulation",
     "Task",
     "compare",
@@ -58,6 +61,7 @@ __all__ = [
     "make_env",
     "methods",
     "mfmc",
+    "sensitivity",
 ]
 
 

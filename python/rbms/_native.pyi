@@ -149,6 +149,34 @@ class Comparison:
     #: ``(lo, hi)``, its paired bootstrap interval.
     difference_interval: Optional[Tuple[float, float]]
 
+class Sensitivity:
+    """Random parameter draws over a class's box, scored by MFMC on data
+    and on the true system (see :func:`sensitivity`)."""
+
+    @property
+    def class_name(self) -> str: ...
+    @property
+    def params(self) -> List[str]: ...
+    @property
+    def thetas(self) -> npt.NDArray[np.float64]:
+        """The drawn parameters, one row per draw, columns as ``params``."""
+    def returns(self, judge: str) -> npt.NDArray[np.float64]:
+        """Each draw's score by ``"true"`` or ``"mfmc"`` (NaN where none)."""
+    @property
+    def ml(self) -> Optional[Dict[str, Any]]:
+        """ML's fit: ``parameters``, ``mfmc``, ``true_return``, ``error``."""
+    @property
+    def errors(self) -> List[Optional[str]]: ...
+    @property
+    def return_range(self) -> Tuple[float, float]: ...
+    def column(self, judge: str, threshold: Optional[float] = None) -> Optional[Dict[str, Any]]:
+        """Quantiles, mean, ``poor_share``, ML's score, draws above ML and
+        (with ``threshold``) the fraction of draws at or above it."""
+    @property
+    def rank_correlation(self) -> Optional[float]:
+        """Spearman's rho between the MFMC and the true scores."""
+    def __len__(self) -> int: ...
+
 class Simulation:
     def reset(self, seed: int) -> npt.NDArray[np.float64]: ...
     def step(self, action: int) -> Tuple[npt.NDArray[np.float64], float, bool, bool]: ...
@@ -190,3 +218,18 @@ def compare(
 ) -> Comparison:
     """Both policies on the same start states and resamples, with the
     paired interval of ``J(first) - J(second)``."""
+
+def sensitivity(
+    domain: Domain,
+    data: Optional[Dataset] = None,
+    draws: int = 100,
+    policies: bool = False,
+    rollouts: int = 100,
+    episodes_p: Optional[int] = None,
+    seed: int = 1,
+) -> Sensitivity:
+    """Does the choice of parameters matter, and can MFMC judge it? Plans
+    (or, with ``policies``, binds) ``draws`` parameter vectors drawn over the
+    class's box, plus ML's fit when ``data`` is given, and scores each by
+    MFMC on ``data`` and on the true system (``rollouts`` per draw; 0 for a
+    rig without a simulator)."""

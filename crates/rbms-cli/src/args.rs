@@ -11,6 +11,7 @@ use clap::{Args, Parser, Subcommand};
 use rbms_core::method::{Acceptance, DEFAULT_ROLLOUTS};
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::search::SearchKind;
+use rbms_core::sensitivity::DEFAULT_DRAWS;
 use rbms_core::Method;
 
 use crate::experiment::runner::Shard;
@@ -90,6 +91,9 @@ pub enum Command {
     Evaluate(EvaluateArgs),
     /// Estimate a model's policy return from a dataset by MFMC, with diagnostics.
     Mfmc(MfmcCmdArgs),
+    /// Does the choice of parameters matter, and can MFMC judge it? Score
+    /// random draws over the class's box (and ML's fit) by MFMC and on the true system.
+    Sensitivity(SensitivityArgs),
     /// Quick demonstration: collect, fit ML, evaluate ML against the true model.
     Demo(DemoArgs),
     /// Run the paper's experiments (or your own) into a results store, and report them.
@@ -313,6 +317,47 @@ pub struct MfmcCmdArgs {
     /// resamples and report the paired difference (model minus this).
     #[arg(long)]
     pub against: Option<String>,
+    #[command(flatten)]
+    pub output: OutputArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct SensitivityArgs {
+    #[command(flatten)]
+    pub domain: DomainArgs,
+    /// Dataset file (CSV): score the draws by MFMC and add ML's fit. Without
+    /// it only the true system scores them.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Parameter vectors drawn uniformly over the class's box.
+    #[arg(long, default_value_t = DEFAULT_DRAWS)]
+    pub draws: usize,
+    /// Draw from the domain's policy class (as `rbms-ps` searches) instead
+    /// of its model class.
+    #[arg(long)]
+    pub policies: bool,
+    /// True-system rollouts per draw (0: never use the simulator, as on a rig).
+    #[arg(long, default_value_t = DEFAULT_ROLLOUTS)]
+    pub rollouts: usize,
+    /// Number of MFMC artificial episodes `p` [default: the core's, 10].
+    #[arg(long = "episodes-p")]
+    pub episodes_p: Option<usize>,
+    /// Also report the fraction of draws whose return is at least this
+    /// (e.g. 400 for a cart-pole that stays up; returns may be negative).
+    #[arg(long, allow_negative_numbers = true)]
+    pub threshold: Option<f64>,
+    /// Seed of the draws, ML's fit, the MFMC start states and the rollouts.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write a histogram of the scores to `<STEM>.png` and `<STEM>.svg`.
+    #[arg(long, value_name = "STEM")]
+    pub plot: Option<PathBuf>,
+    /// Write every draw's parameters and scores to this CSV file.
+    #[arg(long, value_name = "FILE")]
+    pub csv: Option<PathBuf>,
+    /// Do not show a progress bar.
+    #[arg(long)]
+    pub quiet: bool,
     #[command(flatten)]
     pub output: OutputArgs,
 }

@@ -46,6 +46,28 @@ pub struct LineFigure {
     pub series: Vec<Series>,
 }
 
+/// Histograms of scores over common bins (the sensitivity diagnostic: one
+/// series per judge), each with an optional marked value (ML's score).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HistogramFigure {
+    pub title: String,
+    pub x_label: String,
+    /// The bins' span; values outside it count in the end bins.
+    pub x_range: (f64, f64),
+    pub bins: usize,
+    pub series: Vec<HistogramSeries>,
+}
+
+/// One histogram's values, colour and marked value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HistogramSeries {
+    pub label: String,
+    pub colour: RGBColor,
+    pub values: Vec<f64>,
+    /// A value drawn as a vertical line, with its legend label.
+    pub marker: Option<(String, f64)>,
+}
+
 /// A matched transition drawn as a segment: `(state, next_state)`.
 pub type Segment = ((f64, f64), (f64, f64));
 
@@ -110,6 +132,14 @@ pub fn method_colour(method: &str) -> RGBColor {
 /// is an error, and then nothing is written.
 pub fn write_line_figure(fig: &LineFigure, stem: &Path) -> Result<[PathBuf; 2]> {
     let scene = LineScene::new(fig).with_context(|| format!("figure {}", stem.display()))?;
+    write_both(stem, FIGURE_SIZE, &scene)
+}
+
+/// Write a histogram figure as `<stem>.png` (1000x700) and `<stem>.svg`;
+/// returns the two paths (PNG first). Non-finite values are skipped; an
+/// empty range, no bins or no finite value at all is an error.
+pub fn write_histogram(fig: &HistogramFigure, stem: &Path) -> Result<[PathBuf; 2]> {
+    let scene = HistogramScene::new(fig).with_context(|| format!("figure {}", stem.display()))?;
     write_both(stem, FIGURE_SIZE, &scene)
 }
 
@@ -753,6 +783,113 @@ impl<'a> PhasePanel<'a> {
     }
 }
 
+/// A validated histogram figure: per series, its count in each bin.
+struct HistogramScene<'a> {
+    fig: &'a HistogramFigure,
+    counts: Vec<Vec<usize>>,
+}
+
+impl<'a> HistogramScene<'a> {
+    fn new(fig: &'a HistogramFigure) -> Result<Self> {
+        let (lo, hi) = fig.x_range;
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) || fig.bins == 0 {
+            bail!(
+                "histogram {:?}: invalid range {lo}..{hi} or {} bins",
+                fig.title,
+                fig.bins
+            );
+        }
+        let width = (hi - lo) / fig.bins as f64;
+        let counts: Vec<Vec<usize>> = fig
+            .series
+            .iter()
+            .map(|s| {
+                let mut c = vec![0; fig.bins];
+                for v in s.values.iter().filter(|v| v.is_finite()) {
+                    let bin = ((v - lo) / width).floor().clamp(0.0, (fig.bins - 1) as f64);
+                    c[bin as usize] += 1;
+                }
+                c
+            })
+            .collect();
+        if counts.iter().flatten().all(|&c| c == 0) {
+            bail!("histogram {:?} has no finite values", fig.title);
+        }
+        Ok(Self { fig, counts })
+    }
+}
+
+impl Scene for HistogramScene<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
+        let fig = self.fig;
+        let (lo, hi) = fig.x_range;
+        let width = (hi - lo) / fig.bins as f64;
+        let top = self.counts.iter().flatten().copied().max().unwrap_or(1) as f64;
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(&fig.title, (FONT_FAMILY, 28))
+            .margin(20)
+            .x_label_area_size(60)
+            .y_label_area_size(80)
+            .build_cartesian_2d(lo..hi, 0.0..top * (1.0 + 2.0 * MARGIN))
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc(fig.x_label.as_str())
+            .y_desc("draws")
+            .y_label_formatter(&|v| format!("{v:.0}"))
+            .axis_desc_style((FONT_FAMILY, 20))
+            .label_style((FONT_FAMILY, 16))
+            .bold_line_style(BOLD_GRID_COLOUR)
+            .light_line_style(GRID_COLOUR)
+            .max_light_lines(4)
+            .draw()
+            .map_err(plot_error)?;
+        // Series side by side within each bin, so none hides another.
+        let slot = width / fig.series.len().max(1) as f64;
+        for (k, (s, counts)) in fig.series.iter().zip(&self.counts).enumerate() {
+            let colour = s.colour;
+            let bars = counts
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0)
+                .map(|(b, &c)| {
+                    let x0 = lo + b as f64 * width + k as f64 * slot;
+                    Rectangle::new([(x0, 0.0), (x0 + slot, c as f64)], colour.mix(0.8).filled())
+                });
+            chart
+                .draw_series(bars)
+                .map_err(plot_error)?
+                .label(s.label.as_str())
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x - 8, y - 6), (x + 8, y + 6)], colour.mix(0.8).filled())
+                });
+            if let Some((label, v)) = s.marker.as_ref().filter(|(_, v)| v.is_finite()) {
+                let v = v.clamp(lo, hi);
+                chart
+                    .draw_series([PathElement::new(
+                        vec![(v, 0.0), (v, top * (1.0 + MARGIN))],
+                        colour.stroke_width(3),
+                    )])
+                    .map_err(plot_error)?
+                    .label(label.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y - 8), (x, y + 8)], colour.stroke_width(3))
+                    });
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperMiddle)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font((FONT_FAMILY, 18))
+            .draw()
+            .map_err(plot_error)?;
+        Ok(())
+    }
+}
+
 /// Phase panels side by side, sharing their axis ranges.
 struct PhaseScene<'a> {
     panels: Vec<PhasePanel<'a>>,
@@ -1045,6 +1182,48 @@ mod tests {
             .map(log_tick_label)
             .collect();
         assert_eq!(labels, ["10", "20", "", "50", "100", "0.05", "", "50000"]);
+    }
+
+    #[test]
+    fn histogram_counts_every_finite_value_once_and_rejects_nonsense() {
+        let fig = HistogramFigure {
+            title: "Sensitivity".into(),
+            x_label: "return".into(),
+            x_range: (-500.0, 0.0),
+            bins: 5,
+            series: vec![
+                HistogramSeries {
+                    label: "true system".into(),
+                    colour: RGBColor(200, 60, 0),
+                    // -600 and 10 fall outside: counted in the end bins.
+                    values: vec![-600.0, -450.0, -120.0, -100.0, 10.0, f64::NAN],
+                    marker: Some(("ML".into(), -500.0)),
+                },
+                HistogramSeries {
+                    label: "MFMC".into(),
+                    colour: RGBColor(0, 110, 200),
+                    values: vec![-250.0],
+                    marker: None,
+                },
+            ],
+        };
+        let scene = HistogramScene::new(&fig).unwrap();
+        assert_eq!(scene.counts, vec![vec![2, 0, 0, 0, 3], vec![0, 0, 1, 0, 0]]);
+        let dir = tempfile::tempdir().unwrap();
+        let stem = dir.path().join("hist");
+        let svg = check_outputs(&write_histogram(&fig, &stem).unwrap(), &stem);
+        assert!(svg.contains("Sensitivity") && svg.contains("MFMC") && svg.contains("ML"));
+        let empty = HistogramFigure {
+            series: vec![],
+            ..fig.clone()
+        };
+        assert!(HistogramScene::new(&empty).is_err());
+        let backwards = HistogramFigure {
+            x_range: (0.0, -1.0),
+            ..fig
+        };
+        assert!(write_histogram(&backwards, &dir.path().join("bad")).is_err());
+        assert!(!dir.path().join("bad.png").exists());
     }
 
     #[test]

@@ -946,7 +946,7 @@ fn help_works_for_every_subcommand() {
         .filter_map(|l| l.split_whitespace().next().map(str::to_string))
         .filter(|c| c != "help")
         .collect();
-    for sub in ["collect", "fit", "evaluate", "demo"] {
+    for sub in ["collect", "fit", "evaluate", "mfmc", "sensitivity", "demo"] {
         assert!(
             listed.iter().any(|c| c == sub),
             "top-level help lacks {sub}:\n{top}"
@@ -1368,4 +1368,113 @@ fn rig_data_declares_its_own_action_set() {
         &["actions", "increasing"],
     );
     assert!(!d.join("x.json").exists() && !d.join("y.csv").exists());
+}
+
+#[test]
+fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
+    let dir = tempdir();
+    let d = dir.path();
+    ok(
+        d,
+        &small_args(vec![
+            "collect",
+            "--episodes",
+            "60",
+            "--seed",
+            "2",
+            "--out",
+            "data.csv",
+        ]),
+    );
+    let args = |extra: &[&'static str]| {
+        let mut a = small_args(vec![
+            "sensitivity",
+            "--data",
+            "data.csv",
+            "--draws",
+            "8",
+            "--rollouts",
+            "4",
+            "--threshold",
+            "-150",
+        ]);
+        a.extend_from_slice(extra);
+        a
+    };
+    let report = json(&ok(
+        d,
+        &args(&["--json", "--csv", "draws.csv", "--plot", "hist"]),
+    ));
+    assert_eq!(report["draws"].as_array().unwrap().len(), 8);
+    assert_eq!(report["return_range"], serde_json::json!([-200.0, 0.0]));
+    for column in ["true_system", "mfmc"] {
+        let c = &report[column];
+        assert_eq!(c["scored"], 8, "{column}: {c}");
+        // The quantiles are ordered and ML's score is the ML row's.
+        let q: Vec<f64> = c["quantiles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert!(q.windows(2).all(|w| w[0] <= w[1]), "{column}: {q:?}");
+        let ml_key = if column == "mfmc" {
+            "mfmc"
+        } else {
+            "true_return"
+        };
+        assert_eq!(c["ml"], report["ml"][ml_key]["mean"], "{column}");
+    }
+    assert!(report["ml"]["parameters"]["theta1"].is_number());
+    assert!(!report["findings"].as_array().unwrap().is_empty());
+    // Every draw and ML's fit are CSV rows with the class's parameters.
+    let csv = text(&read(d, "draws.csv"));
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "draw,theta1,theta2,mfmc,mfmc_se,true_return,true_se,error"
+    );
+    assert!(lines.next().unwrap().starts_with("ml,"));
+    assert_eq!(lines.count(), 8);
+    assert!(read(d, "hist.png").starts_with(b"\x89PNG"));
+    assert!(text(&read(d, "hist.svg")).contains("MFMC"));
+    // The same seed gives the same report; the text names the findings.
+    assert_eq!(
+        json(&ok(d, &args(&["--json"]))),
+        json(&ok(d, &args(&["--json", "--csv", "draws.csv"])))
+    );
+    let text_report = ok(d, &args(&["--quiet"]));
+    assert!(text_report.contains("true system") && text_report.contains(">= -150"));
+    // Policy draws name the policy class's parameters.
+    let policies = json(&ok(d, &args(&["--json", "--policies"])));
+    assert_eq!(policies["class"], "switching-line");
+    assert!(policies["draws"][0]["parameters"]["offset"].is_number());
+    // Bad input: one clean error naming the argument or file.
+    fails(
+        d,
+        &small_args(vec!["sensitivity", "--data", "data.csv", "--draws", "0"]),
+        &["`draws`"],
+    );
+    fails(
+        d,
+        &small_args(vec!["sensitivity", "--rollouts", "0"]),
+        &["--rollouts 0 needs --data"],
+    );
+    fails(
+        d,
+        &small_args(vec!["sensitivity", "--data", "missing.csv"]),
+        &["missing.csv"],
+    );
+    fails(
+        d,
+        &[
+            "sensitivity",
+            "--domain",
+            "cart-pole",
+            "--policies",
+            "--episodes-p",
+            "0",
+        ],
+        &["`episodes_p`"],
+    );
 }

@@ -22,6 +22,7 @@ pub mod policies;
 pub mod rng;
 pub mod rollout;
 pub mod search;
+pub mod sensitivity;
 pub mod stats;
 pub mod tabular;
 pub mod task;

@@ -677,10 +677,10 @@ pub fn fit(
                 Method::RbmsSafe => Acceptance::Confident,
                 _ => settings.rbms.accept,
             };
-            let space = if method == Method::RbmsPs {
-                Space::Policies(policy_class(domain)?)
+            let policies = if method == Method::RbmsPs {
+                Some(policy_class(domain)?)
             } else {
-                Space::Models
+                None
             };
             let (start, ml_report) = ml(data)?;
             let (model, report) = fit_rbms(
@@ -688,7 +688,7 @@ pub fn fit(
                 data,
                 &settings.rbms,
                 accept,
-                space,
+                policies,
                 start,
                 ml_report,
                 seed,
@@ -716,14 +716,6 @@ pub fn fit(
     })
 }
 
-/// What an RBMS search is over: the domain's model class (RBMS) or its
-/// policy class (`rbms-ps`).
-#[derive(Clone, Copy)]
-enum Space<'a> {
-    Models,
-    Policies(&'a dyn PolicyClass),
-}
-
 /// The domain's policy class, or an error.
 fn policy_class(domain: &dyn Domain) -> Result<&dyn PolicyClass, MethodError> {
     domain
@@ -731,9 +723,9 @@ fn policy_class(domain: &dyn Domain) -> Result<&dyn PolicyClass, MethodError> {
         .ok_or_else(|| MethodError::NoPolicyClass(domain.name().into()))
 }
 
-/// RBMS with the ML fit `start` as the baseline: the search over `space`
-/// (model search starts from `start`, policy search from the policy box's
-/// centre), then the acceptance rule's choice between its best point and
+/// RBMS with the ML fit `start` as the baseline: the search over the
+/// domain's model class, or over `policies` when given (model search starts
+/// from `start`, policy search from the policy box's centre), then the acceptance rule's choice between its best point and
 /// ML's model.
 #[allow(clippy::too_many_arguments)]
 fn fit_rbms(
@@ -741,7 +733,7 @@ fn fit_rbms(
     data: &Dataset,
     rbms: &RbmsSettings,
     accept: Acceptance,
-    space: Space<'_>,
+    policies: Option<&dyn PolicyClass>,
     start: Vec<f64>,
     ml_report: MlReport,
     seed: u64,
@@ -750,7 +742,6 @@ fn fit_rbms(
     let started = Instant::now();
     let class = domain.model_class();
     let task = domain.task();
-    let planner = ValueIteration::new(domain.grid(), task)?;
     let index = MfmcIndex::new(data, task, domain.distance())?;
     let mfmc_seed = rbms.mfmc_seed.unwrap_or(seed);
     let mfmc_config = MfmcConfig {
@@ -776,13 +767,18 @@ fn fit_rbms(
         (Some(alpha), Some(c)) => 2.0 * c * alpha,
         _ => 0.0,
     };
-    let search_space = match space {
-        Space::Models => SearchSpace::Models {
-            task,
-            class,
-            planner: &planner,
-        },
-        Space::Policies(policies) => SearchSpace::Policies(policies),
+    // Policy search plans nothing (ML's baseline plans with its own planner).
+    let planner;
+    let search_space = match policies {
+        None => {
+            planner = ValueIteration::new(domain.grid(), task)?;
+            SearchSpace::Models {
+                task,
+                class,
+                planner: &planner,
+            }
+        }
+        Some(policies) => SearchSpace::Policies(policies),
     };
     let objective = RbmsObjective::over(search_space, &mfmc);
     let step_margin = if accept == Acceptance::Margin {
@@ -790,11 +786,13 @@ fn fit_rbms(
     } else {
         0.0
     };
-    let search_kind = rbms.search_for(matches!(space, Space::Policies(_)));
+    let search_kind = rbms.search_for(policies.is_some());
     let strategy = search_kind.strategy_with_margin(step_margin);
-    let first: Vec<f64> = match space {
-        Space::Models => start.clone(),
-        Space::Policies(policies) => policies.params().iter().map(|p| p.from_unit(0.5)).collect(),
+    let first: Vec<f64> = match search_space {
+        SearchSpace::Models { .. } => start.clone(),
+        SearchSpace::Policies(policies) => {
+            policies.params().iter().map(|p| p.from_unit(0.5)).collect()
+        }
     };
     let search = Rbms {
         objective: &objective,
@@ -808,13 +806,13 @@ fn fit_rbms(
     .run(&first, monitor)?;
     // ML's model is the baseline: the search's first start in model
     // search, an extra estimate on the same start states in policy search.
-    let (candidate, baseline, ml) = match space {
-        Space::Models => (
+    let (candidate, baseline, ml) = match search_space {
+        SearchSpace::Models { .. } => (
             Model::Parametric(search.best.theta.clone()),
             Model::Parametric(start.clone()),
             search.first_start.clone(),
         ),
-        Space::Policies(_) => {
+        SearchSpace::Policies(_) => {
             let baseline = Model::Parametric(start.clone());
             let outcome = mfmc
                 .estimate(&baseline.plan(domain)?)

@@ -34,6 +34,8 @@ pub enum Stream {
     Fit = 5,
     /// MFMC bootstrap resamples: one child per resample.
     Bootstrap = 6,
+    /// The sensitivity diagnostic's parameter draws: one child per draw.
+    Sensitivity = 7,
 }
 
 /// The seed of child `index` of `stream` under `parent`.

@@ -39,7 +39,7 @@ const FIT_KEYS: &[(&str, &str)] = &[
 
 /// A method's error as a Python exception: bad settings and unusable
 /// models are `ValueError`s.
-fn method_error(e: MethodError) -> PyErr {
+pub fn method_error(e: MethodError) -> PyErr {
     match e {
         MethodError::Interrupted(_) => PyRuntimeError::new_err("interrupted"),
         e => value_error(e),

@@ -4,7 +4,8 @@
 //! Module map: `guard` (running core work off the GIL, Ctrl-C, callback
 //! errors), `callbacks` (a user's Python model class, task and true step
 //! as the core's traits), `domain` (`Domain`), `data` (`Dataset`), `learn`
-//! (`fit`, `mfmc`, `load_fit`, `Fit`, evaluation, `Simulation`), `convert`
+//! (`fit`, `mfmc`, `load_fit`, `Fit`, evaluation, `Simulation`),
+//! `sensitivity` (the diagnostic, `Sensitivity`), `convert`
 //! (Python values as settings, core errors as exceptions).
 
 mod callbacks;
@@ -13,6 +14,7 @@ mod data;
 mod domain;
 mod guard;
 mod learn;
+mod sensitivity;
 
 use pyo3::prelude::*;
 
@@ -47,6 +49,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<learn::PyMfmc>()?;
     m.add_class::<learn::PyComparison>()?;
     m.add_class::<learn::Simulation>()?;
+    m.add_class::<sensitivity::PySensitivity>()?;
     m.add_function(wrap_pyfunction!(domains, m)?)?;
     m.add_function(wrap_pyfunction!(methods, m)?)?;
     m.add_function(wrap_pyfunction!(fit_settings, m)?)?;
@@ -54,5 +57,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(learn::load_fit, m)?)?;
     m.add_function(wrap_pyfunction!(learn::mfmc, m)?)?;
     m.add_function(wrap_pyfunction!(learn::compare, m)?)?;
+    m.add_function(wrap_pyfunction!(sensitivity::sensitivity, m)?)?;
     Ok(())
 }

@@ -9,6 +9,7 @@ mod evaluate;
 mod experiment;
 mod fit;
 mod mfmc;
+mod sensitivity;
 
 use anyhow::Result;
 use rbms_core::domains::registry::Registry;
@@ -22,6 +23,7 @@ pub fn run(registry: &Registry, cli: Cli) -> Result<()> {
         Command::Fit(a) => fit::run(registry, a),
         Command::Evaluate(a) => evaluate::run(registry, a),
         Command::Mfmc(a) => mfmc::run(registry, a),
+        Command::Sensitivity(a) => sensitivity::run(registry, a),
         Command::Demo(a) => demo::run(registry, a),
         Command::Experiment(c) => experiment::run(registry, c),
     }

@@ -1,0 +1,343 @@
+//! `rbms sensitivity`: random parameter draws over a class's box (and ML's
+//! fit), scored by MFMC on a dataset and on the true system; a summary of
+//! each score's distribution, their rank correlation, and what it means.
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use plotters::style::RGBColor;
+use rbms_core::domains::registry::Registry;
+use rbms_core::domains::Domain;
+use rbms_core::method::MethodSettings;
+use rbms_core::sensitivity::{
+    sensitivity, Column, Draw, Judge, Score, SensitivityReport, SensitivitySettings,
+};
+use rbms_core::task::Named;
+use serde::Serialize;
+
+use crate::args::SensitivityArgs;
+use crate::atomic::write_atomically;
+use crate::plot::{write_histogram, HistogramFigure, HistogramSeries};
+use crate::render::{print_json, progress_bar};
+use crate::{dataset_file, settings};
+
+/// When a poor draw (10 % quantile) gets at least this share of the best
+/// draw's true return (from the lowest possible), the parameters hardly
+/// matter.
+const FLAT_SHARE: f64 = 0.75;
+/// Below this rank correlation MFMC is a poor judge of the draws.
+const WEAK_CORRELATION: f64 = 0.5;
+/// Histogram bins over the return range.
+const BINS: usize = 25;
+
+#[derive(Serialize)]
+struct ParamOutput<'a> {
+    name: &'a str,
+    lo: f64,
+    hi: f64,
+    log_scale: bool,
+}
+
+#[derive(Serialize)]
+struct DrawOutput {
+    parameters: Option<Named>,
+    mfmc: Option<Score>,
+    true_return: Option<Score>,
+    error: Option<String>,
+}
+
+#[derive(Serialize)]
+struct SensitivityOutput<'a> {
+    domain: &'a str,
+    class: &'a str,
+    policies: bool,
+    params: Vec<ParamOutput<'a>>,
+    seed: u64,
+    rollouts: usize,
+    episodes_p: usize,
+    return_range: (f64, f64),
+    /// The true-system column, when the simulator was used.
+    true_system: Option<Column>,
+    /// The MFMC column, with data.
+    mfmc: Option<Column>,
+    /// Spearman's rho between the two columns.
+    rank_correlation: Option<f64>,
+    failed_draws: usize,
+    /// ML's fit, with data.
+    ml: Option<DrawOutput>,
+    draws: Vec<DrawOutput>,
+    /// What the numbers say, in words.
+    findings: Vec<String>,
+}
+
+fn draw_output(d: &dyn Domain, draw: &Draw) -> Result<DrawOutput> {
+    Ok(DrawOutput {
+        parameters: draw.model.named_theta(d)?,
+        mfmc: draw.mfmc,
+        true_return: draw.true_return,
+        error: draw.error.clone(),
+    })
+}
+
+/// The plain-words reading of the numbers.
+fn findings(
+    truth: Option<&Column>,
+    mfmc: Option<&Column>,
+    rho: Option<f64>,
+    failed: usize,
+) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Some(t) = truth {
+        let share = 100.0 * t.poor_share;
+        if t.poor_share >= FLAT_SHARE {
+            out.push(format!(
+                "the parameters hardly matter for this task: a poor draw (10 % quantile) gets {share:.0} % of the best draw's true return, so no fit can do much better or worse than another"
+            ));
+        } else {
+            out.push(format!(
+                "the parameters matter: a poor draw (10 % quantile) gets {share:.0} % of the best draw's true return"
+            ));
+        }
+        if let (Some(ml), Some(above)) = (t.ml, t.above_ml) {
+            out.push(format!(
+                "{above} of {} draws plan a policy truly better than ML's ({ml:.2})",
+                t.scored
+            ));
+        }
+    }
+    match (rho, mfmc) {
+        (Some(r), _) if r < WEAK_CORRELATION => out.push(format!(
+            "MFMC ranks the draws unlike the true system (rho = {r:.2}): on these data it is a poor judge of this class, so trust RBMS's choice over ML's only with `--accept confident`"
+        )),
+        (Some(r), _) => out.push(format!(
+            "MFMC ranks the draws much as the true system does (rho = {r:.2})"
+        )),
+        (None, Some(m)) if m.poor_share >= FLAT_SHARE => out.push(
+            "MFMC scores the draws nearly alike: the data may not separate them (no true system to check against)".into(),
+        ),
+        _ => {}
+    }
+    if failed > 0 {
+        out.push(format!(
+            "{failed} draws could not be scored (see `error` in --json)"
+        ));
+    }
+    out
+}
+
+fn column_line(c: &Column, threshold: Option<f64>) -> String {
+    let q: Vec<String> = c.quantiles.iter().map(|v| format!("{v:>9.2}")).collect();
+    let at_least = match (threshold, c.at_least) {
+        (Some(_), Some((_, f))) => format!(" {:>9.0} %", 100.0 * f),
+        _ => String::new(),
+    };
+    format!(
+        "{:<12}{}{:>9.2}{:>8.0} %{at_least}",
+        match c.judge {
+            Judge::Mfmc => "MFMC",
+            Judge::TrueSystem => "true system",
+        },
+        q.join(""),
+        c.mean,
+        100.0 * c.poor_share,
+    )
+}
+
+fn write_csv(path: &Path, d: &dyn Domain, r: &SensitivityReport) -> Result<()> {
+    write_atomically(path, |w| {
+        let mut out = csv::Writer::from_writer(w);
+        let mut header = vec!["draw".to_string()];
+        header.extend(r.params.iter().map(|p| p.name.clone()));
+        header.extend(["mfmc", "mfmc_se", "true_return", "true_se", "error"].map(String::from));
+        out.write_record(&header)?;
+        let cell = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
+        let rows =
+            r.ml.iter()
+                .map(|m| ("ml".to_string(), m))
+                .chain(r.draws.iter().enumerate().map(|(i, m)| (i.to_string(), m)));
+        for (label, draw) in rows {
+            let mut row = vec![label];
+            // ML's row in policy space is a model: its parameters are not
+            // the class's, so its parameter cells stay empty.
+            let named = draw.model.named_theta(d)?;
+            let same_class = named
+                .as_ref()
+                .is_some_and(|n| r.params.iter().all(|p| n.contains_key(&p.name)));
+            row.extend(r.params.iter().map(|p| match (&named, same_class) {
+                (Some(n), true) => n[&p.name].to_string(),
+                _ => String::new(),
+            }));
+            row.push(cell(draw.mfmc.map(|s| s.mean)));
+            row.push(cell(draw.mfmc.map(|s| s.standard_error)));
+            row.push(cell(draw.true_return.map(|s| s.mean)));
+            row.push(cell(draw.true_return.map(|s| s.standard_error)));
+            row.push(draw.error.clone().unwrap_or_default());
+            out.write_record(&row)?;
+        }
+        out.flush()?;
+        Ok(())
+    })
+}
+
+fn write_plot(stem: &Path, domain: &str, r: &SensitivityReport) -> Result<()> {
+    let series = [
+        (Judge::TrueSystem, "true system", RGBColor(200, 60, 0)),
+        (Judge::Mfmc, "MFMC", RGBColor(0, 110, 200)),
+    ]
+    .into_iter()
+    .filter_map(|(judge, label, colour)| {
+        let values: Vec<f64> = r
+            .draws
+            .iter()
+            .filter_map(|d| d.score(judge).map(|s| s.mean))
+            .collect();
+        (!values.is_empty()).then(|| HistogramSeries {
+            label: format!("draws, {label}"),
+            colour,
+            values,
+            marker: r
+                .ml
+                .as_ref()
+                .and_then(|m| m.score(judge))
+                .map(|s| (format!("ML's fit, {label}"), s.mean)),
+        })
+    })
+    .collect();
+    let fig = HistogramFigure {
+        title: format!(
+            "{domain}: returns of {} draws of `{}`",
+            r.draws.len(),
+            r.class
+        ),
+        x_label: "return".into(),
+        x_range: r.return_range,
+        bins: BINS,
+        series,
+    };
+    write_histogram(&fig, stem)?;
+    Ok(())
+}
+
+pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
+    let built = match &a.data {
+        Some(path) => settings::build_for_data(registry, &a.domain, path)?,
+        None => settings::build(registry, &a.domain)?,
+    };
+    let d = built.domain.as_ref();
+    let defaults = SensitivitySettings::default();
+    let settings = SensitivitySettings {
+        draws: a.draws,
+        policies: a.policies,
+        rollouts: a.rollouts,
+        episodes_p: a.episodes_p.unwrap_or(defaults.episodes_p),
+        method: MethodSettings::default(),
+        ..defaults
+    };
+    settings.validate()?;
+    if a.data.is_none() && a.rollouts == 0 {
+        bail!("--rollouts 0 needs --data: nothing else can score the draws");
+    }
+    let data = a
+        .data
+        .as_ref()
+        .map(|path| dataset_file::read(path, d.task()))
+        .transpose()?;
+    let bar = progress_bar(
+        settings.draws + usize::from(data.is_some()),
+        a.quiet || a.output.json,
+        "policies",
+        "scoring draws",
+    );
+    let report = sensitivity(d, data.as_ref(), &settings, a.seed, &|done| {
+        bar.set_position(done as u64)
+    })?;
+    bar.finish_and_clear();
+    let truth = report.column(Judge::TrueSystem, a.threshold);
+    let mfmc = report.column(Judge::Mfmc, a.threshold);
+    let rho = report.rank_correlation();
+    let failed = report.draws.iter().filter(|d| d.error.is_some()).count();
+    if let Some(path) = &a.csv {
+        write_csv(path, d, &report)?;
+    }
+    if let Some(stem) = &a.plot {
+        write_plot(stem, d.name(), &report)?;
+    }
+    let findings = findings(truth.as_ref(), mfmc.as_ref(), rho, failed);
+    if a.output.json {
+        return print_json(&SensitivityOutput {
+            domain: d.name(),
+            class: &report.class,
+            policies: a.policies,
+            params: report
+                .params
+                .iter()
+                .map(|p| ParamOutput {
+                    name: &p.name,
+                    lo: p.lo,
+                    hi: p.hi,
+                    log_scale: p.log_scale,
+                })
+                .collect(),
+            seed: a.seed,
+            rollouts: settings.rollouts,
+            episodes_p: settings.episodes_p,
+            return_range: report.return_range,
+            true_system: truth,
+            mfmc,
+            rank_correlation: rho,
+            failed_draws: failed,
+            ml: report.ml.as_ref().map(|m| draw_output(d, m)).transpose()?,
+            draws: report
+                .draws
+                .iter()
+                .map(|m| draw_output(d, m))
+                .collect::<Result<_>>()?,
+            findings,
+        });
+    }
+    println!(
+        "{}: {} draws of {} `{}` over its box ({}), seed {}; return range {:.0} to {:.0}",
+        d.name(),
+        report.draws.len(),
+        if a.policies {
+            "policy class"
+        } else {
+            "model class"
+        },
+        report.class,
+        report
+            .params
+            .iter()
+            .map(|p| format!("{} in [{}, {}]", p.name, p.lo, p.hi))
+            .collect::<Vec<_>>()
+            .join(", "),
+        a.seed,
+        report.return_range.0,
+        report.return_range.1,
+    );
+    let threshold_head = a
+        .threshold
+        .map_or_else(String::new, |t| format!(" {:>11}", format!(">= {t}")));
+    println!(
+        "{:<12}{:>9}{:>9}{:>9}{:>9}{:>9}{:>9}{:>9}{:>9}{:>10}{threshold_head}",
+        "", "min", "10 %", "25 %", "median", "75 %", "90 %", "max", "mean", "10 %/max"
+    );
+    for c in truth.iter().chain(mfmc.iter()) {
+        println!("{}", column_line(c, a.threshold));
+    }
+    if let Some(ml) = &report.ml {
+        let score = |s: Option<Score>| s.map_or_else(|| "-".into(), |s| format!("{:.2}", s.mean));
+        println!(
+            "ML's fit: true system {}, MFMC {}{}",
+            score(ml.true_return),
+            score(ml.mfmc),
+            ml.error
+                .as_ref()
+                .map_or_else(String::new, |e| format!(" (failed: {e})")),
+        );
+    }
+    for f in &findings {
+        println!("- {f}");
+    }
+    Ok(())
+}

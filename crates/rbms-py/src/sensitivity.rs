@@ -1,0 +1,181 @@
+//! `rbms.sensitivity`: the core's sensitivity diagnostic, with its draws as
+//! numpy arrays for plotting and its summaries as dicts.
+
+use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use rbms_core::method::MethodSettings;
+use rbms_core::method::DEFAULT_ROLLOUTS;
+use rbms_core::sensitivity::{Judge, SensitivityReport, SensitivitySettings, DEFAULT_DRAWS};
+
+use crate::convert::{to_py, value_error};
+use crate::data::PyDataset;
+use crate::domain::PyDomain;
+use crate::learn::method_error;
+
+/// The diagnostic's result (see `rbms.sensitivity`).
+#[pyclass(name = "Sensitivity", module = "rbms._native", frozen)]
+pub struct PySensitivity {
+    report: SensitivityReport,
+    domain: Py<PyDomain>,
+}
+
+fn judge(name: &str) -> PyResult<Judge> {
+    match name {
+        "true" => Ok(Judge::TrueSystem),
+        "mfmc" => Ok(Judge::Mfmc),
+        _ => Err(PyValueError::new_err(format!(
+            "judge: unknown `{name}` (known: true, mfmc)"
+        ))),
+    }
+}
+
+#[pymethods]
+impl PySensitivity {
+    /// The class the draws come from.
+    #[getter]
+    fn class_name(&self) -> &str {
+        &self.report.class
+    }
+
+    /// Its parameter names, in column order of `thetas`.
+    #[getter]
+    fn params(&self) -> Vec<String> {
+        self.report.params.iter().map(|p| p.name.clone()).collect()
+    }
+
+    /// The drawn parameters, one row per draw.
+    #[getter]
+    fn thetas<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let rows: Vec<Vec<f64>> = self
+            .report
+            .draws
+            .iter()
+            .map(|d| d.model.theta().expect("draws have parameters").to_vec())
+            .collect();
+        PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
+    }
+
+    /// Each draw's score by `judge` (`"true"` or `"mfmc"`), NaN where it
+    /// has none.
+    fn returns<'py>(&self, py: Python<'py>, judge: &str) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let judge = self::judge(judge)?;
+        let v: Vec<f64> = self
+            .report
+            .draws
+            .iter()
+            .map(|d| d.score(judge).map_or(f64::NAN, |s| s.mean))
+            .collect();
+        Ok(PyArray1::from_vec(py, v))
+    }
+
+    /// ML's fit: `{"parameters", "mfmc", "true_return", "error"}`, or None
+    /// without data.
+    #[getter]
+    fn ml<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some(ml) = &self.report.ml else {
+            return Ok(None);
+        };
+        let d = self.domain.get();
+        let named = ml.model.named_theta(d.domain()).map_err(method_error)?;
+        let row = serde_json::json!({
+            "parameters": named,
+            "mfmc": ml.mfmc,
+            "true_return": ml.true_return,
+            "error": ml.error,
+        });
+        Ok(Some(to_py(py, &row)?))
+    }
+
+    /// Why each draw failed (None where it did not).
+    #[getter]
+    fn errors(&self) -> Vec<Option<String>> {
+        self.report.draws.iter().map(|d| d.error.clone()).collect()
+    }
+
+    /// `(lowest, highest)` possible return of the task.
+    #[getter]
+    fn return_range(&self) -> (f64, f64) {
+        self.report.return_range
+    }
+
+    /// The distribution of one judge's scores as a dict (quantiles, mean,
+    /// `poor_share`, ML's score, draws above ML, and with `threshold` the
+    /// fraction of draws at or above it), or None if no draw has that score.
+    #[pyo3(signature = (judge, threshold=None))]
+    fn column<'py>(
+        &self,
+        py: Python<'py>,
+        judge: &str,
+        threshold: Option<f64>,
+    ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.report
+            .column(self::judge(judge)?, threshold)
+            .map(|c| to_py(py, &c))
+            .transpose()
+    }
+
+    /// Spearman's rank correlation of the MFMC and the true scores.
+    #[getter]
+    fn rank_correlation(&self) -> Option<f64> {
+        self.report.rank_correlation()
+    }
+
+    fn __len__(&self) -> usize {
+        self.report.draws.len()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Sensitivity(class={:?}, draws={}, rank_correlation={:?})",
+            self.report.class,
+            self.report.draws.len(),
+            self.report.rank_correlation()
+        )
+    }
+}
+
+/// `rbms.sensitivity(domain, data=None, draws=100, policies=False,
+/// rollouts=100, episodes_p=None, seed=1)`.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)] // the Python signature
+#[pyo3(signature = (domain, data=None, draws=DEFAULT_DRAWS, policies=false, rollouts=DEFAULT_ROLLOUTS, episodes_p=None, seed=1))]
+pub fn sensitivity(
+    py: Python<'_>,
+    domain: Bound<'_, PyDomain>,
+    data: Option<PyRef<'_, PyDataset>>,
+    draws: usize,
+    policies: bool,
+    rollouts: usize,
+    episodes_p: Option<usize>,
+    seed: u64,
+) -> PyResult<PySensitivity> {
+    let defaults = SensitivitySettings::default();
+    let settings = SensitivitySettings {
+        draws,
+        policies,
+        rollouts,
+        episodes_p: episodes_p.unwrap_or(defaults.episodes_p),
+        method: MethodSettings::default(),
+        ..defaults
+    };
+    settings.validate().map_err(value_error)?;
+    let d = domain.get();
+    let set = data.map(|data| data.for_domain(d)).transpose()?;
+    let report = d
+        .guard
+        .run(py, || {
+            rbms_core::sensitivity::sensitivity(
+                d.domain(),
+                set.as_deref(),
+                &settings,
+                seed,
+                d.guard.as_ref(),
+            )
+        })?
+        .map_err(method_error)?;
+    Ok(PySensitivity {
+        report,
+        domain: domain.unbind(),
+    })
+}
