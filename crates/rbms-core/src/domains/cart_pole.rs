@@ -12,6 +12,13 @@
 //! paper's words read literally, a constant downward force `f` at the
 //! pole's centre of mass (torque `f * l * sin(psi)`), which is the same as
 //! a stronger gravity and so nearly inside the class: a control.
+//!
+//! Two more ways the true system can leave the class, each a setting for
+//! the other readings of the paper (issue #16; both off by default): the
+//! true step can clip `psidot`, `x` and `xdot` after every step (as the
+//! RLPy 2013 cart-pole of the authors' group does, at 2 rad/s, 2.4 m and
+//! 6 m/s), and it can integrate with `true_substeps` Euler substeps of
+//! `dt / n` (closer to continuous time) while the class takes one step.
 
 use std::f64::consts::PI;
 
@@ -85,6 +92,16 @@ pub struct CartPoleConfig {
     pub distance_xdot: bool,
     /// Tabular model: what (node, action) pairs without data lead to.
     pub unvisited: Unvisited,
+    /// The true step clips `psidot` to `[-v, v]` (rad/s) after every step
+    /// (RLPy 2013: 2); `None`: no clip.
+    pub true_psidot_clip: Option<f64>,
+    /// The true step clips `x` to `[-v, v]` (m; RLPy 2013: 2.4): a wall the
+    /// cart stops at without ending the episode. `None`: no clip.
+    pub true_x_clip: Option<f64>,
+    /// The true step clips `xdot` to `[-v, v]` (m/s; RLPy 2013: 6).
+    pub true_xdot_clip: Option<f64>,
+    /// Euler substeps of `dt / n` per true step (1: one step, as the class).
+    pub true_substeps: usize,
 }
 
 impl Default for CartPoleConfig {
@@ -109,6 +126,10 @@ impl Default for CartPoleConfig {
             psidot_limit: 2.0,
             distance_xdot: true,
             unvisited: Unvisited::Pessimistic,
+            true_psidot_clip: None,
+            true_x_clip: None,
+            true_xdot_clip: None,
+            true_substeps: 1,
         }
     }
 }
@@ -147,7 +168,17 @@ impl CartPoleConfig {
         check(self.grid_xdot >= 2, "grid_xdot", "must be >= 2")?;
         check(self.grid_psidot >= 2, "grid_psidot", "must be >= 2")?;
         positive(self.xdot_limit, "xdot_limit")?;
-        positive(self.psidot_limit, "psidot_limit")
+        positive(self.psidot_limit, "psidot_limit")?;
+        for (clip, field) in [
+            (self.true_psidot_clip, "true_psidot_clip"),
+            (self.true_x_clip, "true_x_clip"),
+            (self.true_xdot_clip, "true_xdot_clip"),
+        ] {
+            if let Some(v) = clip {
+                positive(v, field)?;
+            }
+        }
+        check(self.true_substeps >= 1, "true_substeps", "must be >= 1")
     }
 }
 
@@ -255,18 +286,32 @@ impl Task for CartPole {
 impl Dynamics for CartPole {
     fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
         let c = &self.cfg;
-        let tau = self.wind_torque(s[1]);
-        euler(
-            c.gravity,
-            c.dt,
-            c.cart_mass,
-            c.pole_mass,
-            c.pole_length,
-            self.actions.value(a),
-            tau,
-            s,
-            next,
-        );
+        let h = c.dt / c.true_substeps as f64;
+        let mut at = [s[0], s[1], s[2], s[3]];
+        for _ in 0..c.true_substeps {
+            let tau = self.wind_torque(at[1]);
+            euler(
+                c.gravity,
+                h,
+                c.cart_mass,
+                c.pole_mass,
+                c.pole_length,
+                self.actions.value(a),
+                tau,
+                &at,
+                next,
+            );
+            at.copy_from_slice(&next[..4]);
+        }
+        for (dim, clip) in [
+            (3, c.true_psidot_clip),
+            (0, c.true_x_clip),
+            (2, c.true_xdot_clip),
+        ] {
+            if let Some(v) = clip {
+                next[dim] = next[dim].clamp(-v, v);
+            }
+        }
     }
 }
 
@@ -560,6 +605,53 @@ mod tests {
     }
 
     #[test]
+    fn one_substep_and_no_clips_is_the_spec_step_and_clips_bound_the_state() {
+        // Pole leaning left and falling, pushed right: every bound below is crossed.
+        let s = [2.39, -0.1, 5.99, -1.99];
+        let spec = pole(CartPoleConfig::default());
+        let explicit = pole(CartPoleConfig {
+            true_substeps: 1,
+            ..Default::default()
+        });
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        Dynamics::step(&spec, &s, 1, &mut a);
+        Dynamics::step(&explicit, &s, 1, &mut b);
+        assert_eq!(a, b);
+        // Unclipped, the step leaves every bound; clipped, it stays.
+        assert!(a[0] > 2.4 && a[2] > 6.0 && a[3] < -2.0, "{a:?}");
+        let rlpy = pole(CartPoleConfig {
+            true_psidot_clip: Some(2.0),
+            true_x_clip: Some(2.4),
+            true_xdot_clip: Some(6.0),
+            ..Default::default()
+        });
+        Dynamics::step(&rlpy, &s, 1, &mut b);
+        assert_eq!((b[0], b[2], b[3]), (2.4, 6.0, -2.0));
+        assert_eq!(b[1], a[1], "psi is never clipped: it decides termination");
+    }
+
+    #[test]
+    fn substeps_converge_to_the_continuous_system() {
+        // Halving the substep length should shrink the gap to a fine
+        // reference about twofold (Euler is first order).
+        let s = [0.0, 0.15, 0.5, -1.0];
+        let at = |n| {
+            let p = pole(CartPoleConfig {
+                true_substeps: n,
+                ..Default::default()
+            });
+            let mut out = [0.0; 4];
+            Dynamics::step(&p, &s, 0, &mut out);
+            out
+        };
+        let fine = at(4096);
+        let gap = |n| (at(n)[3] - fine[3]).abs();
+        let (g8, g16) = (gap(8), gap(16));
+        assert!(g8 > 0.0 && (1.7..2.3).contains(&(g8 / g16)), "{g8} {g16}");
+        assert!(gap(1) > 10.0 * g16, "one step is the coarsest");
+    }
+
+    #[test]
     fn terminal_and_reward() {
         let p = pole(CartPoleConfig::default());
         let a = PI / 15.0;
@@ -596,5 +688,23 @@ mod tests {
             ..Default::default()
         })
         .is_err());
+        for (cfg, field) in [
+            (
+                CartPoleConfig {
+                    true_substeps: 0,
+                    ..Default::default()
+                },
+                "true_substeps",
+            ),
+            (
+                CartPoleConfig {
+                    true_psidot_clip: Some(0.0),
+                    ..Default::default()
+                },
+                "true_psidot_clip",
+            ),
+        ] {
+            assert!(CartPole::new(cfg).unwrap_err().to_string().contains(field));
+        }
     }
 }
