@@ -226,6 +226,14 @@ pub struct SearchArgs {
     /// `always` is the paper's experiments' rule].
     #[arg(long, value_parser = acceptance_choice())]
     pub accept: Option<Acceptance>,
+    /// Judge the search's best K distinct points again on fresh MFMC start
+    /// states and answer the best of them [default: 10 for rbms-ps; 1, no
+    /// second judgement, for rbms].
+    #[arg(long)]
+    pub finalists: Option<usize>,
+    /// MFMC episodes per finalist estimate [default: 50].
+    #[arg(long = "finalist-episodes-p")]
+    pub finalist_episodes_p: Option<usize>,
     #[command(flatten)]
     pub mfmc: MfmcArgs,
     #[command(flatten)]

@@ -110,6 +110,12 @@ impl FitArgs {
         if let Some(v) = a.accept {
             s.rbms.accept = v;
         }
+        if a.finalists.is_some() {
+            s.rbms.finalists = a.finalists;
+        }
+        if let Some(v) = a.finalist_episodes_p {
+            s.rbms.finalist_episodes_p = v;
+        }
         let b = &a.bootstrap;
         if let Some(v) = b.bootstrap {
             s.rbms.bootstrap = v;

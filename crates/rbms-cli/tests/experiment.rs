@@ -378,6 +378,19 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
             }
             let csv = std::fs::read_to_string(d.join(format!("res/{name}.csv"))).unwrap();
             assert!(csv.lines().count() > 4, "{name}: {csv}");
+            // Fig. 5's y is the time stabilised: its returns come too.
+            let header = csv.lines().next().unwrap();
+            let expected = if name == "fig5" {
+                "x,method,mean_seconds,standard_error,seeds,failed,mfmc_mean,mean_wall_seconds,mean_return,return_standard_error"
+            } else {
+                "x,method,mean_return,standard_error,seeds,failed,mfmc_mean,mean_wall_seconds"
+            };
+            assert_eq!(header, expected, "{name}");
+            let width = expected.split(',').count();
+            assert!(
+                csv.lines().all(|l| l.split(',').count() == width),
+                "{name}: {csv}"
+            );
         }
     }
 }

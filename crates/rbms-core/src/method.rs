@@ -25,10 +25,11 @@ use crate::mfmc::{
 };
 use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{Plan, PlanError, ValueIteration};
+use crate::rng::{derive_seed, Stream};
 use crate::rollout::Evaluation;
 use crate::search::{
-    Evaluated, EvaluationError, Rbms, RbmsConfig, RbmsObjective, SearchError, SearchKind,
-    SearchSpace,
+    Evaluated, EvaluationError, Rbms, RbmsConfig, RbmsObjective, RbmsResult, SearchError,
+    SearchKind, SearchSpace,
 };
 use crate::stats::{quantile, recentred_interval, Interval};
 use crate::tabular::{TabularModel, TabularPolicy, Unvisited};
@@ -303,6 +304,12 @@ pub struct RbmsSettings {
     pub lipschitz: Option<f64>,
     /// Random probes per action for `alpha_pT` (when `lipschitz` is set).
     pub sparsity_probes: usize,
+    /// How many of the search's best distinct points are judged again on
+    /// fresh start states before one is the answer (1: the best estimate
+    /// wins, the paper's rule); `None`: see [`RbmsSettings::finalists_for`].
+    pub finalists: Option<usize>,
+    /// MFMC episodes per estimate of that second judgement.
+    pub finalist_episodes_p: usize,
 }
 
 impl Default for RbmsSettings {
@@ -320,9 +327,16 @@ impl Default for RbmsSettings {
             confidence: DEFAULT_CONFIDENCE,
             lipschitz: None,
             sparsity_probes: DEFAULT_SPARSITY_PROBES,
+            finalists: None,
+            finalist_episodes_p: DEFAULT_FINALIST_EPISODES,
         }
     }
 }
+
+/// Policy search's finalists when a caller does not say.
+pub const DEFAULT_POLICY_FINALISTS: usize = 10;
+/// MFMC episodes per finalist estimate when a caller does not say.
+pub const DEFAULT_FINALIST_EPISODES: usize = 50;
 
 /// Bootstrap resamples when a caller does not say: enough for a 95 %
 /// one-sided bound to rest on 10 replicates in its tail.
@@ -366,9 +380,36 @@ impl RbmsSettings {
         })
     }
 
+    /// How many finalists a search over models or policies judges again.
+    /// The search's best estimate is the maximum of ~150 noisy ones on the
+    /// same 10 start states, so it is biased up (the winner's curse);
+    /// judging the best 10 distinct points again on 50 fresh start states
+    /// took policy search on mountain car (c = 0.005, 2500 episodes) from
+    /// true returns -180.6 and -235.9 to -126.5 and -116.4 on the two
+    /// seeds where the curse had struck (5 and 10 of Fig. 3(a)). A
+    /// finalist costs one MFMC estimate for a policy but a plan for a
+    /// model, and model search's figures are the paper's rule: 1 there.
+    pub fn finalists_for(&self, policies: bool) -> usize {
+        self.finalists.unwrap_or(if policies {
+            DEFAULT_POLICY_FINALISTS
+        } else {
+            1
+        })
+    }
+
     /// Check the ranges, naming the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.budget >= 1, "budget", "must be >= 1")?;
+        check(
+            self.finalists.is_none_or(|k| k >= 1),
+            "finalists",
+            "must be >= 1",
+        )?;
+        check(
+            self.finalist_episodes_p >= 1,
+            "finalist_episodes_p",
+            "must be >= 1",
+        )?;
         check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
         check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
         check(
@@ -495,10 +536,11 @@ pub struct SearchPoint {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RbmsReport {
-    /// `J` at the chosen parameters.
+    /// `J` at the chosen parameters (on the finalists' fresh start states
+    /// when they were judged again, else the search's).
     #[serde(rename = "J")]
     pub value: Option<f64>,
-    /// `J` at the ML start.
+    /// `J` at ML's fit, by the same judge as `J`.
     #[serde(rename = "J_ml")]
     pub value_ml: Option<f64>,
     /// The ML fit the search started from.
@@ -531,6 +573,25 @@ pub struct RbmsReport {
     /// files written before acceptance rules existed: `always`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub selection: Option<Selection>,
+    /// The finalists judged again on fresh start states, best search
+    /// estimate first (absent when only one was: the search's best point
+    /// is then the candidate, with its search estimate).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub finalists: Vec<Finalist>,
+}
+
+/// A point judged again after the search.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Finalist {
+    /// The parameters by name.
+    pub theta: Named,
+    /// Its estimate in the search.
+    #[serde(rename = "J_search")]
+    pub search_value: f64,
+    /// Its estimate on the fresh start states (`None`: that failed).
+    #[serde(rename = "J_final")]
+    pub final_value: Option<f64>,
 }
 
 /// Why RBMS answered what it did.
@@ -804,43 +865,67 @@ fn fit_rbms(
         },
     }
     .run(&first, monitor)?;
-    // ML's model is the baseline: the search's first start in model
-    // search, an extra estimate on the same start states in policy search.
-    let (candidate, baseline, ml) = match search_space {
-        SearchSpace::Models { .. } => (
-            Model::Parametric(search.best.theta.clone()),
-            Model::Parametric(start.clone()),
-            search.first_start.clone(),
-        ),
-        SearchSpace::Policies(_) => {
-            let baseline = Model::Parametric(start.clone());
-            let outcome = mfmc
-                .estimate(&baseline.plan(domain)?)
-                .map_err(EvaluationError::from);
-            (
-                Model::Policy(search.best.theta.clone()),
-                baseline,
-                Evaluated {
-                    theta: start.clone(),
-                    outcome,
+    let specs = search_space.params();
+    // The finalists, when more than one, are judged again on fresh start
+    // states; that estimator then judges ML's model too.
+    let finalists_wanted = rbms.finalists_for(policies.is_some());
+    let finals = (finalists_wanted > 1)
+        .then(|| {
+            MfmcEstimator::new(
+                task,
+                data,
+                &index,
+                MfmcConfig {
+                    episodes: rbms.finalist_episodes_p,
+                    on_exhausted: rbms.on_exhausted,
+                    seed: derive_seed(mfmc_seed, Stream::Finalists, 0),
+                    trace: false,
                 },
             )
-        }
+        })
+        .transpose()?;
+    let (best, finalists) = match &finals {
+        Some(f) => judge_finalists(
+            &search,
+            finalists_wanted,
+            &RbmsObjective::over(search_space, f),
+            specs,
+        ),
+        None => (search.best.clone(), Vec::new()),
     };
-    let specs = search_space.params();
+    let judge = finals.as_ref().unwrap_or(&mfmc);
+    // ML's model is the baseline: the search's first start in model
+    // search, an extra estimate in policy search (or after finalists).
+    let baseline = Model::Parametric(start.clone());
+    let ml = match (search_space, &finals) {
+        (SearchSpace::Models { .. }, None) => search.first_start.clone(),
+        (SearchSpace::Models { .. }, Some(_)) => {
+            RbmsObjective::over(search_space, judge).evaluate_uncached(&start)
+        }
+        (SearchSpace::Policies(_), _) => Evaluated {
+            theta: start.clone(),
+            outcome: judge
+                .estimate(&baseline.plan(domain)?)
+                .map_err(EvaluationError::from),
+        },
+    };
+    let candidate = match search_space {
+        SearchSpace::Models { .. } => Model::Parametric(best.theta.clone()),
+        SearchSpace::Policies(_) => Model::Policy(best.theta.clone()),
+    };
     let selection = select(
         domain,
         &mfmc,
         rbms,
         accept,
         Bias { margin, alpha_pt },
-        (&candidate, &search.best),
+        (&candidate, &best),
         (&baseline, &ml),
         specs,
         mfmc_seed,
     )?;
     let (model, chosen) = if selection.accepted {
-        (candidate, &search.best)
+        (candidate, &best)
     } else {
         (baseline, &ml)
     };
@@ -869,8 +954,55 @@ fn fit_rbms(
             })
             .collect(),
         selection: Some(selection),
+        finalists,
     };
     Ok((model, report))
+}
+
+/// The best `k` distinct points of the search by their estimate, judged
+/// again by `objective` (fresh start states): the best of them (the first
+/// on ties, so the search's order decides) and every finalist's numbers.
+/// If every finalist's new estimate fails, the search's best point stays.
+fn judge_finalists(
+    search: &RbmsResult,
+    k: usize,
+    objective: &RbmsObjective<'_>,
+    specs: &[ParamSpec],
+) -> (Evaluated, Vec<Finalist>) {
+    let mut points: Vec<(&[f64], f64)> = Vec::new();
+    for t in &search.trace {
+        if let Some(v) = t.value {
+            if !points.iter().any(|(theta, _)| *theta == t.theta.as_slice()) {
+                points.push((&t.theta, v));
+            }
+        }
+    }
+    // Stable: equal estimates keep the search's order.
+    points.sort_by(|a, b| b.1.total_cmp(&a.1));
+    points.truncate(k);
+    let thetas: Vec<Vec<f64>> = points.iter().map(|(theta, _)| theta.to_vec()).collect();
+    let (judged, _) = objective.evaluate_batch(&thetas);
+    let finalists = points
+        .iter()
+        .zip(&judged)
+        .map(|((theta, v), e)| Finalist {
+            theta: named_in(specs, theta),
+            search_value: *v,
+            final_value: e.value(),
+        })
+        .collect();
+    let winner =
+        judged
+            .iter()
+            .filter(|e| e.value().is_some())
+            .fold(None, |best: Option<&Evaluated>, e| {
+                if best.is_none_or(|b| e.score() > b.score()) {
+                    Some(e)
+                } else {
+                    best
+                }
+            });
+    (winner.unwrap_or(&search.best).clone(), finalists)
 }
 
 /// The bias bound an acceptance rule adds to the required gain.

@@ -36,6 +36,8 @@ pub enum Stream {
     Bootstrap = 6,
     /// The sensitivity diagnostic's parameter draws: one child per draw.
     Sensitivity = 7,
+    /// The start states that judge RBMS's finalists again.
+    Finalists = 8,
 }
 
 /// The seed of child `index` of `stream` under `parent`.

@@ -167,3 +167,84 @@ fn a_job_names_a_policys_parameters_by_the_policy_class() {
     let names: Vec<_> = model.theta.unwrap().into_keys().collect();
     assert_eq!(names, ["gain"]);
 }
+
+/// RBMS's report of a fit.
+fn rbms_report(f: &rbms_core::Fit) -> &rbms_core::method::RbmsReport {
+    let FitReport::Rbms(r) = &f.report else {
+        panic!("not an RBMS fit: {:?}", f.report)
+    };
+    r
+}
+
+#[test]
+fn finalists_judged_again_on_fresh_start_states_undo_the_winners_curse() {
+    // Fig. 3(a)'s seed 10 at c = 0.005: the search's best estimate (-112)
+    // is a switching line that truly returns -236, because 10 start
+    // states flatter it; 50 fresh ones expose it, and the best of the ten
+    // finalists there reaches the goal (measured: -116).
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        ..Default::default()
+    })
+    .unwrap();
+    let data = d.simulator().unwrap().collect(2500, 10);
+    let with = |finalists| {
+        let mut s = settings(Acceptance::Always, 200);
+        s.rbms.restarts = 4;
+        s.rbms.finalists = finalists;
+        fit(&d, Method::RbmsPs, &data, &s, 10, &|_| {}).unwrap()
+    };
+    let (once, again) = (with(Some(1)), with(None));
+    let (r1, r10) = (rbms_report(&once), rbms_report(&again));
+    assert!(r1.finalists.is_empty(), "one finalist: no second judgement");
+    assert_eq!(r10.finalists.len(), 10, "the default judges ten");
+    // The finalists are the search's best distinct estimates, best first,
+    // and the answer is the one the fresh start states rate highest.
+    let search: Vec<f64> = r10.finalists.iter().map(|f| f.search_value).collect();
+    assert!(search.windows(2).all(|w| w[0] >= w[1]), "{search:?}");
+    assert_eq!(Some(search[0]), r1.value, "the same search either way");
+    let best = r10
+        .finalists
+        .iter()
+        .max_by(|a, b| a.final_value.unwrap().total_cmp(&b.final_value.unwrap()))
+        .unwrap();
+    assert_eq!(r10.value, best.final_value);
+    assert_eq!(
+        again.model.named_theta(&d).unwrap().as_ref(),
+        Some(&best.theta)
+    );
+    let (plain, judged) = (true_return(&d, &once.model), true_return(&d, &again.model));
+    eprintln!("true return: best estimate {plain}, best finalist {judged}");
+    assert!(plain <= -200.0, "the curse strikes on this seed: {plain}");
+    assert!(judged >= -150.0, "the finalists undo it: {judged}");
+}
+
+#[test]
+fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
+    let d = common::domain();
+    let data = d.simulator().unwrap().collect(40, 4);
+    let run = |finalists| {
+        let mut s = settings(Acceptance::Always, 12);
+        s.rbms.finalists = finalists;
+        fit(&d, Method::Rbms, &data, &s, 4, &|_| {}).unwrap()
+    };
+    let default = run(None);
+    assert!(rbms_report(&default).finalists.is_empty());
+    let one = run(Some(1));
+    assert_eq!(
+        (default.model, default.report.without_timings()),
+        (one.model, one.report.without_timings()),
+        "None is 1 for models"
+    );
+    let asked = run(Some(3));
+    assert_eq!(rbms_report(&asked).finalists.len(), 3);
+    // Bad settings name the field.
+    let mut s = settings(Acceptance::Always, 12);
+    s.rbms.finalists = Some(0);
+    let err = fit(&d, Method::Rbms, &data, &s, 4, &|_| {}).unwrap_err();
+    assert!(err.to_string().contains("`finalists`"), "{err}");
+    s.rbms.finalists = None;
+    s.rbms.finalist_episodes_p = 0;
+    let err = fit(&d, Method::Rbms, &data, &s, 4, &|_| {}).unwrap_err();
+    assert!(err.to_string().contains("`finalist_episodes_p`"), "{err}");
+}

@@ -35,6 +35,8 @@ const FIT_KEYS: &[(&str, &str)] = &[
     ("confidence", "rbms"),
     ("lipschitz", "rbms"),
     ("sparsity_probes", "rbms"),
+    ("finalists", "rbms"),
+    ("finalist_episodes_p", "rbms"),
 ];
 
 /// A method's error as a Python exception: bad settings and unusable

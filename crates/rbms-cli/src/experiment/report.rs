@@ -29,6 +29,9 @@ pub struct Point {
     /// Mean MFMC estimate over the same seeds (where available).
     pub mfmc_mean: Option<f64>,
     pub mean_wall_seconds: f64,
+    /// Mean true return and its standard error over seeds (the same as
+    /// `mean` under the return metric; beside the time under Fig. 5's).
+    pub true_return: (f64, f64),
 }
 
 /// The record's y value under the spec's metric.
@@ -65,6 +68,7 @@ pub fn aggregate(spec: &ExperimentSpec, records: &[Record]) -> Vec<Point> {
         .map(|((method, xb), rs)| {
             let ok: Vec<f64> = rs.iter().filter_map(|r| y_value(spec, r)).collect();
             let (mean, standard_error) = mean_and_standard_error(&ok);
+            let returns: Vec<f64> = rs.iter().filter_map(|r| r.true_return).collect();
             let mfmc: Vec<f64> = rs.iter().filter_map(|r| r.mfmc).collect();
             Point {
                 x: f64::from_bits(xb),
@@ -75,6 +79,7 @@ pub fn aggregate(spec: &ExperimentSpec, records: &[Record]) -> Vec<Point> {
                 failed: rs.iter().filter(|r| r.status != Status::Ok).count(),
                 mfmc_mean: (!mfmc.is_empty()).then(|| mfmc.iter().sum::<f64>() / mfmc.len() as f64),
                 mean_wall_seconds: rs.iter().map(|r| r.wall_seconds).sum::<f64>() / rs.len() as f64,
+                true_return: mean_and_standard_error(&returns),
             }
         })
         .collect();
@@ -107,13 +112,22 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
         Kind::Sweep => {
             let points = aggregate(spec, records);
             let csv = stem.with_extension("csv");
+            // Under the time metric the returns come too, in columns of
+            // their own after the others.
+            let timed = spec.metric == Metric::TimeStabilised;
             write_atomically(&csv, |w| {
                 writeln!(
                     w,
-                    "x,method,mean_return,standard_error,seeds,failed,mfmc_mean,mean_wall_seconds"
+                    "x,method,{},standard_error,seeds,failed,mfmc_mean,mean_wall_seconds{}",
+                    if timed { "mean_seconds" } else { "mean_return" },
+                    if timed {
+                        ",mean_return,return_standard_error"
+                    } else {
+                        ""
+                    },
                 )?;
                 for p in &points {
-                    writeln!(
+                    write!(
                         w,
                         "{},{},{},{},{},{},{},{}",
                         p.x,
@@ -125,6 +139,11 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
                         opt(p.mfmc_mean),
                         p.mean_wall_seconds
                     )?;
+                    if timed {
+                        let (m, se) = p.true_return;
+                        write!(w, ",{},{}", opt(Some(m)), opt(Some(se)))?;
+                    }
+                    writeln!(w)?;
                 }
                 Ok(())
             })?;

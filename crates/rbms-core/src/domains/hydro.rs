@@ -195,6 +195,12 @@ pub struct HydroConfig {
     /// nothing more, so with a pure cost (0 here) falling at once would be
     /// every planner's best policy; 1 makes every upright step worth more
     /// than falling (the cost is at most 1.1 inside the limits).
+    ///
+    /// It is the same as a fall penalty of `b` per step left: an episode
+    /// that falls after `k` of `T` steps earns `b k + cost` here and
+    /// `cost - b (T - k)` with the penalty, which differ by the constant
+    /// `b T`. The planner (undiscounted, finite horizon) and MFMC (sums
+    /// of rewards) rank every policy the same under both.
     pub survival_reward: f64,
     /// Model class: the force (N) that action `u = 1` applies. Fixed, not
     /// fitted: the cart-pole equations depend on `F / M`, `m_p / M` and `l`
