@@ -364,6 +364,23 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
                 svg.contains("jumps") && svg.contains("50 episodes"),
                 "fig2 SVG lacks its legend or panels"
             );
+            // Every matched transition is a CSV row with its distance.
+            let csv = std::fs::read_to_string(d.join("res/fig2.csv")).unwrap();
+            let mut lines = csv.lines();
+            assert_eq!(
+                lines.next().unwrap(),
+                "data_episodes,seed,artificial_episode,step,x,v,next_x,next_v,match_distance"
+            );
+            let rows: Vec<Vec<f64>> = lines
+                .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+                .collect();
+            assert!(rows.len() > 10, "{csv}");
+            assert!(rows.iter().all(|r| r.len() == 9 && r[8] >= 0.0), "{csv}");
+            // Both data sizes, each episode's steps numbered from 0.
+            assert!(rows.iter().any(|r| r[0] == 5.0) && rows.iter().any(|r| r[0] == 50.0));
+            assert!(rows
+                .windows(2)
+                .all(|w| w[1][3] == 0.0 || w[1][3] == w[0][3] + 1.0));
         } else {
             let spec = run_ok(d, &["experiment", "show", name], "2");
             for method in ["ml", "rbms", "ml-tabular"] {

@@ -174,6 +174,11 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
         }
         Kind::MfmcTrace => {
             let mut panels = Vec::new();
+            // One CSV row per matched transition: the figure's segments,
+            // with the distance at which each was matched.
+            let mut rows = String::from(
+                "data_episodes,seed,artificial_episode,step,x,v,next_x,next_v,match_distance\n",
+            );
             for r in records.iter().filter(|r| r.status == Status::Ok) {
                 let extra: serde_json::Value =
                     serde_json::from_str(r.extra.as_deref().unwrap_or("null"))?;
@@ -188,6 +193,18 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
                     while episodes.len() <= e {
                         episodes.push(Vec::new());
                     }
+                    rows.push_str(&format!(
+                        "{},{},{e},{},{},{},{},{},{}\n",
+                        r.x,
+                        r.seed,
+                        episodes[e].len(),
+                        pair(m, 1),
+                        pair(m, 2),
+                        pair(m, 3),
+                        pair(m, 4),
+                        // Records from before the distance was stored.
+                        opt(m.get(5).and_then(|d| d.as_f64())),
+                    ));
                     episodes[e].push(((pair(m, 1), pair(m, 2)), (pair(m, 3), pair(m, 4))));
                 }
                 panels.push(PhaseFigure {
@@ -201,6 +218,9 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
             if panels.is_empty() {
                 bail!("no successful records of `{}` to plot", spec.name);
             }
+            let csv = stem.with_extension("csv");
+            write_atomically(&csv, |w| Ok(w.write_all(rows.as_bytes())?))?;
+            written.push(csv);
             written.extend(if panels.len() == 1 {
                 write_phase_figure(&panels[0], &stem)?
             } else {

@@ -373,7 +373,7 @@ fn trace_job(
         .iter()
         .map(|m| {
             let (s, n) = (data.state(m.transition), data.next_state(m.transition));
-            serde_json::json!([m.episode, s[0], s[1], n[0], n[1]])
+            serde_json::json!([m.episode, s[0], s[1], n[0], n[1], m.distance])
         })
         .collect();
     r.mfmc = Some(est.mean_return);
