@@ -20,6 +20,7 @@ use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
+use rbms_core::dataset::check_transition;
 use rbms_core::{Dataset, DatasetError, Task, Transition};
 
 use crate::atomic::write_atomically;
@@ -198,11 +199,36 @@ pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> anyhow::Result<()>
 /// Read and validate a dataset for `task`, streaming: memory holds the
 /// dataset and a few buffers, never the whole file.
 pub fn read(path: &Path, task: &dyn Task) -> Result<Dataset, DatasetFileError> {
+    let file = open(path)?;
+    parse(path, file, task)
+}
+
+/// Read a dataset for `task` and hand each transition, checked as
+/// [`Dataset::push`] checks it, to `each` without keeping any: memory
+/// holds a few buffers. Returns the number of transitions.
+pub fn read_each(
+    path: &Path,
+    task: &dyn Task,
+    each: impl FnMut(Transition<'_>),
+) -> Result<usize, DatasetFileError> {
+    let (dim, actions) = (task.state_dim(), task.actions().len());
+    let mut count = 0;
+    let mut each = each;
+    parse_each(path, open(path)?, task, |t| {
+        check_transition(dim, actions, count, &t)?;
+        count += 1;
+        each(t);
+        Ok(())
+    })?;
+    Ok(count)
+}
+
+fn open(path: &Path) -> Result<std::io::BufReader<std::fs::File>, DatasetFileError> {
     let file = std::fs::File::open(path).map_err(|source| DatasetFileError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    parse(path, std::io::BufReader::new(file), task)
+    Ok(std::io::BufReader::new(file))
 }
 
 /// The input the CSV reader has read but the [`LineCounter`] has not yet
@@ -269,9 +295,23 @@ impl LineCounter {
 /// messages.
 pub fn parse(
     path: &Path,
-    mut input: impl BufRead,
+    input: impl BufRead,
     task: &dyn Task,
 ) -> Result<Dataset, DatasetFileError> {
+    let mut data = Dataset::new(task.state_dim(), task.actions().len());
+    parse_each(path, input, task, |t| data.push(t))?;
+    Ok(data)
+}
+
+/// [`parse`], handing each transition to `sink`, whose error (a bad
+/// transition) is reported at the transition's line; an input without
+/// rows is an error.
+fn parse_each(
+    path: &Path,
+    mut input: impl BufRead,
+    task: &dyn Task,
+    mut sink: impl FnMut(Transition<'_>) -> Result<(), DatasetError>,
+) -> Result<(), DatasetFileError> {
     let p = || path.to_path_buf();
     let mut first = Vec::new();
     input
@@ -333,7 +373,7 @@ pub fn parse(
             found: found.join(","),
         });
     }
-    let mut data = Dataset::new(dim, task.actions().len());
+    let mut rows = 0usize;
     let mut state = vec![0.0; dim];
     let mut next = vec![0.0; dim];
     for record in records {
@@ -408,7 +448,8 @@ pub fn parse(
             terminated,
             truncated,
         };
-        data.push(t).map_err(|e| match e {
+        rows += 1;
+        sink(t).map_err(|e| match e {
             DatasetError::Action { action, actions, .. } => field(
                 2 + dim,
                 format!("action index {action} is out of range (the domain has {actions} actions: 0..{})", actions - 1),
@@ -416,10 +457,10 @@ pub fn parse(
             other => field(0, other.to_string()),
         })?;
     }
-    if data.is_empty() {
+    if rows == 0 {
         return Err(DatasetFileError::NoRows { path: p() });
     }
-    Ok(data)
+    Ok(())
 }
 
 #[cfg(test)]
@@ -478,6 +519,32 @@ mod tests {
         .replace('\n', "\r\n");
         let e = err(&crlf);
         assert!(e.contains("line 3"), "{e}");
+    }
+
+    #[test]
+    fn streamed_reading_sees_what_reading_stores_and_fails_alike() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.csv");
+        let rows = "0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n3,7,0.2,-0.03,0,-1,0.19,-0.031,1,0\n";
+        std::fs::write(&path, format!("{HEAD}{rows}")).unwrap();
+        let stored = read(&path, &car()).unwrap();
+        let mut seen = Dataset::new(2, 2);
+        let n = read_each(&path, &car(), |t| seen.push(t).unwrap()).unwrap();
+        assert_eq!((n, &seen), (2, &stored));
+        // A bad row is the same error, naming its line, from either reader.
+        let bad = format!("{HEAD}{rows}0,0,-0.5,0.01,2,-1,-0.49,0.011,0,0\n");
+        std::fs::write(&path, bad).unwrap();
+        let (a, b) = (
+            read(&path, &car()).unwrap_err().to_string(),
+            read_each(&path, &car(), |_| {}).unwrap_err().to_string(),
+        );
+        assert_eq!(a, b);
+        assert!(a.contains("line 4") && a.contains("out of range"), "{a}");
+        std::fs::write(&path, HEAD).unwrap();
+        assert!(read_each(&path, &car(), |_| {})
+            .unwrap_err()
+            .to_string()
+            .contains("no transitions"));
     }
 
     #[test]

@@ -318,12 +318,12 @@ impl ModelFile {
                         recorded
                     );
                 }
-                let data = crate::dataset_file::read(data_path, domain.task())?;
-                Ok(Model::Tabular(method::tabular_model(
-                    domain,
-                    &data,
-                    report.unvisited,
-                )?))
+                // Counted while the file is read, as `fit` does.
+                let model = method::tabular_model_streamed(domain, report.unvisited, |add| {
+                    crate::dataset_file::read_each(data_path, domain.task(), |t| add(&t))?;
+                    Ok::<(), anyhow::Error>(())
+                })?;
+                Ok(Model::Tabular(model))
             }
             (Method::MlTabular, _) => Err(ModelFileError::Report {
                 path: p(),

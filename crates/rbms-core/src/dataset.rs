@@ -64,6 +64,49 @@ pub struct Transition<'a> {
     pub truncated: bool,
 }
 
+/// Check one transition for a dataset of `dim`-dimensional states and
+/// `actions` actions, where it would be transition `index`: dimensions,
+/// finite values and the action's range (what [`Dataset::push`] checks, for
+/// readers that stream transitions elsewhere).
+pub fn check_transition(
+    dim: usize,
+    actions: usize,
+    index: usize,
+    t: &Transition<'_>,
+) -> Result<(), DatasetError> {
+    for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
+        if s.len() != dim {
+            return Err(DatasetError::Dimension {
+                index,
+                expected: dim,
+                got: s.len(),
+            });
+        }
+        if let Some((d, &v)) = s.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(DatasetError::NonFinite {
+                index,
+                field: format!("{name}[{d}]"),
+                value: v,
+            });
+        }
+    }
+    if !t.reward.is_finite() {
+        return Err(DatasetError::NonFinite {
+            index,
+            field: "reward".into(),
+            value: t.reward,
+        });
+    }
+    if t.action >= actions {
+        return Err(DatasetError::Action {
+            index,
+            action: t.action,
+            actions,
+        });
+    }
+    Ok(())
+}
+
 /// A set of transitions over a state of fixed dimension.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dataset {
@@ -124,39 +167,10 @@ impl Dataset {
         ids.len()
     }
 
-    /// Append one transition after validating it; on error nothing is added.
+    /// Append one transition after validating it ([`check_transition`]);
+    /// on error nothing is added.
     pub fn push(&mut self, t: Transition<'_>) -> Result<(), DatasetError> {
-        let index = self.len();
-        for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
-            if s.len() != self.dim {
-                return Err(DatasetError::Dimension {
-                    index,
-                    expected: self.dim,
-                    got: s.len(),
-                });
-            }
-            if let Some((d, &v)) = s.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-                return Err(DatasetError::NonFinite {
-                    index,
-                    field: format!("{name}[{d}]"),
-                    value: v,
-                });
-            }
-        }
-        if !t.reward.is_finite() {
-            return Err(DatasetError::NonFinite {
-                index,
-                field: "reward".into(),
-                value: t.reward,
-            });
-        }
-        if t.action >= self.actions {
-            return Err(DatasetError::Action {
-                index,
-                action: t.action,
-                actions: self.actions,
-            });
-        }
+        check_transition(self.dim, self.actions, self.len(), &t)?;
         self.episode.push(t.episode);
         self.step.push(t.step);
         self.states.extend_from_slice(t.state);

@@ -17,7 +17,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{check, ConfigError};
-use crate::dataset::Dataset;
+use crate::dataset::{Dataset, Transition};
 use crate::domains::{Domain, Simulator};
 use crate::fit::{FitError, MlFit};
 use crate::mfmc::{
@@ -32,7 +32,7 @@ use crate::search::{
     SearchKind, SearchSpace,
 };
 use crate::stats::{quantile, recentred_interval, Interval};
-use crate::tabular::{TabularModel, TabularPolicy, Unvisited};
+use crate::tabular::{TabularCounter, TabularModel, TabularPolicy, Unvisited};
 use crate::task::{
     named, named_in, Bound, BoundPolicy, Dynamics, Named, ParamSpec, Policy, PolicyClass,
 };
@@ -758,16 +758,8 @@ pub fn fit(
             (model, FitReport::Rbms(Box::new(report)))
         }
         Method::MlTabular => {
-            let unvisited = domain.options().unvisited;
-            let model = tabular_model(domain, data, unvisited)?;
-            let report = TabularReport {
-                unvisited,
-                visited_pairs: model.visited_pairs(),
-                entries: model.entries(),
-                memory_bytes: model.memory_bytes(),
-                fit_seconds: Some(started.elapsed().as_secs_f64()),
-            };
-            (Model::Tabular(model), FitReport::Tabular(report))
+            let model = tabular_model(domain, data, domain.options().unvisited)?;
+            return Ok(tabular_fit(model, started));
         }
     };
     Ok(Fit {
@@ -1095,13 +1087,42 @@ pub fn tabular_model(
     data: &Dataset,
     unvisited: Unvisited,
 ) -> Result<TabularModel, MethodError> {
-    let planner = ValueIteration::new(domain.grid(), domain.task())?;
-    Ok(TabularModel::fit(
-        planner.grid(),
-        domain.task(),
-        data,
-        unvisited,
-    ))
+    tabular_model_streamed(domain, unvisited, |add| {
+        for t in data.iter() {
+            add(&t);
+        }
+        Ok::<(), MethodError>(())
+    })
+}
+
+/// [`tabular_model`] of transitions that `feed` hands to `add` one at a
+/// time (a file being read), without a [`Dataset`] in memory. Each must
+/// already be checked for the domain (as [`Dataset::push`] checks).
+pub fn tabular_model_streamed<E: From<MethodError>>(
+    domain: &dyn Domain,
+    unvisited: Unvisited,
+    feed: impl FnOnce(&mut dyn FnMut(&Transition<'_>)) -> Result<(), E>,
+) -> Result<TabularModel, E> {
+    let planner = ValueIteration::new(domain.grid(), domain.task()).map_err(MethodError::from)?;
+    let mut counter = TabularCounter::new(planner.grid(), domain.task());
+    feed(&mut |t| counter.add(t))?;
+    Ok(counter.finish(domain.task(), unvisited))
+}
+
+/// The `ml-tabular` fit of `model`, timed from `started`.
+pub fn tabular_fit(model: TabularModel, started: Instant) -> Fit {
+    let report = TabularReport {
+        unvisited: model.unvisited(),
+        visited_pairs: model.visited_pairs(),
+        entries: model.entries(),
+        memory_bytes: model.memory_bytes(),
+        fit_seconds: Some(started.elapsed().as_secs_f64()),
+    };
+    Fit {
+        method: Method::MlTabular,
+        model: Model::Tabular(model),
+        report: FitReport::Tabular(report),
+    }
 }
 
 /// The simulator's noise-free dynamics, or an error.

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::Dataset;
+use crate::dataset::{Dataset, Transition};
 use crate::grid::Grid;
 use crate::planner::{Backup, Plan, ValueIteration};
 use crate::task::{Policy, Task};
@@ -41,23 +41,63 @@ pub struct TabularModel {
     worst_reward: f32,
 }
 
+/// Counts transitions into a [`TabularModel`] one at a time, so data that
+/// are read from a file need not all be held in memory: 8 bytes per
+/// transition instead of a [`Dataset`]'s 52.
+pub struct TabularCounter<'g> {
+    grid: &'g Grid,
+    actions: usize,
+    /// One sortable key per transition: (row, outcome).
+    keys: Vec<u64>,
+}
+
+impl<'g> TabularCounter<'g> {
+    /// An empty count on `grid` (the nodes are the states) for `task`'s
+    /// actions.
+    pub fn new(grid: &'g Grid, task: &dyn Task) -> Self {
+        Self {
+            grid,
+            actions: task.actions().len(),
+            keys: Vec::new(),
+        }
+    }
+
+    /// Count one transition (its action index below the task's count).
+    pub fn add(&mut self, t: &Transition<'_>) {
+        let nodes = self.grid.len();
+        let row = (self.grid.nearest(t.state) * self.actions + t.action) as u64;
+        let outcome = if t.terminated {
+            nodes
+        } else {
+            self.grid.nearest(t.next_state)
+        } as u64;
+        self.keys.push(row << 32 | outcome);
+    }
+
+    /// The model of every transition counted.
+    pub fn finish(self, task: &dyn Task, unvisited: Unvisited) -> TabularModel {
+        TabularModel::from_keys(self.grid.len(), self.actions, self.keys, task, unvisited)
+    }
+}
+
 impl TabularModel {
     /// Count the transitions of `data` on `grid` (the nodes are the states).
     pub fn fit(grid: &Grid, task: &dyn Task, data: &Dataset, unvisited: Unvisited) -> Self {
-        let nodes = grid.len();
-        let actions = task.actions().len();
-        // One sortable key per transition: (row, outcome).
-        let mut keys: Vec<u64> = (0..data.len())
-            .map(|i| {
-                let row = (grid.nearest(data.state(i)) * actions + data.action(i)) as u64;
-                let outcome = if data.terminated(i) {
-                    nodes
-                } else {
-                    grid.nearest(data.next_state(i))
-                } as u64;
-                row << 32 | outcome
-            })
-            .collect();
+        let mut counter = TabularCounter::new(grid, task);
+        for t in data.iter() {
+            counter.add(&t);
+        }
+        counter.finish(task, unvisited)
+    }
+
+    /// The normalised counts of `keys` (see [`TabularCounter`]).
+    fn from_keys(
+        nodes: usize,
+        actions: usize,
+        mut keys: Vec<u64>,
+        task: &dyn Task,
+        unvisited: Unvisited,
+    ) -> Self {
         keys.sort_unstable();
         let rows = nodes * actions;
         let mut row_start = vec![0u32; rows + 1];
@@ -97,6 +137,11 @@ impl TabularModel {
             unvisited,
             worst_reward: task.reward_bounds().0 as f32,
         }
+    }
+
+    /// The rule for pairs without data.
+    pub fn unvisited(&self) -> Unvisited {
+        self.unvisited
     }
 
     /// (node, action) pairs seen in the data.

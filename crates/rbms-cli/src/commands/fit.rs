@@ -1,9 +1,13 @@
 //! `rbms fit`: a method on a dataset file, to a model file.
 
+use std::collections::HashSet;
+use std::time::Instant;
+
 use anyhow::{bail, Result};
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{self, FitReport};
 use rbms_core::task::Named;
+use rbms_core::Method;
 use serde::Serialize;
 
 use crate::args::FitArgs;
@@ -28,33 +32,51 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
     method_settings.validate()?;
     let built = settings::build_for_data(registry, &a.domain, &a.data)?;
     let d = built.domain.as_ref();
-    let data = dataset_file::read(&a.data, d.task())?;
-    let bar = progress_bar(
-        method_settings.rbms.budget,
-        a.quiet || a.output.json || !a.method.searches(),
-        "evaluations",
-        "RBMS search",
-    );
-    let fit = method::fit(d, a.method, &data, &method_settings, a.seed, &|used| {
-        bar.set_position(used as u64)
-    })?;
-    bar.finish_and_clear();
+    let path = a.data.display().to_string();
+    let (fit, source) = if a.method == Method::MlTabular {
+        // The tabular model needs only counts: it is fitted while the file
+        // is read, without the dataset in memory.
+        let started = Instant::now();
+        let (mut transitions, mut episodes) = (0, HashSet::new());
+        let model = method::tabular_model_streamed(d, d.options().unvisited, |add| {
+            transitions = dataset_file::read_each(&a.data, d.task(), |t| {
+                episodes.insert(t.episode);
+                add(&t)
+            })?;
+            Ok::<(), anyhow::Error>(())
+        })?;
+        let source = DataSource {
+            path,
+            transitions,
+            episodes: episodes.len(),
+        };
+        (method::tabular_fit(model, started), source)
+    } else {
+        let data = dataset_file::read(&a.data, d.task())?;
+        let bar = progress_bar(
+            method_settings.rbms.budget,
+            a.quiet || a.output.json || !a.method.searches(),
+            "evaluations",
+            "RBMS search",
+        );
+        let fit = method::fit(d, a.method, &data, &method_settings, a.seed, &|used| {
+            bar.set_position(used as u64)
+        })?;
+        bar.finish_and_clear();
+        let source = DataSource {
+            path,
+            transitions: data.len(),
+            episodes: data.episode_count(),
+        };
+        (fit, source)
+    };
     // `--json` output is the same on every run: no wall times.
     let report = if a.output.json {
         fit.report.clone().without_timings()
     } else {
         fit.report.clone()
     };
-    let model = ModelFile::of_fit(
-        &built,
-        &fit,
-        report,
-        DataSource {
-            path: a.data.display().to_string(),
-            transitions: data.len(),
-            episodes: data.episode_count(),
-        },
-    )?;
+    let model = ModelFile::of_fit(&built, &fit, report, source)?;
     model.write(&a.out)?;
     let out = FitOutput {
         method: a.method.name(),
