@@ -268,6 +268,37 @@ fn killed_runs_resume_to_the_same_records_and_shards_merge() {
 }
 
 #[test]
+fn a_profile_runs_only_the_methods_it_lists() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let spec = SPEC.replace(
+        "rollouts = 5",
+        "rollouts = 5\nmethods = [\"ml\", \"true-model\"]",
+    );
+    std::fs::write(d.join("subset.toml"), spec).unwrap();
+    run_ok(
+        d,
+        &[
+            "experiment",
+            "run",
+            "subset.toml",
+            "--store",
+            "s.db",
+            "--quiet",
+        ],
+        "2",
+    );
+    let methods: std::collections::BTreeSet<String> = records(&d.join("s.db"))
+        .into_iter()
+        .map(|r| r[3].clone())
+        .collect();
+    assert_eq!(
+        methods.into_iter().collect::<Vec<_>>(),
+        ["Text(\"ml\")", "Text(\"true-model\")"]
+    );
+}
+
+#[test]
 fn bad_experiments_and_stores_are_clear_errors() {
     let dir = setup();
     let d = dir.path();
@@ -293,6 +324,15 @@ fn bad_experiments_and_stores_are_clear_errors() {
     fails(&["experiment", "run", "type.toml"], "rollouts");
     std::fs::write(d.join("method.toml"), SPEC.replace("\"ml\",", "\"mle\",")).unwrap();
     fails(&["experiment", "run", "method.toml"], "mle");
+    std::fs::write(
+        d.join("subset.toml"),
+        SPEC.replace("rollouts = 5", "rollouts = 5\nmethods = [\"rbms-ps\"]"),
+    )
+    .unwrap();
+    fails(
+        &["experiment", "run", "subset.toml"],
+        "`profiles.quick.methods`: `rbms-ps` is not one of the experiment's",
+    );
     std::fs::write(
         d.join("setting.toml"),
         SPEC.replace("horizon = 150", "horizon = 150\nrok = 1"),

@@ -81,7 +81,7 @@ pub fn run(
     let mut store = Store::open(store_path)?;
     let methods: Vec<String> = match spec.kind {
         Kind::Sweep => spec
-            .methods()
+            .methods(profile)
             .iter()
             .map(|m| m.name().to_string())
             .collect(),

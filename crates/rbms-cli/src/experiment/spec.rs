@@ -94,6 +94,10 @@ pub struct Profile {
     /// Domain settings for this profile only (e.g. a coarser grid).
     #[serde(default)]
     pub settings: toml::Table,
+    /// The methods this profile runs (a subset of the experiment's, in its
+    /// order); `None`: all of them.
+    #[serde(default)]
+    pub methods: Option<Vec<String>>,
 }
 
 fn default_rollouts() -> usize {
@@ -173,6 +177,18 @@ impl ExperimentSpec {
                 bail!("{} must be >= 1", field("rollouts"));
             }
             p.rbms.validate().with_context(|| field("rbms"))?;
+            for m in p.methods.iter().flatten() {
+                if !self.methods.contains(m) {
+                    bail!(
+                        "{}: `{m}` is not one of the experiment's `methods` ({})",
+                        field("methods"),
+                        self.methods.join(", ")
+                    );
+                }
+            }
+            if p.methods.as_ref().is_some_and(Vec::is_empty) {
+                bail!("{} must list at least one method", field("methods"));
+            }
         }
         Ok(())
     }
@@ -187,9 +203,11 @@ impl ExperimentSpec {
         })
     }
 
-    pub fn methods(&self) -> Vec<Method> {
+    /// The methods `profile` runs, in the experiment's order.
+    pub fn methods(&self, profile: &Profile) -> Vec<Method> {
         self.methods
             .iter()
+            .filter(|m| profile.methods.as_ref().is_none_or(|only| only.contains(m)))
             .filter_map(|m| Method::parse(m).ok())
             .collect()
     }
