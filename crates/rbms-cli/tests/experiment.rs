@@ -435,6 +435,9 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
             }
             let csv = std::fs::read_to_string(d.join(format!("res/{name}.csv"))).unwrap();
             assert!(csv.lines().count() > 4, "{name}: {csv}");
+            if name == "fig3a" {
+                readme_main_job_tells_the_papers_story(&d.join("q.db"));
+            }
             // Fig. 5's y is the time stabilised: its returns come too.
             let header = csv.lines().next().unwrap();
             let expected = if name == "fig5" {
@@ -450,4 +453,34 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
             );
         }
     }
+}
+
+/// The README's main job (fig3a's quick profile; this test runs seed 1 of
+/// it): ML never reaches the goal, RBMS is within 10 of the true-model
+/// planner for c <= 0.01 and beats trimmed ML where the rock matters.
+fn readme_main_job_tells_the_papers_story(db: &Path) {
+    let conn = Connection::open(db).unwrap();
+    let at = |x: f64, method: &str| -> f64 {
+        conn.query_row(
+            "SELECT true_return FROM records WHERE experiment = 'fig3a' AND method = ?1 AND abs(x - ?2) < 1e-9 AND seed = 1",
+            rusqlite::params![method, x],
+            |r| r.get(0),
+        )
+        .unwrap_or_else(|e| panic!("no fig3a {method} record at c = {x}: {e}"))
+    };
+    for c in [0.0, 0.01, 0.03] {
+        assert!(at(c, "ml") <= -450.0, "ML reaches the goal at c = {c}");
+    }
+    for c in [0.0, 0.01] {
+        let (rbms, truth) = (at(c, "rbms"), at(c, "true-model"));
+        assert!(
+            rbms >= truth - 10.0,
+            "c = {c}: RBMS {rbms}, true model {truth}"
+        );
+    }
+    let (rbms, trimmed) = (at(0.03, "rbms"), at(0.03, "ml-trimmed"));
+    assert!(
+        rbms >= trimmed + 20.0,
+        "c = 0.03: RBMS {rbms}, trimmed ML {trimmed}"
+    );
 }
