@@ -4,7 +4,6 @@
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use rbms_core::method::MethodSettings;
 use rbms_core::method::DEFAULT_ROLLOUTS;
 use rbms_core::sensitivity::{Judge, SensitivityReport, SensitivitySettings, DEFAULT_DRAWS};
 
@@ -156,7 +155,6 @@ pub fn sensitivity(
         policies,
         rollouts,
         episodes_p: episodes_p.unwrap_or(defaults.episodes_p),
-        method: MethodSettings::default(),
         ..defaults
     };
     settings.validate().map_err(value_error)?;

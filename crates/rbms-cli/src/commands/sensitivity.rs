@@ -8,7 +8,6 @@ use anyhow::{bail, Result};
 use plotters::style::RGBColor;
 use rbms_core::domains::registry::Registry;
 use rbms_core::domains::Domain;
-use rbms_core::method::MethodSettings;
 use rbms_core::sensitivity::{
     sensitivity, Column, Draw, Judge, Score, SensitivityReport, SensitivitySettings,
 };
@@ -230,7 +229,6 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
         policies: a.policies,
         rollouts: a.rollouts,
         episodes_p: a.episodes_p.unwrap_or(defaults.episodes_p),
-        method: MethodSettings::default(),
         ..defaults
     };
     settings.validate()?;
