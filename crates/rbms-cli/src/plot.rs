@@ -1195,7 +1195,8 @@ mod tests {
                 HistogramSeries {
                     label: "true system".into(),
                     colour: RGBColor(200, 60, 0),
-                    // -600 and 10 fall outside: counted in the end bins.
+                    // Bins of 100 from -500; -600 and 10 fall outside and
+                    // count in the end bins; -100 opens the last bin.
                     values: vec![-600.0, -450.0, -120.0, -100.0, 10.0, f64::NAN],
                     marker: Some(("ML".into(), -500.0)),
                 },
@@ -1208,7 +1209,7 @@ mod tests {
             ],
         };
         let scene = HistogramScene::new(&fig).unwrap();
-        assert_eq!(scene.counts, vec![vec![2, 0, 0, 0, 3], vec![0, 0, 1, 0, 0]]);
+        assert_eq!(scene.counts, vec![vec![2, 0, 0, 1, 2], vec![0, 0, 1, 0, 0]]);
         let dir = tempfile::tempdir().unwrap();
         let stem = dir.path().join("hist");
         let svg = check_outputs(&write_histogram(&fig, &stem).unwrap(), &stem);
