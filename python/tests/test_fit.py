@@ -33,7 +33,7 @@ def test_methods_and_settings_are_listed():
     assert rbms.fit_settings() == [
         "starts", "search", "restarts", "budget", "episodes_p", "on_exhausted", "mfmc_seed",
         "accept", "bootstrap", "confidence", "lipschitz", "sparsity_probes", "finalists",
-        "finalist_episodes_p",
+        "finalist_replicates",
     ]
 
 

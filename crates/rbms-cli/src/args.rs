@@ -231,9 +231,10 @@ pub struct SearchArgs {
     /// second judgement, for rbms].
     #[arg(long)]
     pub finalists: Option<usize>,
-    /// MFMC episodes per finalist estimate [default: 50].
-    #[arg(long = "finalist-episodes-p")]
-    pub finalist_episodes_p: Option<usize>,
+    /// Independent estimates per finalist, each like the search's on fresh
+    /// start states, pooled [default: 5].
+    #[arg(long = "finalist-replicates")]
+    pub finalist_replicates: Option<usize>,
     #[command(flatten)]
     pub mfmc: MfmcArgs,
     #[command(flatten)]

@@ -113,8 +113,8 @@ impl FitArgs {
         if a.finalists.is_some() {
             s.rbms.finalists = a.finalists;
         }
-        if let Some(v) = a.finalist_episodes_p {
-            s.rbms.finalist_episodes_p = v;
+        if let Some(v) = a.finalist_replicates {
+            s.rbms.finalist_replicates = v;
         }
         let b = &a.bootstrap;
         if let Some(v) = b.bootstrap {

@@ -308,8 +308,10 @@ pub struct RbmsSettings {
     /// fresh start states before one is the answer (1: the best estimate
     /// wins, the paper's rule); `None`: see [`RbmsSettings::finalists_for`].
     pub finalists: Option<usize>,
-    /// MFMC episodes per estimate of that second judgement.
-    pub finalist_episodes_p: usize,
+    /// Independent estimates per finalist in that second judgement, each
+    /// like the search's (`episodes_p` episodes, its own removal state) on
+    /// fresh start states; their episodes are pooled.
+    pub finalist_replicates: usize,
 }
 
 impl Default for RbmsSettings {
@@ -328,15 +330,15 @@ impl Default for RbmsSettings {
             lipschitz: None,
             sparsity_probes: DEFAULT_SPARSITY_PROBES,
             finalists: None,
-            finalist_episodes_p: DEFAULT_FINALIST_EPISODES,
+            finalist_replicates: DEFAULT_FINALIST_REPLICATES,
         }
     }
 }
 
 /// Policy search's finalists when a caller does not say.
 pub const DEFAULT_POLICY_FINALISTS: usize = 10;
-/// MFMC episodes per finalist estimate when a caller does not say.
-pub const DEFAULT_FINALIST_EPISODES: usize = 50;
+/// Replicate estimates per finalist when a caller does not say.
+pub const DEFAULT_FINALIST_REPLICATES: usize = 5;
 
 /// Bootstrap resamples when a caller does not say: enough for a 95 %
 /// one-sided bound to rest on 10 replicates in its tail.
@@ -383,12 +385,12 @@ impl RbmsSettings {
     /// How many finalists a search over models or policies judges again.
     /// The search's best estimate is the maximum of ~150 noisy ones on the
     /// same 10 start states, so it is biased up (the winner's curse);
-    /// judging the best 10 distinct points again on 50 fresh start states
+    /// judging the best 10 distinct points again on fresh start states
     /// took policy search on mountain car (c = 0.005, 2500 episodes) from
-    /// true returns -180.6 and -235.9 to -126.5 and -116.4 on the two
-    /// seeds where the curse had struck (5 and 10 of Fig. 3(a)). A
-    /// finalist costs one MFMC estimate for a policy but a plan for a
-    /// model, and model search's figures are the paper's rule: 1 there.
+    /// true returns -180.6 and -235.9 to about -120 on the two seeds where
+    /// the curse had struck (5 and 10 of Fig. 3(a)). A finalist costs a
+    /// few MFMC estimates for a policy but a plan for a model, and model
+    /// search's figures are the paper's rule: 1 there.
     pub fn finalists_for(&self, policies: bool) -> usize {
         self.finalists.unwrap_or(if policies {
             DEFAULT_POLICY_FINALISTS
@@ -406,8 +408,8 @@ impl RbmsSettings {
             "must be >= 1",
         )?;
         check(
-            self.finalist_episodes_p >= 1,
-            "finalist_episodes_p",
+            self.finalist_replicates >= 1,
+            "finalist_replicates",
             "must be >= 1",
         )?;
         check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
@@ -803,7 +805,7 @@ fn fit_rbms(
         seed: mfmc_seed,
         trace: false,
     };
-    let mfmc = MfmcEstimator::new(task, data, &index, mfmc_config)?;
+    let mfmc = MfmcEstimator::new(task, data, &index, mfmc_config.clone())?;
     // The bias bound 2 C alpha_pT, where a rule uses it.
     let alpha_pt = match (accept, rbms.lipschitz) {
         (Acceptance::Always, _) | (_, None) => None,
@@ -858,48 +860,62 @@ fn fit_rbms(
     }
     .run(&first, monitor)?;
     let specs = search_space.params();
-    // The finalists, when more than one, are judged again on fresh start
-    // states; that estimator then judges ML's model too.
+    // The finalists, when more than one, are judged again by replicates
+    // of the search's estimator on fresh start states; they then judge
+    // ML's model too. (With a fixed start state, as cart-pole's, every
+    // replicate is the search's own estimate, and the search's best stays.)
     let finalists_wanted = rbms.finalists_for(policies.is_some());
-    let finals = (finalists_wanted > 1)
-        .then(|| {
-            MfmcEstimator::new(
-                task,
-                data,
-                &index,
-                MfmcConfig {
-                    episodes: rbms.finalist_episodes_p,
-                    on_exhausted: rbms.on_exhausted,
-                    seed: derive_seed(mfmc_seed, Stream::Finalists, 0),
-                    trace: false,
-                },
-            )
-        })
-        .transpose()?;
-    let (best, finalists) = match &finals {
-        Some(f) => judge_finalists(
-            &search,
-            finalists_wanted,
-            &RbmsObjective::over(search_space, f),
-            specs,
-        ),
-        None => (search.best.clone(), Vec::new()),
+    let judges: Vec<MfmcEstimator<'_>> = if finalists_wanted > 1 {
+        (0..rbms.finalist_replicates)
+            .map(|r| {
+                MfmcEstimator::new(
+                    task,
+                    data,
+                    &index,
+                    MfmcConfig {
+                        seed: derive_seed(mfmc_seed, Stream::Finalists, r as u64),
+                        ..mfmc_config.clone()
+                    },
+                )
+            })
+            .collect::<Result<_, _>>()?
+    } else {
+        Vec::new()
     };
-    let judge = finals.as_ref().unwrap_or(&mfmc);
+    let objectives: Vec<RbmsObjective<'_>> = judges
+        .iter()
+        .map(|j| RbmsObjective::over(search_space, j))
+        .collect();
+    let (best, finalists) = if objectives.is_empty() {
+        (search.best.clone(), Vec::new())
+    } else {
+        judge_finalists(&search, finalists_wanted, &objectives, specs)
+    };
     // ML's model is the baseline: the search's first start in model
-    // search, an extra estimate in policy search (or after finalists).
+    // search, an extra estimate in policy search; the finalists' judges'
+    // when there are any.
     let baseline = Model::Parametric(start.clone());
-    let ml = match (search_space, &finals) {
-        (SearchSpace::Models { .. }, None) => search.first_start.clone(),
-        (SearchSpace::Models { .. }, Some(_)) => {
-            RbmsObjective::over(search_space, judge).evaluate_uncached(&start)
+    let ml = match search_space {
+        SearchSpace::Models { .. } if objectives.is_empty() => search.first_start.clone(),
+        SearchSpace::Models { .. } => pooled(
+            &start,
+            objectives
+                .iter()
+                .map(|o| o.evaluate_uncached(&start))
+                .collect(),
+        ),
+        SearchSpace::Policies(_) => {
+            let policy = baseline.plan(domain)?;
+            let estimate = |m: &MfmcEstimator<'_>| Evaluated {
+                theta: start.clone(),
+                outcome: m.estimate(&policy).map_err(EvaluationError::from),
+            };
+            if judges.is_empty() {
+                estimate(&mfmc)
+            } else {
+                pooled(&start, judges.iter().map(estimate).collect())
+            }
         }
-        (SearchSpace::Policies(_), _) => Evaluated {
-            theta: start.clone(),
-            outcome: judge
-                .estimate(&baseline.plan(domain)?)
-                .map_err(EvaluationError::from),
-        },
     };
     let candidate = match search_space {
         SearchSpace::Models { .. } => Model::Parametric(best.theta.clone()),
@@ -951,14 +967,28 @@ fn fit_rbms(
     Ok((model, report))
 }
 
+/// One point's independent estimates as one (the first failure, if any).
+fn pooled(theta: &[f64], replicates: Vec<Evaluated>) -> Evaluated {
+    let outcome = replicates
+        .into_iter()
+        .map(|e| e.outcome)
+        .collect::<Result<Vec<_>, _>>()
+        .map(|parts| MfmcEstimate::pooled(&parts).expect("at least one replicate"));
+    Evaluated {
+        theta: theta.to_vec(),
+        outcome,
+    }
+}
+
 /// The best `k` distinct points of the search by their estimate, judged
-/// again by `objective` (fresh start states): the best of them (the first
-/// on ties, so the search's order decides) and every finalist's numbers.
-/// If every finalist's new estimate fails, the search's best point stays.
+/// again by the replicate `objectives` (fresh start states, pooled): the
+/// best of them (the first on ties, so the search's order decides) and
+/// every finalist's numbers. If every finalist's new estimate fails, the
+/// search's best point stays.
 fn judge_finalists(
     search: &RbmsResult,
     k: usize,
-    objective: &RbmsObjective<'_>,
+    objectives: &[RbmsObjective<'_>],
     specs: &[ParamSpec],
 ) -> (Evaluated, Vec<Finalist>) {
     let mut points: Vec<(&[f64], f64)> = Vec::new();
@@ -973,7 +1003,15 @@ fn judge_finalists(
     points.sort_by(|a, b| b.1.total_cmp(&a.1));
     points.truncate(k);
     let thetas: Vec<Vec<f64>> = points.iter().map(|(theta, _)| theta.to_vec()).collect();
-    let (judged, _) = objective.evaluate_batch(&thetas);
+    let replicates: Vec<Vec<Evaluated>> = objectives
+        .iter()
+        .map(|o| o.evaluate_batch(&thetas).0)
+        .collect();
+    let judged: Vec<Evaluated> = thetas
+        .iter()
+        .enumerate()
+        .map(|(i, theta)| pooled(theta, replicates.iter().map(|r| r[i].clone()).collect()))
+        .collect();
     let finalists = points
         .iter()
         .zip(&judged)

@@ -173,6 +173,45 @@ pub struct MfmcEstimate {
     pub trace: Vec<Match>,
 }
 
+impl MfmcEstimate {
+    /// Independent estimates of one policy (each on its own start states,
+    /// with its own removal state) as one: every episode's return, and the
+    /// match statistics over every matched step. `None` if `parts` is
+    /// empty.
+    pub fn pooled(parts: &[MfmcEstimate]) -> Option<MfmcEstimate> {
+        if parts.is_empty() {
+            return None;
+        }
+        let returns: Vec<f64> = parts
+            .iter()
+            .flat_map(|e| e.returns.iter().copied())
+            .collect();
+        let (mean_return, standard_error) = mean_and_standard_error(&returns);
+        let transitions_used = parts.iter().map(|e| e.transitions_used).sum();
+        let distance_sum: f64 = parts
+            .iter()
+            .map(|e| e.mean_match_distance * e.transitions_used as f64)
+            .sum();
+        Some(MfmcEstimate {
+            mean_return,
+            standard_error,
+            returns,
+            mean_match_distance: if transitions_used > 0 {
+                distance_sum / transitions_used as f64
+            } else {
+                0.0
+            },
+            max_match_distance: parts
+                .iter()
+                .map(|e| e.max_match_distance)
+                .fold(0.0, f64::max),
+            transitions_used,
+            exhausted_episodes: parts.iter().map(|e| e.exhausted_episodes).sum(),
+            trace: Vec::new(),
+        })
+    }
+}
+
 /// The spatial index over a dataset under a distance.
 pub struct MfmcIndex {
     distance: DistanceSpec,

@@ -244,7 +244,7 @@ fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
     let err = fit(&d, Method::Rbms, &data, &s, 4, &|_| {}).unwrap_err();
     assert!(err.to_string().contains("`finalists`"), "{err}");
     s.rbms.finalists = None;
-    s.rbms.finalist_episodes_p = 0;
+    s.rbms.finalist_replicates = 0;
     let err = fit(&d, Method::Rbms, &data, &s, 4, &|_| {}).unwrap_err();
-    assert!(err.to_string().contains("`finalist_episodes_p`"), "{err}");
+    assert!(err.to_string().contains("`finalist_replicates`"), "{err}");
 }

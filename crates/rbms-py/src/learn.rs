@@ -36,7 +36,7 @@ const FIT_KEYS: &[(&str, &str)] = &[
     ("lipschitz", "rbms"),
     ("sparsity_probes", "rbms"),
     ("finalists", "rbms"),
-    ("finalist_episodes_p", "rbms"),
+    ("finalist_replicates", "rbms"),
 ];
 
 /// A method's error as a Python exception: bad settings and unusable
