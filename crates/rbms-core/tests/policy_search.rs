@@ -179,9 +179,10 @@ fn rbms_report(f: &rbms_core::Fit) -> &rbms_core::method::RbmsReport {
 #[test]
 fn finalists_judged_again_on_fresh_start_states_undo_the_winners_curse() {
     // Fig. 3(a)'s seed 10 at c = 0.005: the search's best estimate (-112)
-    // is a switching line that truly returns -236, because 10 start
-    // states flatter it; 50 fresh ones expose it, and the best of the ten
-    // finalists there reaches the goal (measured: -116).
+    // is a switching line that truly returns about -255, because its 10
+    // start states flatter it; 5 replicates on fresh ones expose it, and
+    // the best of the ten finalists there reaches the goal (measured:
+    // -117).
     let d = MountainCarDomain::new(MountainCarConfig {
         rock: 0.005,
         ..Default::default()
