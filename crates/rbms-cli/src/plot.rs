@@ -184,6 +184,22 @@ pub fn write_phase_panels(figs: &[PhaseFigure], stem: &Path) -> Result<[PathBuf;
     write_both(stem, size, &PhaseScene { panels, x, y })
 }
 
+/// The legend every figure draws: a framed, translucent box at `position`.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    font_size: u32,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT_FAMILY, font_size))
+        .draw()
+        .map_err(plot_error)
+}
+
 // ---------------------------------------------------------------------------
 // Output
 
@@ -471,14 +487,7 @@ impl<'a> LineScene<'a> {
                         + Circle::new((0, 0), MARKER_RADIUS, colour.filled())
                 });
         }
-        chart
-            .configure_series_labels()
-            .position(self.legend_position())
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT_FAMILY, 18))
-            .draw()
-            .map_err(plot_error)?;
+        draw_legend(&mut chart, self.legend_position(), 18)?;
         Ok(())
     }
 
@@ -771,14 +780,7 @@ impl<'a> PhasePanel<'a> {
                 .label("jumps")
                 .legend(|(x, y)| PathElement::new(vec![(x - 10, y), (x + 10, y)], JUMP_COLOUR));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT_FAMILY, 16))
-            .draw()
-            .map_err(plot_error)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, 16)?;
         Ok(())
     }
 }
@@ -878,14 +880,7 @@ impl Scene for HistogramScene<'_> {
                     });
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperMiddle)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT_FAMILY, 18))
-            .draw()
-            .map_err(plot_error)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperMiddle, 18)?;
         Ok(())
     }
 }
