@@ -236,12 +236,27 @@ pub(crate) fn multilinear<const D: usize>(
         last < v.len(),
         "interpolation cell outside the value vector"
     );
+    // SAFETY: `base + offs[k] <= base + offs[2^D - 1] = last < v.len()`,
+    // since the offsets are sums of non-negative strides over subsets of
+    // the axes and the last corner's subset contains every other.
+    unsafe { multilinear_unchecked(v, base, offs, t) }
+}
+
+/// [`multilinear`] without its check, for callers that hold the cell's
+/// corners inside `v` by construction (the planner's sweep).
+///
+/// # Safety
+/// `base + offs[2^D - 1]` must be an index of `v`.
+#[inline(always)]
+pub(crate) unsafe fn multilinear_unchecked<const D: usize>(
+    v: &[f32],
+    base: usize,
+    offs: &[usize; 16],
+    t: &[f32; D],
+) -> f32 {
     let mut c = [0f32; 16];
     for k in 0..(1 << D) {
-        // SAFETY: `base + offs[k] <= base + offs[2^D - 1] = last < v.len()`,
-        // since the offsets are sums of non-negative strides over subsets
-        // of the axes and the last corner's subset contains every other.
-        c[k] = unsafe { *v.get_unchecked(base + offs[k]) };
+        c[k] = *v.get_unchecked(base + offs[k]);
     }
     for j in (0..D).rev() {
         let tj = t[j];

@@ -24,7 +24,7 @@ use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
 use crate::grid::GRID_DIMS;
-use crate::grid::{multilinear, Grid, GridSpec};
+use crate::grid::{multilinear, multilinear_unchecked, Grid, GridSpec};
 use crate::task::{Dynamics, Policy, Task, ACTION_COUNT_RANGE};
 
 /// Nodes per parallel work item: large enough to amortise scheduling, small
@@ -65,44 +65,179 @@ pub trait Backup: Sync {
     fn stationary(&self) -> bool {
         false
     }
-}
 
-/// The interpolation cell of one successor: lowest corner and fractions.
-#[derive(Clone, Copy, Debug)]
-#[repr(C)]
-pub struct Cell<const D: usize> {
-    base: u32,
-    frac: [f32; D],
-}
-
-impl<const D: usize> Default for Cell<D> {
-    fn default() -> Self {
-        Self {
-            base: 0,
-            frac: [0.0; D],
+    /// One sweep over the nodes `start..start + out.len()`: `out[i]` is 0
+    /// for a terminal node (NaN in `reward`), else `reward[node] + max_a
+    /// expected(row, v, k)`, ties to the lowest action. The default reads
+    /// row by row; an implementation may override it with a faster loop
+    /// that gives bit-identical values.
+    fn sweep(
+        &self,
+        start: usize,
+        reward: &[f32],
+        v: &[f32],
+        out: &mut [f32],
+        actions: usize,
+        k: usize,
+    ) {
+        match actions {
+            // The common two-action case with the action loop unrolled.
+            2 => sweep_rows::<Self, 2>(self, start, reward, v, out, 2, k),
+            _ => sweep_rows::<Self, 0>(self, start, reward, v, out, actions, k),
         }
     }
 }
 
-/// Interpolation cells of a deterministic model's successors, one per row.
+/// Interpolation cells of a deterministic model's successors, one per row,
+/// stored by action and then node (`action * nodes + node`), one array per
+/// field: a sweep then reads each action's cells for a run of nodes as
+/// contiguous vectors, and only the value reads are gathers.
 ///
 /// Terminal successors point at a block of zeros appended after the grid's
 /// nodes in the value vector (sized by the crate-private `zero_padding`), so
-/// the hot loop has no branch for them.
+/// the hot loop has no branch for them. Every cell's corners lie below
+/// `value_len`, by construction (`Grid::locate` clamps to the grid).
 pub struct InterpolatedSuccessors<const D: usize> {
-    cells: Vec<Cell<D>>,
+    nodes: usize,
+    actions: usize,
+    /// Lowest corner of each row's cell.
+    base: Vec<u32>,
+    /// Fraction along axis `j` of each row's cell.
+    frac: [Vec<f32>; D],
     offs: [usize; 16],
+    /// The length a value vector needs for every corner read to be in it.
+    value_len: usize,
+}
+
+impl<const D: usize> InterpolatedSuccessors<D> {
+    /// The row's position in the action-major arrays.
+    #[inline(always)]
+    fn index(&self, row: usize) -> usize {
+        (row % self.actions) * self.nodes + row / self.actions
+    }
 }
 
 impl<const D: usize> Backup for InterpolatedSuccessors<D> {
     #[inline(always)]
     fn expected(&self, row: usize, v: &[f32], _k: usize) -> f32 {
-        let c = &self.cells[row];
-        multilinear::<D>(v, c.base as usize, &self.offs, &c.frac)
+        let i = self.index(row);
+        let t = std::array::from_fn(|j| self.frac[j][i]);
+        multilinear::<D>(v, self.base[i] as usize, &self.offs, &t)
     }
 
     fn stationary(&self) -> bool {
         true
+    }
+
+    /// One pass per action over the chunk, each a run of contiguous cells
+    /// (vectorised with gathers where the CPU has them), keeping the
+    /// running maximum in `out`; then the reward. The same floating-point
+    /// operations in the same order as the row-by-row default, so the
+    /// values are bit-identical to it.
+    fn sweep(
+        &self,
+        start: usize,
+        reward: &[f32],
+        v: &[f32],
+        out: &mut [f32],
+        actions: usize,
+        _k: usize,
+    ) {
+        debug_assert_eq!(actions, self.actions);
+        assert!(
+            v.len() >= self.value_len && start + out.len() <= self.nodes,
+            "value vector or node range does not fit the successors"
+        );
+        let len = out.len();
+        for a in 0..self.actions {
+            let at = a * self.nodes + start;
+            let cells = CellRun::<D> {
+                base: &self.base[at..at + len],
+                frac: std::array::from_fn(|j| &self.frac[j][at..at + len]),
+                offs: &self.offs,
+            };
+            // SAFETY: every cell's corners are below `value_len <= v.len()`
+            // (the struct's invariant, checked above for `v`).
+            unsafe { cells.expected_into(v, out, a == 0) };
+        }
+        for (o, &r) in out.iter_mut().zip(&reward[start..start + len]) {
+            *o = if r.is_nan() { 0.0 } else { r + *o };
+        }
+    }
+}
+
+/// One action's cells for a run of nodes.
+struct CellRun<'a, const D: usize> {
+    base: &'a [u32],
+    frac: [&'a [f32]; D],
+    offs: &'a [usize; 16],
+}
+
+impl<const D: usize> CellRun<'_, D> {
+    /// `out[i] = q_i` when `first`, else `out[i] = max(out[i], q_i)` with
+    /// the later action winning only if strictly greater, where `q_i` is
+    /// the cell's interpolated value.
+    ///
+    /// # Safety
+    /// Every corner `base[i] + offs[c]` must be an index of `v`.
+    unsafe fn expected_into(&self, v: &[f32], out: &mut [f32], first: bool) {
+        // The vector loop reads the cell arrays by pointer up to `out.len()`.
+        assert!(
+            self.base.len() == out.len() && self.frac.iter().all(|f| f.len() == out.len()),
+            "a cell run and its output differ in length"
+        );
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("avx2") && v.len() <= i32::MAX as usize {
+            return self.expected_into_avx2(v, out, first);
+        }
+        self.expected_into_scalar(v, out, first, 0);
+    }
+
+    /// The scalar loop from node `from` on (the tail of a vector loop, or
+    /// all of it): the oracle the vector loop is held to.
+    unsafe fn expected_into_scalar(&self, v: &[f32], out: &mut [f32], first: bool, from: usize) {
+        for (i, o) in out.iter_mut().enumerate().skip(from) {
+            let t = std::array::from_fn(|j| self.frac[j][i]);
+            let q = multilinear_unchecked::<D>(v, self.base[i] as usize, self.offs, &t);
+            if first || q > *o {
+                *o = q;
+            }
+        }
+    }
+
+    /// Eight nodes at a time: the `2^D` corners gathered, then the same
+    /// lerps as `multilinear` (no fused multiply-add, so the rounding is the
+    /// scalar loop's), then `max(q, best)`, which is `q > best ? q : best`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn expected_into_avx2(&self, v: &[f32], out: &mut [f32], first: bool) {
+        use std::arch::x86_64::*;
+        let lanes = 8;
+        let vectors = out.len() / lanes;
+        let offs: [__m256i; 16] = std::array::from_fn(|c| _mm256_set1_epi32(self.offs[c] as i32));
+        for b in 0..vectors {
+            let i = b * lanes;
+            let base = _mm256_loadu_si256(self.base.as_ptr().add(i).cast());
+            let mut c = [_mm256_setzero_ps(); 16];
+            for (k, c) in c.iter_mut().enumerate().take(1 << D) {
+                *c = _mm256_i32gather_ps::<4>(v.as_ptr(), _mm256_add_epi32(base, offs[k]));
+            }
+            for j in (0..D).rev() {
+                let t = _mm256_loadu_ps(self.frac[j].as_ptr().add(i));
+                for k in 0..(1 << j) {
+                    c[k] =
+                        _mm256_add_ps(c[k], _mm256_mul_ps(t, _mm256_sub_ps(c[k | 1 << j], c[k])));
+                }
+            }
+            let o = out.as_mut_ptr().add(i);
+            let q = if first {
+                c[0]
+            } else {
+                _mm256_max_ps(c[0], _mm256_loadu_ps(o))
+            };
+            _mm256_storeu_ps(o, q);
+        }
+        self.expected_into_scalar(v, out, first, vectors * lanes);
     }
 }
 
@@ -182,8 +317,10 @@ impl ValueIteration {
         let actions = task.actions().len();
         let dim = task.state_dim();
         let rows = self.grid.len() * actions;
-        let zeros = self.grid.len() as u32;
-        let mut cells = vec![Cell::<D>::default(); rows];
+        let nodes = self.grid.len();
+        let zeros = nodes as u32;
+        // Node-major (the order models are stepped in), transposed below.
+        let mut cells = vec![(0u32, [0f32; D]); rows];
         // Whole nodes per block, as many as the model wants in one call.
         let block = (model.batch_rows() / actions).max(1) * actions;
         let non_finite: usize = cells
@@ -207,11 +344,11 @@ impl ValueIteration {
                 {
                     if next.iter().any(|v| !v.is_finite()) {
                         bad += 1;
-                        cell.base = zeros;
+                        cell.0 = zeros;
                     } else if terminal {
-                        cell.base = zeros;
+                        cell.0 = zeros;
                     } else {
-                        cell.base = self.grid.locate(next, &mut cell.frac);
+                        cell.0 = self.grid.locate(next, &mut cell.1);
                     }
                 }
                 bad
@@ -223,9 +360,22 @@ impl ValueIteration {
                 rows,
             });
         }
+        let mut base = vec![0u32; rows];
+        let mut frac: [Vec<f32>; D] = std::array::from_fn(|_| vec![0f32; rows]);
+        for (row, (b, t)) in cells.into_iter().enumerate() {
+            let i = (row % actions) * nodes + row / actions;
+            base[i] = b;
+            for (frac, t) in frac.iter_mut().zip(t) {
+                frac[i] = t;
+            }
+        }
         Ok(InterpolatedSuccessors {
-            cells,
+            nodes,
+            actions,
+            base,
+            frac,
             offs: self.grid.corner_offsets::<D>(),
+            value_len: nodes + zero_padding(&self.grid),
         })
     }
 
@@ -277,11 +427,7 @@ impl ValueIteration {
                 .enumerate()
                 .map(|(c, out)| {
                     let start = c * CHUNK;
-                    match actions {
-                        // The common two-action case with the action loop unrolled.
-                        2 => sweep_chunk::<B, 2>(backup, start, &reward, &v, out, 2, k),
-                        _ => sweep_chunk::<B, 0>(backup, start, &reward, &v, out, actions, k),
-                    }
+                    backup.sweep(start, &reward, &v, out, actions, k);
                     check && changed(out, &v[start..start + out.len()])
                 })
                 .reduce(|| false, |a, b| a || b);
@@ -300,13 +446,13 @@ impl ValueIteration {
     }
 }
 
-/// One sweep over the nodes `start..start + out.len()`. Not inlined into
-/// the parallel closure on purpose: as a function of its own, its reference
-/// arguments carry no-alias information, so the successor table's fields
-/// stay in registers while `out` is written. `A` is the action count when
-/// known at compile time, 0 otherwise.
+/// [`Backup::sweep`]'s default, row by row. Not inlined into the caller on
+/// purpose: as a function of its own, its reference arguments carry
+/// no-alias information, so the backup's fields stay in registers while
+/// `out` is written. `A` is the action count when known at compile time, 0
+/// otherwise.
 #[inline(never)]
-fn sweep_chunk<B: Backup, const A: usize>(
+fn sweep_rows<B: Backup + ?Sized, const A: usize>(
     backup: &B,
     start: usize,
     reward: &[f32],
@@ -677,6 +823,97 @@ mod tests {
                 assert!(early.sweeps() < horizon - 1, "{} sweeps", early.sweeps());
             }
         }
+    }
+
+    /// Runs the dispatched (vector, where the CPU has it) and the scalar
+    /// loop over the same random cells, at lengths that leave a tail.
+    fn vector_and_scalar_runs<const D: usize>(
+        seed: u64,
+        len: usize,
+        first: bool,
+    ) -> (Vec<u32>, Vec<u32>) {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let strides = [1usize, 7, 61, 523];
+        let mut offs = [0usize; 16];
+        for (c, o) in offs.iter_mut().enumerate().take(1 << D) {
+            *o = (0..D).filter(|j| c >> j & 1 == 1).map(|j| strides[j]).sum();
+        }
+        let values = offs[(1 << D) - 1] + 400;
+        // Negative and positive values, and equal neighbours (ties).
+        let v: Vec<f32> = (0..values)
+            .map(|_| rng.random_range(-8i32..8) as f32 * 0.37)
+            .collect();
+        let base: Vec<u32> = (0..len).map(|_| rng.random_range(0..400u32)).collect();
+        let frac: [Vec<f32>; D] =
+            std::array::from_fn(|_| (0..len).map(|_| rng.random::<f32>()).collect());
+        let run = CellRun::<D> {
+            base: &base,
+            frac: std::array::from_fn(|j| &frac[j][..]),
+            offs: &offs,
+        };
+        let start: Vec<f32> = (0..len).map(|_| rng.random_range(-3.0..3.0)).collect();
+        let (mut dispatched, mut scalar) = (start.clone(), start);
+        // SAFETY: every base is below 400 and the value vector is longer
+        // than 400 plus the last corner's offset.
+        unsafe {
+            run.expected_into(&v, &mut dispatched, first);
+            run.expected_into_scalar(&v, &mut scalar, first, 0);
+        }
+        let bits = |x: Vec<f32>| x.into_iter().map(f32::to_bits).collect();
+        (bits(dispatched), bits(scalar))
+    }
+
+    proptest::proptest! {
+        /// The vectorised sweep (AVX2 gathers on x86-64) gives the scalar
+        /// loop's values bit for bit, for every grid dimension, with and
+        /// without a running maximum, including the scalar tail.
+        #[test]
+        fn vector_sweep_is_bit_identical_to_the_scalar_loop(seed in 0u64..1000, len in 0usize..70, first: bool) {
+            let (a, b) = vector_and_scalar_runs::<2>(seed, len, first);
+            proptest::prop_assert_eq!(a, b);
+            let (a, b) = vector_and_scalar_runs::<3>(seed, len, first);
+            proptest::prop_assert_eq!(a, b);
+            let (a, b) = vector_and_scalar_runs::<4>(seed, len, first);
+            proptest::prop_assert_eq!(a, b);
+        }
+    }
+
+    /// Every built-in domain's plan (2-, 3- and 4-axis grids) through the
+    /// vectorised sweep equals the row-by-row default loop bit for bit,
+    /// at the centre of its model class's box.
+    #[test]
+    fn vectorised_plans_of_every_builtin_domain_equal_the_row_by_row_loop() {
+        use crate::domains::registry::Registry;
+        use crate::task::Bound;
+        let registry = Registry::builtin();
+        let mut dims = Vec::new();
+        for name in ["mountain-car", "cart-pole", "hydro-cart-pole"] {
+            let built = registry.build(name, Default::default()).unwrap();
+            let d = &built.domain;
+            let (task, class) = (d.task(), d.model_class());
+            let theta: Vec<f64> = class.params().iter().map(|p| 0.5 * (p.lo + p.hi)).collect();
+            let model = Bound {
+                class,
+                theta: &theta,
+            };
+            let vi = ValueIteration::new(d.grid(), task).unwrap();
+            let succ = vi.successors(task, &model).unwrap();
+            let bits = |p: Plan| p.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            let (fast, rows) = match &succ {
+                Successors::D2(s) => (vi.solve_with(task, s), vi.solve_with(task, &FullLoop(s))),
+                Successors::D3(s) => (vi.solve_with(task, s), vi.solve_with(task, &FullLoop(s))),
+                Successors::D4(s) => (vi.solve_with(task, s), vi.solve_with(task, &FullLoop(s))),
+            };
+            assert!(
+                rows.values.iter().any(|&v| v != 0.0),
+                "{name}: a trivial plan"
+            );
+            assert_eq!(bits(fast), bits(rows), "{name}");
+            dims.push(vi.grid().dims());
+        }
+        dims.sort();
+        assert_eq!(dims, [2, 3, 4], "every kernel width is covered");
     }
 
     #[test]
