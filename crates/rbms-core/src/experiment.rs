@@ -7,7 +7,9 @@ use std::time::Instant;
 
 use crate::dataset::Dataset;
 use crate::domains::Domain;
-use crate::method::{self, fit, Method, MethodError, MethodSettings, MfmcSettings};
+use crate::method::{
+    self, fit_sharing_ml, Method, MethodError, MethodSettings, MfmcSettings, WithMlFit,
+};
 use crate::mfmc::{Exhaustion, MfmcEstimate};
 use crate::monitor::Monitor;
 use crate::rollout::Evaluation;
@@ -57,17 +59,19 @@ pub fn training_data(
 
 /// Run `method` on `data` (drawn with `seed`) and score it. The fit, the
 /// evaluation rollouts and the MFMC start states all derive from `seed`, on
-/// their own streams.
+/// their own streams. The methods of one group share `data`, so ML's fit is
+/// computed once for all of them.
 pub fn run_job(
     domain: &dyn Domain,
     method: Method,
-    data: &Dataset,
+    data: &WithMlFit<'_>,
     seed: u64,
     settings: &JobSettings,
     monitor: &dyn Monitor,
 ) -> Result<JobOutcome, MethodError> {
     let started = Instant::now();
-    let fitted = fit(domain, method, data, &settings.methods, seed, monitor)?;
+    let fitted = fit_sharing_ml(domain, method, data, &settings.methods, seed, monitor)?;
+    let data = data.data();
     let policy = fitted.model.plan(domain)?;
     let evaluation = method::evaluate(domain, &policy, settings.rollouts, seed)?;
     let mfmc = if data.is_empty() {

@@ -323,7 +323,14 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
         let specs = self.residuals.class.params();
         let n = specs.len();
         let h = 1e-6;
-        let center = self.residuals.at(&theta_of(specs, self.u.as_slice()));
+        // Needed only for a one-sided difference: computed at most once,
+        // and not at all when every probe is finite (the usual case).
+        let center = std::cell::OnceCell::new();
+        let center = || {
+            center
+                .get_or_init(|| self.residuals.at(&theta_of(specs, self.u.as_slice())))
+                .as_ref()
+        };
         let mut cols = Vec::with_capacity(n);
         for j in 0..n {
             let mut up = self.u.as_slice().to_vec();
@@ -332,13 +339,17 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
             dn[j] -= h;
             let ru = self.residuals.at(&theta_of(specs, &up));
             let rd = self.residuals.at(&theta_of(specs, &dn));
-            let col: Vec<f64> = match (&ru, &rd, &center) {
-                (Some(a), Some(b), _) => {
-                    a.iter().zip(b).map(|(a, b)| (a - b) / (2.0 * h)).collect()
+            let col: Vec<f64> = match (&ru, &rd) {
+                (Some(a), Some(b)) => a.iter().zip(b).map(|(a, b)| (a - b) / (2.0 * h)).collect(),
+                (Some(a), None) => {
+                    let c = center()?;
+                    a.iter().zip(c).map(|(a, c)| (a - c) / h).collect()
                 }
-                (Some(a), None, Some(c)) => a.iter().zip(c).map(|(a, c)| (a - c) / h).collect(),
-                (None, Some(b), Some(c)) => c.iter().zip(b).map(|(c, b)| (c - b) / h).collect(),
-                _ => return None,
+                (None, Some(b)) => {
+                    let c = center()?;
+                    c.iter().zip(b).map(|(c, b)| (c - b) / h).collect()
+                }
+                (None, None) => return None,
             };
             cols.push(col);
         }

@@ -34,7 +34,8 @@ use crate::search::{
 use crate::stats::{quantile, recentred_interval, Interval};
 use crate::tabular::{TabularCounter, TabularModel, TabularPolicy, Unvisited};
 use crate::task::{
-    named, named_in, Bound, BoundPolicy, Dynamics, Named, ParamSpec, Policy, PolicyClass,
+    named, named_in, Bound, BoundPolicy, Dynamics, ModelClass, Named, ParamSpec, Policy,
+    PolicyClass,
 };
 
 /// The learners the paper compares, and the true-model reference.
@@ -689,6 +690,74 @@ pub fn simulator<'d>(
         .ok_or_else(|| MethodError::NoSimulator(domain.name().into(), purpose))
 }
 
+/// A dataset and, once a method has needed it, its ML fit.
+///
+/// Several methods of one experiment group start from ML's fit of the same
+/// data (ML itself, RBMS's start and baseline, the safe rule's, policy
+/// search's baseline). The fit is deterministic in the model class, the
+/// settings and the seed, so one computation serves them all with the same
+/// numbers. The fit is kept with what it was computed for; a call for
+/// another class, settings or seed computes afresh (and keeps the first).
+pub struct WithMlFit<'a> {
+    data: &'a Dataset,
+    fit: std::sync::OnceLock<MlKept>,
+}
+
+/// What [`WithMlFit`] keeps: the key, then the fit.
+type MlKept = ((String, MlSettings, u64), (Vec<f64>, MlReport));
+
+impl<'a> WithMlFit<'a> {
+    /// `data`, with no fit yet.
+    pub fn new(data: &'a Dataset) -> Self {
+        Self {
+            data,
+            fit: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// The dataset.
+    pub fn data(&self) -> &'a Dataset {
+        self.data
+    }
+
+    /// ML's fit of `class` to the whole dataset: the kept one when it was
+    /// computed for the same class, settings and seed.
+    fn ml_fit(
+        &self,
+        class: &dyn ModelClass,
+        settings: &MlSettings,
+        seed: u64,
+    ) -> Result<(Vec<f64>, MlReport), MethodError> {
+        let key = (class.name().to_string(), settings.clone(), seed);
+        if let Some((kept, fit)) = self.fit.get() {
+            if *kept == key {
+                return Ok(fit.clone());
+            }
+        }
+        let fit = ml_fit(class, self.data, settings, seed)?;
+        let _ = self.fit.set((key, fit.clone()));
+        Ok(fit)
+    }
+}
+
+/// ML's least-squares fit of `class` to `data`, with its report.
+fn ml_fit(
+    class: &dyn ModelClass,
+    data: &Dataset,
+    settings: &MlSettings,
+    seed: u64,
+) -> Result<(Vec<f64>, MlReport), MethodError> {
+    let fit = settings.fit(seed).fit(class, data)?;
+    let report = MlReport {
+        mse: fit.mse,
+        transitions: fit.transitions,
+        residual_scales: fit.scales.clone(),
+        starts: settings.starts,
+        seed,
+    };
+    Ok((fit.theta, report))
+}
+
 /// Run `method` on `data`. `seed` drives the least-squares starts, RBMS's
 /// restarts and (unless set) its MFMC start states; `monitor` hears the
 /// evaluations used as RBMS searches and can stop it.
@@ -700,27 +769,38 @@ pub fn fit(
     seed: u64,
     monitor: &dyn Monitor,
 ) -> Result<Fit, MethodError> {
+    fit_sharing_ml(
+        domain,
+        method,
+        &WithMlFit::new(data),
+        settings,
+        seed,
+        monitor,
+    )
+}
+
+/// [`fit`] on `data`'s dataset, reusing (or keeping) its ML fit: what runs
+/// several methods on one dataset (an experiment group) calls.
+pub fn fit_sharing_ml(
+    domain: &dyn Domain,
+    method: Method,
+    data: &WithMlFit<'_>,
+    settings: &MethodSettings,
+    seed: u64,
+    monitor: &dyn Monitor,
+) -> Result<Fit, MethodError> {
     settings.validate()?;
     let started = Instant::now();
     let class = domain.model_class();
-    let ml = |data: &Dataset| -> Result<_, MethodError> {
-        let fit = settings.ml.fit(seed).fit(class, data)?;
-        let report = MlReport {
-            mse: fit.mse,
-            transitions: fit.transitions,
-            residual_scales: fit.scales.clone(),
-            starts: settings.ml.starts,
-            seed,
-        };
-        Ok((fit.theta, report))
-    };
+    let shared = data;
+    let data = shared.data();
     let (model, report) = match method {
         Method::TrueModel => {
             true_dynamics(domain)?;
             (Model::TrueModel, FitReport::TrueModel)
         }
         Method::Ml => {
-            let (theta, report) = ml(data)?;
+            let (theta, report) = shared.ml_fit(class, &settings.ml, seed)?;
             (Model::Parametric(theta), FitReport::Ml(report))
         }
         Method::MlTrimmed => {
@@ -732,7 +812,7 @@ pub fn fit(
             if kept.is_empty() && !data.is_empty() {
                 return Err(MethodError::EmptyAfterTrim);
             }
-            let (theta, report) = ml(&kept)?;
+            let (theta, report) = ml_fit(class, &kept, &settings.ml, seed)?;
             (Model::Parametric(theta), FitReport::Ml(report))
         }
         Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
@@ -745,7 +825,7 @@ pub fn fit(
             } else {
                 None
             };
-            let (start, ml_report) = ml(data)?;
+            let (start, ml_report) = shared.ml_fit(class, &settings.ml, seed)?;
             let (model, report) = fit_rbms(
                 domain,
                 data,

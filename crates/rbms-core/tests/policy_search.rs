@@ -154,16 +154,33 @@ fn a_domain_without_a_policy_class_cannot_run_policy_search() {
 #[test]
 fn a_job_names_a_policys_parameters_by_the_policy_class() {
     use rbms_core::experiment::{run_job, JobSettings};
+    use rbms_core::method::WithMlFit;
     let d = common::domain();
     let data = d.simulator().unwrap().collect(30, 2);
     let settings = JobSettings {
         rollouts: 5,
         methods: settings(Acceptance::Always, 8),
     };
-    let policy = run_job(&d, Method::RbmsPs, &data, 2, &settings, &|_| {}).unwrap();
+    let policy = run_job(
+        &d,
+        Method::RbmsPs,
+        &WithMlFit::new(&data),
+        2,
+        &settings,
+        &|_| {},
+    )
+    .unwrap();
     let names: Vec<_> = policy.theta.unwrap().into_keys().collect();
     assert_eq!(names, ["threshold"]);
-    let model = run_job(&d, Method::Ml, &data, 2, &settings, &|_| {}).unwrap();
+    let model = run_job(
+        &d,
+        Method::Ml,
+        &WithMlFit::new(&data),
+        2,
+        &settings,
+        &|_| {},
+    )
+    .unwrap();
     let names: Vec<_> = model.theta.unwrap().into_keys().collect();
     assert_eq!(names, ["gain"]);
 }
@@ -248,4 +265,37 @@ fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
     s.rbms.finalist_replicates = 0;
     let err = fit(&d, Method::Rbms, &data, &s, 4, &|_| {}).unwrap_err();
     assert!(err.to_string().contains("`finalist_replicates`"), "{err}");
+}
+
+/// The methods of one experiment group share ML's fit of their data: a
+/// second ML job on the same `WithMlFit` makes no prediction at all, and
+/// ML's and RBMS's fits through it are those of fresh fits (the sharing is
+/// exact); another seed is fitted afresh.
+#[test]
+fn methods_of_one_group_share_one_ml_fit_exactly() {
+    use rbms_core::method::{fit_sharing_ml, WithMlFit};
+    let d = common::domain();
+    let data = d.simulator().unwrap().collect(40, 3);
+    let s = settings(Acceptance::Always, 12);
+    let shared = WithMlFit::new(&data);
+    let before = d.predictions();
+    let ml = fit_sharing_ml(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
+    assert!(d.predictions() > before, "the first ML job fits");
+    let before = d.predictions();
+    let again = fit_sharing_ml(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
+    assert_eq!(d.predictions(), before, "the second ML job refitted");
+    assert_eq!(again, ml);
+    assert_eq!(fit(&d, Method::Ml, &data, &s, 3, &|_| {}).unwrap(), ml);
+
+    let rbms = fit_sharing_ml(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
+    let fresh = fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap();
+    assert_eq!(rbms.model, fresh.model);
+    let (FitReport::Rbms(a), FitReport::Rbms(b)) = (&rbms.report, &fresh.report) else {
+        panic!("RBMS reports")
+    };
+    assert_eq!((&a.ml_parameters, &a.trace), (&b.ml_parameters, &b.trace));
+
+    let before = d.predictions();
+    fit_sharing_ml(&d, Method::Ml, &shared, &s, 4, &|_| {}).unwrap();
+    assert!(d.predictions() > before, "another seed must be fitted");
 }

@@ -3,6 +3,8 @@
 
 #![allow(dead_code)] // Each test file uses part of it.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use rand::Rng;
 use rbms_core::domains::{Domain, Simulator};
 use rbms_core::grid::{Axis, GridSpec};
@@ -65,6 +67,8 @@ impl StartDistribution for Inert {
 /// unknown sign: the policies of positive and negative gains are opposite).
 struct Pushed {
     params: Vec<ParamSpec>,
+    /// Calls of `predict`: how tests see whether a fit ran.
+    predictions: AtomicUsize,
 }
 
 impl ModelClass for Pushed {
@@ -75,6 +79,7 @@ impl ModelClass for Pushed {
         &self.params
     }
     fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+        self.predictions.fetch_add(1, Ordering::Relaxed);
         next[0] = (s[0] + theta[0] * [-1.0, 1.0][a]).clamp(-1.0, 1.0);
         next[1] = s[1];
     }
@@ -104,6 +109,13 @@ pub struct InertDomain {
     /// `None`: a domain without a policy class.
     pub policies: Option<Threshold>,
     behaviour: UniformRandom,
+}
+
+impl InertDomain {
+    /// Predictions its model class has made so far.
+    pub fn predictions(&self) -> usize {
+        self.class.predictions.load(Ordering::Relaxed)
+    }
 }
 
 impl Domain for InertDomain {
@@ -146,6 +158,7 @@ pub fn domain() -> InertDomain {
         },
         class: Pushed {
             params: vec![ParamSpec::new("gain", -0.3, 0.3, false)],
+            predictions: AtomicUsize::new(0),
         },
         policies: Some(Threshold {
             params: vec![ParamSpec::new("threshold", -1.0, 1.0, false)],
