@@ -181,10 +181,16 @@ impl<const D: usize> CellRun<'_, D> {
     /// # Safety
     /// Every corner `base[i] + offs[c]` must be an index of `v`.
     unsafe fn expected_into(&self, v: &[f32], out: &mut [f32], first: bool) {
-        // The vector loop reads the cell arrays by pointer up to `out.len()`.
+        // The vector loop reads the cell arrays by pointer up to `out.len()`,
+        // and corners in pairs along the last axis (stride 1 on a `Grid`).
         assert!(
             self.base.len() == out.len() && self.frac.iter().all(|f| f.len() == out.len()),
             "a cell run and its output differ in length"
+        );
+        let half = 1 << (D - 1);
+        assert!(
+            (0..half).all(|k| self.offs[k | half] == self.offs[k] + 1),
+            "the last axis of the cells' grid must have stride 1"
         );
         #[cfg(target_arch = "x86_64")]
         if is_x86_feature_detected!("avx2") && v.len() <= i32::MAX as usize {
@@ -205,24 +211,42 @@ impl<const D: usize> CellRun<'_, D> {
         }
     }
 
-    /// Eight nodes at a time: the `2^D` corners gathered, then the same
-    /// lerps as `multilinear` (no fused multiply-add, so the rounding is the
-    /// scalar loop's), then `max(q, best)`, which is `q > best ? q : best`.
+    /// Eight nodes at a time. The last grid axis has stride 1, so each of
+    /// the `2^(D-1)` lower corners along it and its upper neighbour are one
+    /// 8-byte pair: half as many gathered elements as corners. The pairs
+    /// are folded along that axis first, then along the others, with the
+    /// same lerps as `multilinear` in the same order (no fused
+    /// multiply-add, so the rounding is the scalar loop's); last comes
+    /// `max(q, best)`, which is `q > best ? q : best`.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn expected_into_avx2(&self, v: &[f32], out: &mut [f32], first: bool) {
         use std::arch::x86_64::*;
         let lanes = 8;
         let vectors = out.len() / lanes;
-        let offs: [__m256i; 16] = std::array::from_fn(|c| _mm256_set1_epi32(self.offs[c] as i32));
+        let last = D - 1;
+        let half = 1 << last;
+        let offs: [__m256i; 8] = std::array::from_fn(|c| _mm256_set1_epi32(self.offs[c] as i32));
+        // Rows 0, 1, 4, 5 in the low half, 2, 3, 6, 7 in the high: after
+        // the two 4-pair gathers, `shuffle_ps` leaves rows 0..8 in order.
+        let order = _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7);
+        let pairs = v.as_ptr().cast::<f64>();
         for b in 0..vectors {
             let i = b * lanes;
             let base = _mm256_loadu_si256(self.base.as_ptr().add(i).cast());
-            let mut c = [_mm256_setzero_ps(); 16];
-            for (k, c) in c.iter_mut().enumerate().take(1 << D) {
-                *c = _mm256_i32gather_ps::<4>(v.as_ptr(), _mm256_add_epi32(base, offs[k]));
+            let base = _mm256_permutevar8x32_epi32(base, order);
+            let t = _mm256_loadu_ps(self.frac[last].as_ptr().add(i));
+            let mut c = [_mm256_setzero_ps(); 8];
+            for (k, c) in c.iter_mut().enumerate().take(half) {
+                let idx = _mm256_add_epi32(base, offs[k]);
+                let a = _mm256_i32gather_pd::<4>(pairs, _mm256_castsi256_si128(idx));
+                let z = _mm256_i32gather_pd::<4>(pairs, _mm256_extracti128_si256::<1>(idx));
+                let (a, z) = (_mm256_castpd_ps(a), _mm256_castpd_ps(z));
+                let lo = _mm256_shuffle_ps::<0x88>(a, z);
+                let hi = _mm256_shuffle_ps::<0xDD>(a, z);
+                *c = _mm256_add_ps(lo, _mm256_mul_ps(t, _mm256_sub_ps(hi, lo)));
             }
-            for j in (0..D).rev() {
+            for j in (0..last).rev() {
                 let t = _mm256_loadu_ps(self.frac[j].as_ptr().add(i));
                 for k in 0..(1 << j) {
                     c[k] =
@@ -834,7 +858,11 @@ mod tests {
     ) -> (Vec<u32>, Vec<u32>) {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let strides = [1usize, 7, 61, 523];
+        // A grid's strides: the last axis has stride 1.
+        let mut strides = [1usize; 4];
+        for j in (0..D - 1).rev() {
+            strides[j] = strides[j + 1] * [5, 7, 9, 11][j + 1];
+        }
         let mut offs = [0usize; 16];
         for (c, o) in offs.iter_mut().enumerate().take(1 << D) {
             *o = (0..D).filter(|j| c >> j & 1 == 1).map(|j| strides[j]).sum();
