@@ -103,8 +103,10 @@ class PolicyClass:
     Set ``name`` (written to policy files) and ``params`` (a list of
     :class:`Param`), and implement :meth:`act`; pass an instance as
     ``policy_class=`` to :class:`Domain` or :meth:`Domain.custom`. ``act``
-    must be deterministic. rbms calls it with one state at a time (each
-    MFMC step depends on the action before it), so keep it cheap.
+    must be deterministic and act on each row alone (a row's action may not
+    depend on the other rows). Before each MFMC estimate rbms calls it once
+    with every logged next state of the data (an MFMC episode only ever
+    acts there, besides its start states), so write it vectorised.
     """
 
     name: str = ""

@@ -75,9 +75,10 @@ def raise_oops(theta, states):
 @pytest.mark.parametrize(
     "returns, error, needle",
     [
-        (lambda t, s: np.array([0.5]), ValueError, "integer array"),
-        (lambda t, s: np.array([0, 1]), ValueError, "shape (1,)"),
-        (lambda t, s: np.array([7]), ValueError, "outside 0..2"),
+        (lambda t, s: np.full(len(s), 0.5), ValueError, "integer array"),
+        # One action too many for the states asked about.
+        (lambda t, s: np.zeros(len(s) + 1, dtype=int), ValueError, "integer array of shape ("),
+        (lambda t, s: np.full(len(s), 7), ValueError, "outside 0..2"),
         (raise_oops, Oops, "from the user's act"),
     ],
 )

@@ -1292,13 +1292,28 @@ impl PlannedPolicy<'_> {
     }
 }
 
+impl PlannedPolicy<'_> {
+    /// `f` applied to the policy this one acts as.
+    fn with<R>(&self, f: impl FnOnce(&dyn Policy) -> R) -> R {
+        match &self.acting {
+            Acting::Lookahead(plan, m) => f(&plan.policy(self.domain.task(), m.dynamics())),
+            Acting::Tabular(plan, model) => f(&TabularPolicy { model, plan }),
+            Acting::Direct(policy) => f(policy),
+        }
+    }
+}
+
 impl Policy for PlannedPolicy<'_> {
     fn act(&self, s: &[f64]) -> usize {
-        match &self.acting {
-            Acting::Lookahead(plan, m) => plan.policy(self.domain.task(), m.dynamics()).act(s),
-            Acting::Tabular(plan, model) => TabularPolicy { model, plan }.act(s),
-            Acting::Direct(policy) => policy.act(s),
-        }
+        self.with(|p| p.act(s))
+    }
+
+    fn act_batch(&self, states: &[f64], actions: &mut [usize]) {
+        self.with(|p| p.act_batch(states, actions))
+    }
+
+    fn batch_rows(&self) -> usize {
+        self.with(|p| p.batch_rows())
     }
 }
 

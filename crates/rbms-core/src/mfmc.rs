@@ -29,7 +29,7 @@ use crate::distance::{ActionTerm, DistanceSpec};
 use crate::kdtree::{KdTree, Removals};
 use crate::rng::{rng_for, Stream};
 use crate::stats::mean_and_standard_error;
-use crate::task::{Policy, Task};
+use crate::task::{Policy, Task, DEFAULT_BATCH_ROWS};
 
 /// What to do when the data cannot serve another match.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -360,10 +360,23 @@ impl<'a> MfmcEstimator<'a> {
     /// Estimate the return of `policy`.
     pub fn estimate(&self, policy: &dyn Policy) -> Result<MfmcEstimate, MfmcError> {
         let mut removals = self.take_removals();
-        let estimate = self.estimate_with(policy, &mut removals, &self.starts, None, None);
+        let memo = self.batched_memo(policy);
+        let estimate = self.estimate_with(policy, &mut removals, &self.starts, None, memo.as_ref());
         // Given back on success and on error alike (a panic drops it).
         self.give_back(removals);
         estimate
+    }
+
+    /// For a policy that pays per call ([`Policy::batch_rows`] above the
+    /// native block, as a Python class does): a memo that asks for the
+    /// actions at every next state of a logged episode in one call, the
+    /// first time the estimate needs one of them. MFMC episodes follow
+    /// logged episodes for stretches, so this makes a call per logged
+    /// episode visited instead of one per step, and never asks about
+    /// episodes the estimate does not reach. The actions are the ones `act`
+    /// gives, so the estimate is the same.
+    fn batched_memo(&self, policy: &dyn Policy) -> Option<ActionMemo> {
+        (policy.batch_rows() > DEFAULT_BATCH_ROWS).then(|| ActionMemo::by_episode(self.data))
     }
 
     /// A removal state for one estimate, from the pool or fresh. The lock
@@ -410,7 +423,10 @@ impl<'a> MfmcEstimator<'a> {
         // a transition's next state is computed once for all of them.
         let memos: Vec<ActionMemo> = policies
             .iter()
-            .map(|_| ActionMemo::new(self.data.len()))
+            .map(|p| {
+                self.batched_memo(*p)
+                    .unwrap_or_else(|| ActionMemo::new(self.data.len()))
+            })
             .collect();
         let by_resample: Vec<Vec<f64>> = (0..resamples)
             .into_par_iter()
@@ -487,7 +503,7 @@ impl<'a> MfmcEstimator<'a> {
             let mut ret = 0.0;
             for step in 0..horizon {
                 let a = match (memo, at) {
-                    (Some(memo), Some(i)) => memo.act(i, || policy.act(s)),
+                    (Some(memo), Some(i)) => memo.act(i, policy, self.data),
                     _ => policy.act(s),
                 };
                 let g = index.group(a);
@@ -559,32 +575,57 @@ impl<'a> MfmcEstimator<'a> {
 }
 
 /// A deterministic policy's actions at the next states of a dataset's
-/// transitions, filled as they are asked for; shared by concurrent
-/// estimates (a race only computes an action twice, with the same result).
-struct ActionMemo(Vec<AtomicU8>);
+/// transitions, filled as they are asked for, one at a time or a logged
+/// episode at a time; shared by concurrent estimates (a race only computes
+/// an action twice, with the same result).
+struct ActionMemo {
+    actions: Vec<AtomicU8>,
+    /// With these (the dataset's episodes), a miss fills its whole episode
+    /// in one `act_batch` call.
+    episodes: Option<Vec<std::ops::Range<usize>>>,
+}
 
 impl ActionMemo {
     const UNKNOWN: u8 = u8::MAX;
 
+    /// Filled one action at a time.
     fn new(transitions: usize) -> Self {
-        Self(
-            (0..transitions)
+        Self {
+            actions: (0..transitions)
                 .map(|_| AtomicU8::new(Self::UNKNOWN))
                 .collect(),
-        )
+            episodes: None,
+        }
     }
 
-    /// The action at transition `i`'s next state, from `act` the first time.
-    fn act(&self, i: usize, act: impl FnOnce() -> usize) -> usize {
-        match self.0[i].load(Ordering::Relaxed) {
-            Self::UNKNOWN => {
-                let a = act();
-                // Action sets hold at most 21 actions, so `a` fits below UNKNOWN.
-                self.0[i].store(a as u8, Ordering::Relaxed);
-                a
-            }
-            a => a as usize,
+    /// Filled a logged episode of `data` at a time.
+    fn by_episode(data: &Dataset) -> Self {
+        Self {
+            episodes: Some(episode_runs(data)),
+            ..Self::new(data.len())
         }
+    }
+
+    /// `policy`'s action at transition `i`'s next state.
+    fn act(&self, i: usize, policy: &dyn Policy, data: &Dataset) -> usize {
+        let known = self.actions[i].load(Ordering::Relaxed);
+        if known != Self::UNKNOWN {
+            return known as usize;
+        }
+        // Action sets hold at most 21 actions, so each fits below UNKNOWN.
+        let Some(episodes) = &self.episodes else {
+            let a = policy.act(data.next_state(i));
+            self.actions[i].store(a as u8, Ordering::Relaxed);
+            return a;
+        };
+        let run = episodes[episodes.partition_point(|r| r.end <= i)].clone();
+        let d = data.dim();
+        let mut out = vec![0; run.len()];
+        policy.act_batch(&data.next_states()[run.start * d..run.end * d], &mut out);
+        for (j, &a) in run.clone().zip(&out) {
+            self.actions[j].store(a as u8, Ordering::Relaxed);
+        }
+        out[i - run.start]
     }
 }
 

@@ -591,6 +591,26 @@ pub struct LookaheadPolicy<'a> {
     model: &'a dyn Dynamics,
 }
 
+impl LookaheadPolicy<'_> {
+    /// `argmax_a V(next_a)` over one state's successors (`next`, one row
+    /// per action) with terminal successors at 0; ties to the lowest index.
+    fn best(&self, next: &[f64], terminal: &[bool]) -> usize {
+        let d = next.len() / terminal.len();
+        let mut best = (0, f64::NEG_INFINITY);
+        for (a, (next, &terminal)) in next.chunks_exact(d).zip(terminal).enumerate() {
+            let q = if terminal {
+                0.0
+            } else {
+                self.plan.value_at(next)
+            };
+            if q > best.1 {
+                best = (a, q);
+            }
+        }
+        best.0
+    }
+}
+
 impl Policy for LookaheadPolicy<'_> {
     fn act(&self, s: &[f64]) -> usize {
         // Every action's successor in one model call, on the stack: a
@@ -609,18 +629,42 @@ impl Policy for LookaheadPolicy<'_> {
         let mut terminal = [false; ROWS];
         let terminal = &mut terminal[..actions];
         self.task.terminal_batch(next, terminal);
-        let mut best = (0, f64::NEG_INFINITY);
-        for (a, (next, &terminal)) in next.chunks_exact(d).zip(terminal.iter()).enumerate() {
-            let q = if terminal {
-                0.0
-            } else {
-                self.plan.value_at(next)
-            };
-            if q > best.1 {
-                best = (a, q);
+        self.best(next, terminal)
+    }
+
+    /// Every action's successor of a block of states in one model call
+    /// (blocks of the model's `batch_rows`), then the same choice as `act`.
+    fn act_batch(&self, states: &[f64], out: &mut [usize]) {
+        let actions = self.task.actions().len();
+        let d = states.len() / out.len().max(1);
+        let block = (self.model.batch_rows() / actions).max(1);
+        let acts: Vec<usize> = (0..block.min(out.len()) * actions)
+            .map(|r| r % actions)
+            .collect();
+        for (states, out) in states.chunks(block * d).zip(out.chunks_mut(block)) {
+            let rows = out.len() * actions;
+            let mut repeated = Vec::with_capacity(rows * d);
+            for s in states.chunks_exact(d) {
+                for _ in 0..actions {
+                    repeated.extend_from_slice(s);
+                }
+            }
+            let mut next = vec![0.0; rows * d];
+            self.model.step_batch(&repeated, &acts[..rows], &mut next);
+            let mut terminal = vec![false; rows];
+            self.task.terminal_batch(&next, &mut terminal);
+            for ((o, next), terminal) in out
+                .iter_mut()
+                .zip(next.chunks_exact(actions * d))
+                .zip(terminal.chunks_exact(actions))
+            {
+                *o = self.best(next, terminal);
             }
         }
-        best.0
+    }
+
+    fn batch_rows(&self) -> usize {
+        self.model.batch_rows()
     }
 }
 
@@ -942,6 +986,38 @@ mod tests {
         }
         dims.sort();
         assert_eq!(dims, [2, 3, 4], "every kernel width is covered");
+    }
+
+    /// The lookahead policy's batched acting (what MFMC uses for a model
+    /// that pays per call) gives `act`'s action at every state, in blocks
+    /// smaller and larger than the batch.
+    #[test]
+    fn lookahead_act_batch_equals_act_per_state() {
+        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+        use crate::domains::Domain;
+        use crate::task::Bound;
+        let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
+        let theta = [-0.0025, 3.0];
+        let model = Bound {
+            class: d.model_class(),
+            theta: &theta,
+        };
+        let vi = ValueIteration::new(d.grid(), d.task()).unwrap();
+        let plan = vi.plan(d.task(), &model).unwrap();
+        let policy = plan.policy(d.task(), &model);
+        // 3000 states: two blocks of the native model's 4096 rows / 2 actions.
+        let states: Vec<f64> = (0..3000)
+            .flat_map(|i| {
+                let u = (i as f64 * 0.618_034).fract();
+                let w = (i as f64 * 0.414_214).fract();
+                [-1.2 + 1.8 * u, -0.07 + 0.14 * w]
+            })
+            .collect();
+        let want: Vec<usize> = states.chunks_exact(2).map(|s| policy.act(s)).collect();
+        let mut got = vec![9; want.len()];
+        policy.act_batch(&states, &mut got);
+        assert_eq!(got, want);
+        assert!(want.iter().any(|&a| a != want[0]), "a policy that varies");
     }
 
     #[test]

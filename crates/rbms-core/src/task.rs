@@ -599,6 +599,24 @@ pub enum ParamError {
 pub trait Policy: Send + Sync {
     /// The action index (below the task's action count) to take in `s`.
     fn act(&self, s: &[f64]) -> usize;
+
+    /// [`Policy::act`] at many states at once: `states` holds
+    /// `actions.len()` states row-major. Each row's action must be the one
+    /// `act` gives it.
+    fn act_batch(&self, states: &[f64], actions: &mut [usize]) {
+        let dim = states.len() / actions.len().max(1);
+        for (a, s) in actions.iter_mut().zip(states.chunks_exact(dim.max(1))) {
+            *a = self.act(s);
+        }
+    }
+
+    /// The largest block [`Policy::act_batch`] should get. Above
+    /// [`DEFAULT_BATCH_ROWS`] the policy pays per call (it is written in
+    /// Python), so MFMC asks for its action at every logged next state in
+    /// one call before an estimate rather than once per step.
+    fn batch_rows(&self) -> usize {
+        DEFAULT_BATCH_ROWS
+    }
 }
 
 /// A directly parameterised family of deterministic policies: what policy
@@ -633,6 +651,22 @@ pub trait PolicyClass: Send + Sync {
     fn params(&self) -> &[ParamSpec];
     /// The action index the policy at `theta` takes in the observed state `s`.
     fn act(&self, theta: &[f64], s: &[f64]) -> usize;
+
+    /// [`PolicyClass::act`] at many states (row-major, `actions.len()`
+    /// rows); override it when one call over many states is cheaper than
+    /// many calls (a class written in Python).
+    fn act_batch(&self, theta: &[f64], states: &[f64], actions: &mut [usize]) {
+        let dim = states.len() / actions.len().max(1);
+        for (a, s) in actions.iter_mut().zip(states.chunks_exact(dim.max(1))) {
+            *a = self.act(theta, s);
+        }
+    }
+
+    /// The largest block [`PolicyClass::act_batch`] should get, as for
+    /// [`ModelClass::batch_rows`]: unbounded for a class that pays per call.
+    fn batch_rows(&self) -> usize {
+        DEFAULT_BATCH_ROWS
+    }
 }
 
 /// Check a parameter vector against a policy class: count, finiteness and
@@ -652,6 +686,14 @@ pub struct BoundPolicy<'a> {
 impl Policy for BoundPolicy<'_> {
     fn act(&self, s: &[f64]) -> usize {
         self.class.act(self.theta, s)
+    }
+
+    fn act_batch(&self, states: &[f64], actions: &mut [usize]) {
+        self.class.act_batch(self.theta, states, actions)
+    }
+
+    fn batch_rows(&self) -> usize {
+        self.class.batch_rows()
     }
 }
 

@@ -299,3 +299,77 @@ fn methods_of_one_group_share_one_ml_fit_exactly() {
     fit_sharing_ml(&d, Method::Ml, &shared, &s, 4, &|_| {}).unwrap();
     assert!(d.predictions() > before, "another seed must be fitted");
 }
+
+/// Counts its calls; says it pays per call, as a Python class does.
+struct PaysPerCall<'a> {
+    inner: rbms_core::task::BoundPolicy<'a>,
+    calls: std::sync::atomic::AtomicUsize,
+    rows: std::sync::atomic::AtomicUsize,
+}
+
+impl rbms_core::task::Policy for PaysPerCall<'_> {
+    fn act(&self, s: &[f64]) -> usize {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.inner.act(s)
+    }
+    fn act_batch(&self, states: &[f64], actions: &mut [usize]) {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.rows
+            .fetch_add(actions.len(), std::sync::atomic::Ordering::Relaxed);
+        self.inner.act_batch(states, actions)
+    }
+    fn batch_rows(&self) -> usize {
+        usize::MAX
+    }
+}
+
+/// A policy that pays per call is asked for its actions a logged episode
+/// at a time (and once per start state), not once per step, and only about
+/// the episodes the estimate reaches; the estimate is the step-by-step one.
+#[test]
+fn a_policy_that_pays_per_call_is_asked_once_per_estimate() {
+    use rbms_core::method::{estimate, MfmcSettings};
+    use rbms_core::task::BoundPolicy;
+    use std::sync::atomic::Ordering;
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        ..MountainCarConfig::default()
+    })
+    .unwrap();
+    let data = d.simulator().unwrap().collect(200, 4);
+    let class = d.policy_class().unwrap();
+    let theta = [-0.5, 0.05];
+    let stepwise = BoundPolicy {
+        class,
+        theta: &theta,
+    };
+    let batched = PaysPerCall {
+        inner: BoundPolicy {
+            class,
+            theta: &theta,
+        },
+        calls: 0.into(),
+        rows: 0.into(),
+    };
+    let settings = MfmcSettings {
+        episodes_p: 10,
+        ..MfmcSettings::default()
+    };
+    let want = estimate(&d, &data, &stepwise, &settings).unwrap();
+    let got = estimate(&d, &data, &batched, &settings).unwrap();
+    assert_eq!(got.estimate, want.estimate);
+    assert!(want.estimate.transitions_used > 1000, "long episodes");
+    let (calls, rows) = (
+        batched.calls.load(Ordering::Relaxed),
+        batched.rows.load(Ordering::Relaxed),
+    );
+    let steps = want.estimate.transitions_used;
+    eprintln!(
+        "{calls} calls, {rows} rows, {steps} steps, {} transitions",
+        data.len()
+    );
+    assert!(calls * 5 < steps, "{calls} calls for {steps} steps");
+    assert!(rows < data.len(), "asked about every logged state: {rows}");
+}

@@ -230,8 +230,9 @@ impl ModelClass for PyModelClass {
 }
 
 /// A user's `rbms.PolicyClass`: `act(theta, states) -> action indices`.
-/// The core asks one state at a time (an MFMC episode's next state depends
-/// on the action just taken), so `states` has one row.
+/// An MFMC estimate asks for the actions at every logged next state in one
+/// call (its episodes only ever act there, and at their start states, one
+/// at a time).
 pub struct PyPolicyClass {
     object: Py<PyAny>,
     name: String,
@@ -263,30 +264,41 @@ impl PyPolicyClass {
         })
     }
 
-    fn call(&self, theta: &[f64], s: &[f64]) -> PyResult<usize> {
+    /// `act(theta, states)` for `out.len()` states: one Python call, its
+    /// result checked (an integer array of shape `(N,)` with indices
+    /// below the action count).
+    fn call(&self, theta: &[f64], states: &[f64], out: &mut [usize]) -> PyResult<()> {
         Python::with_gil(|py| {
-            let out = self.object.bind(py).call_method1(
+            let result = self.object.bind(py).call_method1(
                 "act",
-                (PyArray1::from_slice(py, theta), matrix(py, s, self.dim)?),
+                (
+                    PyArray1::from_slice(py, theta),
+                    matrix(py, states, self.dim)?,
+                ),
             )?;
             let who = format!("policy class `{}`.act", self.name);
             let np = py.import("numpy")?;
-            let array = np.call_method1("asarray", (&out,))?;
+            let array = np.call_method1("asarray", (&result,))?;
             let shape: Vec<usize> = array.getattr("shape")?.extract()?;
             let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
-            if shape != [1] || !matches!(kind.as_str(), "i" | "u") {
+            if shape != [out.len()] || !matches!(kind.as_str(), "i" | "u") {
                 return Err(PyValueError::new_err(format!(
-                    "{who} must return an integer array of shape (1,), got shape {shape:?} of dtype kind `{kind}`"
+                    "{who} must return an integer array of shape ({},), got shape {shape:?} of dtype kind `{kind}`",
+                    out.len()
                 )));
             }
-            let a: i64 = array.call_method1("__getitem__", (0,))?.extract()?;
-            if a < 0 || a as usize >= self.actions {
-                return Err(PyValueError::new_err(format!(
-                    "{who} returned action index {a}, outside 0..{}",
-                    self.actions
-                )));
+            let wide = array.call_method1("astype", ("int64",))?;
+            let wide = wide.downcast::<numpy::PyArray1<i64>>()?.readonly();
+            for (o, &a) in out.iter_mut().zip(wide.as_array().iter()) {
+                if a < 0 || a as usize >= self.actions {
+                    return Err(PyValueError::new_err(format!(
+                        "{who} returned action index {a}, outside 0..{}",
+                        self.actions
+                    )));
+                }
+                *o = a as usize;
             }
-            Ok(a as usize)
+            Ok(())
         })
     }
 }
@@ -301,15 +313,28 @@ impl PolicyClass for PyPolicyClass {
     }
 
     fn act(&self, theta: &[f64], s: &[f64]) -> usize {
+        let mut a = [0];
+        self.act_batch(theta, s, &mut a);
+        a[0]
+    }
+
+    fn act_batch(&self, theta: &[f64], states: &[f64], actions: &mut [usize]) {
+        if actions.is_empty() {
+            return;
+        }
         if !self.guard.stopped() {
-            self.count.add(1);
-            match self.call(theta, s) {
-                Ok(a) => return a,
+            self.count.add(actions.len());
+            match self.call(theta, states, actions) {
+                Ok(()) => return,
                 Err(e) => self.guard.fail(e),
             }
         }
         // A placeholder the core can use; the call raises the error.
-        0
+        actions.fill(0);
+    }
+
+    fn batch_rows(&self) -> usize {
+        usize::MAX
     }
 }
 
