@@ -104,9 +104,10 @@ class PolicyClass:
     :class:`Param`), and implement :meth:`act`; pass an instance as
     ``policy_class=`` to :class:`Domain` or :meth:`Domain.custom`. ``act``
     must be deterministic and act on each row alone (a row's action may not
-    depend on the other rows). Before each MFMC estimate rbms calls it once
-    with every logged next state of the data (an MFMC episode only ever
-    acts there, besides its start states), so write it vectorised.
+    depend on the other rows). An MFMC episode only acts at its start state
+    and at logged next states, so rbms asks about the next states of a
+    whole logged episode in one call, the first time it needs one of them
+    (and about start states one at a time): write it vectorised.
     """
 
     name: str = ""
