@@ -441,6 +441,18 @@ pub trait ModelClass: Send + Sync {
 /// call and still split evenly over a few dozen cores.
 pub const DEFAULT_BATCH_ROWS: usize = 4096;
 
+/// `actions[i] = act(state i)` over the rows of a batch (the default
+/// `act_batch` of policies and policy classes).
+fn act_each_row(states: &[f64], actions: &mut [usize], act: impl Fn(&[f64]) -> usize) {
+    if actions.is_empty() {
+        return;
+    }
+    let d = states.len() / actions.len();
+    for (a, s) in actions.iter_mut().zip(states.chunks_exact(d)) {
+        *a = act(s);
+    }
+}
+
 /// Run `f(state, action, next)` over the rows of a batch.
 fn for_each_row(
     states: &[f64],
@@ -604,10 +616,7 @@ pub trait Policy: Send + Sync {
     /// `actions.len()` states row-major. Each row's action must be the one
     /// `act` gives it.
     fn act_batch(&self, states: &[f64], actions: &mut [usize]) {
-        let dim = states.len() / actions.len().max(1);
-        for (a, s) in actions.iter_mut().zip(states.chunks_exact(dim.max(1))) {
-            *a = self.act(s);
-        }
+        act_each_row(states, actions, |s| self.act(s))
     }
 
     /// The largest block [`Policy::act_batch`] should get. Above
@@ -656,10 +665,7 @@ pub trait PolicyClass: Send + Sync {
     /// rows); override it when one call over many states is cheaper than
     /// many calls (a class written in Python).
     fn act_batch(&self, theta: &[f64], states: &[f64], actions: &mut [usize]) {
-        let dim = states.len() / actions.len().max(1);
-        for (a, s) in actions.iter_mut().zip(states.chunks_exact(dim.max(1))) {
-            *a = self.act(theta, s);
-        }
+        act_each_row(states, actions, |s| self.act(theta, s))
     }
 
     /// The largest block [`PolicyClass::act_batch`] should get, as for
