@@ -5,14 +5,14 @@
 //! phase-space plots of MFMC artificial episodes (the paper's Fig. 2). Text is
 //! drawn with the bundled DejaVu Sans font through plotters' `ab_glyph`
 //! support, so no system font libraries are needed. Every output file is
-//! written atomically: rendered beside the target under a temporary name,
-//! then renamed into place.
+//! written atomically (see `atomic`): rendered under a temporary name, then
+//! put in the target's place.
 
 use std::ffi::OsString;
 use std::fs::File;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Once;
 
 use anyhow::{anyhow, bail, Context, Result};
@@ -21,7 +21,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::register_font;
 
-use crate::atomic::write_atomically;
+use crate::atomic::{self, write_atomically};
 
 /// One method's curve: points (x, mean, standard error).
 #[derive(Debug, Clone, PartialEq)]
@@ -219,34 +219,24 @@ fn write_both(stem: &Path, size: (u32, u32), scene: &impl Scene) -> Result<[Path
 }
 
 fn write_png(path: &Path, size: (u32, u32), scene: &impl Scene) -> Result<()> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
     // The encoder picks the format from the extension, so the temporary name
     // must end in `.png`.
-    let tmp = path.with_file_name(format!(
-        ".{name}.tmp-{}-{}.png",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let result = (|| -> Result<()> {
-        {
-            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-            scene.draw(&root)?;
-            root.present().map_err(plot_error)?;
-        }
+    let tmp = atomic::temp_path(path, ".png")?;
+    let drawn = (|| -> Result<()> {
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+        scene.draw(&root)?;
+        root.present().map_err(plot_error)?;
         File::open(&tmp)
             .and_then(|f| f.sync_all())
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move the output into {}", path.display()))
+            .with_context(|| format!("cannot write {}", tmp.display()))
     })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    match drawn {
+        Ok(()) => atomic::commit(&tmp, path),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
     }
-    result
 }
 
 fn write_svg(path: &Path, size: (u32, u32), scene: &impl Scene) -> Result<()> {

@@ -1478,3 +1478,34 @@ fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
         &["`episodes_p`"],
     );
 }
+
+/// `--out` at a FIFO (the `/dev/null` case: a device that must stay one)
+/// writes the same bytes through it and leaves it a FIFO; it used to be
+/// renamed over, which turned `/dev/null` into a plain file.
+#[cfg(unix)]
+#[test]
+fn out_at_a_fifo_writes_through_and_keeps_it() {
+    use std::io::Read;
+    use std::os::unix::fs::FileTypeExt;
+    let dir = tempfile::tempdir().unwrap();
+    collect_small(dir.path(), "plain.csv");
+    let fifo = dir.path().join("pipe.csv");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || {
+            let mut bytes = Vec::new();
+            std::fs::File::open(fifo)
+                .unwrap()
+                .read_to_end(&mut bytes)
+                .unwrap();
+            bytes
+        })
+    };
+    collect_small(dir.path(), "pipe.csv");
+    // Checked before joining: a replaced FIFO would leave the reader waiting.
+    let kind = std::fs::symlink_metadata(&fifo).unwrap().file_type();
+    assert!(kind.is_fifo(), "--out replaced the FIFO: {kind:?}");
+    let plain = std::fs::read(dir.path().join("plain.csv")).unwrap();
+    assert_eq!(reader.join().unwrap(), plain);
+}
