@@ -1043,7 +1043,13 @@ fn rbms_fit_reports_its_search_and_is_deterministic() {
         .fold(f64::NEG_INFINITY, f64::max);
     let accepted = selection["accepted"].as_bool().unwrap();
     let lower = selection["improvement_lower_bound"].as_f64();
-    assert_eq!(accepted, lower.is_none_or(|l| l > 0.0), "{selection}");
+    let full_horizon =
+        selection["smallest_pool"].as_u64() >= selection["full_horizon_need"].as_u64();
+    assert_eq!(
+        accepted,
+        lower.is_none_or(|l| l > 0.0 && full_horizon),
+        "{selection}"
+    );
     if accepted {
         assert_eq!(best, max);
     } else {
@@ -1490,7 +1496,11 @@ fn out_at_a_fifo_writes_through_and_keeps_it() {
     let dir = tempfile::tempdir().unwrap();
     collect_small(dir.path(), "plain.csv");
     let fifo = dir.path().join("pipe.csv");
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    assert!(Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
     let reader = {
         let fifo = fifo.clone();
         std::thread::spawn(move || {

@@ -244,7 +244,10 @@ pub enum Acceptance {
     /// parameters only when the one-sided lower confidence bound of the
     /// improvement, from a paired bootstrap over the logged episodes with
     /// fresh start states, is above zero (above `2 C alpha_pT` when
-    /// `lipschitz` is set). What a user with a real system should get.
+    /// `lipschitz` is set), and every action's match pool holds the `p T`
+    /// transitions of `p` full-horizon episodes (else `alpha_pT` is
+    /// infinite and a gain seen early in the horizon may not last). What a
+    /// user with a real system should get.
     #[default]
     Confident,
 }
@@ -271,7 +274,7 @@ impl Acceptance {
         match self {
             Acceptance::Always => "any higher MFMC estimate wins (the paper's experiments)",
             Acceptance::Margin => "gains must exceed the bias bound 2 C alpha_pT (the paper's Sec. IV-B; needs lipschitz)",
-            Acceptance::Confident => "the answer must beat ML with confidence (paired bootstrap), else ML",
+            Acceptance::Confident => "the answer must beat ML with confidence (paired bootstrap) on data that hold p T transitions per action, else ML",
         }
     }
 }
@@ -621,6 +624,12 @@ pub struct Selection {
     pub resamples: Option<usize>,
     /// `confident`: the bound's confidence.
     pub confidence: Option<f64>,
+    /// `confident`: the fewest logged transitions any action's matches
+    /// can draw on ([`crate::mfmc::MfmcIndex::smallest_pool`]).
+    pub smallest_pool: Option<usize>,
+    /// `confident`: the `p T` transitions a full-horizon estimate needs in
+    /// every pool; with fewer the answer is ML's fit.
+    pub full_horizon_need: Option<usize>,
     /// Whether the candidate was accepted (else the answer is ML's fit).
     pub accepted: bool,
     /// One line saying why.
@@ -1149,6 +1158,8 @@ fn select(
         improvement_lower_bound: None,
         resamples: None,
         confidence: None,
+        smallest_pool: None,
+        full_horizon_need: None,
         accepted: true,
         reason: String::new(),
     };
@@ -1184,13 +1195,30 @@ fn select(
             selection.improvement_lower_bound = Some(lower);
             selection.resamples = Some(rbms.bootstrap);
             selection.confidence = Some(rbms.confidence);
-            selection.accepted = lower > margin;
-            selection.reason = format!(
-                "confident: the {:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4}){}",
+            let (pool, need) = (mfmc.index().smallest_pool(), mfmc.full_horizon_need());
+            selection.smallest_pool = Some(pool);
+            selection.full_horizon_need = Some(need);
+            // Both conditions: a confident gain, on data that can show
+            // the whole horizon (else the gain may hold only early on).
+            let confident = lower > margin;
+            selection.accepted = confident && pool >= need;
+            let bound = format!(
+                "the {:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4})",
                 100.0 * rbms.confidence,
-                if selection.accepted { "above" } else { "not above" },
-                if selection.accepted { "" } else { "; keeping ML's fit" }
+                if confident { "above" } else { "not above" },
             );
+            selection.reason = if pool < need {
+                format!(
+                    "confident: {bound}, but some action can be matched to only {pool} logged \
+                     transitions, fewer than the p T = {need} that p episodes of the whole \
+                     horizon need (alpha_pT is infinite), so the data cannot show whether the \
+                     gain lasts; keeping ML's fit"
+                )
+            } else if confident {
+                format!("confident: {bound}")
+            } else {
+                format!("confident: {bound}; keeping ML's fit")
+            };
         }
     }
     Ok(selection)

@@ -304,6 +304,13 @@ impl MfmcIndex {
     fn available(&self, action: usize) -> usize {
         self.trees[self.group(action)].len()
     }
+
+    /// The fewest transitions any action can be matched to: the smallest
+    /// tree (one per action under exact action matching, else the whole
+    /// dataset).
+    pub fn smallest_pool(&self) -> usize {
+        self.trees.iter().map(KdTree::len).min().unwrap_or(0)
+    }
 }
 
 /// Evaluates policies on one dataset from a fixed set of start states.
@@ -355,6 +362,21 @@ impl<'a> MfmcEstimator<'a> {
     /// The settings it was built with.
     pub fn config(&self) -> &MfmcConfig {
         &self.config
+    }
+
+    /// `p T`: the transitions `p` artificial episodes that run the whole
+    /// horizon consume. Each action's match pool must hold that many for
+    /// `alpha_pT(D)`, and so MFMC's bias bound, to be finite (see
+    /// [`sparsity`]); with fewer, a policy that never ends an episode
+    /// cannot be told from one that fails late, because its episodes run
+    /// out of distinct nearby transitions and are stitched from far ones.
+    pub fn full_horizon_need(&self) -> usize {
+        self.config.episodes.saturating_mul(self.task.horizon())
+    }
+
+    /// The index it matches in.
+    pub fn index(&self) -> &MfmcIndex {
+        self.index
     }
 
     /// Estimate the return of `policy`.

@@ -1,12 +1,14 @@
 //! Safe selection: where no parameter is truly better than ML's, the
 //! `confident` rule keeps ML's fit although the search's noisy best
-//! estimate beats it; its settings are checked.
+//! estimate beats it; it also keeps ML's fit where the data are too few to
+//! show a whole horizon; its settings are checked.
 
 mod common;
 
 use common::{domain, InertDomain};
 use rbms_core::config::ConfigError;
 use rbms_core::dataset::Dataset;
+use rbms_core::domains::hydro::{HydroConfig, HydroDomain};
 use rbms_core::domains::Domain;
 use rbms_core::method::{
     fit, Acceptance, FitReport, Method, MethodError, MethodSettings, RbmsSettings,
@@ -63,6 +65,53 @@ fn confident_keeps_ml_where_every_improvement_is_noise_and_always_does_not() {
         always >= trials / 2,
         "always left ML in only {always} of {trials}"
     );
+}
+
+/// The Fig. 5 failure at 30 episodes: every logged episode of the
+/// hand-designed controllers falls within about 35 steps, so MFMC judges
+/// only the first few dozen of the 500 steps. The bootstrap is confident
+/// of a gain there, yet a model it favoured (seed 8 at paper scale) fell
+/// in 4 of 10 true rollouts where ML's never did. With fewer logged
+/// transitions than the `p T` that `p` full-horizon episodes need,
+/// `confident` keeps ML's fit; with 150 episodes (just over `p T`) the
+/// same search's confident gain is accepted, so the data size decides.
+#[test]
+fn confident_keeps_ml_where_the_data_cannot_hold_p_full_horizon_episodes() {
+    let d = HydroDomain::new(HydroConfig::default()).unwrap();
+    let need = 10 * d.task().horizon();
+    let settings = MethodSettings {
+        rbms: RbmsSettings {
+            accept: Acceptance::Confident,
+            restarts: 0,
+            budget: 12,
+            episodes_p: 10,
+            ..RbmsSettings::default()
+        },
+        ..MethodSettings::default()
+    };
+    let run = |episodes: usize| {
+        let data = d.simulator().unwrap().collect(episodes, 8);
+        let f = fit(&d, Method::Rbms, &data, &settings, 8, &|_| {}).unwrap();
+        let FitReport::Rbms(r) = &f.report else {
+            unreachable!()
+        };
+        let answer = f.model.named_theta(&d).unwrap().unwrap();
+        let selection = r.selection.clone().unwrap();
+        // Actions are matched by distance here, so the pool is all the data.
+        assert_eq!(selection.smallest_pool, Some(data.len()));
+        assert_eq!(selection.full_horizon_need, Some(need));
+        let lower = selection.improvement_lower_bound.unwrap();
+        assert!(lower > 0.0, "the bootstrap is not confident: {selection:?}");
+        (selection, answer == r.ml_parameters)
+    };
+    let (few, kept_ml) = run(30);
+    assert!(few.smallest_pool.unwrap() < need);
+    assert!(!few.accepted && kept_ml, "{few:?}");
+    assert!(few.reason.contains("p T = 5000"), "{}", few.reason);
+
+    let (enough, kept_ml) = run(150);
+    assert!(enough.smallest_pool.unwrap() >= need);
+    assert!(enough.accepted && !kept_ml, "{enough:?}");
 }
 
 #[test]
