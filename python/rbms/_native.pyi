@@ -140,6 +140,11 @@ class MfmcEstimate:
     interval: Optional[Tuple[float, float]]
     #: ``C * alpha_pT`` (with ``lipschitz``).
     bias_bound: Optional[float]
+    #: The fewest logged transitions any action can be matched to.
+    smallest_pool: int
+    #: ``p * T``: what ``p`` full-horizon episodes need in every pool; with
+    #: fewer the estimate cannot show whether a policy lasts the horizon.
+    full_horizon_need: int
 
 class Comparison:
     first: MfmcEstimate

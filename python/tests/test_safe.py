@@ -18,6 +18,19 @@ def test_mfmc_bootstrap_interval_brackets_the_estimate(car, car_data):
     assert rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic").interval is None
 
 
+def test_mfmc_says_whether_the_data_can_hold_full_horizon_episodes(car, car_data):
+    """Every estimate reports the smallest pool of matchable transitions
+    and the p T that p full-horizon episodes need (what `confident` checks
+    before it trusts a gain); more start episodes need more data."""
+    ml = rbms.fit(car, car_data, method="ml")
+    e = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic")
+    assert 0 < e.smallest_pool <= len(car_data)
+    assert e.full_horizon_need == 10 * car.horizon
+    wide = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic", episodes=20)
+    assert wide.full_horizon_need == 2 * e.full_horizon_need
+    assert wide.smallest_pool == e.smallest_pool
+
+
 def test_compare_of_a_policy_with_itself_is_exactly_zero(car, car_data):
     """Paired replicates share resamples and start states: a policy against
     itself differs by nothing, in every replicate."""

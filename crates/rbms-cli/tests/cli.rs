@@ -1087,6 +1087,12 @@ fn rbms_fit_reports_its_search_and_is_deterministic() {
     assert!(
         m["max_match_distance"].as_f64().unwrap() >= m["mean_match_distance"].as_f64().unwrap()
     );
+    // p T with p = 10 and the horizon of 200; mountain car matches its two
+    // actions exactly, so the smallest pool is at most half of the data.
+    assert_eq!(m["full_horizon_need"], 2000);
+    let pool = m["smallest_pool"].as_u64().unwrap();
+    let total = m["dataset_transitions"].as_u64().unwrap();
+    assert!(pool > 0 && 2 * pool <= total, "{pool} of {total}");
 }
 
 #[test]
@@ -1109,6 +1115,25 @@ fn mfmc_out_of_data_is_a_clear_error() {
         d,
         &small_args(vec!["mfmc", "--data", "data.csv", "--model", "true"]),
         &["ran out of data", "pessimistic"],
+    );
+    // With the pessimistic fill it estimates, and warns that two episodes
+    // cannot hold p = 10 episodes of the whole horizon.
+    let args = small_args(vec![
+        "mfmc",
+        "--data",
+        "data.csv",
+        "--model",
+        "true",
+        "--on-exhausted",
+        "pessimistic",
+    ]);
+    let out = rbms(d, &args);
+    assert!(out.status.success(), "{}", describe(&join(&args), &out));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.starts_with("warning: some action can be matched to only")
+            && stderr.contains("p T = 2000"),
+        "{stderr}"
     );
 }
 

@@ -1478,6 +1478,12 @@ pub struct MfmcReport {
     pub interval: Option<Interval>,
     /// The bias bound `C alpha_pT`, when both are known.
     pub bias_bound: Option<f64>,
+    /// The fewest logged transitions any action can be matched to.
+    pub smallest_pool: usize,
+    /// `p T`: what `p` full-horizon episodes need in every pool; with
+    /// fewer, `alpha_pT` is infinite and the estimate cannot show whether
+    /// a policy lasts the horizon (`confident` then keeps ML's fit).
+    pub full_horizon_need: usize,
 }
 
 /// Two policies estimated on the same data, start states and resamples.
@@ -1580,6 +1586,8 @@ fn estimate_all(
                 sparsity_alpha_pt,
                 interval,
                 bias_bound,
+                smallest_pool: index.smallest_pool(),
+                full_horizon_need: mfmc.full_horizon_need(),
             })
         })
         .collect::<Result<Vec<_>, MethodError>>()?;

@@ -294,6 +294,10 @@ pub struct PyMfmc {
     interval: Option<(f64, f64)>,
     /// `C alpha_pT`, when `lipschitz` and `alpha_pT` are known.
     bias_bound: Option<f64>,
+    /// The fewest logged transitions any action can be matched to.
+    smallest_pool: usize,
+    /// `p T`, what `p` full-horizon episodes need in every pool.
+    full_horizon_need: usize,
 }
 
 impl From<MfmcReport> for PyMfmc {
@@ -310,6 +314,8 @@ impl From<MfmcReport> for PyMfmc {
             alpha_pt: report.sparsity_alpha_pt,
             interval: report.interval.map(|i| (i.lo, i.hi)),
             bias_bound: report.bias_bound,
+            smallest_pool: report.smallest_pool,
+            full_horizon_need: report.full_horizon_need,
         }
     }
 }

@@ -31,6 +31,10 @@ struct MfmcOutput<'a> {
     sparsity_alpha_pt: Option<f64>,
     /// `C alpha_pT`, with `--lipschitz`.
     bias_bound: Option<f64>,
+    /// The fewest transitions any action can be matched to, and the `p T`
+    /// a full-horizon estimate needs there.
+    smallest_pool: usize,
+    full_horizon_need: usize,
     /// With `--against`: that model's estimate and the paired difference.
     against: Option<Against<'a>>,
 }
@@ -103,6 +107,8 @@ pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
         dataset_transitions: data.len(),
         sparsity_alpha_pt: first.sparsity_alpha_pt,
         bias_bound: first.bias_bound,
+        smallest_pool: first.smallest_pool,
+        full_horizon_need: first.full_horizon_need,
         against: against
             .as_ref()
             .map(|(model, r, difference, interval)| Against {
@@ -127,6 +133,14 @@ pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
         out.bias_bound
             .map_or_else(String::new, |v| format!("; bias bound C alpha_pT ~ {v:.4}")),
     );
+    if out.smallest_pool < out.full_horizon_need {
+        eprintln!(
+            "warning: some action can be matched to only {} logged transitions, fewer than the p T = {} \
+             that p episodes of the whole horizon need: the estimate cannot show whether a policy \
+             lasts the horizon (fit --accept confident keeps ML's fit on such data)",
+            out.smallest_pool, out.full_horizon_need
+        );
+    }
     if let Some((model, r, difference, interval)) = &against {
         println!("{}", line(model, r, p, data.len()));
         println!(
