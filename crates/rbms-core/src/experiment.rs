@@ -8,7 +8,7 @@ use std::time::Instant;
 use crate::dataset::Dataset;
 use crate::domains::Domain;
 use crate::method::{
-    self, fit_sharing_ml, Method, MethodError, MethodSettings, MfmcSettings, WithMlFit,
+    self, fit_shared, Method, MethodError, MethodSettings, MfmcSettings, SharedFits,
 };
 use crate::mfmc::{Exhaustion, MfmcEstimate};
 use crate::monitor::Monitor;
@@ -64,13 +64,13 @@ pub fn training_data(
 pub fn run_job(
     domain: &dyn Domain,
     method: Method,
-    data: &WithMlFit<'_>,
+    data: &SharedFits<'_>,
     seed: u64,
     settings: &JobSettings,
     monitor: &dyn Monitor,
 ) -> Result<JobOutcome, MethodError> {
     let started = Instant::now();
-    let fitted = fit_sharing_ml(domain, method, data, &settings.methods, seed, monitor)?;
+    let fitted = fit_shared(domain, method, data, &settings.methods, seed, monitor)?;
     let data = data.data();
     let policy = fitted.model.plan(domain)?;
     let evaluation = method::evaluate(domain, &policy, settings.rollouts, seed)?;

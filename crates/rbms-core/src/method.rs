@@ -699,28 +699,56 @@ pub fn simulator<'d>(
         .ok_or_else(|| MethodError::NoSimulator(domain.name().into(), purpose))
 }
 
-/// A dataset and, once a method has needed it, its ML fit.
+/// A dataset and the deterministic work several methods on it share: ML's
+/// fit and RBMS's search.
 ///
-/// Several methods of one experiment group start from ML's fit of the same
+/// The methods of one experiment group start from ML's fit of the same
 /// data (ML itself, RBMS's start and baseline, the safe rule's, policy
-/// search's baseline). The fit is deterministic in the model class, the
-/// settings and the seed, so one computation serves them all with the same
-/// numbers. The fit is kept with what it was computed for; a call for
-/// another class, settings or seed computes afresh (and keeps the first).
-pub struct WithMlFit<'a> {
+/// search's baseline), and `rbms` and `rbms-safe` run the same search
+/// (`confident` judges only the search's answer). Each is deterministic in
+/// what it is keyed by, so one computation serves them all with the same
+/// numbers. A result is kept with its key; a call with another key
+/// computes afresh (and keeps the first).
+pub struct SharedFits<'a> {
     data: &'a Dataset,
-    fit: std::sync::OnceLock<MlKept>,
+    ml: Kept<(String, MlSettings, u64), (Vec<f64>, MlReport)>,
+    search: Kept<SearchKey, RbmsResult>,
 }
 
-/// What [`WithMlFit`] keeps: the key, then the fit.
-type MlKept = ((String, MlSettings, u64), (Vec<f64>, MlReport));
+/// What a search's result depends on: the space searched (the model or
+/// policy class's name), the settings with the acceptance rule set aside
+/// unless it steers the steps (`margin`), the first point and the seed.
+type SearchKey = (String, RbmsSettings, Vec<f64>, u64);
 
-impl<'a> WithMlFit<'a> {
-    /// `data`, with no fit yet.
+/// One computed value and the key it was computed for.
+struct Kept<K, V>(std::sync::OnceLock<(K, V)>);
+
+impl<K: PartialEq, V: Clone> Kept<K, V> {
+    fn new() -> Self {
+        Self(std::sync::OnceLock::new())
+    }
+
+    /// The kept value if it was computed for `key`, else `compute()`'s
+    /// (kept when nothing is yet). Errors are never kept.
+    fn get_or_compute<E>(&self, key: K, compute: impl FnOnce() -> Result<V, E>) -> Result<V, E> {
+        if let Some((kept, value)) = self.0.get() {
+            if *kept == key {
+                return Ok(value.clone());
+            }
+        }
+        let value = compute()?;
+        let _ = self.0.set((key, value.clone()));
+        Ok(value)
+    }
+}
+
+impl<'a> SharedFits<'a> {
+    /// `data`, with nothing computed yet.
     pub fn new(data: &'a Dataset) -> Self {
         Self {
             data,
-            fit: std::sync::OnceLock::new(),
+            ml: Kept::new(),
+            search: Kept::new(),
         }
     }
 
@@ -738,14 +766,8 @@ impl<'a> WithMlFit<'a> {
         seed: u64,
     ) -> Result<(Vec<f64>, MlReport), MethodError> {
         let key = (class.name().to_string(), settings.clone(), seed);
-        if let Some((kept, fit)) = self.fit.get() {
-            if *kept == key {
-                return Ok(fit.clone());
-            }
-        }
-        let fit = ml_fit(class, self.data, settings, seed)?;
-        let _ = self.fit.set((key, fit.clone()));
-        Ok(fit)
+        self.ml
+            .get_or_compute(key, || ml_fit(class, self.data, settings, seed))
     }
 }
 
@@ -778,22 +800,23 @@ pub fn fit(
     seed: u64,
     monitor: &dyn Monitor,
 ) -> Result<Fit, MethodError> {
-    fit_sharing_ml(
+    fit_shared(
         domain,
         method,
-        &WithMlFit::new(data),
+        &SharedFits::new(data),
         settings,
         seed,
         monitor,
     )
 }
 
-/// [`fit`] on `data`'s dataset, reusing (or keeping) its ML fit: what runs
-/// several methods on one dataset (an experiment group) calls.
-pub fn fit_sharing_ml(
+/// [`fit`] on `data`'s dataset, reusing (or keeping) its ML fit and RBMS
+/// search: what runs several methods on one dataset (an experiment group)
+/// calls.
+pub fn fit_shared(
     domain: &dyn Domain,
     method: Method,
-    data: &WithMlFit<'_>,
+    data: &SharedFits<'_>,
     settings: &MethodSettings,
     seed: u64,
     monitor: &dyn Monitor,
@@ -837,7 +860,7 @@ pub fn fit_sharing_ml(
             let (start, ml_report) = shared.ml_fit(class, &settings.ml, seed)?;
             let (model, report) = fit_rbms(
                 domain,
-                data,
+                shared,
                 &settings.rbms,
                 accept,
                 policies,
@@ -874,7 +897,7 @@ fn policy_class(domain: &dyn Domain) -> Result<&dyn PolicyClass, MethodError> {
 #[allow(clippy::too_many_arguments)]
 fn fit_rbms(
     domain: &dyn Domain,
-    data: &Dataset,
+    shared: &SharedFits<'_>,
     rbms: &RbmsSettings,
     accept: Acceptance,
     policies: Option<&dyn PolicyClass>,
@@ -884,6 +907,7 @@ fn fit_rbms(
     monitor: &dyn Monitor,
 ) -> Result<(Model, RbmsReport), MethodError> {
     let started = Instant::now();
+    let data = shared.data();
     let class = domain.model_class();
     let task = domain.task();
     let index = MfmcIndex::new(data, task, domain.distance())?;
@@ -938,16 +962,31 @@ fn fit_rbms(
             policies.params().iter().map(|p| p.from_unit(0.5)).collect()
         }
     };
-    let search = Rbms {
-        objective: &objective,
-        strategy: strategy.as_ref(),
-        config: RbmsConfig {
-            restarts: rbms.restarts,
-            budget: rbms.budget,
-            seed,
+    // `always` and `confident` search alike (only `margin` steers steps).
+    let space_name = match policies {
+        None => format!("models {}", class.name()),
+        Some(policies) => format!("policies {}", policies.name()),
+    };
+    let key_settings = RbmsSettings {
+        accept: match accept {
+            Acceptance::Margin => Acceptance::Margin,
+            Acceptance::Always | Acceptance::Confident => Acceptance::Always,
         },
-    }
-    .run(&first, monitor)?;
+        ..rbms.clone()
+    };
+    let key = (space_name, key_settings, first.clone(), seed);
+    let search = shared.search.get_or_compute(key, || {
+        Rbms {
+            objective: &objective,
+            strategy: strategy.as_ref(),
+            config: RbmsConfig {
+                restarts: rbms.restarts,
+                budget: rbms.budget,
+                seed,
+            },
+        }
+        .run(&first, monitor)
+    })?;
     let specs = search_space.params();
     // The finalists, when more than one, are judged again by replicates
     // of the search's estimator on fresh start states; they then judge

@@ -154,7 +154,7 @@ fn a_domain_without_a_policy_class_cannot_run_policy_search() {
 #[test]
 fn a_job_names_a_policys_parameters_by_the_policy_class() {
     use rbms_core::experiment::{run_job, JobSettings};
-    use rbms_core::method::WithMlFit;
+    use rbms_core::method::SharedFits;
     let d = common::domain();
     let data = d.simulator().unwrap().collect(30, 2);
     let settings = JobSettings {
@@ -164,7 +164,7 @@ fn a_job_names_a_policys_parameters_by_the_policy_class() {
     let policy = run_job(
         &d,
         Method::RbmsPs,
-        &WithMlFit::new(&data),
+        &SharedFits::new(&data),
         2,
         &settings,
         &|_| {},
@@ -175,7 +175,7 @@ fn a_job_names_a_policys_parameters_by_the_policy_class() {
     let model = run_job(
         &d,
         Method::Ml,
-        &WithMlFit::new(&data),
+        &SharedFits::new(&data),
         2,
         &settings,
         &|_| {},
@@ -268,26 +268,26 @@ fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
 }
 
 /// The methods of one experiment group share ML's fit of their data: a
-/// second ML job on the same `WithMlFit` makes no prediction at all, and
+/// second ML job on the same `SharedFits` makes no prediction at all, and
 /// ML's and RBMS's fits through it are those of fresh fits (the sharing is
 /// exact); another seed is fitted afresh.
 #[test]
 fn methods_of_one_group_share_one_ml_fit_exactly() {
-    use rbms_core::method::{fit_sharing_ml, WithMlFit};
+    use rbms_core::method::{fit_shared, SharedFits};
     let d = common::domain();
     let data = d.simulator().unwrap().collect(40, 3);
     let s = settings(Acceptance::Always, 12);
-    let shared = WithMlFit::new(&data);
+    let shared = SharedFits::new(&data);
     let before = d.predictions();
-    let ml = fit_sharing_ml(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
+    let ml = fit_shared(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
     assert!(d.predictions() > before, "the first ML job fits");
     let before = d.predictions();
-    let again = fit_sharing_ml(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
+    let again = fit_shared(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
     assert_eq!(d.predictions(), before, "the second ML job refitted");
     assert_eq!(again, ml);
     assert_eq!(fit(&d, Method::Ml, &data, &s, 3, &|_| {}).unwrap(), ml);
 
-    let rbms = fit_sharing_ml(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
+    let rbms = fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
     let fresh = fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap();
     assert_eq!(rbms.model, fresh.model);
     let (FitReport::Rbms(a), FitReport::Rbms(b)) = (&rbms.report, &fresh.report) else {
@@ -296,8 +296,56 @@ fn methods_of_one_group_share_one_ml_fit_exactly() {
     assert_eq!((&a.ml_parameters, &a.trace), (&b.ml_parameters, &b.trace));
 
     let before = d.predictions();
-    fit_sharing_ml(&d, Method::Ml, &shared, &s, 4, &|_| {}).unwrap();
+    fit_shared(&d, Method::Ml, &shared, &s, 4, &|_| {}).unwrap();
     assert!(d.predictions() > before, "another seed must be fitted");
+}
+
+/// `rbms-safe` runs `rbms`'s search and only judges its answer, so in one
+/// group it reuses that search: it then predicts exactly what a fresh
+/// `rbms-safe` fit predicts less what a fresh `rbms` fit does (ML's fit and
+/// the search), and its fit is the fresh one. `margin` steers the search's
+/// steps, so its search is not reused.
+#[test]
+fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
+    use rbms_core::method::{fit_shared, SharedFits};
+    let d = common::domain();
+    let data = d.simulator().unwrap().collect(40, 3);
+    let s = settings(Acceptance::Always, 12);
+    let counted = |f: &dyn Fn() -> rbms_core::Fit| {
+        let before = d.predictions();
+        let fitted = f();
+        (fitted, d.predictions() - before)
+    };
+    let (_, fresh_rbms) = counted(&|| fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap());
+    let (fresh, fresh_safe) =
+        counted(&|| fit(&d, Method::RbmsSafe, &data, &s, 3, &|_| {}).unwrap());
+    let shared = SharedFits::new(&data);
+    fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
+    let (safe, shared_safe) =
+        counted(&|| fit_shared(&d, Method::RbmsSafe, &shared, &s, 3, &|_| {}).unwrap());
+    assert!(fresh_rbms > 0 && shared_safe < fresh_safe);
+    assert_eq!(shared_safe, fresh_safe - fresh_rbms);
+    assert_eq!(safe.model, fresh.model);
+    let (a, b) = (rbms_report(&safe), rbms_report(&fresh));
+    assert_eq!(
+        (&a.trace, a.evaluations, &a.selection),
+        (&b.trace, b.evaluations, &b.selection)
+    );
+
+    // The same settings but the rule: `margin` (with C = 0, so its steps
+    // are `always`'s) must still search afresh.
+    let mut always = s.clone();
+    always.rbms.lipschitz = Some(0.0);
+    let mut margin = always.clone();
+    margin.rbms.accept = Acceptance::Margin;
+    let shared = SharedFits::new(&data);
+    fit_shared(&d, Method::Rbms, &shared, &always, 3, &|_| {}).unwrap();
+    let (_, shared_margin) =
+        counted(&|| fit_shared(&d, Method::Rbms, &shared, &margin, 3, &|_| {}).unwrap());
+    let (_, fresh_margin) = counted(&|| fit(&d, Method::Rbms, &data, &margin, 3, &|_| {}).unwrap());
+    let (_, ml) = counted(&|| fit(&d, Method::Ml, &data, &margin, 3, &|_| {}).unwrap());
+    // Only ML's fit is reused: the search runs again.
+    assert_eq!(shared_margin, fresh_margin - ml);
 }
 
 /// Counts its calls; says it pays per call, as a Python class does.

@@ -13,7 +13,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rbms_core::domains::registry::Registry;
 use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings};
-use rbms_core::method::{mfmc_trace, MethodSettings, WithMlFit};
+use rbms_core::method::{mfmc_trace, MethodSettings, SharedFits};
 use rbms_core::{Domain, Method};
 
 use super::spec::{ExperimentSpec, Kind, Profile};
@@ -272,7 +272,7 @@ impl RunContext<'_> {
         .to_string();
         let data = training_data(domain, episodes, group.seed)?;
         // ML's fit of the group's data, shared by the methods that need it.
-        let shared = WithMlFit::new(&data);
+        let shared = SharedFits::new(&data);
         for &method in pending {
             if stop.load(Ordering::Relaxed) {
                 break;
