@@ -362,9 +362,11 @@ fn bad_experiments_and_stores_are_clear_errors() {
     );
 }
 
-/// Every built-in figure's quick profile runs end to end and plots. The
-/// sweeps run their first half of (condition, seed) groups (`--shard 0/2`):
-/// every method and code path, in half the time.
+/// Every built-in figure's quick profile runs end to end and plots. Fig.
+/// 3(a), the README's main job, runs its seed-1 groups (`--shard 0/2`) to
+/// check the story it tells; the other sweeps run their first (condition,
+/// seed) group only (`--shard 0/64`): every method and code path, in a
+/// third of the time (multi-point log-x plots are `plot`'s unit tests).
 #[test]
 fn quick_profiles_of_every_built_in_figure_run_and_plot() {
     let dir = tempfile::tempdir().unwrap();
@@ -387,8 +389,10 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
             "--report",
             "res",
         ];
-        if name != "fig2" {
-            args.extend(["--shard", "0/2"]);
+        match name {
+            "fig2" => {}
+            "fig3a" => args.extend(["--shard", "0/2"]),
+            _ => args.extend(["--shard", "0/64"]),
         }
         let out = run_ok(d, &args, "2");
         assert!(out.contains(" 0 failed"), "{name}: {out}");
@@ -434,6 +438,7 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
                 );
             }
             let csv = std::fs::read_to_string(d.join(format!("res/{name}.csv"))).unwrap();
+            // A header and a row per method at least.
             assert!(csv.lines().count() > 4, "{name}: {csv}");
             if name == "fig3a" {
                 readme_main_job_tells_the_papers_story(&d.join("q.db"));

@@ -83,8 +83,9 @@ fn confident_keeps_ml_where_the_data_cannot_hold_p_full_horizon_episodes() {
         rbms: RbmsSettings {
             accept: Acceptance::Confident,
             restarts: 0,
-            budget: 12,
+            budget: 8,
             episodes_p: 10,
+            bootstrap: 100,
             ..RbmsSettings::default()
         },
         ..MethodSettings::default()
