@@ -222,8 +222,9 @@ pub struct SearchArgs {
     /// What MFMC does when the data run out during the search [default: pessimistic].
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
-    /// When the search's answer replaces ML's fit [default: confident;
-    /// `always` is the paper's experiments' rule].
+    /// When the search's answer replaces ML's fit [default: confident: a
+    /// bootstrap-confident gain on data that hold p T transitions per
+    /// action; `always` is the paper's experiments' rule].
     #[arg(long, value_parser = acceptance_choice())]
     pub accept: Option<Acceptance>,
     /// Judge the search's best K distinct points again on fresh MFMC start
