@@ -926,7 +926,7 @@ fn fit_rbms(
             data,
             task,
             &domain.distance(),
-            rbms.episodes_p * task.horizon(),
+            mfmc.full_horizon_need(),
             rbms.sparsity_probes,
             mfmc_seed,
         )?),
@@ -1594,12 +1594,11 @@ fn estimate_all(
     let mfmc = MfmcEstimator::new(task, data, &index, config)?;
     let probes = settings.probes();
     let sparsity_alpha_pt = if probes > 0 {
-        let k = settings.episodes_p * task.horizon();
         Some(sparsity(
             data,
             task,
             &domain.distance(),
-            k,
+            mfmc.full_horizon_need(),
             probes,
             settings.seed,
         )?)
