@@ -150,6 +150,12 @@ pub struct ExperimentReportArgs {
     /// Output directory for `<name>.csv`, `<name>.png` and `<name>.svg`.
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
+    /// Instead of a store, the CSVs of earlier reports of this experiment
+    /// (repeat the flag): their points are drawn in one figure, e.g. a
+    /// method run on its own beside the others. A point in two files must
+    /// agree.
+    #[arg(long = "from-csv", value_name = "CSV", conflicts_with_all = ["store", "profile"])]
+    pub from_csv: Vec<PathBuf>,
 }
 
 #[derive(Args, Debug)]

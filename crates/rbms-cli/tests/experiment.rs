@@ -298,6 +298,157 @@ fn a_profile_runs_only_the_methods_it_lists() {
     );
 }
 
+/// The CSV columns that the records determine (all but the wall time), by
+/// (x, method).
+fn report_points(csv: &str) -> std::collections::BTreeMap<(String, String), Vec<String>> {
+    csv.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<String> = l.split(',').map(String::from).collect();
+            ((f[0].clone(), f[1].clone()), f[2..7].to_vec())
+        })
+        .collect()
+}
+
+#[test]
+fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
+    let dir = setup();
+    let d = dir.path();
+    let only =
+        |methods: &str| SPEC.replace("\"true-model\", \"ml\", \"rbms\", \"ml-tabular\"", methods);
+    std::fs::write(
+        d.join("both.toml"),
+        only("\"true-model\", \"ml\", \"ml-tabular\""),
+    )
+    .unwrap();
+    std::fs::write(d.join("a.toml"), only("\"true-model\", \"ml\"")).unwrap();
+    std::fs::write(d.join("b.toml"), only("\"ml\", \"ml-tabular\"")).unwrap();
+    for (toml, out) in [("both.toml", "all"), ("a.toml", "a"), ("b.toml", "b")] {
+        let store = format!("{out}.db");
+        run_ok(
+            d,
+            &[
+                "experiment",
+                "run",
+                toml,
+                "--store",
+                &store,
+                "--quiet",
+                "--report",
+                out,
+            ],
+            "2",
+        );
+    }
+    // ML is in both halves: its points must agree, and they are drawn once.
+    let merged = run_ok(
+        d,
+        &[
+            "experiment",
+            "report",
+            "both.toml",
+            "--from-csv",
+            "a/tiny.csv",
+            "--from-csv",
+            "b/tiny.csv",
+            "--out",
+            "merged",
+        ],
+        "2",
+    );
+    assert!(merged.contains("merged/tiny.png"), "{merged}");
+    let read = |p: &str| std::fs::read_to_string(d.join(p)).unwrap();
+    let (whole, joined) = (read("all/tiny.csv"), read("merged/tiny.csv"));
+    assert_eq!(report_points(&joined), report_points(&whole));
+    assert_eq!(report_points(&joined).len(), 5 * 3);
+    // In the spec's method order, as a report of one store writes them.
+    let methods = |csv: &str| {
+        csv.lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(1).unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(methods(&joined), methods(&whole));
+    assert!(std::fs::metadata(d.join("merged/tiny.png")).unwrap().len() > 5_000);
+
+    let fails = |csv: &str, needle: &str| {
+        std::fs::write(d.join("bad.csv"), csv).unwrap();
+        let out = rbms(
+            d,
+            &[
+                "experiment",
+                "report",
+                "both.toml",
+                "--from-csv",
+                "a/tiny.csv",
+                "--from-csv",
+                "bad.csv",
+                "--out",
+                "bad",
+            ],
+            "2",
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{needle}: succeeded");
+        assert!(err.contains(needle), "`{needle}` not in {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert!(!d.join("bad").exists(), "a failed merge wrote output");
+    };
+    let b = read("b/tiny.csv");
+    let header = b.lines().next().unwrap();
+    let first_ml = b.lines().find(|l| l.contains(",ml,")).unwrap();
+    let line = 1 + b.lines().position(|l| l == first_ml).unwrap();
+    // One result changed: the same point with other results.
+    let mut f: Vec<&str> = first_ml.split(',').collect();
+    let changed = format!("{}1", f[2]);
+    f[2] = &changed;
+    fails(
+        &b.replace(first_ml, &f.join(",")),
+        &format!(
+            "bad.csv: line {line}: (rock = {}, ml) disagrees with a/tiny.csv: line",
+            f[0]
+        ),
+    );
+    fails(
+        &format!("{header}\n0.5,ml,1,0,3,0,,1\n"),
+        "bad.csv: line 2: rock = 0.5 is in none of experiment `tiny`'s profiles",
+    );
+    fails(
+        &format!("{header}\n0.01,rbms-ps,1,0,3,0,,1\n"),
+        "bad.csv: line 2: method `rbms-ps` is not one of",
+    );
+    fails(
+        &format!("{header}\n0.01,ml,high,0,3,0,,1\n"),
+        "bad.csv: line 2: `mean_return` is not a number: `high`",
+    );
+    fails(
+        &format!("{header}\n0.01,ml,1,0,-3,0,,1\n"),
+        "bad.csv: line 2: `seeds` is not a count",
+    );
+    fails(&format!("{header}\n0.01,ml,1,0\n"), "bad.csv: line 2");
+    fails(
+        &header.replace("mean_return", "mean_seconds"),
+        "bad.csv: line 1: expected the header of experiment `tiny`'s report",
+    );
+    let out = rbms(
+        d,
+        &[
+            "experiment",
+            "report",
+            "both.toml",
+            "--from-csv",
+            "a/tiny.csv",
+            "--store",
+            "all.db",
+        ],
+        "2",
+    );
+    assert!(
+        !out.status.success()
+            && String::from_utf8_lossy(&out.stderr).contains("cannot be used with")
+    );
+}
+
 #[test]
 fn bad_experiments_and_stores_are_clear_errors() {
     let dir = setup();

@@ -34,6 +34,13 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
         }
         ExperimentCommand::Report(a) => {
             let spec = spec::ExperimentSpec::load(&a.experiment)?;
+            if !a.from_csv.is_empty() {
+                let points = report::merge_csv_reports(&spec, &a.from_csv)?;
+                for path in report::write_merged_report(&spec, &points, &a.out)? {
+                    println!("wrote {}", path.display());
+                }
+                return Ok(());
+            }
             spec.profile(&a.profile)?;
             if !a.store.exists() {
                 bail!(

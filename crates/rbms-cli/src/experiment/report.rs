@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{anyhow, bail, Result};
 use rbms_core::stats::mean_and_standard_error;
 
 use super::spec::{ExperimentSpec, Kind, Metric};
@@ -96,6 +96,257 @@ fn opt(v: Option<f64>) -> String {
         .map_or_else(String::new, |v| format!("{v}"))
 }
 
+/// The CSV's columns: under the time metric the returns come too, in
+/// columns of their own after the others.
+fn csv_header(spec: &ExperimentSpec) -> Vec<&'static str> {
+    let timed = spec.metric == Metric::TimeStabilised;
+    let mut h = vec![
+        "x",
+        "method",
+        if timed { "mean_seconds" } else { "mean_return" },
+        "standard_error",
+        "seeds",
+        "failed",
+        "mfmc_mean",
+        "mean_wall_seconds",
+    ];
+    if timed {
+        h.extend(["mean_return", "return_standard_error"]);
+    }
+    h
+}
+
+/// Write a sweep's points as `<stem>.csv` and its line figure.
+fn write_points(spec: &ExperimentSpec, points: &[Point], stem: &Path) -> Result<Vec<PathBuf>> {
+    let csv = stem.with_extension("csv");
+    let timed = spec.metric == Metric::TimeStabilised;
+    write_atomically(&csv, |w| {
+        writeln!(w, "{}", csv_header(spec).join(","))?;
+        for p in points {
+            write!(
+                w,
+                "{},{},{},{},{},{},{},{}",
+                p.x,
+                p.method,
+                opt(Some(p.mean)),
+                opt(Some(p.standard_error)),
+                p.seeds,
+                p.failed,
+                opt(p.mfmc_mean),
+                p.mean_wall_seconds
+            )?;
+            if timed {
+                let (m, se) = p.true_return;
+                write!(w, ",{},{}", opt(Some(m)), opt(Some(se)))?;
+            }
+            writeln!(w)?;
+        }
+        Ok(())
+    })?;
+    let mut written = vec![csv];
+    let mut series: Vec<Series> = Vec::new();
+    for p in points {
+        if series.last().is_none_or(|s| s.method != p.method) {
+            series.push(Series {
+                method: p.method.clone(),
+                points: Vec::new(),
+            });
+        }
+        series
+            .last_mut()
+            .expect("just pushed")
+            .points
+            .push((p.x, p.mean, p.standard_error));
+    }
+    let fig = LineFigure {
+        title: spec.title.clone(),
+        x_label: spec.x_label.clone(),
+        y_label: spec.y_label.clone(),
+        log_x: spec.log_x,
+        y_range: spec.y_range.map(|[a, b]| (a, b)),
+        series,
+    };
+    written.extend(write_line_figure(&fig, stem)?);
+    Ok(written)
+}
+
+/// Read the points of a sweep's CSV as `write_points` wrote them, each
+/// with its line number. Every problem names the file and the line.
+fn read_points(spec: &ExperimentSpec, path: &Path) -> Result<Vec<(Point, u64)>> {
+    let context = |line: u64, what: String| anyhow!("{}: line {line}: {what}", path.display());
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_path(path)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let expected = csv_header(spec);
+    let found = reader
+        .headers()
+        .map_err(|e| context(1, e.to_string()))?
+        .clone();
+    if found.iter().ne(expected.iter().copied()) {
+        bail!(
+            "{}: line 1: expected the header of experiment `{}`'s report `{}`, found `{}`",
+            path.display(),
+            spec.name,
+            expected.join(","),
+            found.iter().collect::<Vec<_>>().join(",")
+        );
+    }
+    let timed = spec.metric == Metric::TimeStabilised;
+    let mut points = Vec::new();
+    for row in reader.records() {
+        let row = row.map_err(|e| {
+            let line = e.position().map_or(0, |p| p.line());
+            context(line, e.to_string())
+        })?;
+        let line = row.position().map_or(0, |p| p.line());
+        let field = |i: usize| row.get(i).unwrap_or("");
+        // An empty cell is a value the report had none of (written by `opt`).
+        let number = |i: usize| -> Result<f64> {
+            match field(i) {
+                "" => Ok(f64::NAN),
+                v => v.parse::<f64>().map_err(|_| {
+                    context(line, format!("`{}` is not a number: `{v}`", expected[i]))
+                }),
+            }
+        };
+        let count = |i: usize| -> Result<usize> {
+            field(i).parse::<usize>().map_err(|_| {
+                context(
+                    line,
+                    format!("`{}` is not a count: `{}`", expected[i], field(i)),
+                )
+            })
+        };
+        let method = field(1).to_string();
+        if !spec.methods.contains(&method) {
+            bail!(context(
+                line,
+                format!(
+                    "method `{method}` is not one of experiment `{}`'s methods ({})",
+                    spec.name,
+                    spec.methods.join(", ")
+                )
+            ));
+        }
+        let x = number(0)?;
+        // A report holds only its profile's values: another x is another
+        // experiment's CSV (e.g. Fig. 4(a)'s winds read as Fig. 4(b)'s sizes).
+        if !spec.profiles.values().any(|p| p.values.contains(&x)) {
+            bail!(context(
+                line,
+                format!(
+                    "{} = {} is in none of experiment `{}`'s profiles: is this its CSV?",
+                    spec.x,
+                    field(0),
+                    spec.name
+                )
+            ));
+        }
+        let (mean, standard_error) = (number(2)?, number(3)?);
+        let mfmc = number(6)?;
+        let point = Point {
+            x,
+            method,
+            mean,
+            standard_error,
+            seeds: count(4)?,
+            failed: count(5)?,
+            mfmc_mean: (!mfmc.is_nan()).then_some(mfmc),
+            mean_wall_seconds: number(7)?,
+            true_return: if timed {
+                (number(8)?, number(9)?)
+            } else {
+                (mean, standard_error)
+            },
+        };
+        points.push((point, line));
+    }
+    Ok(points)
+}
+
+/// Whether two points agree on everything their records determine (not
+/// on wall time). NaN, an empty cell, agrees with anything.
+fn same_results(a: &Point, b: &Point) -> bool {
+    let eq = |u: f64, v: f64| u.is_nan() || v.is_nan() || u == v;
+    eq(a.mean, b.mean)
+        && eq(a.standard_error, b.standard_error)
+        && a.seeds == b.seeds
+        && a.failed == b.failed
+        && eq(
+            a.mfmc_mean.unwrap_or(f64::NAN),
+            b.mfmc_mean.unwrap_or(f64::NAN),
+        )
+        && eq(a.true_return.0, b.true_return.0)
+        && eq(a.true_return.1, b.true_return.1)
+}
+
+/// The union of several reports' points, in the spec's method order. A
+/// point in more than one file (the same records reported twice, e.g. ML
+/// beside each method run on its own) must agree; its empty cells are
+/// filled from the later files.
+pub fn merge_csv_reports(spec: &ExperimentSpec, files: &[PathBuf]) -> Result<Vec<Point>> {
+    if spec.kind != Kind::Sweep {
+        bail!(
+            "experiment `{}` is a trace figure; only a sweep's CSV can be re-plotted",
+            spec.name
+        );
+    }
+    let mut merged: BTreeMap<(usize, u64), (Point, String)> = BTreeMap::new();
+    let order = |m: &str| spec.methods.iter().position(|n| n == m).expect("checked");
+    for path in files {
+        for (p, line) in read_points(spec, path)? {
+            let at = format!("{}: line {line}", path.display());
+            let key = (order(&p.method), p.x.to_bits());
+            match merged.get_mut(&key) {
+                None => {
+                    merged.insert(key, (p, at));
+                }
+                Some((q, first)) => {
+                    if !same_results(q, &p) {
+                        bail!(
+                            "{at}: ({} = {}, {}) disagrees with {first}: the same point with other results",
+                            spec.x,
+                            p.x,
+                            p.method
+                        );
+                    }
+                    let fill = |u: &mut f64, v: f64| {
+                        if u.is_nan() {
+                            *u = v
+                        }
+                    };
+                    fill(&mut q.true_return.0, p.true_return.0);
+                    fill(&mut q.true_return.1, p.true_return.1);
+                    q.mfmc_mean = q.mfmc_mean.or(p.mfmc_mean);
+                }
+            }
+        }
+    }
+    if merged.is_empty() {
+        bail!("the CSV files hold no points");
+    }
+    // Keys sort by method order, then by x's bits: sort x numerically.
+    let mut points: Vec<Point> = merged.into_values().map(|(p, _)| p).collect();
+    points.sort_by(|a, b| {
+        order(&a.method)
+            .cmp(&order(&b.method))
+            .then(a.x.total_cmp(&b.x))
+    });
+    Ok(points)
+}
+
+/// Write `<out>/<name>.csv` and the figure of points merged from earlier
+/// reports (`merge_csv_reports`); returns the written paths.
+pub fn write_merged_report(
+    spec: &ExperimentSpec,
+    points: &[Point],
+    out: &Path,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).map_err(|e| anyhow!("cannot create {}: {e}", out.display()))?;
+    write_points(spec, points, &out.join(&spec.name))
+}
+
 /// Write `<out>/<name>.csv` and the figure; returns the written paths.
 pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Result<Vec<PathBuf>> {
     if records.is_empty() {
@@ -104,74 +355,11 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
             spec.name
         );
     }
-    std::fs::create_dir_all(out)
-        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| anyhow!("cannot create {}: {e}", out.display()))?;
     let stem = out.join(&spec.name);
     let mut written = Vec::new();
     match spec.kind {
-        Kind::Sweep => {
-            let points = aggregate(spec, records);
-            let csv = stem.with_extension("csv");
-            // Under the time metric the returns come too, in columns of
-            // their own after the others.
-            let timed = spec.metric == Metric::TimeStabilised;
-            write_atomically(&csv, |w| {
-                writeln!(
-                    w,
-                    "x,method,{},standard_error,seeds,failed,mfmc_mean,mean_wall_seconds{}",
-                    if timed { "mean_seconds" } else { "mean_return" },
-                    if timed {
-                        ",mean_return,return_standard_error"
-                    } else {
-                        ""
-                    },
-                )?;
-                for p in &points {
-                    write!(
-                        w,
-                        "{},{},{},{},{},{},{},{}",
-                        p.x,
-                        p.method,
-                        opt(Some(p.mean)),
-                        opt(Some(p.standard_error)),
-                        p.seeds,
-                        p.failed,
-                        opt(p.mfmc_mean),
-                        p.mean_wall_seconds
-                    )?;
-                    if timed {
-                        let (m, se) = p.true_return;
-                        write!(w, ",{},{}", opt(Some(m)), opt(Some(se)))?;
-                    }
-                    writeln!(w)?;
-                }
-                Ok(())
-            })?;
-            written.push(csv);
-            let mut series: Vec<Series> = Vec::new();
-            for p in &points {
-                if series.last().is_none_or(|s| s.method != p.method) {
-                    series.push(Series {
-                        method: p.method.clone(),
-                        points: Vec::new(),
-                    });
-                }
-                series.last_mut().expect("just pushed").points.push((
-                    p.x,
-                    p.mean,
-                    p.standard_error,
-                ));
-            }
-            let fig = LineFigure {
-                title: spec.title.clone(),
-                x_label: spec.x_label.clone(),
-                y_label: spec.y_label.clone(),
-                log_x: spec.log_x,
-                y_range: spec.y_range.map(|[a, b]| (a, b)),
-                series,
-            };
-            written.extend(write_line_figure(&fig, &stem)?);
-        }
+        Kind::Sweep => written.extend(write_points(spec, &aggregate(spec, records), &stem)?),
         Kind::MfmcTrace => {
             let mut panels = Vec::new();
             // One CSV row per matched transition: the figure's segments,
