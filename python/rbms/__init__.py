@@ -108,6 +108,12 @@ class PolicyClass:
     and at logged next states, so rbms asks about the next states of a
     whole logged episode in one call, the first time it needs one of them
     (and about start states one at a time): write it vectorised.
+
+    Read only the state dimensions the MFMC distance weighs (the
+    ``distance_weights`` of :meth:`Domain.custom`; every dimension by
+    default): MFMC matches on those alone, so any other dimension holds an
+    unrelated logged value when the policy acts, and the estimate misjudges
+    the policy.
     """
 
     name: str = ""

@@ -637,6 +637,14 @@ pub trait Policy: Send + Sync {
 /// documents which action a tie (a score exactly on the switching
 /// surface) takes.
 ///
+/// A policy should read only the state dimensions that the domain's MFMC
+/// distance weighs. MFMC estimates a policy by acting at logged states
+/// matched on those dimensions alone, so a dimension the distance ignores
+/// holds some unrelated logged value there, and the estimate says little
+/// about the policy's return on the system. On cart-pole, feedback on the
+/// cart position `x` made chosen laws return 283 to 370 that MFMC rated
+/// at 454 to 458.
+///
 /// ```
 /// use rbms_core::task::{check_policy_params, BoundPolicy, ParamSpec, Policy, PolicyClass};
 ///

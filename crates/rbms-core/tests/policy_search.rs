@@ -421,3 +421,46 @@ fn a_policy_that_pays_per_call_is_asked_once_per_estimate() {
     assert!(calls * 5 < steps, "{calls} calls for {steps} steps");
     assert!(rows < data.len(), "asked about every logged state: {rows}");
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(60))]
+    /// Every built-in policy class reads only what MFMC matches on: a
+    /// state dimension the distance ignores never changes an action (else
+    /// MFMC acts on an unrelated logged value of it: cart-pole's `x`
+    /// feedback made chosen laws return 283 that MFMC rated 457).
+    #[test]
+    fn built_in_policies_ignore_the_dimensions_mfmc_does_not_match_on(
+        unit in proptest::collection::vec(0.0..1.0f64, 8),
+        point in proptest::collection::vec(0.0..1.0f64, 8),
+        shift in -10.0..10.0f64,
+    ) {
+        let registry = rbms_core::domains::registry::Registry::builtin();
+        let mut no_xdot = rbms_core::domains::registry::Settings::new();
+        no_xdot.insert("distance_xdot".into(), false.into());
+        let variants = registry
+            .names()
+            .into_iter()
+            .map(|n| (n, Default::default()))
+            .chain([("cart-pole", no_xdot)]);
+        for (name, settings) in variants {
+            let built = registry.build(name, settings).unwrap();
+            let d = built.domain.as_ref();
+            let Some(class) = d.policy_class() else { continue };
+            let theta: Vec<f64> = class.params().iter().zip(&unit).map(|(p, &u)| p.from_unit(u)).collect();
+            let space = d.task().state_space();
+            let s: Vec<f64> = (0..space.dim())
+                .map(|i| space.lo[i] + point[i] * (space.hi[i] - space.lo[i]))
+                .collect();
+            let weights = d.distance().weights;
+            for (i, _) in weights.iter().enumerate().filter(|(_, &w)| w == 0.0) {
+                let mut moved = s.clone();
+                moved[i] += shift;
+                proptest::prop_assert_eq!(
+                    class.act(&theta, &s),
+                    class.act(&theta, &moved),
+                    "{}: dimension {} moved by {}", name, space.names[i], shift
+                );
+            }
+        }
+    }
+}

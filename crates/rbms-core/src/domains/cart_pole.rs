@@ -386,9 +386,30 @@ pub struct CartPoleDomain {
 
 /// Gain limits of the cart-pole's linear feedback, per `(x, psi, xdot,
 /// psidot)`: with two actions only the sign of `k . s` matters, so the
-/// limits fix the ratios the box can express (angle gain up to 10x the
-/// position gain, the angle-rate gain up to 4x).
+/// limits fix the ratios the box can express (angle gain up to 5x the
+/// cart-velocity gain, the angle-rate gain up to 2x). The law reads only
+/// what the MFMC distance weighs, so `x`'s limit is never used here.
 const FEEDBACK_GAIN_LIMITS: [f64; 4] = [5.0, 50.0, 10.0, 20.0];
+
+/// MFMC's distance: range-normalised over `(psi, xdot, psidot)` (`xdot`
+/// optionally), exact actions. `x` is ignored: nothing the task rewards or
+/// ends on depends on it, and the planned policies do not read it.
+fn distance(c: &CartPoleConfig) -> DistanceSpec {
+    let xdot = if c.distance_xdot {
+        1.0 / (2.0 * c.xdot_limit)
+    } else {
+        0.0
+    };
+    DistanceSpec {
+        weights: vec![
+            0.0,
+            1.0 / (2.0 * c.fail_angle),
+            xdot,
+            1.0 / (2.0 * c.psidot_limit),
+        ],
+        action: ActionTerm::Exact,
+    }
+}
 
 impl CartPoleDomain {
     /// The domain for `cfg` (validated), with uniform random behaviour.
@@ -401,6 +422,7 @@ impl CartPoleDomain {
                 &system.space,
                 system.actions.clone(),
                 &FEEDBACK_GAIN_LIMITS,
+                &distance(&system.cfg),
             ),
             system,
             class,
@@ -451,21 +473,7 @@ impl Domain for CartPoleDomain {
         )
     }
     fn distance(&self) -> DistanceSpec {
-        let c = &self.system.cfg;
-        let xdot = if c.distance_xdot {
-            1.0 / (2.0 * c.xdot_limit)
-        } else {
-            0.0
-        };
-        DistanceSpec {
-            weights: vec![
-                0.0,
-                1.0 / (2.0 * c.fail_angle),
-                xdot,
-                1.0 / (2.0 * c.psidot_limit),
-            ],
-            action: ActionTerm::Exact,
-        }
+        distance(&self.system.cfg)
     }
     fn simulator(&self) -> Option<Simulator<'_>> {
         Some(Simulator {

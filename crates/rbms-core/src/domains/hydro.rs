@@ -855,6 +855,15 @@ pub struct HydroDomain {
 /// `k_xdot = -50.7`, `k_psidot = 7.8`) and the behaviour family's poor ones.
 const FEEDBACK_GAIN_LIMITS: [f64; 4] = [60.0, 100.0, 100.0, 20.0];
 
+/// MFMC's distance: range-normalised over the four observed dimensions,
+/// with the commands compared over the action set's span.
+fn distance(system: &HydroCartPole) -> DistanceSpec {
+    DistanceSpec {
+        weights: (0..4).map(|d| 1.0 / system.space.range(d)).collect(),
+        action: ActionTerm::Weighted(1.0 / system.actions.span()),
+    }
+}
+
 impl HydroDomain {
     /// The domain for `cfg` (validated), with the poor-controller
     /// behaviour family.
@@ -867,6 +876,7 @@ impl HydroDomain {
                 &system.space,
                 system.actions.clone(),
                 &FEEDBACK_GAIN_LIMITS,
+                &distance(&system),
             ),
             class: StandardCartPoleForHydro::new(&system.cfg),
             behaviour: HydroBehaviour::new(&system.cfg),
@@ -915,11 +925,7 @@ impl Domain for HydroDomain {
     /// Range-normalised L1 over all four state dimensions (the grid's
     /// ranges) plus `|a - a'| / (a_max - a_min)`, the paper's Sec. V-C.
     fn distance(&self) -> DistanceSpec {
-        let space = &self.system.space;
-        DistanceSpec {
-            weights: (0..4).map(|d| 1.0 / space.range(d)).collect(),
-            action: ActionTerm::Weighted(1.0 / self.system.actions.span()),
-        }
+        distance(&self.system)
     }
     /// The true system has hidden state (fluid lag, actuator, delay): it
     /// cannot be written as dynamics over the observed state, so there is
