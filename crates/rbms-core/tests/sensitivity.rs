@@ -65,7 +65,8 @@ fn cart_pole_random_models_balance_the_pole_far_more_often_than_random_policies(
     };
     let (models, policies) = (run(false), run(true));
     eprintln!("{models:?}\n{policies:?}");
-    // Measured with 24 draws: 24 of 24 models and 1 of 24 policies.
+    // Measured: 16 of 16 models and 1 of 16 policies (24 draws, with the
+    // x feedback the class has since dropped: 24 of 24 and 1 of 24).
     assert!(models.at_least.unwrap().1 >= 0.8, "{models:?}");
     assert!(policies.at_least.unwrap().1 <= 0.2, "{policies:?}");
     // In the diagnostic's own terms: a poor model (10 % quantile) does
