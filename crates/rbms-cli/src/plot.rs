@@ -252,7 +252,9 @@ fn write_svg(path: &Path, size: (u32, u32), scene: &impl Scene) -> Result<()> {
     })
 }
 
-fn with_extension_appended(stem: &Path, ext: &str) -> PathBuf {
+/// `<stem>.<ext>`, keeping every dot of the stem (`Path::with_extension`
+/// would turn experiment `fig5-b0.1`'s CSV into `fig5-b0.csv`).
+pub(crate) fn with_extension_appended(stem: &Path, ext: &str) -> PathBuf {
     let mut s: OsString = stem.as_os_str().to_owned();
     s.push(".");
     s.push(ext);

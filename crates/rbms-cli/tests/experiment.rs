@@ -370,6 +370,31 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
     };
     assert_eq!(methods(&joined), methods(&whole));
     assert!(std::fs::metadata(d.join("merged/tiny.png")).unwrap().len() > 5_000);
+    // A dot in the experiment's name stays in every output's name.
+    std::fs::write(
+        d.join("dotted.toml"),
+        read("both.toml").replace("name = \"tiny\"", "name = \"tiny-b0.1\""),
+    )
+    .unwrap();
+    run_ok(
+        d,
+        &[
+            "experiment",
+            "report",
+            "dotted.toml",
+            "--from-csv",
+            "a/tiny.csv",
+            "--out",
+            "dotted",
+        ],
+        "2",
+    );
+    for ext in ["csv", "png", "svg"] {
+        assert!(
+            d.join(format!("dotted/tiny-b0.1.{ext}")).exists(),
+            "no tiny-b0.1.{ext}"
+        );
+    }
 
     let fails = |csv: &str, needle: &str| {
         std::fs::write(d.join("bad.csv"), csv).unwrap();

@@ -11,8 +11,8 @@ use super::spec::{ExperimentSpec, Kind, Metric};
 use super::store::{Record, Status};
 use crate::atomic::write_atomically;
 use crate::plot::{
-    write_line_figure, write_phase_figure, write_phase_panels, LineFigure, PhaseFigure, Segment,
-    Series,
+    with_extension_appended, write_line_figure, write_phase_figure, write_phase_panels, LineFigure,
+    PhaseFigure, Segment, Series,
 };
 
 /// One point of a figure.
@@ -118,7 +118,7 @@ fn csv_header(spec: &ExperimentSpec) -> Vec<&'static str> {
 
 /// Write a sweep's points as `<stem>.csv` and its line figure.
 fn write_points(spec: &ExperimentSpec, points: &[Point], stem: &Path) -> Result<Vec<PathBuf>> {
-    let csv = stem.with_extension("csv");
+    let csv = with_extension_appended(&stem, "csv");
     let timed = spec.metric == Metric::TimeStabilised;
     write_atomically(&csv, |w| {
         writeln!(w, "{}", csv_header(spec).join(","))?;
@@ -406,7 +406,7 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
             if panels.is_empty() {
                 bail!("no successful records of `{}` to plot", spec.name);
             }
-            let csv = stem.with_extension("csv");
+            let csv = with_extension_appended(&stem, "csv");
             write_atomically(&csv, |w| Ok(w.write_all(rows.as_bytes())?))?;
             written.push(csv);
             written.extend(if panels.len() == 1 {
