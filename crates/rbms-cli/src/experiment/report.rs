@@ -118,7 +118,7 @@ fn csv_header(spec: &ExperimentSpec) -> Vec<&'static str> {
 
 /// Write a sweep's points as `<stem>.csv` and its line figure.
 fn write_points(spec: &ExperimentSpec, points: &[Point], stem: &Path) -> Result<Vec<PathBuf>> {
-    let csv = with_extension_appended(&stem, "csv");
+    let csv = with_extension_appended(stem, "csv");
     let timed = spec.metric == Metric::TimeStabilised;
     write_atomically(&csv, |w| {
         writeln!(w, "{}", csv_header(spec).join(","))?;
