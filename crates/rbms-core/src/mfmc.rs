@@ -17,6 +17,7 @@
 //! by its undo log ([`KdTree::reset`]) and returns it, sparing the next
 //! call an allocation and initialisation the size of the index.
 
+use std::collections::HashMap;
 use std::sync::atomic::{AtomicU8, Ordering};
 use std::sync::{Mutex, PoisonError};
 
@@ -450,6 +451,16 @@ impl<'a> MfmcEstimator<'a> {
                     .unwrap_or_else(|| ActionMemo::new(self.data.len()))
             })
             .collect();
+        // Per tree and position, the logged episode of the transition: a
+        // resample is then its episodes' draw counts, with no per-transition
+        // table to fill for each resample.
+        let mut run_of: Vec<Vec<u32>> = self.index.trees.iter().map(|t| vec![0; t.len()]).collect();
+        for (r, run) in runs.iter().enumerate() {
+            for i in run.clone() {
+                let (g, pos) = self.index.position[i];
+                run_of[g as usize][pos as usize] = r as u32;
+            }
+        }
         let by_resample: Vec<Vec<f64>> = (0..resamples)
             .into_par_iter()
             .map(|b| {
@@ -457,14 +468,6 @@ impl<'a> MfmcEstimator<'a> {
                 let mut draws = vec![0u32; runs.len()];
                 for _ in 0..runs.len() {
                     draws[rng.random_range(0..runs.len())] += 1;
-                }
-                let mut copies: Vec<Vec<u32>> =
-                    self.index.trees.iter().map(|t| vec![0; t.len()]).collect();
-                for (run, &n) in runs.iter().zip(&draws) {
-                    for i in run.clone() {
-                        let (g, pos) = self.index.position[i];
-                        copies[g as usize][pos as usize] = n;
-                    }
                 }
                 let starts: Vec<Vec<f64>> = (0..self.config.episodes)
                     .map(|_| {
@@ -478,12 +481,16 @@ impl<'a> MfmcEstimator<'a> {
                     .zip(&memos)
                     .map(|(policy, memo)| {
                         let mut removals = self.take_removals();
-                        let mut left = copies.clone();
+                        let mut drawn = Drawn {
+                            draws: &draws,
+                            run_of: &run_of,
+                            matched: HashMap::new(),
+                        };
                         let e = self.estimate_with(
                             *policy,
                             &mut removals,
                             &starts,
-                            Some(&mut left),
+                            Some(&mut drawn),
                             Some(memo),
                         );
                         self.give_back(removals);
@@ -498,15 +505,14 @@ impl<'a> MfmcEstimator<'a> {
     }
 
     /// One estimate with fresh removal state `removals` from `starts`;
-    /// with `copies` (per tree and position, how often a bootstrap
-    /// resample drew the transition) only drawn transitions match, each as
-    /// often as drawn.
+    /// with `drawn` (a bootstrap resample) only drawn transitions match,
+    /// each as often as drawn.
     fn estimate_with(
         &self,
         policy: &dyn Policy,
         removals: &mut [Removals],
         starts: &[Vec<f64>],
-        mut copies: Option<&mut [Vec<u32>]>,
+        mut drawn: Option<&mut Drawn<'_>>,
         memo: Option<&ActionMemo>,
     ) -> Result<MfmcEstimate, MfmcError> {
         let index = self.index;
@@ -531,8 +537,8 @@ impl<'a> MfmcEstimator<'a> {
                 let g = index.group(a);
                 index.coords(s, values[a], &mut q);
                 let tree = &index.trees[g];
-                let found = match copies.as_deref() {
-                    Some(c) => tree.nearest_live(&q, &removals[g], |j| c[g][j] == 0),
+                let found = match drawn.as_deref() {
+                    Some(d) => tree.nearest_live(&q, &removals[g], |j| d.copies(g, j) == 0),
                     None => tree.nearest(&q, &removals[g]),
                 };
                 let Some((pos, id, d)) = found else {
@@ -553,9 +559,8 @@ impl<'a> MfmcEstimator<'a> {
                         }
                     }
                 };
-                match copies.as_deref_mut() {
-                    Some(c) if c[g][pos] > 1 => c[g][pos] -= 1,
-                    _ => tree.remove(pos, &mut removals[g]),
+                if !drawn.as_deref_mut().is_some_and(|d| d.keeps_a_copy(g, pos)) {
+                    tree.remove(pos, &mut removals[g]);
                 }
                 let i = id as usize;
                 used += 1;
@@ -593,6 +598,36 @@ impl<'a> MfmcEstimator<'a> {
             exhausted_episodes: exhausted,
             trace,
         })
+    }
+}
+
+/// One bootstrap resample as one estimate sees it: how often each
+/// transition was drawn (its logged episode's draw count) and how many of
+/// those copies the estimate has matched. The last copy is removed from
+/// the kd-tree like an ordinary match, so only the earlier ones are
+/// counted here (at most `p T` entries).
+struct Drawn<'a> {
+    /// Draws of each logged episode.
+    draws: &'a [u32],
+    /// Per tree and position, the logged episode of the transition.
+    run_of: &'a [Vec<u32>],
+    /// Copies matched so far, by (tree, position), while more remain.
+    matched: HashMap<(usize, usize), u32>,
+}
+
+impl Drawn<'_> {
+    /// The copies the resample drew of the transition at `pos` in tree `g`.
+    fn copies(&self, g: usize, pos: usize) -> u32 {
+        self.draws[self.run_of[g][pos] as usize]
+    }
+
+    /// Match one copy of it: whether another copy is left to match (else
+    /// this was the last, and the caller removes it from the tree).
+    fn keeps_a_copy(&mut self, g: usize, pos: usize) -> bool {
+        let copies = self.copies(g, pos);
+        let matched = self.matched.entry((g, pos)).or_insert(0);
+        *matched += 1;
+        *matched < copies
     }
 }
 
