@@ -341,21 +341,28 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
         );
     }
     // ML is in both halves: its points must agree, and they are drawn once.
-    let merged = run_ok(
-        d,
-        &[
-            "experiment",
-            "report",
-            "both.toml",
-            "--from-csv",
-            "a/tiny.csv",
-            "--from-csv",
-            "b/tiny.csv",
-            "--out",
-            "merged",
-        ],
-        "2",
+    // `experiment report both.toml` with these arguments.
+    let report = |args: &[&str]| {
+        let all: Vec<&str> = ["experiment", "report", "both.toml"]
+            .into_iter()
+            .chain(args.iter().copied())
+            .collect();
+        rbms(d, &all, "2")
+    };
+    let out = report(&[
+        "--from-csv",
+        "a/tiny.csv",
+        "--from-csv",
+        "b/tiny.csv",
+        "--out",
+        "merged",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
     );
+    let merged = String::from_utf8_lossy(&out.stdout);
     assert!(merged.contains("merged/tiny.png"), "{merged}");
     let read = |p: &str| std::fs::read_to_string(d.join(p)).unwrap();
     let (whole, joined) = (read("all/tiny.csv"), read("merged/tiny.csv"));
@@ -398,21 +405,14 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
 
     let fails = |csv: &str, needle: &str| {
         std::fs::write(d.join("bad.csv"), csv).unwrap();
-        let out = rbms(
-            d,
-            &[
-                "experiment",
-                "report",
-                "both.toml",
-                "--from-csv",
-                "a/tiny.csv",
-                "--from-csv",
-                "bad.csv",
-                "--out",
-                "bad",
-            ],
-            "2",
-        );
+        let out = report(&[
+            "--from-csv",
+            "a/tiny.csv",
+            "--from-csv",
+            "bad.csv",
+            "--out",
+            "bad",
+        ]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{needle}: succeeded");
         assert!(err.contains(needle), "`{needle}` not in {err}");
@@ -455,19 +455,7 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
         &header.replace("mean_return", "mean_seconds"),
         "bad.csv: line 1: expected the header of experiment `tiny`'s report",
     );
-    let out = rbms(
-        d,
-        &[
-            "experiment",
-            "report",
-            "both.toml",
-            "--from-csv",
-            "a/tiny.csv",
-            "--store",
-            "all.db",
-        ],
-        "2",
-    );
+    let out = report(&["--from-csv", "a/tiny.csv", "--store", "all.db"]);
     assert!(
         !out.status.success()
             && String::from_utf8_lossy(&out.stderr).contains("cannot be used with")
