@@ -20,6 +20,7 @@
 //! parameter `j` linearly or logarithmically in its box.
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use rand::Rng;
@@ -102,10 +103,23 @@ impl SearchSpace<'_> {
 /// `J(theta)`: the MFMC estimate of the return of the policy `theta` names
 /// (planned from the model at `theta`, or the policy class at `theta`).
 /// Memoised by the exact bits of `theta`.
+///
+/// A point is *charged* the first time a search asks for it through
+/// [`evaluate_batch`](Self::evaluate_batch): that is what a budget counts.
+/// A point computed ahead ([`evaluate_ahead`](Self::evaluate_ahead)) is
+/// kept uncharged until then, so computing ahead changes when a value is
+/// computed, never what a search charges or returns.
 pub struct RbmsObjective<'a> {
     space: SearchSpace<'a>,
     mfmc: &'a MfmcEstimator<'a>,
-    memo: Mutex<HashMap<Vec<u64>, Evaluated>>,
+    memo: Mutex<HashMap<Vec<u64>, Memoised>>,
+    /// Objective evaluations computed so far, charged or ahead.
+    computed: AtomicUsize,
+}
+
+struct Memoised {
+    evaluated: Evaluated,
+    charged: bool,
 }
 
 impl<'a> RbmsObjective<'a> {
@@ -134,6 +148,7 @@ impl<'a> RbmsObjective<'a> {
             space,
             mfmc,
             memo: Mutex::new(HashMap::new()),
+            computed: AtomicUsize::new(0),
         }
     }
 
@@ -176,38 +191,88 @@ impl<'a> RbmsObjective<'a> {
         Ok(estimate)
     }
 
-    /// Whether `theta` has been evaluated already.
-    pub fn is_cached(&self, theta: &[f64]) -> bool {
+    /// Whether `theta` has been charged already (asked for through
+    /// [`evaluate_batch`](Self::evaluate_batch)).
+    pub fn is_charged(&self, theta: &[f64]) -> bool {
         self.memo
             .lock()
             .expect("memo lock")
-            .contains_key(&Self::key(theta))
+            .get(&Self::key(theta))
+            .is_some_and(|m| m.charged)
     }
 
-    /// Evaluate a batch: cached points are returned from the memo, new ones
-    /// are computed in parallel. The second value is how many were new.
+    /// Objective evaluations computed so far, charged or ahead.
+    pub fn computed(&self) -> usize {
+        self.computed.load(Ordering::Relaxed)
+    }
+
+    /// Evaluate a batch and charge it: points charged before are returned
+    /// from the memo, new ones are taken from the points computed ahead or
+    /// computed in parallel. The second value is how many were newly
+    /// charged.
     pub fn evaluate_batch(&self, thetas: &[Vec<f64>]) -> (Vec<Evaluated>, usize) {
-        let mut fresh: Vec<Vec<f64>> = Vec::new();
+        self.evaluate(thetas, true)
+    }
+
+    /// Evaluate a batch without charging it: what is not memoised yet is
+    /// computed in parallel and kept for a later
+    /// [`evaluate_batch`](Self::evaluate_batch). The second value is how
+    /// many points this call computed.
+    pub fn evaluate_ahead(&self, thetas: &[Vec<f64>]) -> (Vec<Evaluated>, usize) {
+        self.evaluate(thetas, false)
+    }
+
+    fn evaluate(&self, thetas: &[Vec<f64>], charge: bool) -> (Vec<Evaluated>, usize) {
+        let keys: Vec<Vec<u64>> = thetas.iter().map(|t| Self::key(t)).collect();
+        let (mut newly_charged, mut missing) = (Vec::new(), Vec::new());
         {
             let memo = self.memo.lock().expect("memo lock");
-            for t in thetas {
-                let k = Self::key(t);
-                if !memo.contains_key(&k) && !fresh.iter().any(|f| Self::key(f) == k) {
-                    fresh.push(t.clone());
+            for (t, k) in thetas.iter().zip(&keys) {
+                match memo.get(k) {
+                    Some(m) if m.charged || !charge => {}
+                    Some(_) => {
+                        if !newly_charged.contains(k) {
+                            newly_charged.push(k.clone());
+                        }
+                    }
+                    None => {
+                        if !missing.iter().any(|(mk, _)| mk == k) {
+                            missing.push((k.clone(), t.clone()));
+                        }
+                    }
                 }
             }
         }
-        let computed: Vec<Evaluated> = fresh
+        let computed: Vec<Evaluated> = missing
             .par_iter()
-            .map(|t| self.evaluate_uncached(t))
+            .map(|(_, t)| self.evaluate_uncached(t))
             .collect();
+        let computed_here = computed.len();
+        self.computed.fetch_add(computed_here, Ordering::Relaxed);
         let mut memo = self.memo.lock().expect("memo lock");
+        let mut charged = 0;
         for e in computed {
-            memo.insert(Self::key(&e.theta), e);
+            // Another thread may have computed the same point meanwhile:
+            // the value is the same, and a charge it made stays.
+            let m = memo.entry(Self::key(&e.theta)).or_insert(Memoised {
+                evaluated: e,
+                charged: false,
+            });
+            if charge && !m.charged {
+                m.charged = true;
+                charged += 1;
+            }
+        }
+        for k in &newly_charged {
+            let m = memo.get_mut(k).expect("memoised above");
+            if !m.charged {
+                m.charged = true;
+                charged += 1;
+            }
         }
         (
-            thetas.iter().map(|t| memo[&Self::key(t)].clone()).collect(),
-            fresh.len(),
+            keys.iter().map(|k| memo[k].evaluated.clone()).collect(),
+            if charge { charged } else { computed_here },
         )
     }
 }
@@ -262,6 +327,13 @@ pub trait SearchContext {
     /// Scores of unit-cube points (failures are `-inf`), or `None` once the
     /// start's evaluation budget is spent.
     fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>>;
+
+    /// Whether this climb begins at a random restart rather than at the
+    /// first start (ML), which the method trusts. A strategy may explore
+    /// less from a restart. A context that does not say is a first start.
+    fn climbs_a_restart(&self) -> bool {
+        false
+    }
 }
 
 /// A local search over the unit cube from one start.
@@ -381,16 +453,26 @@ impl SearchKind {
 /// differences with perturbation `h` per coordinate, a step of length
 /// `step` along the normalised gradient, accepted if it improves `J` by more
 /// than `margin`; otherwise step and perturbation shrink. Because `J` is
-/// piecewise constant, a zero gradient first widens `h` (up to `max_h`) to
-/// find the edge of the plateau.
+/// piecewise constant, a zero gradient first widens `h` (up to `max_h`
+/// from the first start, `restart_max_h` from a random restart) to find
+/// the edge of the plateau.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GradientAscent {
     /// Initial step length in the unit cube (halved on every rejection).
     pub step: f64,
     /// Initial finite-difference perturbation per coordinate.
     pub h: f64,
-    /// Largest perturbation tried when the gradient is zero (plateau).
+    /// Largest perturbation tried from the first start when the gradient
+    /// is zero (plateau).
     pub max_h: f64,
+    /// Largest perturbation tried from a random restart when the gradient
+    /// is zero. By default `h`: a restart that lands on a plateau is given
+    /// up after one ring of probes. Widening cost such a restart 16 of its
+    /// 21 evaluations on mountain car, where most restarts land on the
+    /// plateau of models whose car never reaches the goal, and in the
+    /// measured fits a restart that began on a plateau never supplied the
+    /// answer (README, Performance).
+    pub restart_max_h: f64,
     /// The search stops once the step falls below this.
     pub tolerance: f64,
     /// A step must improve `J` by more than this to be accepted.
@@ -403,6 +485,7 @@ impl Default for GradientAscent {
             step: 0.1,
             h: 0.02,
             max_h: 0.2,
+            restart_max_h: 0.02,
             tolerance: 0.005,
             margin: 0.0,
         }
@@ -418,6 +501,11 @@ impl SearchStrategy for GradientAscent {
         let n = start.unit.len();
         let (mut u, mut j) = (start.unit, start.score);
         let (mut step, mut h) = (self.step, self.h);
+        let max_h = if ctx.climbs_a_restart() {
+            self.restart_max_h
+        } else {
+            self.max_h
+        };
         while step >= self.tolerance {
             let mut probes = Vec::with_capacity(2 * n);
             for k in 0..n {
@@ -450,10 +538,10 @@ impl SearchStrategy for GradientAscent {
                 .collect();
             let norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
             if norm == 0.0 {
-                if h >= self.max_h {
+                if h >= max_h {
                     return;
                 }
-                h = (h * 2.0).min(self.max_h);
+                h = (h * 2.0).min(max_h);
                 continue;
             }
             let mut next: Vec<f64> = u
@@ -632,37 +720,92 @@ struct Context<'o, 'p> {
     remaining: usize,
     /// Points (fresh or memoised) this start may still request.
     requests_left: usize,
+    monitor: &'p dyn Monitor,
+    /// Where a charged climb records what it used; `None` while climbing
+    /// ahead, which charges nothing and records nothing.
+    ledger: Option<Ledger<'p>>,
+}
+
+/// The search's accounts, shared by its charged climbs in start order.
+struct Ledger<'p> {
     used: &'p mut usize,
     trace: &'p mut Vec<TraceEntry>,
     best: &'p mut Option<Evaluated>,
-    monitor: &'p dyn Monitor,
     /// Set when the monitor asked to stop: the search then fails.
     stopped: &'p mut bool,
 }
 
-impl Context<'_, '_> {
+impl<'o, 'p> Context<'o, 'p> {
+    fn new(
+        objective: &'o RbmsObjective<'o>,
+        start: usize,
+        share: usize,
+        monitor: &'p dyn Monitor,
+        ledger: Option<Ledger<'p>>,
+    ) -> Self {
+        Self {
+            objective,
+            start,
+            remaining: share,
+            requests_left: REQUESTS_PER_EVALUATION * share,
+            monitor,
+            ledger,
+        }
+    }
+
     fn run(&mut self, thetas: Vec<Vec<f64>>) -> Vec<Evaluated> {
+        let Some(ledger) = &mut self.ledger else {
+            let (evals, computed) = self.objective.evaluate_ahead(&thetas);
+            self.remaining = self.remaining.saturating_sub(computed);
+            self.monitor.advance(self.objective.computed());
+            return evals;
+        };
         let (evals, fresh) = self.objective.evaluate_batch(&thetas);
-        *self.used += fresh;
+        *ledger.used += fresh;
         self.remaining = self.remaining.saturating_sub(fresh);
         for e in &evals {
-            self.trace.push(TraceEntry {
+            ledger.trace.push(TraceEntry {
                 start: self.start,
                 theta: e.theta.clone(),
                 value: e.value(),
             });
             // Strictly better only: the earliest best point is kept, so the
             // first start (ML) wins ties.
-            if self.best.as_ref().is_none_or(|b| e.score() > b.score()) {
-                *self.best = Some(e.clone());
+            if ledger.best.as_ref().is_none_or(|b| e.score() > b.score()) {
+                *ledger.best = Some(e.clone());
             }
         }
-        self.monitor.advance(*self.used);
+        self.monitor.advance(self.objective.computed());
         evals
+    }
+
+    /// Evaluate the start point, then climb from it.
+    fn climb(&mut self, strategy: &dyn SearchStrategy, theta: &[f64]) -> Evaluated {
+        let at_start = self.run(vec![theta.to_vec()]).remove(0);
+        let unit = self
+            .objective
+            .space()
+            .params()
+            .iter()
+            .zip(theta)
+            .map(|(p, &t)| p.to_unit(t).clamp(0.0, 1.0))
+            .collect();
+        strategy.climb(
+            Probe {
+                unit,
+                score: at_start.score(),
+            },
+            self,
+        );
+        at_start
     }
 }
 
 impl SearchContext for Context<'_, '_> {
+    fn climbs_a_restart(&self) -> bool {
+        self.start > 0
+    }
+
     fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
         if units.is_empty() {
             return Some(Vec::new());
@@ -673,7 +816,9 @@ impl SearchContext for Context<'_, '_> {
             return None;
         }
         if self.monitor.should_stop() {
-            *self.stopped = true;
+            if let Some(ledger) = &mut self.ledger {
+                *ledger.stopped = true;
+            }
             return None;
         }
         self.requests_left -= units.len();
@@ -683,11 +828,15 @@ impl SearchContext for Context<'_, '_> {
             .iter()
             .map(|u| specs.iter().zip(u).map(|(p, &x)| p.from_unit(x)).collect())
             .collect();
+        if self.ledger.is_none() {
+            let evals = self.run(thetas);
+            return Some(evals.iter().map(Evaluated::score).collect());
+        }
         // Cut the batch where its fresh points would exceed the budget left.
         let mut take = 0;
         let mut fresh: Vec<&Vec<f64>> = Vec::new();
         for t in &thetas {
-            let new = !self.objective.is_cached(t) && !fresh.contains(&t);
+            let new = !self.objective.is_charged(t) && !fresh.contains(&t);
             if new && fresh.len() == self.remaining {
                 break;
             }
@@ -722,19 +871,31 @@ impl Rbms<'_> {
     }
 
     /// Run the search from `first` and the random restarts; `monitor`
-    /// hears the number of evaluations used after every batch and is asked
-    /// before each whether to stop.
+    /// hears the number of objective evaluations computed after every
+    /// batch and is asked before each whether to stop.
+    ///
+    /// The climbs are charged one after another, in start order, each to
+    /// an even share of the budget left; but every start is first climbed
+    /// ahead, all at once, so that both cores compute the points the
+    /// charged climbs will ask for. The objective is a pure function of
+    /// `theta`, so the result, trace and evaluation count are those of the
+    /// climbs charged alone, for any thread count; climbing ahead only
+    /// moves when values are computed (and computes a few that the budget
+    /// then cuts).
     pub fn run(&self, first: &[f64], monitor: &dyn Monitor) -> Result<RbmsResult, SearchError> {
         self.config.validate()?;
-        let space = self.objective.space();
-        let specs = space.params();
         let starts = self.starts(first);
+        // Ahead, each start gets the share the first start is charged.
+        let ahead_share = self.config.budget.div_ceil(starts.len());
+        starts.par_iter().enumerate().for_each(|(i, theta)| {
+            Context::new(self.objective, i, ahead_share, monitor, None).climb(self.strategy, theta);
+        });
         let mut used = 0usize;
         let mut trace = Vec::new();
         let mut best = None;
         let mut first_start = None;
         let mut stopped = false;
-        for (i, theta) in starts.into_iter().enumerate() {
+        for (i, theta) in starts.iter().enumerate() {
             let left = self.config.budget.saturating_sub(used);
             // A stop request ends the whole search, not just this climb.
             stopped = stopped || monitor.should_stop();
@@ -743,33 +904,17 @@ impl Rbms<'_> {
             }
             // An even share of what is left, so later restarts always run.
             let share = left.div_ceil(self.config.restarts + 1 - i);
-            let mut ctx = Context {
-                objective: self.objective,
-                start: i,
-                remaining: share,
-                requests_left: REQUESTS_PER_EVALUATION * share,
+            let ledger = Ledger {
                 used: &mut used,
                 trace: &mut trace,
                 best: &mut best,
-                monitor,
                 stopped: &mut stopped,
             };
-            let at_start = ctx.run(vec![theta.clone()]).remove(0);
+            let at_start = Context::new(self.objective, i, share, monitor, Some(ledger))
+                .climb(self.strategy, theta);
             if i == 0 {
-                first_start = Some(at_start.clone());
+                first_start = Some(at_start);
             }
-            let unit = specs
-                .iter()
-                .zip(&theta)
-                .map(|(p, &t)| p.to_unit(t).clamp(0.0, 1.0))
-                .collect();
-            self.strategy.climb(
-                Probe {
-                    unit,
-                    score: at_start.score(),
-                },
-                &mut ctx,
-            );
         }
         if stopped {
             return Err(SearchError::Interrupted(Interrupted));
@@ -849,6 +994,58 @@ mod tests {
                 ctx.requests
             );
         }
+    }
+
+    /// A plateau at 0 with a step up to 1 at `u[0] > 0.55`: its edge is
+    /// 0.05 from the start at 0.5, beyond the first ring of probes
+    /// (`h = 0.02`) but within the widest (`max_h = 0.2`).
+    struct Ledge {
+        restart: bool,
+        evaluations: usize,
+        best: f64,
+    }
+
+    impl SearchContext for Ledge {
+        fn evaluate(&mut self, units: &[Vec<f64>]) -> Option<Vec<f64>> {
+            self.evaluations += units.len();
+            let scores: Vec<f64> = units
+                .iter()
+                .map(|u| if u[0] > 0.55 { 1.0 } else { 0.0 })
+                .collect();
+            self.best = scores.iter().copied().fold(self.best, f64::max);
+            Some(scores)
+        }
+
+        fn climbs_a_restart(&self) -> bool {
+            self.restart
+        }
+    }
+
+    #[test]
+    fn only_the_first_start_widens_its_probes_to_leave_a_plateau() {
+        let climb = |restart| {
+            let mut ctx = Ledge {
+                restart,
+                evaluations: 0,
+                best: 0.0,
+            };
+            GradientAscent::default().climb(
+                Probe {
+                    unit: vec![0.5, 0.5],
+                    score: 0.0,
+                },
+                &mut ctx,
+            );
+            ctx
+        };
+        let first = climb(false);
+        assert_eq!(first.best, 1.0, "the first start finds the plateau's edge");
+        let restart = climb(true);
+        assert_eq!(restart.best, 0.0);
+        assert_eq!(
+            restart.evaluations, 4,
+            "a restart on a plateau stops after one ring of 2n probes"
+        );
     }
 
     /// A smooth concave objective with a memo-free, budgeted context that

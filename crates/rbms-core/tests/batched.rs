@@ -202,9 +202,13 @@ fn a_monitor_stops_an_rbms_search_early_with_an_error() {
     };
     let out = fit(&d, Method::Rbms, &data, &settings, 1, &monitor);
     assert!(matches!(out, Err(MethodError::Interrupted(_))), "{out:?}");
+    // The starts are climbed side by side, so each climb in flight may
+    // finish the batch it began: at most one ring of 2n probes per start.
     let used = monitor.seen.load(Ordering::Relaxed);
+    let starts = RbmsSettings::default().restarts + 1;
+    let in_flight = starts * 2 * d.model_class().params().len();
     assert!(
-        (3..10).contains(&used),
-        "stopped soon after asked, at {used} evaluations"
+        (3..=3 + in_flight).contains(&used),
+        "stopped soon after asked, at {used} evaluations (at most {in_flight} in flight)"
     );
 }

@@ -121,3 +121,119 @@ fn rbms_policy_beats_ml_on_the_true_mountain_car() {
         );
     }
 }
+
+/// Gradient ascent widens its probes to leave a plateau only from the
+/// first start (ML): on mountain car the ML start sits on the plateau of
+/// models whose car never reaches the goal and widening finds its edge,
+/// while a random restart on a plateau is given up after one ring of
+/// probes (the executor tells the strategy which start it climbs).
+#[test]
+fn only_the_ml_start_widens_its_probes_on_a_plateau() {
+    // On the coarser test grid ML's own plan already reaches the goal.
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        grid_x: 250,
+        grid_v: 125,
+        ..Default::default()
+    })
+    .unwrap();
+    let data = d.simulator().unwrap().collect(300, 2);
+    let s = MethodSettings {
+        rbms: RbmsSettings {
+            search: Some(SearchKind::Gradient),
+            restarts: 6,
+            budget: 300,
+            ..RbmsSettings::default()
+        },
+        ..MethodSettings::default()
+    };
+    let f = fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap();
+    let FitReport::Rbms(r) = &f.report else {
+        panic!("an RBMS report")
+    };
+    let ring = 1 + 2 * d.model_class().params().len();
+    let climbs: Vec<Vec<f64>> = (0..=6)
+        .map(|start| {
+            r.trace
+                .iter()
+                .filter(|t| t.start == start)
+                .map(|t| t.value.unwrap_or(f64::NEG_INFINITY))
+                .collect()
+        })
+        .collect();
+    let flat = |c: &[f64]| c.len() >= ring && c[..ring].iter().all(|&v| v == c[0]);
+    assert!(
+        flat(&climbs[0]),
+        "the ML start is on a plateau: {:?}",
+        climbs[0]
+    );
+    assert!(
+        climbs[0].iter().any(|&v| v > climbs[0][0]),
+        "widening leads the ML start off its plateau: {:?}",
+        climbs[0]
+    );
+    let flat_restarts: Vec<&Vec<f64>> = climbs[1..].iter().filter(|c| flat(c)).collect();
+    assert!(!flat_restarts.is_empty(), "some restart lands on a plateau");
+    for c in flat_restarts {
+        assert_eq!(
+            c.len(),
+            ring,
+            "a restart on a plateau stops after one ring: {c:?}"
+        );
+    }
+}
+
+/// The search climbs every start ahead, side by side, before charging the
+/// climbs in start order; that is exact because a point computed ahead is
+/// charged as if it were computed when a charged climb asks for it. Held
+/// here with the budget binding and not: an objective warmed with every
+/// point of an earlier search (and points off its path) gives the same
+/// best point, trace and evaluation count as a cold one.
+#[test]
+fn points_computed_ahead_are_charged_as_if_computed_when_asked() {
+    use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+    use rbms_core::monitor::SILENT;
+    use rbms_core::planner::ValueIteration;
+    use rbms_core::search::{Rbms, RbmsConfig, RbmsObjective};
+
+    let d = small_domain();
+    let data = d.simulator().unwrap().collect(200, 4);
+    let task = d.task();
+    let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+    let config = MfmcConfig {
+        on_exhausted: Exhaustion::Pessimistic,
+        ..MfmcConfig::default()
+    };
+    let estimator = MfmcEstimator::new(task, &data, &index, config).unwrap();
+    let planner = ValueIteration::new(d.grid(), task).unwrap();
+    let strategy = SearchKind::Gradient.strategy();
+    let first = [-0.006, 3.1];
+    for budget in [14, 120] {
+        let search = |objective: &RbmsObjective| {
+            Rbms {
+                objective,
+                strategy: strategy.as_ref(),
+                config: RbmsConfig {
+                    restarts: 3,
+                    budget,
+                    seed: 5,
+                },
+            }
+            .run(&first, SILENT)
+            .unwrap()
+        };
+        let cold = RbmsObjective::new(task, d.model_class(), &planner, &estimator);
+        let alone = search(&cold);
+        assert!(alone.evaluations <= budget);
+        let warm = RbmsObjective::new(task, d.model_class(), &planner, &estimator);
+        let mut ahead: Vec<Vec<f64>> = alone.trace.iter().map(|t| t.theta.clone()).collect();
+        ahead.push(vec![-0.02, 1.5]);
+        let (_, computed) = warm.evaluate_ahead(&ahead);
+        assert!(computed > alone.evaluations.min(budget) / 2);
+        assert!(
+            ahead.iter().all(|t| !warm.is_charged(t)),
+            "ahead is not charged"
+        );
+        assert_eq!(search(&warm), alone, "budget {budget}");
+    }
+}
