@@ -755,3 +755,87 @@ pub fn sparsity(
     }
     Ok(worst)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Transition;
+    use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+    use crate::Domain;
+
+    /// Pushes in the direction the car moves (a policy that pumps energy).
+    struct WithVelocity;
+    impl Policy for WithVelocity {
+        fn act(&self, s: &[f64]) -> usize {
+            usize::from(s[1] >= 0.0)
+        }
+    }
+
+    /// The bootstrap's fast path (draw counts per episode, matched copies
+    /// counted sparsely, kd-trees shared with the plain estimate) against
+    /// its definition: MFMC from the resample's start states on a dataset
+    /// that holds each logged episode as many times as it was drawn, with
+    /// its own kd-trees. Multi-step mountain-car episodes, so copies are
+    /// matched across steps and artificial episodes.
+    #[test]
+    fn bootstrap_replicates_equal_mfmc_on_the_materialised_resamples() {
+        let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
+        let task = d.task();
+        let data = d.simulator().unwrap().collect(40, 3);
+        let config = MfmcConfig {
+            episodes: 6,
+            on_exhausted: Exhaustion::Pessimistic,
+            ..MfmcConfig::default()
+        };
+        let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+        let mfmc = MfmcEstimator::new(task, &data, &index, config.clone()).unwrap();
+        let (resamples, seed) = (12, 7);
+        let fast = mfmc.bootstrap(&[&WithVelocity], resamples, seed).unwrap();
+        let runs = episode_runs(&data);
+        let mut repeated = 0;
+        for (b, &replicate) in fast[0].iter().enumerate() {
+            // The resample as `bootstrap` defines it: draws, then starts.
+            let mut rng = rng_for(seed, Stream::Bootstrap, b as u64);
+            let mut draws = vec![0u32; runs.len()];
+            for _ in 0..runs.len() {
+                draws[rng.random_range(0..runs.len())] += 1;
+            }
+            let starts: Vec<Vec<f64>> = (0..config.episodes)
+                .map(|_| {
+                    let mut s = vec![0.0; task.state_dim()];
+                    task.sample_start(&mut rng, &mut s);
+                    s
+                })
+                .collect();
+            let mut resampled = Dataset::new(data.dim(), data.action_count());
+            let mut id = 0;
+            for (run, &copies) in runs.iter().zip(&draws) {
+                for _ in 0..copies {
+                    for i in run.clone() {
+                        resampled
+                            .push(Transition {
+                                episode: id,
+                                ..data.get(i)
+                            })
+                            .unwrap();
+                    }
+                    id += 1;
+                }
+            }
+            repeated += draws.iter().filter(|&&c| c > 1).count();
+            let own_index = MfmcIndex::new(&resampled, task, d.distance()).unwrap();
+            let own = MfmcEstimator::new(task, &resampled, &own_index, config.clone()).unwrap();
+            let mut removals = own.take_removals();
+            let oracle = own
+                .estimate_with(&WithVelocity, &mut removals, &starts, None, None)
+                .unwrap();
+            assert_eq!(replicate, oracle.mean_return, "resample {b}");
+        }
+        assert!(repeated > 0, "some episodes are drawn more than once");
+        assert!(
+            fast[0].iter().any(|&m| m != fast[0][0]),
+            "the resamples' estimates differ: {:?}",
+            fast[0]
+        );
+    }
+}

@@ -8,7 +8,8 @@
 
 /// Receives progress and may ask a computation to stop early.
 pub trait Monitor: Sync {
-    /// `done` units of work (RBMS: fresh evaluations) are finished.
+    /// `done` units of work are finished (RBMS: objective evaluations
+    /// computed, including those computed ahead of being charged).
     fn advance(&self, _done: usize) {}
 
     /// Whether the computation should stop at its next check; it then
