@@ -888,7 +888,11 @@ impl Rbms<'_> {
         // Ahead, each start gets the share the first start is charged.
         let ahead_share = self.config.budget.div_ceil(starts.len());
         starts.par_iter().enumerate().for_each(|(i, theta)| {
-            Context::new(self.objective, i, ahead_share, monitor, None).climb(self.strategy, theta);
+            // A stop request also cancels the climbs not yet begun.
+            if !monitor.should_stop() {
+                Context::new(self.objective, i, ahead_share, monitor, None)
+                    .climb(self.strategy, theta);
+            }
         });
         let mut used = 0usize;
         let mut trace = Vec::new();
