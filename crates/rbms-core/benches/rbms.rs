@@ -4,14 +4,17 @@
 //! budget 200) costs about `200 / throughput` seconds plus the ML fit.
 //! Policy search's objective (`rbms-ps`: MFMC of the switching-line policy,
 //! no planning) is measured beside it on the same estimator, so the ratio
-//! of the two is the saving per evaluation.
+//! of the two is the saving per evaluation. Last, a whole default search
+//! from the ML fit, in evaluations per second.
 
 mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::planner::ValueIteration;
-use rbms_core::search::{RbmsObjective, SearchSpace};
+use rbms_core::method::{fit, Method, MethodSettings};
+use rbms_core::monitor::SILENT;
+use rbms_core::search::{Rbms, RbmsConfig, RbmsObjective, SearchKind, SearchSpace};
 use rbms_core::Domain;
 
 fn rbms(c: &mut Criterion) {
@@ -52,6 +55,27 @@ fn rbms(c: &mut Criterion) {
         // Energy pumping with a switching line through (-0.4, 0): reaches the goal.
         b.iter(|| policies.evaluate_uncached(&[-0.4, 0.03]))
     });
+    // A whole default search from the ML fit (ML start + 4 restarts,
+    // budget 200, gradient ascent), in evaluations per second: the starts
+    // are climbed ahead side by side, so on two threads this is about
+    // twice the single-evaluation rate above, where a lone climb, which
+    // alternates a ring of probes with one step, used about 1.25 cores.
+    let ml = fit(&d, Method::Ml, &data, &MethodSettings::default(), 1, &|_| {}).unwrap();
+    let first = ml.model.theta().unwrap().to_vec();
+    let strategy = SearchKind::Gradient.strategy();
+    let search = || {
+        let objective = RbmsObjective::new(task, d.model_class(), &vi, &estimator);
+        Rbms {
+            objective: &objective,
+            strategy: strategy.as_ref(),
+            config: RbmsConfig::default(),
+        }
+        .run(&first, SILENT)
+        .unwrap()
+        .evaluations
+    };
+    g.throughput(Throughput::Elements(search() as u64));
+    g.bench_function("default_search_mountain_car", |b| b.iter(search));
     g.finish();
 }
 
