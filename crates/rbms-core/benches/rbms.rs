@@ -10,10 +10,10 @@
 mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
-use rbms_core::planner::ValueIteration;
 use rbms_core::method::{fit, Method, MethodSettings};
+use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::monitor::SILENT;
+use rbms_core::planner::ValueIteration;
 use rbms_core::search::{Rbms, RbmsConfig, RbmsObjective, SearchKind, SearchSpace};
 use rbms_core::Domain;
 
@@ -60,7 +60,15 @@ fn rbms(c: &mut Criterion) {
     // are climbed ahead side by side, so on two threads this is about
     // twice the single-evaluation rate above, where a lone climb, which
     // alternates a ring of probes with one step, used about 1.25 cores.
-    let ml = fit(&d, Method::Ml, &data, &MethodSettings::default(), 1, &|_| {}).unwrap();
+    let ml = fit(
+        &d,
+        Method::Ml,
+        &data,
+        &MethodSettings::default(),
+        1,
+        &|_| {},
+    )
+    .unwrap();
     let first = ml.model.theta().unwrap().to_vec();
     let strategy = SearchKind::Gradient.strategy();
     let search = || {
