@@ -481,11 +481,12 @@ pub struct GradientAscent {
 
 impl Default for GradientAscent {
     fn default() -> Self {
+        let h = 0.02;
         Self {
             step: 0.1,
-            h: 0.02,
+            h,
             max_h: 0.2,
-            restart_max_h: 0.02,
+            restart_max_h: h,
             tolerance: 0.005,
             margin: 0.0,
         }
