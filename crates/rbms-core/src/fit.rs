@@ -225,6 +225,15 @@ impl Residuals<'_> {
         let mut r = vec![0.0; self.data.len() * d];
         let block = self.class.batch_rows().min(self.data.len()).max(1);
         let states = self.data.states();
+        // The scales laid out like a chunk, so that scaling is one flat
+        // (vectorised) loop: the same divisions, so the same bits.
+        let scales: Vec<f64> = self
+            .scales
+            .iter()
+            .copied()
+            .cycle()
+            .take(d * block)
+            .collect();
         let ok = r.par_chunks_mut(d * block).enumerate().all(|(c, chunk)| {
             let rows = c * block..c * block + chunk.len() / d;
             let actions: Vec<usize> = rows.clone().map(|i| self.data.action(i)).collect();
@@ -235,10 +244,8 @@ impl Residuals<'_> {
                 chunk,
             );
             let observed = &self.data.next_states()[rows.start * d..rows.end * d];
-            for (row, obs) in chunk.chunks_exact_mut(d).zip(observed.chunks_exact(d)) {
-                for k in 0..d {
-                    row[k] = (row[k] - obs[k]) / self.scales[k];
-                }
+            for ((r, o), s) in chunk.iter_mut().zip(observed).zip(&scales) {
+                *r = (*r - o) / s;
             }
             chunk.iter().all(|v| v.is_finite())
         });
