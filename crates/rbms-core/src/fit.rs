@@ -360,8 +360,9 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
             };
             cols.push(col);
         }
+        // Column-major storage: the columns one after another.
         let m = cols[0].len();
-        Some(DMatrix::from_fn(m, n, |i, j| cols[j][i]))
+        Some(DMatrix::from_vec(m, n, cols.concat()))
     }
 }
 
