@@ -1,5 +1,7 @@
 //! Planner throughput in interpolated backups per second: mountain car on
 //! its 500 x 250 grid and cart-pole on its 50 x 30 x 30 grid, 2 actions,
+//! and the hydrodynamic surrogate on its 7 x 11 x 11 x 11 grid, 21
+//! actions (the 4-axis kernel Fig. 5's searches spend their time in), all
 //! T = 500 (the paper's settings), on one thread and on all threads.
 //! Throughput counts all `T - 1` sweeps; a plan whose values stop changing
 //! ends early (exactly), so its figure is an effective rate, and each
@@ -15,6 +17,7 @@ mod reference;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
+use rbms_core::domains::hydro::{HydroConfig, HydroDomain};
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::planner::ValueIteration;
 use rbms_core::task::Bound;
@@ -95,6 +98,28 @@ fn planning(c: &mut Criterion) {
         &cvi,
         cp.task(),
         &csucc,
+    );
+
+    // The surrogate: 4-axis backups, at its model class's box centre.
+    let hy = HydroDomain::new(HydroConfig::default()).unwrap();
+    let hvi = ValueIteration::new(hy.grid(), hy.task()).unwrap();
+    let centre: Vec<f64> = hy
+        .model_class()
+        .params()
+        .iter()
+        .map(|p| p.from_unit(0.5))
+        .collect();
+    let hmodel = Bound {
+        class: hy.model_class(),
+        theta: &centre,
+    };
+    let hsucc = hvi.successors(hy.task(), &hmodel).unwrap();
+    solve_on_each_thread_count(
+        &mut g,
+        "hydro_7x11x11x11_T500_solve",
+        &hvi,
+        hy.task(),
+        &hsucc,
     );
     g.finish();
 }

@@ -133,7 +133,7 @@ impl MlFit {
             let mut i = 0usize;
             subset = data.filter(|_| {
                 i += 1;
-                (i - 1) % stride == 0
+                (i - 1).is_multiple_of(stride)
             });
             Residuals {
                 data: &subset,

@@ -12,12 +12,14 @@
 //! arm in [`fit`], and its [`Model`] and [`FitReport`] variants if it needs
 //! new ones.
 
+use std::borrow::Cow;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
 use crate::config::{check, ConfigError};
 use crate::dataset::{Dataset, Transition};
+use crate::distance::DistanceSpec;
 use crate::domains::{Domain, Simulator};
 use crate::fit::{FitError, MlFit};
 use crate::mfmc::{
@@ -35,7 +37,7 @@ use crate::stats::{quantile, recentred_interval, Interval};
 use crate::tabular::{TabularCounter, TabularModel, TabularPolicy, Unvisited};
 use crate::task::{
     named, named_in, Bound, BoundPolicy, Dynamics, ModelClass, Named, ParamSpec, Policy,
-    PolicyClass,
+    PolicyClass, Task,
 };
 
 /// The learners the paper compares, and the true-model reference.
@@ -700,20 +702,28 @@ pub fn simulator<'d>(
 }
 
 /// A dataset and the deterministic work several methods on it share: ML's
-/// fit and RBMS's search.
+/// fit, MFMC's index of the data and RBMS's search.
 ///
 /// The methods of one experiment group start from ML's fit of the same
 /// data (ML itself, RBMS's start and baseline, the safe rule's, policy
-/// search's baseline), and `rbms` and `rbms-safe` run the same search
-/// (`confident` judges only the search's answer). Each is deterministic in
-/// what it is keyed by, so one computation serves them all with the same
-/// numbers. A result is kept with its key; a call with another key
-/// computes afresh (and keeps the first).
+/// search's baseline), every RBMS method estimates returns over the same
+/// index (its kd-trees are a tenth of a mountain-car group's work), and
+/// `rbms` and `rbms-safe` run the same search (`confident` judges only
+/// the search's answer). Each is deterministic in what it is keyed by, so
+/// one computation serves them all with the same numbers. A result is
+/// kept with its key; a call with another key computes afresh (and keeps
+/// the first).
 pub struct SharedFits<'a> {
     data: &'a Dataset,
     ml: Kept<(String, MlSettings, u64), (Vec<f64>, MlReport)>,
+    index: Kept<IndexKey, MfmcIndex>,
     search: Kept<SearchKey, RbmsResult>,
 }
+
+/// What MFMC's index of a dataset depends on besides the data: the
+/// distance and the task's action values (one tree per action when
+/// actions must match, the values as a coordinate when weighted).
+type IndexKey = (DistanceSpec, Vec<f64>);
 
 /// What a search's result depends on: the space searched (the model or
 /// policy class's name), the settings with the acceptance rule set aside
@@ -729,16 +739,24 @@ impl<K: PartialEq, V: Clone> Kept<K, V> {
     }
 
     /// The kept value if it was computed for `key`, else `compute()`'s
-    /// (kept when nothing is yet). Errors are never kept.
-    fn get_or_compute<E>(&self, key: K, compute: impl FnOnce() -> Result<V, E>) -> Result<V, E> {
+    /// (kept when nothing is yet; borrowed then too). Errors are never kept.
+    fn get_or_compute<E>(
+        &self,
+        key: K,
+        compute: impl FnOnce() -> Result<V, E>,
+    ) -> Result<Cow<'_, V>, E> {
         if let Some((kept, value)) = self.0.get() {
             if *kept == key {
-                return Ok(value.clone());
+                return Ok(Cow::Borrowed(value));
             }
+            return compute().map(Cow::Owned);
         }
         let value = compute()?;
-        let _ = self.0.set((key, value.clone()));
-        Ok(value)
+        match self.0.set((key, value)) {
+            Ok(()) => Ok(Cow::Borrowed(&self.0.get().expect("just set").1)),
+            // Another thread kept its value first: this one is still ours.
+            Err((_, value)) => Ok(Cow::Owned(value)),
+        }
     }
 }
 
@@ -748,6 +766,7 @@ impl<'a> SharedFits<'a> {
         Self {
             data,
             ml: Kept::new(),
+            index: Kept::new(),
             search: Kept::new(),
         }
     }
@@ -768,6 +787,19 @@ impl<'a> SharedFits<'a> {
         let key = (class.name().to_string(), settings.clone(), seed);
         self.ml
             .get_or_compute(key, || ml_fit(class, self.data, settings, seed))
+            .map(Cow::into_owned)
+    }
+
+    /// MFMC's index of the dataset for `task` under `distance`: the kept
+    /// one when it was built for the same distance and action values.
+    fn mfmc_index(
+        &self,
+        task: &dyn Task,
+        distance: DistanceSpec,
+    ) -> Result<Cow<'_, MfmcIndex>, MfmcError> {
+        let key = (distance.clone(), task.actions().values().to_vec());
+        self.index
+            .get_or_compute(key, || MfmcIndex::new(self.data, task, distance))
     }
 }
 
@@ -910,7 +942,7 @@ fn fit_rbms(
     let data = shared.data();
     let class = domain.model_class();
     let task = domain.task();
-    let index = MfmcIndex::new(data, task, domain.distance())?;
+    let index = shared.mfmc_index(task, domain.distance())?;
     let mfmc_seed = rbms.mfmc_seed.unwrap_or(seed);
     let mfmc_config = MfmcConfig {
         episodes: rbms.episodes_p,
@@ -1650,4 +1682,61 @@ pub fn mfmc_trace(
         ..MfmcSettings::default()
     };
     Ok(estimate(domain, data, &policy, &settings)?.estimate)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+
+    /// The RBMS methods of one group estimate over one index of their
+    /// data: asking again with the same distance and actions returns the
+    /// kept index itself (nothing is rebuilt), another distance gets its
+    /// own and the kept one stays, and fits through the shared index are
+    /// those of fresh fits (the sharing is exact).
+    #[test]
+    fn the_rbms_methods_of_a_group_share_one_mfmc_index() {
+        let d = MountainCarDomain::new(MountainCarConfig {
+            grid_x: 40,
+            grid_v: 30,
+            ..Default::default()
+        })
+        .unwrap();
+        let data = d.simulator().unwrap().collect(20, 1);
+        let shared = SharedFits::new(&data);
+        let task = d.task();
+        let first = shared.mfmc_index(task, d.distance()).unwrap();
+        let again = shared.mfmc_index(task, d.distance()).unwrap();
+        let (Cow::Borrowed(a), Cow::Borrowed(b)) = (&first, &again) else {
+            panic!("the kept index was not lent")
+        };
+        assert!(std::ptr::eq(*a, *b), "the index was built twice");
+        let mut other = d.distance();
+        other.weights[0] *= 2.0;
+        assert!(matches!(
+            shared.mfmc_index(task, other).unwrap(),
+            Cow::Owned(_)
+        ));
+        let kept = shared.mfmc_index(task, d.distance()).unwrap();
+        assert!(matches!(kept, Cow::Borrowed(k) if std::ptr::eq(k, *a)));
+
+        let settings = MethodSettings {
+            rbms: RbmsSettings {
+                budget: 10,
+                restarts: 1,
+                accept: Acceptance::Always,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        for method in [Method::Rbms, Method::RbmsSafe, Method::RbmsPs] {
+            let through = fit_shared(&d, method, &shared, &settings, 2, &|_| {}).unwrap();
+            let fresh = fit(&d, method, &data, &settings, 2, &|_| {}).unwrap();
+            assert_eq!(through.model, fresh.model, "{method:?}");
+            let (FitReport::Rbms(a), FitReport::Rbms(b)) = (&through.report, &fresh.report) else {
+                panic!("RBMS reports")
+            };
+            assert_eq!((&a.trace, &a.mfmc), (&b.trace, &b.mfmc), "{method:?}");
+        }
+    }
 }

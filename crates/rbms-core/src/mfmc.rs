@@ -214,6 +214,7 @@ impl MfmcEstimate {
 }
 
 /// The spatial index over a dataset under a distance.
+#[derive(Clone)]
 pub struct MfmcIndex {
     distance: DistanceSpec,
     /// State dimensions with non-zero weight.

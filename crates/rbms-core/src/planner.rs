@@ -193,8 +193,13 @@ impl<const D: usize> CellRun<'_, D> {
             "the last axis of the cells' grid must have stride 1"
         );
         #[cfg(target_arch = "x86_64")]
-        if is_x86_feature_detected!("avx2") && v.len() <= i32::MAX as usize {
-            return self.expected_into_avx2(v, out, first);
+        if v.len() <= i32::MAX as usize {
+            if is_x86_feature_detected!("avx512f") {
+                return self.expected_into_avx512(v, out, first);
+            }
+            if is_x86_feature_detected!("avx2") {
+                return self.expected_into_avx2(v, out, first);
+            }
         }
         self.expected_into_scalar(v, out, first, 0);
     }
@@ -260,6 +265,56 @@ impl<const D: usize> CellRun<'_, D> {
                 _mm256_max_ps(c[0], _mm256_loadu_ps(o))
             };
             _mm256_storeu_ps(o, q);
+        }
+        self.expected_into_scalar(v, out, first, vectors * lanes);
+    }
+
+    /// Sixteen nodes at a time, as [`CellRun::expected_into_avx2`] but
+    /// with 512-bit gathers of eight pairs: half the gather instructions
+    /// per node, which is where the 4-axis grids spend their time. The
+    /// pairs come back node-interleaved, and one two-source permute per
+    /// half separates the lower and upper corners in node order; the lerps
+    /// are the same as the scalar loop's, in the same order.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn expected_into_avx512(&self, v: &[f32], out: &mut [f32], first: bool) {
+        use std::arch::x86_64::*;
+        let lanes = 16;
+        let vectors = out.len() / lanes;
+        let last = D - 1;
+        let half = 1 << last;
+        let offs: [__m512i; 8] = std::array::from_fn(|c| _mm512_set1_epi32(self.offs[c] as i32));
+        let lower = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+        let upper = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+        let pairs = v.as_ptr().cast::<f64>();
+        for b in 0..vectors {
+            let i = b * lanes;
+            let base = _mm512_loadu_si512(self.base.as_ptr().add(i).cast());
+            let t = _mm512_loadu_ps(self.frac[last].as_ptr().add(i));
+            let mut c = [_mm512_setzero_ps(); 8];
+            for (k, c) in c.iter_mut().enumerate().take(half) {
+                let idx = _mm512_add_epi32(base, offs[k]);
+                let a = _mm512_i32gather_pd::<4>(_mm512_castsi512_si256(idx), pairs.cast());
+                let z = _mm512_i32gather_pd::<4>(_mm512_extracti64x4_epi64::<1>(idx), pairs.cast());
+                let (a, z) = (_mm512_castpd_ps(a), _mm512_castpd_ps(z));
+                let lo = _mm512_permutex2var_ps(a, lower, z);
+                let hi = _mm512_permutex2var_ps(a, upper, z);
+                *c = _mm512_add_ps(lo, _mm512_mul_ps(t, _mm512_sub_ps(hi, lo)));
+            }
+            for j in (0..last).rev() {
+                let t = _mm512_loadu_ps(self.frac[j].as_ptr().add(i));
+                for k in 0..(1 << j) {
+                    c[k] =
+                        _mm512_add_ps(c[k], _mm512_mul_ps(t, _mm512_sub_ps(c[k | 1 << j], c[k])));
+                }
+            }
+            let o = out.as_mut_ptr().add(i);
+            let q = if first {
+                c[0]
+            } else {
+                _mm512_max_ps(c[0], _mm512_loadu_ps(o))
+            };
+            _mm512_storeu_ps(o, q);
         }
         self.expected_into_scalar(v, out, first, vectors * lanes);
     }
@@ -893,13 +948,15 @@ mod tests {
         }
     }
 
-    /// Runs the dispatched (vector, where the CPU has it) and the scalar
-    /// loop over the same random cells, at lengths that leave a tail.
+    /// Runs every kernel this CPU has (the dispatched one, each vector
+    /// loop explicitly) and the scalar loop over the same random cells, at
+    /// lengths that leave a tail: each kernel's name and values, and the
+    /// scalar loop's values.
     fn vector_and_scalar_runs<const D: usize>(
         seed: u64,
         len: usize,
         first: bool,
-    ) -> (Vec<u32>, Vec<u32>) {
+    ) -> (Vec<(&'static str, Vec<u32>)>, Vec<u32>) {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         // A grid's strides: the last axis has stride 1.
@@ -925,29 +982,52 @@ mod tests {
             offs: &offs,
         };
         let start: Vec<f32> = (0..len).map(|_| rng.random_range(-3.0..3.0)).collect();
-        let (mut dispatched, mut scalar) = (start.clone(), start);
-        // SAFETY: every base is below 400 and the value vector is longer
-        // than 400 plus the last corner's offset.
-        unsafe {
-            run.expected_into(&v, &mut dispatched, first);
-            run.expected_into_scalar(&v, &mut scalar, first, 0);
-        }
         let bits = |x: Vec<f32>| x.into_iter().map(f32::to_bits).collect();
-        (bits(dispatched), bits(scalar))
+        // SAFETY (every call): every base is below 400 and the value vector
+        // is longer than 400 plus the last corner's offset.
+        let kernel = |name, f: &dyn Fn(&mut [f32])| {
+            let mut out = start.clone();
+            f(&mut out);
+            (name, bits(out))
+        };
+        let mut kernels = vec![kernel("dispatched", &|o| unsafe {
+            run.expected_into(&v, o, first)
+        })];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") {
+                kernels.push(kernel("avx2", &|o| unsafe {
+                    run.expected_into_avx2(&v, o, first)
+                }));
+            }
+            if is_x86_feature_detected!("avx512f") {
+                kernels.push(kernel("avx512", &|o| unsafe {
+                    run.expected_into_avx512(&v, o, first)
+                }));
+            }
+        }
+        let scalar = kernel("scalar", &|o| unsafe {
+            run.expected_into_scalar(&v, o, first, 0)
+        });
+        (kernels, scalar.1)
     }
 
     proptest::proptest! {
-        /// The vectorised sweep (AVX2 gathers on x86-64) gives the scalar
-        /// loop's values bit for bit, for every grid dimension, with and
-        /// without a running maximum, including the scalar tail.
+        /// Every vectorised sweep (AVX2 and AVX-512 gathers on x86-64, where
+        /// the CPU has them) gives the scalar loop's values bit for bit, for
+        /// every grid dimension, with and without a running maximum,
+        /// including the scalar tail.
         #[test]
         fn vector_sweep_is_bit_identical_to_the_scalar_loop(seed in 0u64..1000, len in 0usize..70, first: bool) {
-            let (a, b) = vector_and_scalar_runs::<2>(seed, len, first);
-            proptest::prop_assert_eq!(a, b);
-            let (a, b) = vector_and_scalar_runs::<3>(seed, len, first);
-            proptest::prop_assert_eq!(a, b);
-            let (a, b) = vector_and_scalar_runs::<4>(seed, len, first);
-            proptest::prop_assert_eq!(a, b);
+            for (kernels, scalar) in [
+                vector_and_scalar_runs::<2>(seed, len, first),
+                vector_and_scalar_runs::<3>(seed, len, first),
+                vector_and_scalar_runs::<4>(seed, len, first),
+            ] {
+                for (name, values) in kernels {
+                    proptest::prop_assert_eq!(&values, &scalar, "{}", name);
+                }
+            }
         }
     }
 
