@@ -59,8 +59,8 @@ pub fn training_data(
 
 /// Run `method` on `data` (drawn with `seed`) and score it. The fit, the
 /// evaluation rollouts and the MFMC start states all derive from `seed`, on
-/// their own streams. The methods of one group share `data`, so ML's fit is
-/// computed once for all of them.
+/// their own streams. The methods of one group share `data`, so ML's fit
+/// and MFMC's index are computed once for all of them.
 pub fn run_job(
     domain: &dyn Domain,
     method: Method,
@@ -71,7 +71,8 @@ pub fn run_job(
 ) -> Result<JobOutcome, MethodError> {
     let started = Instant::now();
     let fitted = fit_shared(domain, method, data, &settings.methods, seed, monitor)?;
-    let data = data.data();
+    let shared = data;
+    let data = shared.data();
     let policy = fitted.model.plan(domain)?;
     let evaluation = method::evaluate(domain, &policy, settings.rollouts, seed)?;
     let mfmc = if data.is_empty() {
@@ -83,7 +84,7 @@ pub fn run_job(
             seed,
             ..MfmcSettings::default()
         };
-        Some(method::estimate(domain, data, &policy, &mfmc)?.estimate)
+        Some(method::estimate_shared(domain, shared, &policy, &mfmc)?.estimate)
     };
     let (evaluations, selection) = match &fitted.report {
         method::FitReport::Rbms(r) => (Some(r.evaluations), r.selection.clone()),

@@ -48,6 +48,13 @@ pub struct MlFit {
     /// transitions; only the best is then refined on all the data. Keeps
     /// multi-start fits on millions of transitions fast.
     pub screening_transitions: usize,
+    /// Levenberg-Marquardt stops when a step is at most this fraction of
+    /// the parameters' norm (in the solver's unbounded coordinates), or
+    /// when the residual stops falling (at machine precision). The
+    /// solver's own default, 30 machine epsilons, spent a third to a half
+    /// of a paper-scale fit's residual passes on the last 1e-10 of theta;
+    /// this one moves the fitted parameters by about 1e-10 (relative).
+    pub step_tolerance: f64,
 }
 
 impl Default for MlFit {
@@ -57,6 +64,7 @@ impl Default for MlFit {
             seed: 0,
             max_evaluations: 400,
             screening_transitions: 50_000,
+            step_tolerance: 1e-10,
         }
     }
 }
@@ -101,6 +109,11 @@ impl MlFit {
             self.screening_transitions >= 1,
             "screening_transitions",
             "must be >= 1",
+        )?;
+        check(
+            self.step_tolerance.is_finite() && self.step_tolerance >= 0.0,
+            "step_tolerance",
+            "must be finite and >= 0",
         )
     }
 
@@ -144,7 +157,7 @@ impl MlFit {
         };
         let starts: Vec<FitStart> = initials
             .into_par_iter()
-            .map(|initial| screening.solve(initial, self.max_evaluations))
+            .map(|initial| screening.solve(initial, self))
             .collect();
         let best = starts
             .iter()
@@ -153,7 +166,7 @@ impl MlFit {
             .min_by(|a, b| a.1.mse.total_cmp(&b.1.mse).then(a.0.cmp(&b.0)))
             .map(|(i, _)| i)
             .ok_or(FitError::Diverged)?;
-        let refined = problem.solve(starts[best].theta.clone(), self.max_evaluations);
+        let refined = problem.solve(starts[best].theta.clone(), self);
         if !refined.mse.is_finite() {
             return Err(FitError::Diverged);
         }
@@ -252,7 +265,7 @@ impl Residuals<'_> {
         ok.then_some(r)
     }
 
-    fn solve(&self, initial: Vec<f64>, max_evaluations: usize) -> FitStart {
+    fn solve(&self, initial: Vec<f64>, settings: &MlFit) -> FitStart {
         let specs = self.class.params();
         let problem = LmProblem {
             residuals: *self,
@@ -260,7 +273,8 @@ impl Residuals<'_> {
             best: std::cell::RefCell::new((f64::INFINITY, Vec::new())),
         };
         let (problem, report) = LevenbergMarquardt::new()
-            .with_patience(max_evaluations.div_ceil(specs.len() + 1).max(1))
+            .with_xtol(settings.step_tolerance)
+            .with_patience(settings.max_evaluations.div_ceil(specs.len() + 1).max(1))
             .minimize(problem);
         let (best_norm, best_u) = problem.best.into_inner();
         let u = if best_norm.is_finite() {
@@ -481,5 +495,71 @@ mod tests {
         }
         let u = u_of(&specs, &[3.0]);
         assert!((theta_of(&specs, &u)[0] - 3.0).abs() < 1e-9);
+    }
+}
+
+#[cfg(test)]
+mod tolerance_tests {
+    use super::*;
+    use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+    use crate::Domain;
+
+    /// The default step tolerance stops Levenberg-Marquardt well before
+    /// machine precision on a misspecified class (mountain car with a
+    /// rock, so the residuals stay large), yet every start ends within
+    /// 1e-8 (relative) of where a tolerance of zero takes it, with a
+    /// residual as small to 1e-12; and a bad tolerance is rejected by name.
+    #[test]
+    fn the_step_tolerance_saves_evaluations_without_moving_the_fit() {
+        let d = MountainCarDomain::new(MountainCarConfig {
+            rock: 0.01,
+            ..Default::default()
+        })
+        .unwrap();
+        let data = d.simulator().unwrap().collect(150, 1);
+        // Every start sees all the data.
+        let default = MlFit {
+            screening_transitions: usize::MAX,
+            ..MlFit::default()
+        };
+        let loose = default.fit(d.model_class(), &data).unwrap();
+        let tight = MlFit {
+            step_tolerance: 0.0,
+            ..default.clone()
+        }
+        .fit(d.model_class(), &data)
+        .unwrap();
+        let used = |f: &FitResult| f.starts.iter().map(|s| s.evaluations).sum::<usize>();
+        assert!(
+            used(&loose) < used(&tight),
+            "{} vs {}",
+            used(&loose),
+            used(&tight)
+        );
+        for (l, t) in loose.starts.iter().zip(&tight.starts) {
+            for (a, b) in l.theta.iter().zip(&t.theta) {
+                assert!(
+                    (a - b).abs() <= 1e-8 * b.abs(),
+                    "{:?} vs {:?}",
+                    l.theta,
+                    t.theta
+                );
+            }
+            assert!(
+                (l.mse - t.mse).abs() <= 1e-12 * t.mse,
+                "{} vs {}",
+                l.mse,
+                t.mse
+            );
+        }
+        for bad in [-1e-3, f64::NAN, f64::INFINITY] {
+            let err = MlFit {
+                step_tolerance: bad,
+                ..MlFit::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(err.to_string().contains("step_tolerance"), "{err}");
+        }
     }
 }

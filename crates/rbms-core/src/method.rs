@@ -706,8 +706,9 @@ pub fn simulator<'d>(
 ///
 /// The methods of one experiment group start from ML's fit of the same
 /// data (ML itself, RBMS's start and baseline, the safe rule's, policy
-/// search's baseline), every RBMS method estimates returns over the same
-/// index (its kd-trees are a tenth of a mountain-car group's work), and
+/// search's baseline), every method's MFMC estimates use the same index
+/// (built per job, its kd-trees were a tenth of a mountain-car group's
+/// work), and
 /// `rbms` and `rbms-safe` run the same search (`confident` judges only
 /// the search's answer). Each is deterministic in what it is keyed by, so
 /// one computation serves them all with the same numbers. A result is
@@ -1577,7 +1578,18 @@ pub fn estimate(
     policy: &dyn Policy,
     settings: &MfmcSettings,
 ) -> Result<MfmcReport, MethodError> {
-    let (mut reports, _) = estimate_all(domain, data, &[policy], settings)?;
+    estimate_shared(domain, &SharedFits::new(data), policy, settings)
+}
+
+/// [`estimate`] over `shared`'s dataset with its kept MFMC index (what an
+/// experiment group's jobs call: one index serves every method's estimate).
+pub fn estimate_shared(
+    domain: &dyn Domain,
+    shared: &SharedFits<'_>,
+    policy: &dyn Policy,
+    settings: &MfmcSettings,
+) -> Result<MfmcReport, MethodError> {
+    let (mut reports, _) = estimate_all(domain, shared, &[policy], settings)?;
     Ok(reports.remove(0))
 }
 
@@ -1590,7 +1602,8 @@ pub fn compare(
     second: &dyn Policy,
     settings: &MfmcSettings,
 ) -> Result<Comparison, MethodError> {
-    let (mut reports, replicates) = estimate_all(domain, data, &[first, second], settings)?;
+    let (mut reports, replicates) =
+        estimate_all(domain, &SharedFits::new(data), &[first, second], settings)?;
     let second = reports.remove(1);
     let first = reports.remove(0);
     let difference = first.estimate.mean_return - second.estimate.mean_return;
@@ -1610,13 +1623,14 @@ pub fn compare(
 #[allow(clippy::type_complexity)]
 fn estimate_all(
     domain: &dyn Domain,
-    data: &Dataset,
+    shared: &SharedFits<'_>,
     policies: &[&dyn Policy],
     settings: &MfmcSettings,
 ) -> Result<(Vec<MfmcReport>, Option<Vec<Vec<f64>>>), MethodError> {
     settings.validate()?;
     let task = domain.task();
-    let index = MfmcIndex::new(data, task, domain.distance())?;
+    let data = shared.data();
+    let index = shared.mfmc_index(task, domain.distance())?;
     let config = MfmcConfig {
         episodes: settings.episodes_p,
         on_exhausted: settings.on_exhausted,
@@ -1692,8 +1706,8 @@ mod tests {
     /// The RBMS methods of one group estimate over one index of their
     /// data: asking again with the same distance and actions returns the
     /// kept index itself (nothing is rebuilt), another distance gets its
-    /// own and the kept one stays, and fits through the shared index are
-    /// those of fresh fits (the sharing is exact).
+    /// own and the kept one stays, and fits and estimates through the
+    /// shared index are those of fresh ones (the sharing is exact).
     #[test]
     fn the_rbms_methods_of_a_group_share_one_mfmc_index() {
         let d = MountainCarDomain::new(MountainCarConfig {
@@ -1737,6 +1751,16 @@ mod tests {
                 panic!("RBMS reports")
             };
             assert_eq!((&a.trace, &a.mfmc), (&b.trace, &b.mfmc), "{method:?}");
+            let policy = through.model.plan(&d).unwrap();
+            let mfmc = MfmcSettings {
+                seed: 3,
+                ..MfmcSettings::default()
+            };
+            assert_eq!(
+                estimate_shared(&d, &shared, &policy, &mfmc).unwrap(),
+                estimate(&d, &data, &policy, &mfmc).unwrap(),
+                "{method:?}"
+            );
         }
     }
 }
