@@ -48,6 +48,22 @@ fn solve_on_each_thread_count(
     }
 }
 
+/// Benchmark the plan of `domain`'s model class at `theta` on its own grid.
+fn solve_domain_model(
+    g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+    name: &str,
+    domain: &dyn Domain,
+    theta: &[f64],
+) {
+    let vi = ValueIteration::new(domain.grid(), domain.task()).unwrap();
+    let model = Bound {
+        class: domain.model_class(),
+        theta,
+    };
+    let successors = vi.successors(domain.task(), &model).unwrap();
+    solve_on_each_thread_count(g, name, &vi, domain.task(), &successors);
+}
+
 fn planning(c: &mut Criterion) {
     let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
     let vi = ValueIteration::new(d.grid(), d.task()).unwrap();
@@ -85,42 +101,17 @@ fn planning(c: &mut Criterion) {
 
     // Cart-pole: trilinear backups on the 50 x 30 x 30 grid.
     let cp = CartPoleDomain::new(CartPoleConfig::default()).unwrap();
-    let cvi = ValueIteration::new(cp.grid(), cp.task()).unwrap();
-    let unit = [1.0, 1.0, 1.0];
-    let cmodel = Bound {
-        class: cp.model_class(),
-        theta: &unit,
-    };
-    let csucc = cvi.successors(cp.task(), &cmodel).unwrap();
-    solve_on_each_thread_count(
-        &mut g,
-        "cart_pole_50x30x30_T500_solve",
-        &cvi,
-        cp.task(),
-        &csucc,
-    );
+    solve_domain_model(&mut g, "cart_pole_50x30x30_T500_solve", &cp, &[1.0; 3]);
 
     // The surrogate: 4-axis backups, at its model class's box centre.
     let hy = HydroDomain::new(HydroConfig::default()).unwrap();
-    let hvi = ValueIteration::new(hy.grid(), hy.task()).unwrap();
     let centre: Vec<f64> = hy
         .model_class()
         .params()
         .iter()
         .map(|p| p.from_unit(0.5))
         .collect();
-    let hmodel = Bound {
-        class: hy.model_class(),
-        theta: &centre,
-    };
-    let hsucc = hvi.successors(hy.task(), &hmodel).unwrap();
-    solve_on_each_thread_count(
-        &mut g,
-        "hydro_7x11x11x11_T500_solve",
-        &hvi,
-        hy.task(),
-        &hsucc,
-    );
+    solve_domain_model(&mut g, "hydro_7x11x11x11_T500_solve", &hy, &centre);
     g.finish();
 }
 

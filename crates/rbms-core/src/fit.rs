@@ -496,13 +496,6 @@ mod tests {
         let u = u_of(&specs, &[3.0]);
         assert!((theta_of(&specs, &u)[0] - 3.0).abs() < 1e-9);
     }
-}
-
-#[cfg(test)]
-mod tolerance_tests {
-    use super::*;
-    use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-    use crate::Domain;
 
     /// The default step tolerance stops Levenberg-Marquardt well before
     /// machine precision on a misspecified class (mountain car with a
@@ -511,6 +504,8 @@ mod tolerance_tests {
     /// residual as small to 1e-12; and a bad tolerance is rejected by name.
     #[test]
     fn the_step_tolerance_saves_evaluations_without_moving_the_fit() {
+        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+        use crate::Domain;
         let d = MountainCarDomain::new(MountainCarConfig {
             rock: 0.01,
             ..Default::default()

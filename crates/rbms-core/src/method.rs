@@ -708,9 +708,8 @@ pub fn simulator<'d>(
 /// data (ML itself, RBMS's start and baseline, the safe rule's, policy
 /// search's baseline), every method's MFMC estimates use the same index
 /// (built per job, its kd-trees were a tenth of a mountain-car group's
-/// work), and
-/// `rbms` and `rbms-safe` run the same search (`confident` judges only
-/// the search's answer). Each is deterministic in what it is keyed by, so
+/// work), and `rbms` and `rbms-safe` run the same search (`confident`
+/// judges only the search's answer). Each is deterministic in what it is keyed by, so
 /// one computation serves them all with the same numbers. A result is
 /// kept with its key; a call with another key computes afresh (and keeps
 /// the first).
@@ -1703,13 +1702,13 @@ mod tests {
     use super::*;
     use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 
-    /// The RBMS methods of one group estimate over one index of their
-    /// data: asking again with the same distance and actions returns the
+    /// The methods of one group estimate over one index of their data
+    /// (the RBMS lines' searches and every job's record): asking again with the same distance and actions returns the
     /// kept index itself (nothing is rebuilt), another distance gets its
     /// own and the kept one stays, and fits and estimates through the
     /// shared index are those of fresh ones (the sharing is exact).
     #[test]
-    fn the_rbms_methods_of_a_group_share_one_mfmc_index() {
+    fn the_methods_of_a_group_share_one_mfmc_index() {
         let d = MountainCarDomain::new(MountainCarConfig {
             grid_x: 40,
             grid_v: 30,
