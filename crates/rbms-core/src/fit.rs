@@ -5,13 +5,13 @@
 //! Each state dimension's residual is divided by the standard deviation of
 //! that dimension's observed change `s'_d - s_d`, so dimensions with very
 //! different scales (position and velocity) weigh alike. The problem is
-//! solved by Levenberg-Marquardt (the `levenberg-marquardt` crate) in an
-//! unbounded coordinate `u` with `theta = from_unit((1 + sin u) / 2)`, which
-//! keeps every iterate in the parameter box (linear or log scale), from
-//! several starts: the box centre and seeded random points.
+//! solved by Levenberg-Marquardt on the normal equations (our own, see
+//! `Residuals::solve`) in an unbounded coordinate `u` with
+//! `theta = from_unit((1 + sin u) / 2)`, which keeps every iterate in the
+//! parameter box (linear or log scale), from several starts: the box centre
+//! and seeded random points. Every sum runs in a fixed block order, so a
+//! fit is the same on any number of threads.
 
-use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt};
-use nalgebra::{DMatrix, DVector, Dyn, Owned};
 use rand::Rng;
 use rayon::prelude::*;
 
@@ -48,13 +48,15 @@ pub struct MlFit {
     /// transitions; only the best is then refined on all the data. Keeps
     /// multi-start fits on millions of transitions fast.
     pub screening_transitions: usize,
-    /// Levenberg-Marquardt stops when a step is at most this fraction of
-    /// the parameters' norm (in the solver's unbounded coordinates), or
-    /// when the residual stops falling (at machine precision). The
-    /// solver's own default, 30 machine epsilons, spent a third to a half
-    /// of a paper-scale fit's residual passes on the last 1e-10 of theta;
-    /// this one moves the fitted parameters by about 1e-10 (relative).
-    pub step_tolerance: f64,
+    /// Levenberg-Marquardt stops when the fall of the sum of squares its
+    /// next step predicts is at most this fraction of the sum. Near the
+    /// optimum of a misspecified class the residuals stay large and the
+    /// iterates converge linearly; below about 1e-13 a sum of a million
+    /// squares cannot tell a better point from rounding, so tighter
+    /// settings spend passes on noise. The default leaves the fitted
+    /// parameters within a few 1e-8 (relative) of their limit, where the
+    /// data pin them to about 1e-3.
+    pub reduction_tolerance: f64,
 }
 
 impl Default for MlFit {
@@ -64,7 +66,7 @@ impl Default for MlFit {
             seed: 0,
             max_evaluations: 400,
             screening_transitions: 50_000,
-            step_tolerance: 1e-10,
+            reduction_tolerance: 1e-13,
         }
     }
 }
@@ -74,8 +76,8 @@ impl Default for MlFit {
 pub struct FitStart {
     /// Where the start began (the box centre for the first start).
     pub initial: Vec<f64>,
-    /// Where Levenberg-Marquardt ended: the lowest-residual finite point
-    /// it visited (its last point if none was finite).
+    /// Where Levenberg-Marquardt ended: the lowest-residual point it
+    /// visited (the start itself if its residual is not finite).
     pub theta: Vec<f64>,
     /// Mean squared scaled residual at `theta` (infinite if it diverged).
     pub mse: f64,
@@ -111,8 +113,8 @@ impl MlFit {
             "must be >= 1",
         )?;
         check(
-            self.step_tolerance.is_finite() && self.step_tolerance >= 0.0,
-            "step_tolerance",
+            self.reduction_tolerance.is_finite() && self.reduction_tolerance >= 0.0,
+            "reduction_tolerance",
             "must be finite and >= 0",
         )
     }
@@ -141,7 +143,8 @@ impl MlFit {
             scales: &scales,
         };
         let subset;
-        let screening = if data.len() > self.screening_transitions {
+        let screened_on_subset = data.len() > self.screening_transitions;
+        let screening = if screened_on_subset {
             let stride = data.len().div_ceil(self.screening_transitions);
             let mut i = 0usize;
             subset = data.filter(|_| {
@@ -166,7 +169,12 @@ impl MlFit {
             .min_by(|a, b| a.1.mse.total_cmp(&b.1.mse).then(a.0.cmp(&b.0)))
             .map(|(i, _)| i)
             .ok_or(FitError::Diverged)?;
-        let refined = problem.solve(starts[best].theta.clone(), self);
+        // A start screened on all the data has already converged there.
+        let refined = if screened_on_subset {
+            problem.solve(starts[best].theta.clone(), self)
+        } else {
+            starts[best].clone()
+        };
         if !refined.mse.is_finite() {
             return Err(FitError::Diverged);
         }
@@ -230,158 +238,266 @@ struct Residuals<'a> {
     scales: &'a [f64],
 }
 
+/// Central-difference step in the unbounded coordinate `u`.
+const JACOBIAN_STEP: f64 = 1e-6;
+/// Transitions per partial sum of the normal equations: the default
+/// prediction block, so a native class's blocks hold whole runs.
+const SUM_ROWS: usize = crate::task::DEFAULT_BATCH_ROWS;
+/// Marquardt's damping at the first step, relative to `J^T J`'s diagonal.
+const INITIAL_DAMPING: f64 = 1e-3;
+
 impl Residuals<'_> {
+    /// Transitions per prediction call: the unit of parallel work.
+    fn block(&self) -> usize {
+        self.class.batch_rows().min(self.data.len()).max(1)
+    }
+
+    /// The per-dimension scales repeated over one block, so that scaling is
+    /// one flat (vectorised) loop.
+    fn block_scales(&self) -> Vec<f64> {
+        let d = self.data.dim();
+        self.scales
+            .iter()
+            .copied()
+            .cycle()
+            .take(d * self.block())
+            .collect()
+    }
+
+    /// Scaled residuals at `theta` of block `b` into `out` (its length
+    /// says how many rows); false if any is not finite.
+    fn block_at(&self, theta: &[f64], b: usize, scales: &[f64], out: &mut [f64]) -> bool {
+        let d = self.data.dim();
+        let rows = b * self.block()..b * self.block() + out.len() / d;
+        let actions: Vec<usize> = rows.clone().map(|i| self.data.action(i)).collect();
+        let range = rows.start * d..rows.end * d;
+        self.class
+            .predict_batch(theta, &self.data.states()[range.clone()], &actions, out);
+        for ((r, o), s) in out
+            .iter_mut()
+            .zip(&self.data.next_states()[range])
+            .zip(scales)
+        {
+            *r = (*r - o) / s;
+        }
+        out.iter().all(|v| v.is_finite())
+    }
+
     /// Scaled residuals at `theta`, in transition-major order; `None` if any
     /// prediction is not finite.
     fn at(&self, theta: &[f64]) -> Option<Vec<f64>> {
         let d = self.data.dim();
         let mut r = vec![0.0; self.data.len() * d];
-        let block = self.class.batch_rows().min(self.data.len()).max(1);
-        let states = self.data.states();
-        // The scales laid out like a chunk, so that scaling is one flat
-        // (vectorised) loop: the same divisions, so the same bits.
-        let scales: Vec<f64> = self
-            .scales
-            .iter()
-            .copied()
-            .cycle()
-            .take(d * block)
-            .collect();
-        let ok = r.par_chunks_mut(d * block).enumerate().all(|(c, chunk)| {
-            let rows = c * block..c * block + chunk.len() / d;
-            let actions: Vec<usize> = rows.clone().map(|i| self.data.action(i)).collect();
-            self.class.predict_batch(
-                theta,
-                &states[rows.start * d..rows.end * d],
-                &actions,
-                chunk,
-            );
-            let observed = &self.data.next_states()[rows.start * d..rows.end * d];
-            for ((r, o), s) in chunk.iter_mut().zip(observed).zip(&scales) {
-                *r = (*r - o) / s;
-            }
-            chunk.iter().all(|v| v.is_finite())
-        });
+        let scales = self.block_scales();
+        let ok = r
+            .par_chunks_mut(d * self.block())
+            .enumerate()
+            .all(|(b, chunk)| self.block_at(theta, b, &scales, chunk));
         ok.then_some(r)
     }
 
+    /// `J^T J` (row-major, n x n) and `J^T r` at `u`, where `r` are the
+    /// residuals there and `J` their derivatives in `u` by central
+    /// differences (model classes are black boxes, and clip); one-sided in
+    /// a block where one probe is not finite. Accumulated block by block
+    /// without storing `J`, in sums over runs of [`SUM_ROWS`] transitions
+    /// added in order: the same bits on any thread count, and for any
+    /// prediction block that is a multiple of the run or unbounded (a
+    /// class written in Python). `None` if both
+    /// probes of a parameter fail in some block.
+    fn normal_equations(&self, u: &[f64], r: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
+        let specs = self.class.params();
+        let (n, d) = (specs.len(), self.data.dim());
+        let probes: Vec<[Vec<f64>; 2]> = (0..n)
+            .map(|j| {
+                [1.0, -1.0].map(|side| {
+                    let mut p = u.to_vec();
+                    p[j] += side * JACOBIAN_STEP;
+                    theta_of(specs, &p)
+                })
+            })
+            .collect();
+        let scales = self.block_scales();
+        let partial = r
+            .par_chunks(d * self.block())
+            .enumerate()
+            .map(|(b, center)| {
+                let mut cols = vec![vec![0.0; center.len()]; n];
+                let mut down = vec![0.0; center.len()];
+                for (col, [up_theta, down_theta]) in cols.iter_mut().zip(&probes) {
+                    let up = self.block_at(up_theta, b, &scales, col);
+                    let dn = self.block_at(down_theta, b, &scales, &mut down);
+                    match (up, dn) {
+                        (true, true) => col
+                            .iter_mut()
+                            .zip(&down)
+                            .for_each(|(a, b)| *a = (*a - b) / (2.0 * JACOBIAN_STEP)),
+                        (true, false) => col
+                            .iter_mut()
+                            .zip(center)
+                            .for_each(|(a, c)| *a = (*a - c) / JACOBIAN_STEP),
+                        (false, true) => col
+                            .iter_mut()
+                            .zip(center.iter().zip(&down))
+                            .for_each(|(a, (c, b))| *a = (c - b) / JACOBIAN_STEP),
+                        (false, false) => return None,
+                    }
+                }
+                let sums = (0..center.len())
+                    .step_by(d * SUM_ROWS)
+                    .map(|start| {
+                        let part = start..(start + d * SUM_ROWS).min(center.len());
+                        let mut jtj = vec![0.0; n * n];
+                        let mut jtr = vec![0.0; n];
+                        for j in 0..n {
+                            let col = &cols[j][part.clone()];
+                            jtr[j] = dot(col, &center[part.clone()]);
+                            for k in 0..=j {
+                                jtj[j * n + k] = dot(col, &cols[k][part.clone()]);
+                            }
+                        }
+                        (jtj, jtr)
+                    })
+                    .collect::<Vec<_>>();
+                Some(sums)
+            })
+            .collect::<Vec<_>>();
+        let mut jtj = vec![0.0; n * n];
+        let mut jtr = vec![0.0; n];
+        for block in partial {
+            for (a, g) in block? {
+                jtj.iter_mut().zip(a).for_each(|(s, v)| *s += v);
+                jtr.iter_mut().zip(g).for_each(|(s, v)| *s += v);
+            }
+        }
+        for j in 0..n {
+            for k in 0..j {
+                jtj[k * n + j] = jtj[j * n + k];
+            }
+        }
+        Some((jtj, jtr))
+    }
+
+    /// Levenberg-Marquardt in `u` from `initial` (Marquardt's scaled
+    /// damping, Nielsen's damping update), on the normal equations: with a
+    /// handful of parameters and millions of residuals, forming `J^T J` in
+    /// parallel costs a fraction of a residual pass, where a QR of `J` is
+    /// a serial pass over an m x n matrix per step. Stops when a step's
+    /// predicted fall is at most `reduction_tolerance` of the sum of
+    /// squares, or after `max_evaluations` residual passes (Jacobians not
+    /// counted). Only steps that lower the residual are taken, so a
+    /// non-finite trial point just shrinks the step and the result is the
+    /// best point seen.
     fn solve(&self, initial: Vec<f64>, settings: &MlFit) -> FitStart {
         let specs = self.class.params();
-        let problem = LmProblem {
-            residuals: *self,
-            u: DVector::from_vec(u_of(specs, &initial)),
-            best: std::cell::RefCell::new((f64::INFINITY, Vec::new())),
-        };
-        let (problem, report) = LevenbergMarquardt::new()
-            .with_xtol(settings.step_tolerance)
-            .with_patience(settings.max_evaluations.div_ceil(specs.len() + 1).max(1))
-            .minimize(problem);
-        let (best_norm, best_u) = problem.best.into_inner();
-        let u = if best_norm.is_finite() {
-            best_u
-        } else {
-            problem.u.as_slice().to_vec()
-        };
+        let n = specs.len();
+        let mut u = u_of(specs, &initial);
+        let mut evaluations = 1;
+        let mut current = self
+            .at(&theta_of(specs, &u))
+            .map(|r| (sum_of_squares(&r), r));
+        let mut damping = INITIAL_DAMPING;
+        let mut growth = 2.0;
+        // Marquardt's scale: the largest diagonal of `J^T J` seen so far.
+        let mut scale = vec![0.0f64; n];
+        'steps: while let Some((cost, r)) = &current {
+            let Some((jtj, jtr)) = self.normal_equations(&u, r) else {
+                break;
+            };
+            for (j, s) in scale.iter_mut().enumerate() {
+                *s = s.max(jtj[j * n + j]);
+            }
+            let cost = *cost;
+            loop {
+                if evaluations >= settings.max_evaluations || !damping.is_finite() {
+                    break 'steps;
+                }
+                let mut damped = jtj.clone();
+                for (j, s) in scale.iter().enumerate() {
+                    damped[j * n + j] += damping * if *s > 0.0 { *s } else { 1.0 };
+                }
+                // The step h solves (J^T J + damping D) h = -J^T r.
+                let Some(step) = cholesky_solve(damped, &jtr) else {
+                    damping *= growth;
+                    growth *= 2.0;
+                    continue;
+                };
+                // Predicted fall of |r|^2 under the linear model:
+                // h^T (damping D h + J^T r), with h the step taken (-step).
+                let predicted: f64 = (0..n)
+                    .map(|j| {
+                        let d = damping * if scale[j] > 0.0 { scale[j] } else { 1.0 };
+                        step[j] * (d * step[j] + jtr[j])
+                    })
+                    .sum();
+                if predicted.is_nan() || predicted <= settings.reduction_tolerance * cost {
+                    break 'steps;
+                }
+                let trial: Vec<f64> = u.iter().zip(&step).map(|(u, h)| u - h).collect();
+                evaluations += 1;
+                let trial_residuals = self.at(&theta_of(specs, &trial));
+                let trial_cost = trial_residuals
+                    .as_deref()
+                    .map_or(f64::INFINITY, sum_of_squares);
+                let gain = (cost - trial_cost) / predicted;
+                if trial_cost < cost && gain > 0.0 {
+                    u = trial;
+                    damping *= (1.0 - (2.0 * gain - 1.0).powi(3)).max(1.0 / 3.0);
+                    growth = 2.0;
+                    current = trial_residuals.map(|r| (trial_cost, r));
+                    continue 'steps;
+                }
+                damping *= growth;
+                growth *= 2.0;
+            }
+        }
         let theta = theta_of(specs, &u);
-        let mse = match self.at(&theta) {
-            Some(r) => r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64,
-            None => f64::INFINITY,
-        };
+        let mse = current.map_or(f64::INFINITY, |(cost, r)| cost / r.len() as f64);
         FitStart {
             initial,
             theta,
             mse,
-            evaluations: report.number_of_evaluations,
+            evaluations,
         }
     }
 }
 
-struct LmProblem<'a> {
-    residuals: Residuals<'a>,
-    u: DVector<f64>,
-    /// The finite point with the smallest residual norm seen so far. The
-    /// solver stops at a trial point whose residuals are not finite without
-    /// stepping back, so the result is taken from here.
-    best: std::cell::RefCell<(f64, Vec<f64>)>,
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
 }
 
-impl LeastSquaresProblem<f64, Dyn, Dyn> for LmProblem<'_> {
-    type ResidualStorage = Owned<f64, Dyn>;
-    type JacobianStorage = Owned<f64, Dyn, Dyn>;
-    type ParameterStorage = Owned<f64, Dyn>;
-
-    fn set_params(&mut self, u: &DVector<f64>) {
-        self.u.copy_from(u);
-    }
-
-    fn params(&self) -> DVector<f64> {
-        self.u.clone()
-    }
-
-    /// Non-finite predictions give a huge finite residual instead of a
-    /// failure: the solver then rejects the step and shrinks its trust
-    /// region, rather than stopping at the first diverging trial point.
-    fn residuals(&self) -> Option<DVector<f64>> {
-        let theta = theta_of(self.residuals.class.params(), self.u.as_slice());
-        let m = self.residuals.data.len() * self.residuals.data.dim();
-        let Some(r) = self.residuals.at(&theta) else {
-            return Some(DVector::from_element(
-                m,
-                DIVERGED_RESIDUAL / (m as f64).sqrt(),
-            ));
-        };
-        let norm = r.iter().map(|v| v * v).sum::<f64>();
-        let mut best = self.best.borrow_mut();
-        if norm < best.0 {
-            *best = (norm, self.u.as_slice().to_vec());
-        }
-        Some(DVector::from_vec(r))
-    }
-
-    /// Central differences in `u` (model classes are black boxes, and
-    /// clip); one-sided next to a region where the model diverges.
-    fn jacobian(&self) -> Option<DMatrix<f64>> {
-        let specs = self.residuals.class.params();
-        let n = specs.len();
-        let h = 1e-6;
-        // Needed only for a one-sided difference: computed at most once,
-        // and not at all when every probe is finite (the usual case).
-        let center = std::cell::OnceCell::new();
-        let center = || {
-            center
-                .get_or_init(|| self.residuals.at(&theta_of(specs, self.u.as_slice())))
-                .as_ref()
-        };
-        let mut cols = Vec::with_capacity(n);
-        for j in 0..n {
-            let mut up = self.u.as_slice().to_vec();
-            let mut dn = up.clone();
-            up[j] += h;
-            dn[j] -= h;
-            let ru = self.residuals.at(&theta_of(specs, &up));
-            let rd = self.residuals.at(&theta_of(specs, &dn));
-            let col: Vec<f64> = match (&ru, &rd) {
-                (Some(a), Some(b)) => a.iter().zip(b).map(|(a, b)| (a - b) / (2.0 * h)).collect(),
-                (Some(a), None) => {
-                    let c = center()?;
-                    a.iter().zip(c).map(|(a, c)| (a - c) / h).collect()
-                }
-                (None, Some(b)) => {
-                    let c = center()?;
-                    c.iter().zip(b).map(|(c, b)| (c - b) / h).collect()
-                }
-                (None, None) => return None,
-            };
-            cols.push(col);
-        }
-        // Column-major storage: the columns one after another.
-        let m = cols[0].len();
-        Some(DMatrix::from_vec(m, n, cols.concat()))
-    }
+fn sum_of_squares(r: &[f64]) -> f64 {
+    dot(r, r)
 }
 
-/// Residual norm reported for parameters where the model diverges.
-const DIVERGED_RESIDUAL: f64 = 1e100;
+/// Solve `a x = b` for a symmetric positive definite `a` (row-major,
+/// overwritten by its Cholesky factor); `None` if `a` is not positive
+/// definite (to working precision) or the solution is not finite.
+fn cholesky_solve(mut a: Vec<f64>, b: &[f64]) -> Option<Vec<f64>> {
+    let n = b.len();
+    for j in 0..n {
+        let pivot = a[j * n + j] - dot(&a[j * n..j * n + j], &a[j * n..j * n + j]);
+        if !(pivot.is_finite() && pivot > 0.0) {
+            return None;
+        }
+        let pivot = pivot.sqrt();
+        a[j * n + j] = pivot;
+        for i in j + 1..n {
+            let v = (a[i * n + j] - dot(&a[i * n..i * n + j], &a[j * n..j * n + j])) / pivot;
+            a[i * n + j] = v;
+        }
+    }
+    // L y = b, then L^T x = y.
+    let mut x = b.to_vec();
+    for i in 0..n {
+        x[i] = (x[i] - dot(&a[i * n..i * n + i], &x[..i])) / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let tail: f64 = (i + 1..n).map(|k| a[k * n + i] * x[k]).sum();
+        x[i] = (x[i] - tail) / a[i * n + i];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
 
 #[cfg(test)]
 mod tests {
@@ -497,13 +613,14 @@ mod tests {
         assert!((theta_of(&specs, &u)[0] - 3.0).abs() < 1e-9);
     }
 
-    /// The default step tolerance stops Levenberg-Marquardt well before
-    /// machine precision on a misspecified class (mountain car with a
-    /// rock, so the residuals stay large), yet every start ends within
-    /// 1e-8 (relative) of where a tolerance of zero takes it, with a
-    /// residual as small to 1e-12; and a bad tolerance is rejected by name.
+    /// The default reduction tolerance stops Levenberg-Marquardt well
+    /// before machine precision on a misspecified class (mountain car with
+    /// a rock, so the residuals stay large: a quarter of the passes), yet
+    /// every start ends within 2e-8 of the box's width of where a
+    /// tolerance of zero takes it, with a residual as small to 1e-12; and a bad
+    /// tolerance is rejected by name.
     #[test]
-    fn the_step_tolerance_saves_evaluations_without_moving_the_fit() {
+    fn the_reduction_tolerance_saves_evaluations_without_moving_the_fit() {
         use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
         use crate::Domain;
         let d = MountainCarDomain::new(MountainCarConfig {
@@ -519,22 +636,23 @@ mod tests {
         };
         let loose = default.fit(d.model_class(), &data).unwrap();
         let tight = MlFit {
-            step_tolerance: 0.0,
+            reduction_tolerance: 0.0,
             ..default.clone()
         }
         .fit(d.model_class(), &data)
         .unwrap();
         let used = |f: &FitResult| f.starts.iter().map(|s| s.evaluations).sum::<usize>();
         assert!(
-            used(&loose) < used(&tight),
+            4 * used(&loose) < used(&tight),
             "{} vs {}",
             used(&loose),
             used(&tight)
         );
+        let specs = d.model_class().params();
         for (l, t) in loose.starts.iter().zip(&tight.starts) {
-            for (a, b) in l.theta.iter().zip(&t.theta) {
+            for ((a, b), p) in l.theta.iter().zip(&t.theta).zip(specs) {
                 assert!(
-                    (a - b).abs() <= 1e-8 * b.abs(),
+                    (p.to_unit(*a) - p.to_unit(*b)).abs() <= 2e-8,
                     "{:?} vs {:?}",
                     l.theta,
                     t.theta
@@ -549,12 +667,94 @@ mod tests {
         }
         for bad in [-1e-3, f64::NAN, f64::INFINITY] {
             let err = MlFit {
-                step_tolerance: bad,
+                reduction_tolerance: bad,
                 ..MlFit::default()
             }
             .validate()
             .unwrap_err();
-            assert!(err.to_string().contains("step_tolerance"), "{err}");
+            assert!(err.to_string().contains("reduction_tolerance"), "{err}");
         }
+    }
+
+    /// The block-wise normal equations equal `J^T J` and `J^T r` formed
+    /// from a stored central-difference Jacobian (the brute-force oracle),
+    /// and are bit-identical on one thread and on four.
+    #[test]
+    fn normal_equations_match_a_stored_jacobian_on_any_thread_count() {
+        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+        use crate::Domain;
+        let d = MountainCarDomain::new(MountainCarConfig {
+            rock: 0.01,
+            ..Default::default()
+        })
+        .unwrap();
+        let data = d.simulator().unwrap().collect(30, 2);
+        let class = d.model_class();
+        let specs = class.params();
+        let scales = delta_scales(&data);
+        let problem = Residuals {
+            class,
+            data: &data,
+            scales: &scales,
+        };
+        let u = u_of(specs, &[-0.006, 2.7]);
+        let r = problem.at(&theta_of(specs, &u)).unwrap();
+        let cols: Vec<Vec<f64>> = (0..specs.len())
+            .map(|j| {
+                let probe = |side: f64| {
+                    let mut p = u.clone();
+                    p[j] += side * JACOBIAN_STEP;
+                    problem.at(&theta_of(specs, &p)).unwrap()
+                };
+                let (up, dn) = (probe(1.0), probe(-1.0));
+                up.iter()
+                    .zip(&dn)
+                    .map(|(a, b)| (a - b) / (2.0 * JACOBIAN_STEP))
+                    .collect()
+            })
+            .collect();
+        let on = |threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| problem.normal_equations(&u, &r).unwrap())
+        };
+        let (jtj, jtr) = on(1);
+        assert_eq!((jtj.clone(), jtr.clone()), on(4));
+        let n = specs.len();
+        for j in 0..n {
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1e-300);
+            assert!(close(jtr[j], dot(&cols[j], &r)), "J^T r [{j}]");
+            for k in 0..n {
+                assert!(
+                    close(jtj[j * n + k], dot(&cols[j], &cols[k])),
+                    "J^T J [{j}, {k}]"
+                );
+            }
+        }
+    }
+
+    /// The Cholesky solve returns `x` with `a x = b` on positive definite
+    /// systems and refuses indefinite ones.
+    #[test]
+    fn cholesky_solves_positive_definite_systems_and_refuses_others() {
+        use proptest::prelude::*;
+        proptest!(|(m in proptest::collection::vec(-2.0f64..2.0, 16), b in proptest::collection::vec(-5.0f64..5.0, 4))| {
+            // a = m m^T + I is positive definite.
+            let n = 4;
+            let a: Vec<f64> = (0..n * n)
+                .map(|ij| {
+                    let (i, j) = (ij / n, ij % n);
+                    dot(&m[i * n..i * n + n], &m[j * n..j * n + n]) + if i == j { 1.0 } else { 0.0 }
+                })
+                .collect();
+            let x = cholesky_solve(a.clone(), &b).unwrap();
+            for i in 0..n {
+                prop_assert!((dot(&a[i * n..i * n + n], &x) - b[i]).abs() <= 1e-9 * (1.0 + b[i].abs()));
+            }
+        });
+        assert_eq!(cholesky_solve(vec![1.0, 2.0, 2.0, 1.0], &[1.0, 1.0]), None);
+        assert_eq!(cholesky_solve(vec![0.0], &[1.0]), None);
     }
 }

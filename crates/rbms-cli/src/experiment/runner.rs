@@ -3,7 +3,8 @@
 //! skipped too), shardable (`--shard K/N` takes every N-th group of jobs),
 //! with a progress bar. Jobs are grouped by (condition, seed) so the
 //! methods of a group share one training dataset; groups run concurrently
-//! (a single job's search leaves cores idle between its parallel loops).
+//! (a single job's search leaves cores idle between its parallel loops),
+//! largest training sets first.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -137,6 +138,11 @@ pub fn run(
             work.push((group, pending));
         }
     }
+    // Largest training sets first (a stable sort, so ties keep the
+    // profile's order): a figure's run then ends on small groups rather
+    // than leaving one core idle beside its largest. Records are read back
+    // in key order, so the order changes no result.
+    work.sort_by_key(|(group, _)| std::cmp::Reverse(spec.episodes(profile, group.x)));
     // Groups are independent: one worker thread per rayon thread takes
     // groups in turn (their jobs' parallel loops share the rayon pool), so
     // at most that many groups are in flight. This thread is the store's
