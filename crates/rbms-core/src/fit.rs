@@ -412,9 +412,14 @@ impl Residuals<'_> {
                 if evaluations >= settings.max_evaluations || !damping.is_finite() {
                     break 'steps;
                 }
+                // damping D, with D = 1 where a parameter has no effect.
+                let damped_scale: Vec<f64> = scale
+                    .iter()
+                    .map(|&s| damping * if s > 0.0 { s } else { 1.0 })
+                    .collect();
                 let mut damped = jtj.clone();
-                for (j, s) in scale.iter().enumerate() {
-                    damped[j * n + j] += damping * if *s > 0.0 { *s } else { 1.0 };
+                for (j, d) in damped_scale.iter().enumerate() {
+                    damped[j * n + j] += d;
                 }
                 // The step h solves (J^T J + damping D) h = -J^T r.
                 let Some(step) = cholesky_solve(damped, &jtr) else {
@@ -425,10 +430,7 @@ impl Residuals<'_> {
                 // Predicted fall of |r|^2 under the linear model:
                 // h^T (damping D h + J^T r), with h the step taken (-step).
                 let predicted: f64 = (0..n)
-                    .map(|j| {
-                        let d = damping * if scale[j] > 0.0 { scale[j] } else { 1.0 };
-                        step[j] * (d * step[j] + jtr[j])
-                    })
+                    .map(|j| step[j] * (damped_scale[j] * step[j] + jtr[j]))
                     .sum();
                 if predicted.is_nan() || predicted <= settings.reduction_tolerance * cost {
                     break 'steps;
