@@ -81,7 +81,7 @@ pub struct FitStart {
     pub theta: Vec<f64>,
     /// Mean squared scaled residual at `theta` (infinite if it diverged).
     pub mse: f64,
-    /// Residual evaluations the solver reported (its finite-difference
+    /// Residual evaluations (the passes of the finite-difference
     /// Jacobians are not counted).
     pub evaluations: usize,
 }
@@ -506,6 +506,7 @@ mod tests {
     use super::*;
     use crate::dataset::Transition;
     use crate::task::ParamSpec;
+    use crate::Domain;
 
     /// `s' = s + theta0 * a + theta1 * s^2`, a toy class with a known optimum.
     struct Quadratic(Vec<ParamSpec>);
@@ -615,6 +616,22 @@ mod tests {
         assert!((theta_of(&specs, &u)[0] - 3.0).abs() < 1e-9);
     }
 
+    /// Mountain car with a rock (`c = 0.01`, so a misspecified class and
+    /// large residuals) and `episodes` random episodes.
+    fn mountain_car_with_rock(
+        episodes: usize,
+        seed: u64,
+    ) -> (crate::domains::mountain_car::MountainCarDomain, Dataset) {
+        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+        let d = MountainCarDomain::new(MountainCarConfig {
+            rock: 0.01,
+            ..Default::default()
+        })
+        .unwrap();
+        let data = d.simulator().unwrap().collect(episodes, seed);
+        (d, data)
+    }
+
     /// The default reduction tolerance stops Levenberg-Marquardt well
     /// before machine precision on a misspecified class (mountain car with
     /// a rock, so the residuals stay large: a quarter of the passes), yet
@@ -623,14 +640,7 @@ mod tests {
     /// tolerance is rejected by name.
     #[test]
     fn the_reduction_tolerance_saves_evaluations_without_moving_the_fit() {
-        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-        use crate::Domain;
-        let d = MountainCarDomain::new(MountainCarConfig {
-            rock: 0.01,
-            ..Default::default()
-        })
-        .unwrap();
-        let data = d.simulator().unwrap().collect(150, 1);
+        let (d, data) = mountain_car_with_rock(150, 1);
         // Every start sees all the data.
         let default = MlFit {
             screening_transitions: usize::MAX,
@@ -683,14 +693,7 @@ mod tests {
     /// and are bit-identical on one thread and on four.
     #[test]
     fn normal_equations_match_a_stored_jacobian_on_any_thread_count() {
-        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-        use crate::Domain;
-        let d = MountainCarDomain::new(MountainCarConfig {
-            rock: 0.01,
-            ..Default::default()
-        })
-        .unwrap();
-        let data = d.simulator().unwrap().collect(30, 2);
+        let (d, data) = mountain_car_with_rock(30, 2);
         let class = d.model_class();
         let specs = class.params();
         let scales = delta_scales(&data);
