@@ -14,6 +14,7 @@ pub mod experiment;
 pub mod fit;
 pub mod grid;
 pub mod kdtree;
+pub mod lack_of_fit;
 pub mod method;
 pub mod mfmc;
 pub mod monitor;

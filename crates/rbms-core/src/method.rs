@@ -22,8 +22,12 @@ use crate::dataset::{Dataset, Transition};
 use crate::distance::DistanceSpec;
 use crate::domains::{Domain, Simulator};
 use crate::fit::{FitError, MlFit};
+use crate::lack_of_fit::{
+    lack_of_fit, FitVerdict, LackOfFit, LackOfFitConfig, OneStepResiduals,
+    DEFAULT_LACK_OF_FIT_QUERIES,
+};
 use crate::mfmc::{
-    sparsity, Exhaustion, MfmcConfig, MfmcError, MfmcEstimate, MfmcEstimator, MfmcIndex,
+    sparsity, Correction, Exhaustion, MfmcConfig, MfmcError, MfmcEstimate, MfmcEstimator, MfmcIndex,
 };
 use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{Plan, PlanError, ValueIteration};
@@ -250,16 +254,29 @@ pub enum Acceptance {
     /// transitions of `p` full-horizon episodes (else `alpha_pT` is
     /// infinite and a gain seen early in the horizon may not last). What a
     /// user with a real system should get.
-    #[default]
     Confident,
+    /// `confident`, guarded against MFMC's bias as well as its noise: the
+    /// answer replaces ML's parameters only when (1) ML's one-step
+    /// residuals are significantly above the data's noise floor (a class
+    /// that fits the data to their noise leaves nothing to win but noise;
+    /// see [`crate::lack_of_fit`]), (2) `confident` accepts, and (3)
+    /// model-corrected MFMC ([`MfmcEstimator::estimate_corrected`], ML's
+    /// model carrying each match to the episode's own state) confirms the
+    /// gain with the same confidence. Plain MFMC's bias, which every
+    /// bootstrap resample shares, comes from match distances; the
+    /// corrected judge does not have it, so a gain only plain MFMC sees is
+    /// not trusted. The default.
+    #[default]
+    Guarded,
 }
 
 impl Acceptance {
     /// Every rule.
-    pub const ALL: [Acceptance; 3] = [
+    pub const ALL: [Acceptance; 4] = [
         Acceptance::Always,
         Acceptance::Margin,
         Acceptance::Confident,
+        Acceptance::Guarded,
     ];
 
     /// The name used on the command line and in files.
@@ -268,6 +285,7 @@ impl Acceptance {
             Acceptance::Always => "always",
             Acceptance::Margin => "margin",
             Acceptance::Confident => "confident",
+            Acceptance::Guarded => "guarded",
         }
     }
 
@@ -277,6 +295,7 @@ impl Acceptance {
             Acceptance::Always => "any higher MFMC estimate wins (the paper's experiments)",
             Acceptance::Margin => "gains must exceed the bias bound 2 C alpha_pT (the paper's Sec. IV-B; needs lipschitz)",
             Acceptance::Confident => "the answer must beat ML with confidence (paired bootstrap) on data that hold p T transitions per action, else ML",
+            Acceptance::Guarded => "confident, and ML's residuals must exceed the data's noise floor and model-corrected MFMC must confirm the gain, else ML (the default)",
         }
     }
 }
@@ -586,6 +605,62 @@ pub struct RbmsReport {
     /// is then the candidate, with its search estimate).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub finalists: Vec<Finalist>,
+    /// Whether ML's class fits these data to their noise floor (absent
+    /// where the data cannot tell, as with a single logged episode).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lack_of_fit: Option<LackOfFit>,
+    /// Model-corrected MFMC's estimate of the chosen policy (ML's model
+    /// carrying each match to the episode's own state), from the search's
+    /// start states. Far from `J`, plain MFMC's stitched episodes do not
+    /// follow this policy where the data are sparse: its `J` is not to be
+    /// trusted.
+    #[serde(
+        rename = "J_corrected",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub value_corrected: Option<f64>,
+    /// The same for ML's policy.
+    #[serde(
+        rename = "J_ml_corrected",
+        default,
+        skip_serializing_if = "Option::is_none"
+    )]
+    pub value_ml_corrected: Option<f64>,
+}
+
+impl RbmsReport {
+    /// How far the data can be trusted, in one line: the lack-of-fit
+    /// verdict and each policy's plain against model-corrected estimate.
+    pub fn trust_summary(&self) -> String {
+        let fit = match &self.lack_of_fit {
+            Some(l) => format!(
+                "{} (residual / noise floor F = {}, lower bound {})",
+                l.verdict.describe(),
+                join_numbers(&l.ratio),
+                join_numbers(&l.lower_bound)
+            ),
+            None => "the data cannot tell noise from misfit (no near pairs across episodes)".into(),
+        };
+        let judged = |plain: Option<f64>, corrected: Option<f64>| match (plain, corrected) {
+            (Some(p), Some(c)) => format!("MFMC {p:.4}, model-corrected {c:.4}"),
+            (Some(p), None) => format!("MFMC {p:.4}, model-corrected failed"),
+            (None, _) => "MFMC failed".into(),
+        };
+        format!(
+            "lack of fit: {fit}; chosen policy: {}; ML's policy: {}",
+            judged(self.value, self.value_corrected),
+            judged(self.value_ml, self.value_ml_corrected)
+        )
+    }
+}
+
+/// Numbers as `a, b, c` at four significant digits.
+fn join_numbers(xs: &[f64]) -> String {
+    xs.iter()
+        .map(|x| format!("{x:.4}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// A point judged again after the search.
@@ -632,6 +707,13 @@ pub struct Selection {
     /// `confident`: the `p T` transitions a full-horizon estimate needs in
     /// every pool; with fewer the answer is ML's fit.
     pub full_horizon_need: Option<usize>,
+    /// `guarded`: mean of the paired bootstrap replicates of the gain by
+    /// model-corrected MFMC (absent when an earlier condition decided).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corrected_improvement_mean: Option<f64>,
+    /// `guarded`: their one-sided lower bound at `confidence`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corrected_improvement_lower_bound: Option<f64>,
     /// Whether the candidate was accepted (else the answer is ML's fit).
     pub accepted: bool,
     /// One line saying why.
@@ -881,7 +963,7 @@ pub fn fit_shared(
         }
         Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
             let accept = match method {
-                Method::RbmsSafe => Acceptance::Confident,
+                Method::RbmsSafe => Acceptance::default(),
                 _ => settings.rbms.accept,
             };
             let policies = if method == Method::RbmsPs {
@@ -994,7 +1076,7 @@ fn fit_rbms(
             policies.params().iter().map(|p| p.from_unit(0.5)).collect()
         }
     };
-    // `always` and `confident` search alike (only `margin` steers steps).
+    // Every rule but `margin` (which steers steps) searches alike.
     let space_name = match policies {
         None => format!("models {}", class.name()),
         Some(policies) => format!("policies {}", policies.name()),
@@ -1002,7 +1084,7 @@ fn fit_rbms(
     let key_settings = RbmsSettings {
         accept: match accept {
             Acceptance::Margin => Acceptance::Margin,
-            Acceptance::Always | Acceptance::Confident => Acceptance::Always,
+            Acceptance::Always | Acceptance::Confident | Acceptance::Guarded => Acceptance::Always,
         },
         ..rbms.clone()
     };
@@ -1081,21 +1163,63 @@ fn fit_rbms(
         SearchSpace::Models { .. } => Model::Parametric(best.theta.clone()),
         SearchSpace::Policies(_) => Model::Policy(best.theta.clone()),
     };
+    // ML's model judges the data (its residuals against their noise
+    // floor) and corrects MFMC's matches, for every rule's report and the
+    // guarded rule's decision.
+    let ml_model = Bound {
+        class,
+        theta: &start,
+    };
+    let residuals = OneStepResiduals::new(&ml_model, data);
+    let lack = residuals
+        .all_finite()
+        .then(|| {
+            lack_of_fit(
+                &residuals,
+                data,
+                task,
+                &index,
+                &LackOfFitConfig {
+                    queries: DEFAULT_LACK_OF_FIT_QUERIES,
+                    resamples: rbms.bootstrap,
+                    confidence: rbms.confidence,
+                    seed: mfmc_seed,
+                },
+            )
+        })
+        .flatten();
+    let correction = Correction {
+        model: &ml_model,
+        residuals: &residuals,
+    };
+    let (candidate_policy, baseline_policy) = (candidate.plan(domain)?, baseline.plan(domain)?);
+    let corrected = |policy: &dyn Policy| {
+        residuals
+            .all_finite()
+            .then(|| mfmc.estimate_corrected(policy, &correction).ok())
+            .flatten()
+            .map(|e| e.mean_return)
+    };
+    let (candidate_corrected, ml_corrected) =
+        (corrected(&candidate_policy), corrected(&baseline_policy));
     let selection = select(
-        domain,
-        &mfmc,
+        &Judges {
+            mfmc: &mfmc,
+            correction: residuals.all_finite().then_some(&correction),
+            lack_of_fit: lack.as_ref(),
+        },
         rbms,
         accept,
         Bias { margin, alpha_pt },
-        (&candidate, &best),
-        (&baseline, &ml),
+        (&candidate, &best, &candidate_policy),
+        (&baseline, &ml, &baseline_policy),
         specs,
         mfmc_seed,
     )?;
-    let (model, chosen) = if selection.accepted {
-        (candidate, &best)
+    let (model, chosen, chosen_corrected) = if selection.accepted {
+        (candidate, &best, candidate_corrected)
     } else {
-        (baseline, &ml)
+        (baseline, &ml, ml_corrected)
     };
     let report = RbmsReport {
         value: chosen.value(),
@@ -1123,6 +1247,9 @@ fn fit_rbms(
             .collect(),
         selection: Some(selection),
         finalists,
+        lack_of_fit: lack,
+        value_corrected: chosen_corrected,
+        value_ml_corrected: ml_corrected,
     };
     Ok((model, report))
 }
@@ -1202,22 +1329,44 @@ struct Bias {
     alpha_pt: Option<f64>,
 }
 
+/// What an acceptance rule may consult besides the two estimates: plain
+/// MFMC (the search's estimator), the model correction (absent when ML's
+/// model diverged on a logged state) and the lack-of-fit test (absent when
+/// the data cannot tell).
+struct Judges<'a> {
+    mfmc: &'a MfmcEstimator<'a>,
+    correction: Option<&'a Correction<'a>>,
+    lack_of_fit: Option<&'a LackOfFit>,
+}
+
+/// A paired bootstrap of the gain `J(candidate) - J(ML)`: the replicates'
+/// mean and one-sided lower bound.
+fn bootstrap_gain(replicates: &[Vec<f64>], confidence: f64) -> (f64, f64) {
+    let gains: Vec<f64> = replicates[0]
+        .iter()
+        .zip(&replicates[1])
+        .map(|(c, m)| c - m)
+        .collect();
+    let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+    (mean, quantile(&gains, 1.0 - confidence))
+}
+
 /// Apply the acceptance rule to the search's best point (`candidate`: its
-/// model or policy and its evaluation) against ML's (`baseline`); `specs`
-/// name the candidate's parameters.
+/// model or policy, its evaluation and its planned policy) against ML's
+/// (`baseline`); `specs` name the candidate's parameters.
 #[allow(clippy::too_many_arguments)]
 fn select(
-    domain: &dyn Domain,
-    mfmc: &MfmcEstimator<'_>,
+    judges: &Judges<'_>,
     rbms: &RbmsSettings,
     accept: Acceptance,
     bias: Bias,
-    candidate: (&Model, &Evaluated),
-    baseline: (&Model, &Evaluated),
+    candidate: (&Model, &Evaluated, &dyn Policy),
+    baseline: (&Model, &Evaluated, &dyn Policy),
     specs: &[ParamSpec],
     mfmc_seed: u64,
 ) -> Result<Selection, MethodError> {
-    let ((candidate, best), (baseline, ml)) = (candidate, baseline);
+    let ((candidate, best, candidate_policy), (baseline, ml, baseline_policy)) =
+        (candidate, baseline);
     let margin = bias.margin;
     let mut selection = Selection {
         rule: accept,
@@ -1231,12 +1380,39 @@ fn select(
         confidence: None,
         smallest_pool: None,
         full_horizon_need: None,
+        corrected_improvement_mean: None,
+        corrected_improvement_lower_bound: None,
         accepted: true,
         reason: String::new(),
     };
     if candidate == baseline {
         selection.reason = "the search's best point is ML's fit".into();
         return Ok(selection);
+    }
+    let name = accept.name();
+    let keeping = "keeping ML's fit";
+    if accept == Acceptance::Guarded {
+        // The cheap test first: a class at its noise floor has nothing to win.
+        let fits = match judges.lack_of_fit {
+            None => Some(
+                "the data cannot tell noise from misfit (no transition has a near neighbour \
+                 of its action in another episode)"
+                    .to_string(),
+            ),
+            Some(l) if l.verdict != FitVerdict::Misspecified => Some(format!(
+                "{} (residual / noise floor F = {}, its lower bound {} is not above 1), so a \
+                 better model in the class could only be noise",
+                l.verdict.describe(),
+                join_numbers(&l.ratio),
+                join_numbers(&l.lower_bound)
+            )),
+            Some(_) => None,
+        };
+        if let Some(why) = fits {
+            selection.accepted = false;
+            selection.reason = format!("{name}: {why}; {keeping}");
+            return Ok(selection);
+        }
     }
     match accept {
         Acceptance::Always => selection.reason = "always: the highest estimate wins".into(),
@@ -1252,16 +1428,11 @@ fn select(
                 }
             );
         }
-        Acceptance::Confident => {
-            let (candidate, baseline) = (candidate.plan(domain)?, baseline.plan(domain)?);
-            let replicates = mfmc.bootstrap(&[&candidate, &baseline], rbms.bootstrap, mfmc_seed)?;
-            let gains: Vec<f64> = replicates[0]
-                .iter()
-                .zip(&replicates[1])
-                .map(|(c, m)| c - m)
-                .collect();
-            let mean = gains.iter().sum::<f64>() / gains.len() as f64;
-            let lower = quantile(&gains, 1.0 - rbms.confidence);
+        Acceptance::Confident | Acceptance::Guarded => {
+            let mfmc = judges.mfmc;
+            let policies = [candidate_policy, baseline_policy];
+            let replicates = mfmc.bootstrap(&policies, rbms.bootstrap, mfmc_seed)?;
+            let (mean, lower) = bootstrap_gain(&replicates, rbms.confidence);
             selection.improvement_mean = Some(mean);
             selection.improvement_lower_bound = Some(lower);
             selection.resamples = Some(rbms.bootstrap);
@@ -1273,23 +1444,51 @@ fn select(
             // the whole horizon (else the gain may hold only early on).
             let confident = lower > margin;
             selection.accepted = confident && pool >= need;
+            let percent = 100.0 * rbms.confidence;
             let bound = format!(
-                "the {:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4})",
-                100.0 * rbms.confidence,
+                "the {percent:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4})",
                 if confident { "above" } else { "not above" },
             );
             selection.reason = if pool < need {
                 format!(
-                    "confident: {bound}, but some action can be matched to only {pool} logged \
+                    "{name}: {bound}, but some action can be matched to only {pool} logged \
                      transitions, fewer than the p T = {need} that p episodes of the whole \
                      horizon need (alpha_pT is infinite), so the data cannot show whether the \
-                     gain lasts; keeping ML's fit"
+                     gain lasts; {keeping}"
                 )
-            } else if confident {
-                format!("confident: {bound}")
+            } else if !confident {
+                format!("{name}: {bound}; {keeping}")
             } else {
-                format!("confident: {bound}; keeping ML's fit")
+                format!("{name}: {bound}")
             };
+            if accept == Acceptance::Guarded && selection.accepted {
+                // The second judge, on the same resamples and start states.
+                let Some(correction) = judges.correction else {
+                    selection.accepted = false;
+                    selection.reason = format!(
+                        "{name}: {bound}, but ML's model diverges on a logged state, so \
+                         model-corrected MFMC cannot confirm it; {keeping}"
+                    );
+                    return Ok(selection);
+                };
+                let replicates =
+                    mfmc.bootstrap_corrected(&policies, correction, rbms.bootstrap, mfmc_seed)?;
+                let (mean, lower) = bootstrap_gain(&replicates, rbms.confidence);
+                selection.corrected_improvement_mean = Some(mean);
+                selection.corrected_improvement_lower_bound = Some(lower);
+                selection.accepted = lower > margin;
+                selection.reason = format!(
+                    "{name}: {bound}; by model-corrected MFMC it is {lower:.4} ({})",
+                    if selection.accepted {
+                        "confirmed".to_string()
+                    } else {
+                        format!(
+                            "not above {margin:.4}: the gain plain MFMC sees may be its bias \
+                             where the data are sparse; {keeping}"
+                        )
+                    }
+                );
+            }
         }
     }
     Ok(selection)

@@ -28,9 +28,10 @@ use crate::config::{check, ConfigError};
 use crate::dataset::Dataset;
 use crate::distance::{ActionTerm, DistanceSpec};
 use crate::kdtree::{KdTree, Removals};
-use crate::rng::{rng_for, Stream};
+use crate::lack_of_fit::OneStepResiduals;
+use crate::rng::{rng_for, SimRng, Stream};
 use crate::stats::mean_and_standard_error;
-use crate::task::{Policy, Task, DEFAULT_BATCH_ROWS};
+use crate::task::{Dynamics, Policy, Task, DEFAULT_BATCH_ROWS};
 
 /// What to do when the data cannot serve another match.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -123,6 +124,17 @@ pub enum MfmcError {
     /// No transitions to index or probe.
     #[error("the dataset has no transitions")]
     Empty,
+    /// Model-corrected MFMC: the correcting model predicted a non-finite
+    /// state from an episode's state.
+    #[error(
+        "model-corrected MFMC: the correcting model predicted a non-finite state at episode {episode}, step {step}"
+    )]
+    CorrectionDiverged {
+        /// Artificial episode, from 0.
+        episode: usize,
+        /// Step within the episode, from 0.
+        step: usize,
+    },
     /// The dataset's state dimension is not the task's.
     #[error("the dataset's states have dimension {got}, the distance expects {expected}")]
     Dimension {
@@ -313,7 +325,46 @@ impl MfmcIndex {
     pub fn smallest_pool(&self) -> usize {
         self.trees.iter().map(KdTree::len).min().unwrap_or(0)
     }
+
+    /// Removal states with every transition alive, one per tree.
+    pub(crate) fn fresh_removals(&self) -> Vec<Removals> {
+        self.trees.iter().map(KdTree::removals).collect()
+    }
+
+    /// The nearest transition to `(s, action)` (whose value is
+    /// `action_value`) that `removals` keeps and `excluded` (by transition
+    /// index) does not rule out: `(transition, distance)`.
+    pub(crate) fn nearest_among(
+        &self,
+        s: &[f64],
+        action: usize,
+        action_value: f64,
+        removals: &[Removals],
+        excluded: impl Fn(usize) -> bool + Copy,
+    ) -> Option<(usize, f64)> {
+        let g = self.group(action);
+        let mut q = vec![0.0; self.coords_len()];
+        self.coords(s, action_value, &mut q);
+        let tree = &self.trees[g];
+        tree.nearest_live(&q, &removals[g], |pos| excluded(tree.id(pos) as usize))
+            .map(|(_, id, d)| (id as usize, d))
+    }
 }
+
+/// What model-corrected MFMC needs: a model and its residuals on the
+/// estimator's data.
+pub struct Correction<'a> {
+    /// The model whose prediction at an episode's own state replaces the
+    /// matched transition's next state (ML's fit, for the guarded rule).
+    pub model: &'a dyn Dynamics,
+    /// Its one-step residuals on the data: what each match contributes.
+    pub residuals: &'a OneStepResiduals,
+}
+
+/// Resamples run side by side in one model-corrected pass: a class that
+/// pays per call is asked once per step for this many resamples' episodes,
+/// while the removal states in flight stay few.
+const CORRECTED_LANES: usize = 16;
 
 /// Evaluates policies on one dataset from a fixed set of start states.
 pub struct MfmcEstimator<'a> {
@@ -452,31 +503,11 @@ impl<'a> MfmcEstimator<'a> {
                     .unwrap_or_else(|| ActionMemo::new(self.data.len()))
             })
             .collect();
-        // Per tree and position, the logged episode of the transition: a
-        // resample is then its episodes' draw counts, with no per-transition
-        // table to fill for each resample.
-        let mut run_of: Vec<Vec<u32>> = self.index.trees.iter().map(|t| vec![0; t.len()]).collect();
-        for (r, run) in runs.iter().enumerate() {
-            for i in run.clone() {
-                let (g, pos) = self.index.position[i];
-                run_of[g as usize][pos as usize] = r as u32;
-            }
-        }
+        let run_of = self.run_of(&runs);
         let by_resample: Vec<Vec<f64>> = (0..resamples)
             .into_par_iter()
             .map(|b| {
-                let mut rng = rng_for(seed, Stream::Bootstrap, b as u64);
-                let mut draws = vec![0u32; runs.len()];
-                for _ in 0..runs.len() {
-                    draws[rng.random_range(0..runs.len())] += 1;
-                }
-                let starts: Vec<Vec<f64>> = (0..self.config.episodes)
-                    .map(|_| {
-                        let mut s = vec![0.0; self.task.state_dim()];
-                        self.task.sample_start(&mut rng, &mut s);
-                        s
-                    })
-                    .collect();
+                let (draws, starts) = self.resample(seed, b, runs.len());
                 policies
                     .iter()
                     .zip(&memos)
@@ -502,6 +533,283 @@ impl<'a> MfmcEstimator<'a> {
             .collect::<Result<_, _>>()?;
         Ok((0..policies.len())
             .map(|k| by_resample.iter().map(|r| r[k]).collect())
+            .collect())
+    }
+
+    /// Per tree and position, the logged episode (index into `runs`) of
+    /// the transition: a resample is then its episodes' draw counts, with
+    /// no per-transition table to fill for each resample.
+    fn run_of(&self, runs: &[std::ops::Range<usize>]) -> Vec<Vec<u32>> {
+        let mut run_of: Vec<Vec<u32>> = self.index.trees.iter().map(|t| vec![0; t.len()]).collect();
+        for (r, run) in runs.iter().enumerate() {
+            for i in run.clone() {
+                let (g, pos) = self.index.position[i];
+                run_of[g as usize][pos as usize] = r as u32;
+            }
+        }
+        run_of
+    }
+
+    /// Bootstrap resample `b` under `seed`: each of the `runs` logged
+    /// episodes' draw count, then the `p` fresh start states, from stream
+    /// `(seed, Bootstrap, b)` alone.
+    fn resample(&self, seed: u64, b: usize, runs: usize) -> (Vec<u32>, Vec<Vec<f64>>) {
+        let mut rng = rng_for(seed, Stream::Bootstrap, b as u64);
+        let mut draws = vec![0u32; runs];
+        for _ in 0..runs {
+            draws[rng.random_range(0..runs)] += 1;
+        }
+        (draws, self.draw_starts(&mut rng))
+    }
+
+    /// `p` start states from the task's start distribution.
+    fn draw_starts(&self, rng: &mut SimRng) -> Vec<Vec<f64>> {
+        (0..self.config.episodes)
+            .map(|_| {
+                let mut s = vec![0.0; self.task.state_dim()];
+                self.task.sample_start(rng, &mut s);
+                s
+            })
+            .collect()
+    }
+
+    /// Estimate `policy`'s return by *model-corrected* MFMC. Each step
+    /// matches the nearest unused transition `(s_i, a, s'_i)` to the query
+    /// `(x, a)` as MFMC does, but the episode moves to
+    /// `f(x, a) + (s'_i - f(s_i, a))` rather than jumping to `s'_i`: the
+    /// match lends the model's error at a nearby logged state (its
+    /// residual), not its whole next state, so the distance of a match no
+    /// longer displaces the episode. Rewards and terminal tests are the
+    /// task's at the episode's own states. With a model that holds the
+    /// truth this simulates it with the logged noise; with a wrong one the
+    /// residuals correct it, up to how fast its error varies over a match
+    /// distance. Plain MFMC's bias comes from the distances themselves
+    /// (stitched episodes drift where the data are sparse), so the two
+    /// disagree where the data cannot be trusted.
+    ///
+    /// The `p` episodes advance together a step at a time (matching in
+    /// episode order within a step), so a policy or model that pays per
+    /// call is asked once per step.
+    pub fn estimate_corrected(
+        &self,
+        policy: &dyn Policy,
+        correction: &Correction<'_>,
+    ) -> Result<MfmcEstimate, MfmcError> {
+        let mut lanes = [Lane {
+            removals: self.take_removals(),
+            drawn: None,
+            starts: &self.starts,
+        }];
+        let estimate = self.corrected_lanes(policy, correction, &mut lanes);
+        let [lane] = lanes;
+        self.give_back(lane.removals);
+        estimate.map(|mut e| e.remove(0))
+    }
+
+    /// [`MfmcEstimator::bootstrap`] by model-corrected MFMC: the same
+    /// resamples and start states for the same `seed`, so a policy's plain
+    /// and corrected replicates are paired too.
+    pub fn bootstrap_corrected(
+        &self,
+        policies: &[&dyn Policy],
+        correction: &Correction<'_>,
+        resamples: usize,
+        seed: u64,
+    ) -> Result<Vec<Vec<f64>>, MfmcError> {
+        let runs = episode_runs(self.data);
+        let run_of = self.run_of(&runs);
+        let draws: Vec<(Vec<u32>, Vec<Vec<f64>>)> = (0..resamples)
+            .map(|b| self.resample(seed, b, runs.len()))
+            .collect();
+        policies
+            .iter()
+            .map(|policy| {
+                let mut means = Vec::with_capacity(resamples);
+                for chunk in draws.chunks(CORRECTED_LANES) {
+                    let mut lanes: Vec<Lane<'_, '_>> = chunk
+                        .iter()
+                        .map(|(draws, starts)| Lane {
+                            removals: self.take_removals(),
+                            drawn: Some(Drawn {
+                                draws,
+                                run_of: &run_of,
+                                matched: HashMap::new(),
+                            }),
+                            starts,
+                        })
+                        .collect();
+                    let estimates = self.corrected_lanes(*policy, correction, &mut lanes);
+                    for lane in lanes {
+                        self.give_back(lane.removals);
+                    }
+                    means.extend(estimates?.iter().map(|e| e.mean_return));
+                }
+                Ok(means)
+            })
+            .collect()
+    }
+
+    /// Model-corrected MFMC over several estimates at once, each a `lane`
+    /// with its own removal state, resample and start states. Within a
+    /// step, rows are the lanes' live episodes in order; lanes match in
+    /// parallel (each alone, in episode order), and the policy and model
+    /// see all rows in one batch.
+    fn corrected_lanes(
+        &self,
+        policy: &dyn Policy,
+        correction: &Correction<'_>,
+        lanes: &mut [Lane<'_, '_>],
+    ) -> Result<Vec<MfmcEstimate>, MfmcError> {
+        let (task, index) = (self.task, self.index);
+        let (dim, horizon) = (task.state_dim(), task.horizon());
+        let worst = task.reward_bounds().0;
+        let values = task.actions().values();
+        // Row r is (lane, episode), lane-major.
+        let rows: Vec<(usize, usize)> = lanes
+            .iter()
+            .enumerate()
+            .flat_map(|(l, lane)| (0..lane.starts.len()).map(move |e| (l, e)))
+            .collect();
+        let mut x: Vec<f64> = lanes
+            .iter()
+            .flat_map(|lane| lane.starts.iter().flatten().copied())
+            .collect();
+        let mut live = vec![true; rows.len()];
+        let mut returns = vec![0.0; rows.len()];
+        let mut tallies = vec![Tally::default(); lanes.len()];
+        for step in 0..horizon {
+            let alive: Vec<usize> = (0..rows.len()).filter(|&r| live[r]).collect();
+            let mut terminal = vec![false; alive.len()];
+            task.terminal_batch(&gather(&x, &alive, dim), &mut terminal);
+            let acting: Vec<usize> = alive
+                .iter()
+                .zip(&terminal)
+                .filter_map(|(&r, &t)| (!t).then_some(r))
+                .collect();
+            for (&r, &t) in alive.iter().zip(&terminal) {
+                live[r] &= !t;
+            }
+            if acting.is_empty() {
+                break;
+            }
+            let states = gather(&x, &acting, dim);
+            let mut actions = vec![0usize; acting.len()];
+            in_blocks(
+                policy.batch_rows(),
+                dim,
+                &states,
+                &mut actions,
+                |_, s, a| policy.act_batch(s, a),
+            );
+            // Each lane's rows are a contiguous run of `acting`.
+            let bounds: Vec<usize> = (0..=lanes.len())
+                .map(|l| acting.partition_point(|&r| rows[r].0 < l))
+                .collect();
+            let found: Vec<Option<(usize, f64)>> = lanes
+                .par_iter_mut()
+                .enumerate()
+                .map(|(l, lane)| {
+                    (bounds[l]..bounds[l + 1])
+                        .map(|k| {
+                            let a = actions[k];
+                            let m = lane.take_nearest(
+                                index,
+                                &states[k * dim..(k + 1) * dim],
+                                a,
+                                values[a],
+                            );
+                            if m.is_none() && self.config.on_exhausted == Exhaustion::Fail {
+                                return Err(MfmcError::OutOfData {
+                                    episode: rows[acting[k]].1,
+                                    step,
+                                    action: a,
+                                    available: index.available(a),
+                                    needed: lane.starts.len().saturating_mul(horizon),
+                                });
+                            }
+                            Ok(m)
+                        })
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .collect::<Result<Vec<_>, _>>()?
+                .into_iter()
+                .flatten()
+                .collect();
+            let mut moving = Vec::with_capacity(acting.len());
+            for (k, &r) in acting.iter().enumerate() {
+                let tally = &mut tallies[rows[r].0];
+                match found[k] {
+                    None => {
+                        returns[r] += worst * (horizon - step) as f64;
+                        tally.exhausted += 1;
+                        live[r] = false;
+                    }
+                    Some((i, d)) => {
+                        tally.used += 1;
+                        tally.distance_sum += d;
+                        tally.distance_max = tally.distance_max.max(d);
+                        moving.push((k, i));
+                    }
+                }
+            }
+            let moved: Vec<usize> = moving.iter().map(|&(k, _)| k).collect();
+            let from = gather(&states, &moved, dim);
+            let mut rewards = vec![0.0; moved.len()];
+            task.reward_batch(&from, &mut rewards);
+            let moved_actions: Vec<usize> = moved.iter().map(|&k| actions[k]).collect();
+            let mut next = vec![0.0; from.len()];
+            in_blocks(
+                correction.model.batch_rows(),
+                dim,
+                &from,
+                &mut next,
+                |first, s, n| {
+                    let rows = first..first + s.len() / dim;
+                    correction.model.step_batch(s, &moved_actions[rows], n)
+                },
+            );
+            for (m, &(k, i)) in moving.iter().enumerate() {
+                let r = acting[k];
+                returns[r] += rewards[m];
+                let target = &mut x[r * dim..(r + 1) * dim];
+                for ((t, &y), &e) in target
+                    .iter_mut()
+                    .zip(&next[m * dim..(m + 1) * dim])
+                    .zip(correction.residuals.of(i))
+                {
+                    *t = y + e;
+                }
+                if !target.iter().all(|v| v.is_finite()) {
+                    return Err(MfmcError::CorrectionDiverged {
+                        episode: rows[r].1,
+                        step,
+                    });
+                }
+            }
+        }
+        Ok(lanes
+            .iter()
+            .enumerate()
+            .map(|(l, lane)| {
+                let first = rows.partition_point(|&(rl, _)| rl < l);
+                let returns = returns[first..first + lane.starts.len()].to_vec();
+                let (mean_return, standard_error) = mean_and_standard_error(&returns);
+                let t = &tallies[l];
+                MfmcEstimate {
+                    mean_return,
+                    standard_error,
+                    returns,
+                    mean_match_distance: if t.used > 0 {
+                        t.distance_sum / t.used as f64
+                    } else {
+                        0.0
+                    },
+                    max_match_distance: t.distance_max,
+                    transitions_used: t.used,
+                    exhausted_episodes: t.exhausted,
+                    trace: Vec::new(),
+                }
+            })
             .collect())
     }
 
@@ -630,6 +938,83 @@ impl Drawn<'_> {
         *matched += 1;
         *matched < copies
     }
+}
+
+/// One estimate of a model-corrected pass: its removal state, its
+/// resample (none for a plain estimate) and its start states.
+struct Lane<'r, 's> {
+    removals: Vec<Removals>,
+    drawn: Option<Drawn<'r>>,
+    starts: &'s [Vec<f64>],
+}
+
+impl Lane<'_, '_> {
+    /// Match `(s, a)` to this lane's nearest unused transition, using it
+    /// up: `(transition, distance)`, or `None` when none is left.
+    fn take_nearest(
+        &mut self,
+        index: &MfmcIndex,
+        s: &[f64],
+        a: usize,
+        action_value: f64,
+    ) -> Option<(usize, f64)> {
+        let g = index.group(a);
+        let mut q = vec![0.0; index.coords_len()];
+        index.coords(s, action_value, &mut q);
+        let tree = &index.trees[g];
+        let found = match self.drawn.as_ref() {
+            Some(d) => tree.nearest_live(&q, &self.removals[g], |j| d.copies(g, j) == 0),
+            None => tree.nearest(&q, &self.removals[g]),
+        };
+        let (pos, id, d) = found?;
+        if !self.drawn.as_mut().is_some_and(|d| d.keeps_a_copy(g, pos)) {
+            tree.remove(pos, &mut self.removals[g]);
+        }
+        Some((id as usize, d))
+    }
+}
+
+/// One lane's match statistics.
+#[derive(Clone, Default)]
+struct Tally {
+    used: usize,
+    exhausted: usize,
+    distance_sum: f64,
+    distance_max: f64,
+}
+
+/// The rows `picks` of a row-major matrix of `dim` columns, in order.
+fn gather(matrix: &[f64], picks: &[usize], dim: usize) -> Vec<f64> {
+    picks
+        .iter()
+        .flat_map(|&r| &matrix[r * dim..(r + 1) * dim])
+        .copied()
+        .collect()
+}
+
+/// `f(first row, rows, out)` over blocks of at most `block` rows of
+/// `states` (`dim` columns) and the matching rows of `out`: one call when
+/// the callee pays per call (a block above the native size), parallel
+/// native blocks otherwise. Each row is computed alone, so the blocking
+/// never changes a number.
+fn in_blocks<T: Send>(
+    block: usize,
+    dim: usize,
+    states: &[f64],
+    out: &mut [T],
+    f: impl Fn(usize, &[f64], &mut [T]) + Sync,
+) {
+    let rows = states.len() / dim.max(1);
+    if rows == 0 {
+        return;
+    }
+    let per_row = out.len() / rows;
+    let block = block.clamp(1, rows);
+    states
+        .par_chunks(block * dim)
+        .zip(out.par_chunks_mut(block * per_row))
+        .enumerate()
+        .for_each(|(b, (s, o))| f(b * block, s, o));
 }
 
 /// A deterministic policy's actions at the next states of a dataset's

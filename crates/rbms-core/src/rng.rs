@@ -38,6 +38,8 @@ pub enum Stream {
     Sensitivity = 7,
     /// The start states that judge RBMS's finalists again.
     Finalists = 8,
+    /// The lack-of-fit test's queried transitions and resamples.
+    LackOfFit = 9,
 }
 
 /// The seed of child `index` of `stream` under `parent`.

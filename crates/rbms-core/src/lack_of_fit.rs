@@ -1,0 +1,278 @@
+//! Does a model class fit the data to their noise floor?
+//!
+//! A regression lack-of-fit test needs replicates: pairs of observations at
+//! the same input, whose spread is the noise alone. Logged transitions
+//! never repeat a state exactly, so each queried transition is paired with
+//! its nearest transition of the same action from *another* episode
+//! (under MFMC's distance), and the test compares the model's one-step
+//! residuals `e = s' - f_theta(s, a)` in two ways, per state dimension:
+//!
+//! - `E[e_i^2] = sigma^2 + b(s_i)^2`, where `b` is the model's systematic
+//!   error (0 when the class contains the truth at `theta`);
+//! - `E[(e_i - e_j)^2] / 2 = sigma^2 + E[(b(s_i) - b(s_j))^2] / 2`: the
+//!   residuals' difference over a near pair cancels most of a systematic
+//!   error that varies slowly, and carries the noise.
+//!
+//! Their ratio `F` is about 1 when the class holds the truth, whatever the
+//! noise (heteroscedastic included) and however far the pairs are, because
+//! residuals are then noise alone; it is above 1 when the residuals hold a
+//! systematic part. Its one-sided bound comes from a bootstrap over the
+//! logged episodes. A class that fits the data to their noise floor leaves
+//! nothing for a reward-based search to win but noise: the guarded
+//! acceptance rule then keeps ML's fit.
+
+use rand::seq::index::sample;
+use rand::Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Dataset;
+use crate::mfmc::MfmcIndex;
+use crate::rng::{rng_for, Stream};
+use crate::stats::quantile;
+use crate::task::{Dynamics, StateSpace, Task};
+
+/// The one-step residuals `s' - f(s, a)` of a model on every transition of
+/// a dataset, row-major (`len * dim`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OneStepResiduals {
+    dim: usize,
+    values: Vec<f64>,
+}
+
+impl OneStepResiduals {
+    /// The residuals of `model` on `data`, predicted in blocks of the
+    /// model's [`Dynamics::batch_rows`] (one call for a model that pays per
+    /// call, parallel blocks for a native one; the same numbers either
+    /// way, since each row is predicted alone).
+    pub fn new(model: &dyn Dynamics, data: &Dataset) -> Self {
+        let dim = data.dim();
+        let mut values = vec![0.0; data.len() * dim];
+        let rows = model.batch_rows().max(1);
+        let actions: Vec<usize> = (0..data.len()).map(|i| data.action(i)).collect();
+        values
+            .par_chunks_mut(rows.saturating_mul(dim))
+            .enumerate()
+            .for_each(|(b, out)| {
+                let (start, n) = (b * rows, out.len() / dim);
+                model.step_batch(
+                    &data.states()[start * dim..(start + n) * dim],
+                    &actions[start..start + n],
+                    out,
+                );
+                for (e, s2) in out
+                    .iter_mut()
+                    .zip(&data.next_states()[start * dim..(start + n) * dim])
+                {
+                    *e = s2 - *e;
+                }
+            });
+        Self { dim, values }
+    }
+
+    /// Transition `i`'s residual.
+    pub fn of(&self, i: usize) -> &[f64] {
+        &self.values[i * self.dim..(i + 1) * self.dim]
+    }
+
+    /// Whether every residual is finite (else the model diverged on some
+    /// logged state).
+    pub fn all_finite(&self) -> bool {
+        self.values.iter().all(|v| v.is_finite())
+    }
+}
+
+/// Settings of the lack-of-fit test.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LackOfFitConfig {
+    /// Transitions queried for a neighbour (all of them when the data hold
+    /// fewer): the statistic's precision grows with this, its cost too.
+    pub queries: usize,
+    /// Bootstrap resamples of the logged episodes.
+    pub resamples: usize,
+    /// Confidence of the one-sided bound (split over the state dimensions).
+    pub confidence: f64,
+    /// Seed of the queried subset and the resamples.
+    pub seed: u64,
+}
+
+/// Transitions queried when a caller does not say: enough for the ratio's
+/// bound to be within a few per cent of 1 on in-class data.
+pub const DEFAULT_LACK_OF_FIT_QUERIES: usize = 20_000;
+
+/// A residual below this fraction of its dimension's range counts as zero:
+/// the class reproduces the data up to rounding.
+const EXACT_FIT: f64 = 1e-9;
+
+/// What the test concluded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum FitVerdict {
+    /// Every residual is zero up to rounding: the class reproduces the data.
+    Exact,
+    /// No dimension's residuals are significantly above the noise floor.
+    NoiseFloor,
+    /// Some dimension's residuals hold a systematic part: the class is wrong
+    /// on these data (or `theta` is not its best fit).
+    Misspecified,
+}
+
+impl FitVerdict {
+    /// A phrase for reports.
+    pub fn describe(self) -> &'static str {
+        match self {
+            FitVerdict::Exact => "the class reproduces the data exactly",
+            FitVerdict::NoiseFloor => "the class fits the data to their noise floor",
+            FitVerdict::Misspecified => "the class misses structure in the data",
+        }
+    }
+}
+
+/// The test's numbers, per state dimension.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LackOfFit {
+    /// The verdict.
+    pub verdict: FitVerdict,
+    /// `F`: mean squared residual over the noise floor's estimate.
+    pub ratio: Vec<f64>,
+    /// Its one-sided lower bound at `confidence`; above 1 means the
+    /// residuals hold a systematic part.
+    pub lower_bound: Vec<f64>,
+    /// Root mean squared residual.
+    pub residual_rms: Vec<f64>,
+    /// Root of the noise floor's estimate (half the mean squared residual
+    /// difference over the near pairs).
+    pub noise_floor_rms: Vec<f64>,
+    /// Near pairs used.
+    pub pairs: usize,
+    /// Mean distance of a pair, under MFMC's distance.
+    pub mean_pair_distance: f64,
+    /// The bound's confidence (over every dimension at once).
+    pub confidence: f64,
+}
+
+/// Test the residuals of a model on `data`, pairing transitions through
+/// `index` (MFMC's, over the same data). `None` when no transition has a
+/// neighbour of its action in another episode (a single logged episode,
+/// say): the data cannot tell noise from misfit.
+pub fn lack_of_fit(
+    residuals: &OneStepResiduals,
+    data: &Dataset,
+    task: &dyn Task,
+    index: &MfmcIndex,
+    config: &LackOfFitConfig,
+) -> Option<LackOfFit> {
+    let dim = data.dim();
+    let n = data.len();
+    let mut rng = rng_for(config.seed, Stream::LackOfFit, 0);
+    let mut queried: Vec<usize> = if n <= config.queries {
+        (0..n).collect()
+    } else {
+        sample(&mut rng, n, config.queries).into_vec()
+    };
+    queried.sort_unstable();
+    let values = task.actions().values();
+    let fresh = index.fresh_removals();
+    let pairs: Vec<Option<(usize, f64)>> = queried
+        .par_iter()
+        .map(|&i| {
+            let episode = data.get(i).episode;
+            index.nearest_among(
+                data.state(i),
+                data.action(i),
+                values[data.action(i)],
+                &fresh,
+                |j| data.get(j).episode == episode,
+            )
+        })
+        .collect();
+    // Per logged episode, the sums of squared residuals and of half squared
+    // differences, per dimension: what the bootstrap resamples.
+    let mut episode_of: Vec<u32> = Vec::new();
+    let mut sums: Vec<[Vec<f64>; 2]> = Vec::new();
+    let (mut used, mut distance) = (0usize, 0.0f64);
+    for (&i, pair) in queried.iter().zip(&pairs) {
+        let Some((j, d)) = *pair else { continue };
+        let episode = data.get(i).episode;
+        if episode_of.last() != Some(&episode) {
+            // Queries are in dataset order, so an episode's run is
+            // contiguous unless its ids interleave; a repeated id then
+            // starts a second group, which resamples as its own unit.
+            episode_of.push(episode);
+            sums.push([vec![0.0; dim], vec![0.0; dim]]);
+        }
+        let [squares, halves] = sums.last_mut().expect("just pushed");
+        let (ei, ej) = (residuals.of(i), residuals.of(j));
+        for k in 0..dim {
+            squares[k] += ei[k] * ei[k];
+            halves[k] += 0.5 * (ei[k] - ej[k]) * (ei[k] - ej[k]);
+        }
+        used += 1;
+        distance += d;
+    }
+    if used == 0 {
+        return None;
+    }
+    let total = |pick: &dyn Fn(usize) -> usize, count: usize| -> [Vec<f64>; 2] {
+        let mut t = [vec![0.0; dim], vec![0.0; dim]];
+        for r in 0..count {
+            let group = &sums[pick(r)];
+            for k in 0..dim {
+                t[0][k] += group[0][k];
+                t[1][k] += group[1][k];
+            }
+        }
+        t
+    };
+    let groups = sums.len();
+    let all = total(&|g| g, groups);
+    let ratio_of = |t: &[Vec<f64>; 2]| -> Vec<f64> {
+        (0..dim)
+            .map(|k| match (t[0][k], t[1][k]) {
+                (0.0, 0.0) => 1.0,
+                (num, den) => num / den,
+            })
+            .collect()
+    };
+    let ratio = ratio_of(&all);
+    let replicates: Vec<Vec<f64>> = (0..config.resamples)
+        .map(|_| {
+            let picks: Vec<usize> = (0..groups).map(|_| rng.random_range(0..groups)).collect();
+            ratio_of(&total(&|r| picks[r], groups))
+        })
+        .collect();
+    // Bonferroni over the dimensions: the verdict is a claim about all.
+    let tail = (1.0 - config.confidence) / dim as f64;
+    let lower_bound: Vec<f64> = (0..dim)
+        .map(|k| {
+            let column: Vec<f64> = replicates.iter().map(|r| r[k]).collect();
+            quantile(&column, tail)
+        })
+        .collect();
+    let per_pair = |s: f64| (s / used as f64).sqrt();
+    let residual_rms: Vec<f64> = all[0].iter().map(|&s| per_pair(s)).collect();
+    let noise_floor_rms: Vec<f64> = all[1].iter().map(|&s| per_pair(s)).collect();
+    let space: &StateSpace = task.state_space();
+    let verdict = if residual_rms
+        .iter()
+        .enumerate()
+        .all(|(k, &r)| r <= EXACT_FIT * space.range(k))
+    {
+        FitVerdict::Exact
+    } else if lower_bound.iter().any(|&b| b > 1.0) {
+        FitVerdict::Misspecified
+    } else {
+        FitVerdict::NoiseFloor
+    };
+    Some(LackOfFit {
+        verdict,
+        ratio,
+        lower_bound,
+        residual_rms,
+        noise_floor_rms,
+        pairs: used,
+        mean_pair_distance: distance / used as f64,
+        confidence: config.confidence,
+    })
+}
