@@ -188,8 +188,12 @@ class Simulation:
 
 def fit(domain: Domain, data: Dataset, method: str = "ml", seed: int = 0, **settings: Any) -> Fit:
     """Fit ``method`` (ml, ml-trimmed, rbms, rbms-safe, rbms-ps, ml-tabular)
-    on ``data``. RBMS's ``accept`` is ``"confident"`` unless set to
-    ``"always"`` (the paper's rule) or ``"margin"`` (needs ``lipschitz``).
+    on ``data``. RBMS's ``accept`` is ``"guarded"`` (ML's fit unless the
+    class misses structure in the data, the bootstrap is confident of the
+    gain, and model-corrected MFMC confirms it; ``fit.report["selection"]``
+    says why and ``fit.report["lack_of_fit"]`` how well the class fits)
+    unless set to ``"confident"`` (the bootstrap alone), ``"always"`` (the
+    paper's rule) or ``"margin"`` (needs ``lipschitz``).
     ``rbms-ps`` searches the domain's policy class; its answer is the policy
     (``Fit.is_policy``) or, when the rule rejects it, ML's model."""
 

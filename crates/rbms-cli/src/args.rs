@@ -228,9 +228,11 @@ pub struct SearchArgs {
     /// What MFMC does when the data run out during the search [default: pessimistic].
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
-    /// When the search's answer replaces ML's fit [default: confident: a
+    /// When the search's answer replaces ML's fit [default: guarded: a
     /// bootstrap-confident gain on data that hold p T transitions per
-    /// action; `always` is the paper's experiments' rule].
+    /// action, confirmed by model-corrected MFMC, for a class whose
+    /// residuals exceed the data's noise floor; `always` is the paper's
+    /// experiments' rule].
     #[arg(long, value_parser = acceptance_choice())]
     pub accept: Option<Acceptance>,
     /// Judge the search's best K distinct points again on fresh MFMC start

@@ -276,3 +276,134 @@ pub fn lack_of_fit(
         confidence: config.confidence,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+
+    use super::*;
+    use crate::dataset::Transition;
+    use crate::distance::DistanceSpec;
+    use crate::rng::SimRng;
+    use crate::task::ActionSet;
+
+    /// `x' = x + 0.05 u + wiggle sin(3 x)`: with `wiggle` 0.1 the truth's
+    /// form, with 0 a class that misses the term.
+    struct Drift {
+        wiggle: f64,
+    }
+
+    impl Dynamics for Drift {
+        fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
+            next[0] = s[0] + 0.05 * [-1.0, 1.0][a] + self.wiggle * (3.0 * s[0]).sin();
+        }
+    }
+
+    struct Line {
+        space: StateSpace,
+        actions: ActionSet,
+    }
+
+    impl Task for Line {
+        fn state_space(&self) -> &StateSpace {
+            &self.space
+        }
+        fn actions(&self) -> &ActionSet {
+            &self.actions
+        }
+        fn reward(&self, s: &[f64]) -> f64 {
+            -s[0].abs()
+        }
+        fn reward_bounds(&self) -> (f64, f64) {
+            (-2.0, 0.0)
+        }
+        fn is_terminal(&self, _s: &[f64]) -> bool {
+            false
+        }
+        fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
+            s[0] = rng.random_range(-1.0..1.0);
+        }
+        fn horizon(&self) -> usize {
+            40
+        }
+    }
+
+    /// Random-action episodes of the true drift with noise of standard
+    /// deviation `noise(x)`.
+    fn logged(episodes: u32, noise: impl Fn(f64) -> f64) -> Dataset {
+        let truth = Drift { wiggle: 0.1 };
+        let mut rng = SimRng::seed_from_u64(11);
+        let unit = Normal::new(0.0, 1.0).unwrap();
+        let mut data = Dataset::new(1, 2);
+        for episode in 0..episodes {
+            let mut s = [rng.random_range(-1.0..1.0)];
+            for step in 0..40 {
+                let a = rng.random_range(0..2);
+                let mut next = [0.0];
+                truth.step(&s, a, &mut next);
+                next[0] += noise(s[0]) * unit.sample(&mut rng);
+                data.push(Transition {
+                    episode,
+                    step,
+                    state: &s,
+                    action: a,
+                    reward: -s[0].abs(),
+                    next_state: &next,
+                    terminated: false,
+                    truncated: false,
+                })
+                .unwrap();
+                s = next;
+            }
+        }
+        data
+    }
+
+    fn test(data: &Dataset, model: &Drift) -> Option<LackOfFit> {
+        let task = Line {
+            space: StateSpace::new(&["x"], &[-2.0], &[2.0]),
+            actions: ActionSet::new(vec![-1.0, 1.0]),
+        };
+        let index =
+            MfmcIndex::new(data, &task, DistanceSpec::range_normalised(&task.space)).unwrap();
+        let residuals = OneStepResiduals::new(model, data);
+        let config = LackOfFitConfig {
+            queries: DEFAULT_LACK_OF_FIT_QUERIES,
+            resamples: 200,
+            confidence: 0.95,
+            seed: 3,
+        };
+        lack_of_fit(&residuals, data, &task, &index, &config)
+    }
+
+    /// The claim the guarded rule rests on: residuals of the truth's form
+    /// sit at the noise floor (ratio near 1, whatever the noise's size or
+    /// shape), a class that misses a term does not, and noiseless data of
+    /// the truth's form are an exact fit.
+    #[test]
+    fn in_class_residuals_sit_at_the_noise_floor_and_a_missing_term_does_not() {
+        let truth = Drift { wiggle: 0.1 };
+        let homoscedastic = logged(200, |_| 0.01);
+        let at_floor = test(&homoscedastic, &truth).unwrap();
+        assert_eq!(at_floor.verdict, FitVerdict::NoiseFloor, "{at_floor:?}");
+        assert!((at_floor.ratio[0] - 1.0).abs() < 0.1, "{at_floor:?}");
+        assert!((at_floor.residual_rms[0] - 0.01).abs() < 0.001);
+
+        let heteroscedastic = logged(200, |x| 0.002 + 0.02 * x.abs());
+        let at_floor = test(&heteroscedastic, &truth).unwrap();
+        assert_eq!(at_floor.verdict, FitVerdict::NoiseFloor, "{at_floor:?}");
+
+        let missing = test(&homoscedastic, &Drift { wiggle: 0.0 }).unwrap();
+        assert_eq!(missing.verdict, FitVerdict::Misspecified, "{missing:?}");
+        assert!(missing.lower_bound[0] > 2.0, "{missing:?}");
+
+        let exact = test(&logged(50, |_| 0.0), &truth).unwrap();
+        assert_eq!(exact.verdict, FitVerdict::Exact, "{exact:?}");
+    }
+
+    #[test]
+    fn one_logged_episode_cannot_tell_noise_from_misfit() {
+        assert_eq!(test(&logged(1, |_| 0.01), &Drift { wiggle: 0.1 }), None);
+    }
+}

@@ -1157,6 +1157,129 @@ mod tests {
         }
     }
 
+    /// With the true model of a deterministic system as the correction,
+    /// every residual is zero, so model-corrected MFMC is a simulation of
+    /// the true system: each episode's return is the true rollout's from
+    /// the same start state, bit for bit, however far its matches are
+    /// (200 logged episodes are sparse for mountain car: plain MFMC's
+    /// estimate is far off).
+    #[test]
+    fn corrected_mfmc_with_the_true_model_is_the_true_rollout() {
+        let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
+        let task = d.task();
+        let simulator = d.simulator().unwrap();
+        let truth = simulator.true_dynamics.unwrap();
+        let data = simulator.collect(200, 5);
+        let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+        let mfmc = MfmcEstimator::new(
+            task,
+            &data,
+            &index,
+            MfmcConfig {
+                episodes: 8,
+                on_exhausted: Exhaustion::Pessimistic,
+                ..MfmcConfig::default()
+            },
+        )
+        .unwrap();
+        let residuals = OneStepResiduals::new(truth, &data);
+        assert!((0..data.len()).all(|i| residuals.of(i).iter().all(|&e| e == 0.0)));
+        let correction = Correction {
+            model: truth,
+            residuals: &residuals,
+        };
+        let corrected = mfmc.estimate_corrected(&WithVelocity, &correction).unwrap();
+        let mut rng = rng_for(0, Stream::Evaluation, 0);
+        let rollouts: Vec<f64> = mfmc
+            .starts()
+            .iter()
+            .map(|start| {
+                crate::rollout::run_episode(
+                    simulator.system,
+                    start,
+                    &mut rng,
+                    |s, _| WithVelocity.act(s),
+                    |_, _, _, _, _, _, _| {},
+                )
+                .ret
+            })
+            .collect();
+        assert_eq!(corrected.returns, rollouts);
+        assert_eq!(corrected.exhausted_episodes, 0);
+        let plain = mfmc.estimate(&WithVelocity).unwrap();
+        assert_ne!(
+            plain.returns, rollouts,
+            "plain MFMC is not the rollout here"
+        );
+    }
+
+    /// Model-corrected bootstrap replicates run resamples side by side in
+    /// lanes and match lanes in parallel: the numbers are the same for any
+    /// thread count, and a lane's replicate is the single corrected
+    /// estimate from its resample when the resample holds every episode
+    /// once (the data, unresampled): checked through a bootstrap of a
+    /// one-episode dataset, whose only resample is itself.
+    #[test]
+    fn corrected_bootstrap_is_thread_count_independent_and_matches_the_plain_estimate_path() {
+        let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
+        let task = d.task();
+        let data = d.simulator().unwrap().collect(60, 2);
+        let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+        let config = MfmcConfig {
+            episodes: 5,
+            on_exhausted: Exhaustion::Pessimistic,
+            ..MfmcConfig::default()
+        };
+        let mfmc = MfmcEstimator::new(task, &data, &index, config.clone()).unwrap();
+        let class = d.model_class();
+        let theta = [-0.0025, 3.0];
+        let model = crate::task::Bound {
+            class,
+            theta: &theta,
+        };
+        let residuals = OneStepResiduals::new(&model, &data);
+        let correction = Correction {
+            model: &model,
+            residuals: &residuals,
+        };
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    mfmc.bootstrap_corrected(&[&WithVelocity], &correction, 40, 3)
+                        .unwrap()
+                })
+        };
+        let one = run(1);
+        assert_eq!(one, run(3));
+        assert_eq!(one[0].len(), 40);
+        assert!(one[0].iter().any(|&m| m != one[0][0]), "resamples differ");
+
+        let single = data.filter(|t| t.episode == 0);
+        let single_index = MfmcIndex::new(&single, task, d.distance()).unwrap();
+        let single_mfmc = MfmcEstimator::new(task, &single, &single_index, config).unwrap();
+        let single_residuals = OneStepResiduals::new(&model, &single);
+        let single_correction = Correction {
+            model: &model,
+            residuals: &single_residuals,
+        };
+        let replicate = single_mfmc
+            .bootstrap_corrected(&[&WithVelocity], &single_correction, 1, 9)
+            .unwrap()[0][0];
+        // The resample's start states, as `resample` draws them.
+        let (_, starts) = single_mfmc.resample(9, 0, 1);
+        let own = MfmcEstimator {
+            starts,
+            ..MfmcEstimator::new(task, &single, &single_index, single_mfmc.config.clone()).unwrap()
+        };
+        let estimate = own
+            .estimate_corrected(&WithVelocity, &single_correction)
+            .unwrap();
+        assert_eq!(replicate, estimate.mean_return);
+    }
+
     /// The bootstrap's fast path (draw counts per episode, matched copies
     /// counted sparsely, kd-trees shared with the plain estimate) against
     /// its definition: MFMC from the resample's start states on a dataset

@@ -115,9 +115,32 @@ impl ModelClass for GymForm {
     }
 }
 
+/// The small-angle class an engineer linearises to:
+/// `thetadot' = clip(thetadot + a theta + b u - c thetadot)`. Wrong far
+/// from the bottom, where gravity's torque is `sin(theta)`, not `theta`.
+struct SmallAngle {
+    actions: ActionSet,
+    params: Vec<ParamSpec>,
+}
+
+impl ModelClass for SmallAngle {
+    fn name(&self) -> &str {
+        "small-angle-pendulum"
+    }
+    fn params(&self) -> &[ParamSpec] {
+        &self.params
+    }
+    fn predict(&self, theta: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+        let speed = s[1] + theta[0] * s[0] + theta[1] * self.actions.value(a) - theta[2] * s[1];
+        let speed = speed.clamp(-MAX_SPEED, MAX_SPEED);
+        next[0] = wrap(s[0] + DT * speed);
+        next[1] = speed;
+    }
+}
+
 struct PendulumDomain {
     system: GymPendulum,
-    class: GymForm,
+    class: Box<dyn ModelClass>,
     behaviour: UniformRandom,
 }
 
@@ -125,13 +148,29 @@ impl PendulumDomain {
     fn new() -> Self {
         let system = GymPendulum::new();
         Self {
-            class: GymForm {
+            class: Box::new(GymForm {
                 actions: system.actions.clone(),
                 params: vec![
                     ParamSpec::new("a", 0.0, 2.0, false),
                     ParamSpec::new("b", 0.0, 0.5, false),
                 ],
-            },
+            }),
+            behaviour: UniformRandom { actions: 5 },
+            system,
+        }
+    }
+
+    fn small_angle() -> Self {
+        let system = GymPendulum::new();
+        Self {
+            class: Box::new(SmallAngle {
+                actions: system.actions.clone(),
+                params: vec![
+                    ParamSpec::new("a", 0.0, 2.0, false),
+                    ParamSpec::new("b", 0.0, 0.5, false),
+                    ParamSpec::new("c", 0.0, 0.5, false),
+                ],
+            }),
             behaviour: UniformRandom { actions: 5 },
             system,
         }
@@ -146,7 +185,7 @@ impl Domain for PendulumDomain {
         &self.system
     }
     fn model_class(&self) -> &dyn ModelClass {
-        &self.class
+        self.class.as_ref()
     }
     fn grid(&self) -> GridSpec {
         let axis = |dim, lo, hi| Axis {
@@ -240,4 +279,53 @@ fn guarded_keeps_mls_exact_fit_where_mfmc_is_biased_and_confident_does_not() {
         confident_lost >= 1,
         "the case no longer fools the unguarded bootstrap: it protects nothing"
     );
+}
+
+/// A wrong class on the same pendulum: the small-angle class cannot
+/// swing up, and plain MFMC is as biased as above. Whatever the rules
+/// answer, the guarded one must not trade ML's fit for a truly worse
+/// model.
+#[test]
+fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
+    let d = PendulumDomain::small_angle();
+    let (low, high) = d.task().reward_bounds();
+    let tolerance = 0.01 * (high - low) * HORIZON as f64;
+    for seed in [1u64, 2, 3] {
+        let data = d.simulator().unwrap().collect(100, seed);
+        let shared = SharedFits::new(&data);
+        let run = |method, accept| {
+            let settings = MethodSettings {
+                rbms: RbmsSettings {
+                    accept,
+                    ..RbmsSettings::default()
+                },
+                ..MethodSettings::default()
+            };
+            let f = fit_shared(&d, method, &shared, &settings, seed, &|_| {}).unwrap();
+            let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed).unwrap();
+            (f, true_return)
+        };
+        let (_, ml_true) = run(Method::Ml, Acceptance::default());
+        let (guarded, guarded_true) = run(Method::Rbms, Acceptance::Guarded);
+        let (_, always_true) = run(Method::Rbms, Acceptance::Always);
+        let (_, confident_true) = run(Method::Rbms, Acceptance::Confident);
+        let report = rbms_report(&guarded);
+        eprintln!(
+            "seed {seed}: ML {:.1}, always {:.1}, confident {:.1}, guarded {:.1}; {}; {}",
+            ml_true.mean_return,
+            always_true.mean_return,
+            confident_true.mean_return,
+            guarded_true.mean_return,
+            report.selection.as_ref().unwrap().reason,
+            report.trust_summary()
+        );
+        let floor = ml_true.mean_return
+            - tolerance.max(2.0 * ml_true.standard_error + 2.0 * guarded_true.standard_error);
+        assert!(
+            guarded_true.mean_return >= floor,
+            "seed {seed}: guarded {} against ML {}",
+            guarded_true.mean_return,
+            ml_true.mean_return
+        );
+    }
 }

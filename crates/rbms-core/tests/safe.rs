@@ -1,5 +1,5 @@
 //! Safe selection: where no parameter is truly better than ML's, the
-//! `confident` rule keeps ML's fit although the search's noisy best
+//! `confident` and `guarded` rules keep ML's fit although the search's noisy best
 //! estimate beats it; it also keeps ML's fit where the data are too few to
 //! show a whole horizon; its settings are checked.
 
@@ -45,21 +45,26 @@ fn moved(d: &InertDomain, data: &Dataset, accept: Acceptance, seed: u64) -> bool
 }
 
 #[test]
-fn confident_keeps_ml_where_every_improvement_is_noise_and_always_does_not() {
+fn the_safe_rules_keep_ml_where_every_improvement_is_noise_and_always_does_not() {
     let d = domain();
-    let (mut always, mut confident) = (0, 0);
+    let (mut always, mut confident, mut guarded) = (0, 0, 0);
     let trials: usize = 12;
     for seed in 0..trials {
         let data = d.simulator().unwrap().collect(60, seed as u64);
         always += usize::from(moved(&d, &data, Acceptance::Always, seed as u64));
         confident += usize::from(moved(&d, &data, Acceptance::Confident, seed as u64));
+        guarded += usize::from(moved(&d, &data, Acceptance::Guarded, seed as u64));
     }
-    eprintln!("left ML: always {always}, confident {confident} of {trials}");
+    eprintln!("left ML: always {always}, confident {confident}, guarded {guarded} of {trials}");
     // Nominal 5 % false acceptances: at most 2 of 12 leaves room for noise;
     // the unguarded rule takes its winner's-curse pick most of the time.
     assert!(
         confident <= 2,
         "confident left ML in {confident} of {trials} trials"
+    );
+    assert!(
+        guarded <= 2,
+        "guarded left ML in {guarded} of {trials} trials"
     );
     assert!(
         always >= trials / 2,

@@ -109,6 +109,7 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
             if let Some(s) = &r.selection {
                 println!("  {}", s.reason);
             }
+            println!("  {}", r.trust_summary());
         }
         FitReport::Ml(m) => println!(
             "{}: {params}  (mean squared scaled residual {:.4e} over {} transitions) -> {}",

@@ -137,7 +137,7 @@ pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
         eprintln!(
             "warning: some action can be matched to only {} logged transitions, fewer than the p T = {} \
              that p episodes of the whole horizon need: the estimate cannot show whether a policy \
-             lasts the horizon (fit --accept confident keeps ML's fit on such data)",
+             lasts the horizon (the default acceptance rule keeps ML's fit on such data)",
             out.smallest_pool, out.full_horizon_need
         );
     }

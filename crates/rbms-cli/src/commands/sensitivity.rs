@@ -106,7 +106,7 @@ fn findings(
     }
     match (rho, mfmc) {
         (Some(r), _) if r < WEAK_CORRELATION => out.push(format!(
-            "MFMC ranks the draws unlike the true system (rho = {r:.2}): on these data it is a poor judge of this class, so trust RBMS's choice over ML's only with `--accept confident`"
+            "MFMC ranks the draws unlike the true system (rho = {r:.2}): on these data it is a poor judge of this class, so trust RBMS's choice over ML's only under the default `--accept guarded`"
         )),
         (Some(r), _) => out.push(format!(
             "MFMC ranks the draws much as the true system does (rho = {r:.2})"
