@@ -1,6 +1,7 @@
 """Safe selection from Python: bootstrap intervals, paired comparisons and
 the `confident` rule's record of why it answered what it did."""
 
+import numpy as np
 import pytest
 
 import rbms
@@ -51,15 +52,19 @@ def test_compare_sees_the_true_model_beat_ml_with_the_rock(car):
     assert c.difference_interval[0] > 0, c
 
 
-def test_rbms_reports_its_selection_and_safe_forces_confident(car, car_data):
-    """Every RBMS fit records the rule and why; `rbms-safe` applies the
-    confident rule even when `accept` says otherwise."""
+def test_rbms_reports_its_selection_and_safe_forces_the_default_rule(car, car_data):
+    """Every RBMS fit records the rule and why, and how well the class fits;
+    `rbms-safe` applies the default (guarded) rule even when `accept` says
+    otherwise."""
     for method, accept, rule in [("rbms", "always", "always"), ("rbms", "confident", "confident"),
-                                 ("rbms-safe", "always", "confident")]:
+                                 ("rbms", "guarded", "guarded"), ("rbms-safe", "always", "guarded")]:
         f = rbms.fit(car, car_data, method=method, budget=6, restarts=1, bootstrap=30, accept=accept)
         selection = f.report["selection"]
         assert selection["rule"] == rule
         assert selection["reason"]
+        # The rock car's class misses the rock: the test says so.
+        assert f.report["lack_of_fit"]["verdict"] == "misspecified", f.report["lack_of_fit"]
+        assert np.isfinite(f.report["J_ml_corrected"])
         if not selection["accepted"]:
             assert f.theta == f.report["ml_parameters"]
 

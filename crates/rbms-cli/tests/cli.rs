@@ -1032,24 +1032,34 @@ fn rbms_fit_reports_its_search_and_is_deterministic() {
     assert!((1..=12).contains(&evals), "{evals}");
     let trace = f["trace"].as_array().unwrap();
     assert!(!trace.is_empty());
-    // The default rule is `confident`: the answer is the trace's best point
-    // if the bootstrap bound accepted it, else ML's fit; never below ML's J.
+    // The default rule is `guarded`: the answer is the trace's best point
+    // if the class misses structure in the data, the bootstrap bound
+    // accepted it and model-corrected MFMC confirmed it, else ML's fit;
+    // never below ML's J.
     let selection = &f["selection"];
-    assert_eq!(selection["rule"], "confident");
+    assert_eq!(selection["rule"], "guarded");
     let best = f["J"].as_f64().unwrap();
     let max = trace
         .iter()
         .filter_map(|t| t["J"].as_f64())
         .fold(f64::NEG_INFINITY, f64::max);
     let accepted = selection["accepted"].as_bool().unwrap();
+    let is_ml = selection["reason"] == "the search's best point is ML's fit";
     let lower = selection["improvement_lower_bound"].as_f64();
+    let corrected = selection["corrected_improvement_lower_bound"].as_f64();
     let full_horizon =
         selection["smallest_pool"].as_u64() >= selection["full_horizon_need"].as_u64();
+    let misspecified = f["lack_of_fit"]["verdict"] == "misspecified";
     assert_eq!(
         accepted,
-        lower.is_none_or(|l| l > 0.0 && full_horizon),
+        is_ml
+            || (misspecified
+                && lower.is_some_and(|l| l > 0.0)
+                && full_horizon
+                && corrected.is_some_and(|c| c > 0.0)),
         "{selection}"
     );
+    assert!(f["J_ml_corrected"].as_f64().is_some(), "{f}");
     if accepted {
         assert_eq!(best, max);
     } else {
