@@ -1,7 +1,7 @@
 """Type stubs of the Rust extension module behind :mod:`rbms`."""
 
 from os import PathLike
-from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Dict, Iterable, List, Literal, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -155,8 +155,9 @@ class Comparison:
     difference_interval: Optional[Tuple[float, float]]
 
 class Sensitivity:
-    """Random parameter draws over a class's box, scored by MFMC on data
-    and on the true system (see :func:`sensitivity`)."""
+    """Random parameter draws over a class's box, scored by MFMC and by
+    model-corrected MFMC on data and on the true system (see
+    :func:`sensitivity`)."""
 
     @property
     def class_name(self) -> str: ...
@@ -165,16 +166,23 @@ class Sensitivity:
     @property
     def thetas(self) -> npt.NDArray[np.float64]:
         """The drawn parameters, one row per draw, columns as ``params``."""
-    def returns(self, judge: str) -> npt.NDArray[np.float64]:
-        """Each draw's score by ``"true"`` or ``"mfmc"`` (NaN where none)."""
+    def returns(self, judge: Literal["true", "mfmc", "corrected"]) -> npt.NDArray[np.float64]:
+        """Each draw's score by ``"true"``, ``"mfmc"`` or ``"corrected"``
+        (model-corrected MFMC, ML's model correcting; NaN where none)."""
     @property
     def ml(self) -> Optional[Dict[str, Any]]:
-        """ML's fit: ``parameters``, ``mfmc``, ``true_return``, ``error``."""
+        """ML's fit: ``parameters``, ``mfmc``, ``corrected``,
+        ``true_return``, ``error``."""
+    @property
+    def lack_of_fit(self) -> Optional[Dict[str, Any]]:
+        """The lack-of-fit test of ML's fit (``verdict``: ``"exact"``,
+        ``"noise-floor"`` or ``"misspecified"``; per-dimension ``ratio``
+        and ``lower_bound``), or None without data."""
     @property
     def errors(self) -> List[Optional[str]]: ...
     @property
     def return_range(self) -> Tuple[float, float]: ...
-    def column(self, judge: str, threshold: Optional[float] = None) -> Optional[Dict[str, Any]]:
+    def column(self, judge: Literal["true", "mfmc", "corrected"], threshold: Optional[float] = None) -> Optional[Dict[str, Any]]:
         """Quantiles, mean, ``poor_share``, ML's score, draws above ML and
         (with ``threshold``) the fraction of draws at or above it."""
     @property

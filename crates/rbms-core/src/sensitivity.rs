@@ -13,7 +13,12 @@
 //!   (the cart-pole case of issue #16);
 //! - a weak rank correlation between MFMC and the true returns means that
 //!   MFMC is a poor judge of this class on these data, so RBMS's choice
-//!   should not be trusted over ML's.
+//!   should not be trusted over ML's;
+//! - with data, every draw is also scored by model-corrected MFMC (ML's
+//!   model carrying each match to the episode's own state), and the report
+//!   holds the lack-of-fit test of ML's fit: where the two MFMC columns
+//!   disagree, plain MFMC's stitched episodes cannot be trusted (what the
+//!   guarded acceptance rule checks), and even without a simulator.
 //!
 //! Draw `i` comes from its own stream `(seed, i)`, and every policy meets
 //! the same MFMC start states and the same true-system rollouts (common
@@ -28,12 +33,15 @@ use serde::{Deserialize, Serialize};
 use crate::config::{check, ConfigError};
 use crate::dataset::Dataset;
 use crate::domains::Domain;
+use crate::lack_of_fit::{
+    lack_of_fit, LackOfFit, LackOfFitConfig, OneStepResiduals, DEFAULT_LACK_OF_FIT_QUERIES,
+};
 use crate::method::{self, simulator, Method, MethodError, MethodSettings, Model};
-use crate::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+use crate::mfmc::{Correction, Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use crate::monitor::{Interrupted, Monitor};
 use crate::rng::{rng_for, Stream};
 use crate::stats::{mean_and_standard_error, quantile};
-use crate::task::ParamSpec;
+use crate::task::{Bound, ParamSpec};
 
 /// Draws of the diagnostic when a caller does not say.
 pub const DEFAULT_DRAWS: usize = 100;
@@ -97,6 +105,10 @@ pub struct Draw {
     /// The MFMC estimate from the data (`None` without data, or when the
     /// draw failed).
     pub mfmc: Option<Score>,
+    /// The model-corrected MFMC estimate, ML's model correcting (`None`
+    /// without data, when the draw failed, or when ML's model diverges on a
+    /// logged state).
+    pub corrected: Option<Score>,
     /// The true-system return (`None` without a simulator or rollouts, or
     /// when the draw failed).
     pub true_return: Option<Score>,
@@ -115,6 +127,8 @@ pub struct SensitivityReport {
     pub draws: Vec<Draw>,
     /// ML's fit, planned (with data only).
     pub ml: Option<Draw>,
+    /// The lack-of-fit test of ML's fit (with data, where they can tell).
+    pub lack_of_fit: Option<LackOfFit>,
     /// The returns an episode can have (`horizon` times the reward bounds,
     /// widened to 0 for an episode that ends at once).
     pub return_range: (f64, f64),
@@ -126,6 +140,8 @@ pub struct SensitivityReport {
 pub enum Judge {
     /// MFMC on the data.
     Mfmc,
+    /// Model-corrected MFMC on the data.
+    CorrectedMfmc,
     /// The true system.
     TrueSystem,
 }
@@ -135,6 +151,7 @@ impl Draw {
     pub fn score(&self, judge: Judge) -> Option<Score> {
         match judge {
             Judge::Mfmc => self.mfmc,
+            Judge::CorrectedMfmc => self.corrected,
             Judge::TrueSystem => self.true_return,
         }
     }
@@ -309,22 +326,64 @@ pub fn sensitivity(
         )?),
         _ => None,
     };
+    // ML's fit is the baseline, and its model corrects MFMC's matches.
+    let ml_fit = data
+        .map(|d| method::fit(domain, Method::Ml, d, &settings.method, seed, monitor))
+        .transpose()?;
+    let ml_theta = ml_fit
+        .as_ref()
+        .and_then(|f| f.model.theta().map(<[f64]>::to_vec));
+    let ml_model = ml_theta.as_deref().map(|theta| Bound {
+        class: domain.model_class(),
+        theta,
+    });
+    let residuals = match (data, &ml_model) {
+        (Some(d), Some(m)) => Some(OneStepResiduals::new(m, d)).filter(|r| r.all_finite()),
+        _ => None,
+    };
+    let correction = match (&ml_model, &residuals) {
+        (Some(model), Some(residuals)) => Some(Correction { model, residuals }),
+        _ => None,
+    };
+    let lack = match (data, &index, &residuals) {
+        (Some(d), Some(i), Some(r)) => lack_of_fit(
+            r,
+            d,
+            task,
+            i,
+            &LackOfFitConfig {
+                queries: DEFAULT_LACK_OF_FIT_QUERIES,
+                resamples: settings.method.rbms.bootstrap,
+                confidence: settings.method.rbms.confidence,
+                seed,
+            },
+        ),
+        _ => None,
+    };
     // Monitors hear a running total.
     let scored_so_far = AtomicUsize::new(0);
     let score = |model: Model| -> Result<Draw, Interrupted> {
         if monitor.should_stop() {
             return Err(Interrupted);
         }
-        let scored = (|| -> Result<(Option<Score>, Option<Score>), MethodError> {
+        let as_score = |e: crate::mfmc::MfmcEstimate| Score {
+            mean: e.mean_return,
+            standard_error: e.standard_error,
+        };
+        type Scores = (Option<Score>, Option<Score>, Option<Score>);
+        let scored = (|| -> Result<Scores, MethodError> {
             let policy = model.plan(domain)?;
             let by_mfmc = mfmc
                 .as_ref()
                 .map(|m| m.estimate(&policy))
                 .transpose()?
-                .map(|e| Score {
-                    mean: e.mean_return,
-                    standard_error: e.standard_error,
-                });
+                .map(as_score);
+            // A corrected estimate that fails (its model diverges from an
+            // episode's state) leaves the column empty for this draw only.
+            let by_corrected = match (&mfmc, &correction) {
+                (Some(m), Some(c)) => m.estimate_corrected(&policy, c).ok().map(as_score),
+                _ => None,
+            };
             let by_truth = simulator.as_ref().map(|s| {
                 let e = s.evaluate(&policy, settings.rollouts, seed);
                 Score {
@@ -332,29 +391,27 @@ pub fn sensitivity(
                     standard_error: e.standard_error,
                 }
             });
-            Ok((by_mfmc, by_truth))
+            Ok((by_mfmc, by_corrected, by_truth))
         })();
         monitor.advance(scored_so_far.fetch_add(1, Ordering::Relaxed) + 1);
         Ok(match scored {
-            Ok((mfmc, true_return)) => Draw {
+            Ok((mfmc, corrected, true_return)) => Draw {
                 model,
                 mfmc,
+                corrected,
                 true_return,
                 error: None,
             },
             Err(e) => Draw {
                 model,
                 mfmc: None,
+                corrected: None,
                 true_return: None,
                 error: Some(e.to_string()),
             },
         })
     };
-    let ml = data
-        .map(|d| method::fit(domain, Method::Ml, d, &settings.method, seed, monitor))
-        .transpose()?
-        .map(|fit| score(fit.model))
-        .transpose()?;
+    let ml = ml_fit.map(|fit| score(fit.model)).transpose()?;
     let draws = (0..settings.draws)
         .into_par_iter()
         .map(|i| {
@@ -377,6 +434,7 @@ pub fn sensitivity(
         params,
         draws,
         ml,
+        lack_of_fit: lack,
         // An episode may end at once (return 0) or run the whole horizon.
         return_range: ((horizon * r_lo).min(0.0), (horizon * r_hi).max(0.0)),
     })

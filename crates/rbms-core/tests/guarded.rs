@@ -329,3 +329,38 @@ fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
         );
     }
 }
+
+/// The sensitivity diagnostic says the same to a user with a rig: the
+/// class fits these data exactly, and plain MFMC rates ML's policy far
+/// from the model-corrected judge, which is near the true return.
+#[test]
+fn the_sensitivity_diagnostic_reports_the_fit_and_the_corrected_judge() {
+    use rbms_core::sensitivity::{sensitivity, Judge, SensitivitySettings};
+    let d = PendulumDomain::new();
+    let data = d.simulator().unwrap().collect(100, 1);
+    let settings = SensitivitySettings {
+        draws: 12,
+        rollouts: 16,
+        ..SensitivitySettings::default()
+    };
+    let report = sensitivity(&d, Some(&data), &settings, 1, &|_| {}).unwrap();
+    assert_eq!(
+        report.lack_of_fit.as_ref().unwrap().verdict,
+        FitVerdict::Exact
+    );
+    let ml = report.ml.as_ref().unwrap();
+    let (plain, corrected, truth) = (
+        ml.mfmc.unwrap().mean,
+        ml.corrected.unwrap().mean,
+        ml.true_return.unwrap().mean,
+    );
+    assert!(
+        (corrected - truth).abs() < (plain - truth).abs(),
+        "corrected {corrected}, plain {plain}, true {truth}"
+    );
+    let column = report.column(Judge::CorrectedMfmc, None).unwrap();
+    assert_eq!(
+        column.scored,
+        report.column(Judge::Mfmc, None).unwrap().scored
+    );
+}

@@ -23,8 +23,9 @@ fn judge(name: &str) -> PyResult<Judge> {
     match name {
         "true" => Ok(Judge::TrueSystem),
         "mfmc" => Ok(Judge::Mfmc),
+        "corrected" => Ok(Judge::CorrectedMfmc),
         _ => Err(PyValueError::new_err(format!(
-            "judge: unknown `{name}` (known: true, mfmc)"
+            "judge: unknown `{name}` (known: true, mfmc, corrected)"
         ))),
     }
 }
@@ -55,8 +56,8 @@ impl PySensitivity {
         PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
     }
 
-    /// Each draw's score by `judge` (`"true"` or `"mfmc"`), NaN where it
-    /// has none.
+    /// Each draw's score by `judge` (`"true"`, `"mfmc"` or `"corrected"`:
+    /// model-corrected MFMC, ML's model correcting), NaN where it has none.
     fn returns<'py>(&self, py: Python<'py>, judge: &str) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let judge = self::judge(judge)?;
         let v: Vec<f64> = self
@@ -68,8 +69,8 @@ impl PySensitivity {
         Ok(PyArray1::from_vec(py, v))
     }
 
-    /// ML's fit: `{"parameters", "mfmc", "true_return", "error"}`, or None
-    /// without data.
+    /// ML's fit: `{"parameters", "mfmc", "corrected", "true_return",
+    /// "error"}`, or None without data.
     #[getter]
     fn ml<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
         let Some(ml) = &self.report.ml else {
@@ -80,6 +81,7 @@ impl PySensitivity {
         let row = serde_json::json!({
             "parameters": named,
             "mfmc": ml.mfmc,
+            "corrected": ml.corrected,
             "true_return": ml.true_return,
             "error": ml.error,
         });
@@ -90,6 +92,18 @@ impl PySensitivity {
     #[getter]
     fn errors(&self) -> Vec<Option<String>> {
         self.report.draws.iter().map(|d| d.error.clone()).collect()
+    }
+
+    /// The lack-of-fit test of ML's fit (`verdict`, per-dimension `ratio`
+    /// and `lower_bound`, ...), or None without data or where they cannot
+    /// tell.
+    #[getter]
+    fn lack_of_fit<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        self.report
+            .lack_of_fit
+            .as_ref()
+            .map(|l| to_py(py, l))
+            .transpose()
     }
 
     /// `(lowest, highest)` possible return of the task.

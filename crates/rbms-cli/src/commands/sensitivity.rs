@@ -8,6 +8,7 @@ use anyhow::{bail, Result};
 use plotters::style::RGBColor;
 use rbms_core::domains::registry::Registry;
 use rbms_core::domains::Domain;
+use rbms_core::lack_of_fit::LackOfFit;
 use rbms_core::sensitivity::{
     sensitivity, Column, Draw, Judge, Score, SensitivityReport, SensitivitySettings,
 };
@@ -41,6 +42,7 @@ struct ParamOutput<'a> {
 struct DrawOutput {
     parameters: Option<Named>,
     mfmc: Option<Score>,
+    corrected_mfmc: Option<Score>,
     true_return: Option<Score>,
     error: Option<String>,
 }
@@ -59,6 +61,10 @@ struct SensitivityOutput<'a> {
     true_system: Option<Column>,
     /// The MFMC column, with data.
     mfmc: Option<Column>,
+    /// The model-corrected MFMC column, with data.
+    corrected_mfmc: Option<Column>,
+    /// The lack-of-fit test of ML's fit, with data.
+    lack_of_fit: Option<LackOfFit>,
     /// Spearman's rho between the two columns.
     rank_correlation: Option<f64>,
     failed_draws: usize,
@@ -73,9 +79,54 @@ fn draw_output(d: &dyn Domain, draw: &Draw) -> Result<DrawOutput> {
     Ok(DrawOutput {
         parameters: draw.model.named_theta(d)?,
         mfmc: draw.mfmc,
+        corrected_mfmc: draw.corrected,
         true_return: draw.true_return,
         error: draw.error.clone(),
     })
+}
+
+/// Where plain and model-corrected MFMC rate ML's policy this far apart (as
+/// a share of the return range), plain MFMC is not to be trusted.
+const JUDGES_DISAGREE: f64 = 0.1;
+
+/// The data's trust findings: the lack-of-fit verdict and whether the two
+/// MFMC judges agree on ML's policy.
+fn trust_findings(report: &SensitivityReport) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Some(l) = &report.lack_of_fit {
+        out.push(format!(
+            "ML's fit: {} (residual / noise floor F = {}, lower bound {})",
+            l.verdict.describe(),
+            join(&l.ratio),
+            join(&l.lower_bound)
+        ));
+    }
+    let (lo, hi) = report.return_range;
+    if let Some((plain, corrected)) = report
+        .ml
+        .as_ref()
+        .and_then(|m| Some((m.mfmc?.mean, m.corrected?.mean)))
+    {
+        let share = (plain - corrected).abs() / (hi - lo).max(f64::MIN_POSITIVE);
+        out.push(if share > JUDGES_DISAGREE {
+            format!(
+                "MFMC rates ML's policy {plain:.2} and model-corrected MFMC {corrected:.2} ({:.0} % of the return range apart): the data do not cover where the policy goes, so plain MFMC's estimates are not to be trusted",
+                100.0 * share
+            )
+        } else {
+            format!(
+                "MFMC and model-corrected MFMC agree on ML's policy ({plain:.2} and {corrected:.2})"
+            )
+        });
+    }
+    out
+}
+
+fn join(xs: &[f64]) -> String {
+    xs.iter()
+        .map(|x| format!("{x:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The plain-words reading of the numbers.
@@ -134,6 +185,7 @@ fn column_line(c: &Column, threshold: Option<f64>) -> String {
         "{:<12}{}{:>9.2}{:>8.0} %{at_least}",
         match c.judge {
             Judge::Mfmc => "MFMC",
+            Judge::CorrectedMfmc => "corrected",
             Judge::TrueSystem => "true system",
         },
         q.join(""),
@@ -147,7 +199,18 @@ fn write_csv(path: &Path, d: &dyn Domain, r: &SensitivityReport) -> Result<()> {
         let mut out = csv::Writer::from_writer(w);
         let mut header = vec!["draw".to_string()];
         header.extend(r.params.iter().map(|p| p.name.clone()));
-        header.extend(["mfmc", "mfmc_se", "true_return", "true_se", "error"].map(String::from));
+        header.extend(
+            [
+                "mfmc",
+                "mfmc_se",
+                "corrected_mfmc",
+                "corrected_mfmc_se",
+                "true_return",
+                "true_se",
+                "error",
+            ]
+            .map(String::from),
+        );
         out.write_record(&header)?;
         let cell = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
         let rows =
@@ -168,6 +231,8 @@ fn write_csv(path: &Path, d: &dyn Domain, r: &SensitivityReport) -> Result<()> {
             }));
             row.push(cell(draw.mfmc.map(|s| s.mean)));
             row.push(cell(draw.mfmc.map(|s| s.standard_error)));
+            row.push(cell(draw.corrected.map(|s| s.mean)));
+            row.push(cell(draw.corrected.map(|s| s.standard_error)));
             row.push(cell(draw.true_return.map(|s| s.mean)));
             row.push(cell(draw.true_return.map(|s| s.standard_error)));
             row.push(draw.error.clone().unwrap_or_default());
@@ -252,6 +317,7 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
     bar.finish_and_clear();
     let truth = report.column(Judge::TrueSystem, a.threshold);
     let mfmc = report.column(Judge::Mfmc, a.threshold);
+    let corrected = report.column(Judge::CorrectedMfmc, a.threshold);
     let rho = report.rank_correlation();
     let failed = report.draws.iter().filter(|d| d.error.is_some()).count();
     if let Some(path) = &a.csv {
@@ -260,7 +326,8 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
     if let Some(stem) = &a.plot {
         write_plot(stem, d.name(), &report)?;
     }
-    let findings = findings(truth.as_ref(), mfmc.as_ref(), rho, failed);
+    let mut findings = findings(truth.as_ref(), mfmc.as_ref(), rho, failed);
+    findings.extend(trust_findings(&report));
     if a.output.json {
         return print_json(&SensitivityOutput {
             domain: d.name(),
@@ -282,6 +349,8 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
             return_range: report.return_range,
             true_system: truth,
             mfmc,
+            corrected_mfmc: corrected,
+            lack_of_fit: report.lack_of_fit.clone(),
             rank_correlation: rho,
             failed_draws: failed,
             ml: report.ml.as_ref().map(|m| draw_output(d, m)).transpose()?,
@@ -320,15 +389,16 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
         "{:<12}{:>9}{:>9}{:>9}{:>9}{:>9}{:>9}{:>9}{:>9}{:>10}{threshold_head}",
         "", "min", "10 %", "25 %", "median", "75 %", "90 %", "max", "mean", "10 %/max"
     );
-    for c in truth.iter().chain(mfmc.iter()) {
+    for c in truth.iter().chain(mfmc.iter()).chain(corrected.iter()) {
         println!("{}", column_line(c, a.threshold));
     }
     if let Some(ml) = &report.ml {
         let score = |s: Option<Score>| s.map_or_else(|| "-".into(), |s| format!("{:.2}", s.mean));
         println!(
-            "ML's fit: true system {}, MFMC {}{}",
+            "ML's fit: true system {}, MFMC {}, model-corrected MFMC {}{}",
             score(ml.true_return),
             score(ml.mfmc),
+            score(ml.corrected),
             ml.error
                 .as_ref()
                 .map_or_else(String::new, |e| format!(" (failed: {e})")),
