@@ -1,0 +1,1 @@
+"""Benchmarks that run against the installed :mod:`rbms` package."""
