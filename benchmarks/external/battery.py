@@ -35,7 +35,8 @@ from .systems import SYSTEMS, ModelSpec, System, make_env
 class Profile:
     """What a battery runs: data sizes, seeds, the RBMS search's budget
     and restarts (None: the package's defaults), the systems by default,
-    and which of a system's planner grids (``System.grids``) it plans on."""
+    which of a system's planner grids (``System.grids``) it plans on, and
+    how many true-system rollouts judge a fit (None: the system's)."""
 
     name: str
     episodes: Tuple[int, ...]
@@ -44,6 +45,7 @@ class Profile:
     restarts: Optional[int]
     systems: Tuple[str, ...]
     grid: str
+    rollouts: Optional[int] = None
 
 
 PROFILES = {
@@ -184,13 +186,23 @@ def fit_method(method: str, domain: rbms.Domain, data: rbms.Dataset, seed: int, 
 
 def job_row(system: System, class_name: str, episodes: int, seed: int, method: str, profile: Profile,
             domain: rbms.Domain, data: rbms.Dataset, truth: Optional[Dict[str, float]],
-            commit: str) -> Dict[str, object]:
+            commit: str, judgements: Dict) -> Dict[str, object]:
+    """Fit ``method`` and judge it. ``judgements`` remembers each plan's
+    true and MFMC scores by (class, data, theta): a plan is a function of
+    its class and theta, and both judges are seeded, so a method that
+    answers another's theta (a rule that keeps ML's fit, or accepts the
+    same candidate as ``always``) is not judged twice."""
     start = time.perf_counter()
     fit = fit_method(method, domain, data, seed, profile, truth)
     seconds = time.perf_counter() - start
-    judged = domain.evaluate(fit, rollouts=system.rollouts, seed=1)
-    # The same MFMC seed for every method of a cell: the same start states.
-    estimate = rbms.mfmc(domain, data, fit, seed=seed, on_exhausted="pessimistic")
+    key = (class_name, episodes, seed, json.dumps(fit.theta, sort_keys=True))
+    if key not in judgements:
+        judgements[key] = (
+            domain.evaluate(fit, rollouts=profile.rollouts or system.rollouts, seed=1),
+            # The same MFMC seed for every method of a cell: the same start states.
+            rbms.mfmc(domain, data, fit, seed=seed, on_exhausted="pessimistic"),
+        )
+    judged, estimate = judgements[key]
     selection = fit.report.get("selection") or {}
     return {
         "profile": profile.name, "system": system.name, "model_class": class_name, "episodes": episodes,
@@ -272,6 +284,7 @@ def run_system(system, profile, classes, methods, done, writer, f, log, commit) 
     truths = {c: (spec.truth(env) if spec.truth else None) for c, spec in system.classes.items()}
     env.close()
     logs: Dict[int, Dict[str, np.ndarray]] = {}
+    judgements: Dict = {}
     for i, (seed, episodes, c, method) in enumerate(todo, 1):
         if seed not in logs:
             start = time.perf_counter()
@@ -280,7 +293,7 @@ def run_system(system, profile, classes, methods, done, writer, f, log, commit) 
                 f"({time.perf_counter() - start:.1f} s)")
         arrays = first_episodes(logs[seed], episodes)
         data = rbms.Dataset.from_arrays(**arrays, domain=domains[c])
-        row = job_row(system, c, episodes, seed, method, profile, domains[c], data, truths[c], commit)
+        row = job_row(system, c, episodes, seed, method, profile, domains[c], data, truths[c], commit, judgements)
         writer.writerow(row)
         f.flush()
         accepted = f" accepted={row['accepted']}" if row["accepted"] != "" else ""

@@ -1,0 +1,143 @@
+"""The external battery (benchmarks/external): Gymnasium's Pendulum-v1 as
+the truth, fitted and judged through the public API. The quick case runs
+by default; the two measured claims about the default acceptance rule take
+minutes and run with RBMS_SLOW_TESTS=1."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium")
+
+# The battery lives in the repository, not in the installed package.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from benchmarks.external import battery  # noqa: E402
+from benchmarks.external.systems import SYSTEMS  # noqa: E402
+
+PENDULUM = SYSTEMS["pendulum"]
+SLOW = pytest.mark.skipif(os.environ.get("RBMS_SLOW_TESTS") != "1", reason="minutes of fits: set RBMS_SLOW_TESTS=1")
+
+#: One seed, 100 episodes, a 10-evaluation search and 16 judging rollouts:
+#: the battery's whole pipeline on the pendulum's two classes in seconds.
+TINY = battery.Profile("test", episodes=(100,), seeds=(1,), budget=10, restarts=0, systems=("pendulum",),
+                       grid="quick", rollouts=16)
+
+
+def rows_by(rows, **match):
+    return [r for r in rows if all(str(r[k]) == str(v) for k, v in match.items())]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("battery")
+    lines = []
+    store = battery.run(TINY, out, log=lines.append)
+    return out, battery.read_rows(store), lines
+
+
+def test_ml_recovers_the_pendulums_constants_and_plans_like_them(tiny_run):
+    """The gym-form class contains Pendulum-v1: ML on 100 random episodes
+    recovers a = 0.75 and b = 0.15, and its plan's true return is the
+    true-constants planner's."""
+    _, rows, _ = tiny_run
+    ml = rows_by(rows, model_class="gym-form", method="ml")[0]
+    theta = json.loads(ml["theta"])
+    assert theta["a"] == pytest.approx(0.75, abs=1e-6) and theta["b"] == pytest.approx(0.15, abs=1e-6)
+    truth = rows_by(rows, model_class="gym-form", method="true-constants")[0]
+    gap = abs(float(ml["true_return"]) - float(truth["true_return"]))
+    assert gap <= 2 * np.hypot(float(ml["true_se"]), float(truth["true_se"])), (ml, truth)
+
+
+def test_mfmc_underrates_mls_exact_policy_on_random_pendulum_logs(tiny_run):
+    """The bias the battery exists to expose: random torques rarely log the
+    upright, so MFMC rates ML's exact policy far (here > 300) below its
+    true return."""
+    _, rows, _ = tiny_run
+    ml = rows_by(rows, model_class="gym-form", method="ml")[0]
+    assert float(ml["mfmc"]) < float(ml["true_return"]) - 300, ml
+
+
+def test_every_job_has_a_row_and_a_rerun_skips_them(tiny_run):
+    """One row per (class, method) with a return inside the task's range
+    and the acceptance rule named for RBMS; the wrong class has no
+    true-constants job; a rerun into the same store runs nothing."""
+    out, rows, _ = tiny_run
+    lo, hi = PENDULUM.return_range
+    jobs = {(r["model_class"], r["method"]) for r in rows}
+    assert jobs == {("gym-form", m) for m in battery.BASE_METHODS} | {
+        ("small-angle", m) for m in battery.BASE_METHODS if m != "true-constants"}
+    assert len(rows) == len(jobs)
+    for r in rows:
+        assert lo <= float(r["true_return"]) <= hi, r
+        assert (r["rule"] != "") == r["method"].startswith("rbms-"), r
+    assert rows_by(rows, method="rbms-always")[0]["rule"] == "always"
+    lines = []
+    battery.run(TINY, out, log=lines.append)
+    assert len(battery.read_rows(out / "runs.csv")) == len(rows)
+    assert "pendulum: 7 of 7 jobs already done" in lines
+    summary = (out / "summary.md").read_text()
+    assert "| pendulum | gym-form | 100 | 1 |" in summary and "| pendulum | small-angle (wrong) | 100 | 1 |" in summary
+
+
+def test_worse_than_ml_flags_a_paired_loss_beyond_the_tolerance():
+    """A method is flagged when its seed-paired mean trails ML by more than
+    max(2 SE, 1 % of the return range), and not when within it."""
+    def row(method, seed, value):
+        return {"system": "pendulum", "model_class": "gym-form", "episodes": "100", "seed": str(seed),
+                "method": method, "true_return": str(value), "true_se": "1.0", "accepted": ""}
+
+    one_percent = 0.01 * (PENDULUM.return_range[1] - PENDULUM.return_range[0])
+    ml = [row("ml", s, -150 + s) for s in range(5)]
+    near = [row("near", s, -150 + s - 0.9 * one_percent) for s in range(5)]
+    far = [row("far", s, -150 + s - 1.1 * one_percent) for s in range(5)]
+    noisy = [row("noisy", s, -150 + s - 2 * one_percent + (-1) ** s * 4 * one_percent) for s in range(5)]
+    cell = battery.cells(ml + near + far + noisy)[("pendulum", "gym-form", 100)]
+    assert battery.worse_than_ml(cell, "near", PENDULUM.return_range) is None
+    assert battery.worse_than_ml(cell, "far", PENDULUM.return_range)[0] == pytest.approx(-1.1 * one_percent)
+    assert battery.worse_than_ml(cell, "noisy", PENDULUM.return_range) is None
+
+
+def test_true_step_gives_each_thread_its_own_environment():
+    """rbms calls true_step from several threads at once: each thread steps
+    its own environment, and a step depends on its state alone."""
+    step = battery.TrueStep(PENDULUM)
+    envs, results = {}, {}
+
+    def worker(k):
+        envs[k] = step.env()
+        results[k] = step(np.array([0.3 * k, 0.1]), 2.0, None)
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len({id(e) for e in envs.values()}) == 3
+    for k in range(3):
+        np.testing.assert_array_equal(results[k], step(np.array([0.3 * k, 0.1]), 2.0, None))
+
+
+#: The pendulum case at the package's default search: 100 episodes, three seeds.
+PENDULUM_100 = battery.Profile("integration", episodes=(100,), seeds=(1, 2, 3), budget=None, restarts=None,
+                               systems=("pendulum",), grid="full")
+
+
+@SLOW
+@pytest.mark.xfail(strict=False, reason="the default rule trusts MFMC's bias on these logs; a rule that "
+                                        "accounts for it is not yet the default")
+def test_default_rule_keeps_mls_return_on_the_pendulum(tmp_path):
+    """The safe default's promise on a system rbms did not write: with the
+    class that contains Pendulum-v1 and 100 random episodes, the default
+    rule's mean true return over three seeds is at least ML's minus
+    max(2 SE, 1 % of the return range)."""
+    battery.run(PENDULUM_100, tmp_path, classes=["gym-form"], log=lambda _: None)
+    cell = battery.cells(battery.read_rows(tmp_path / "runs.csv"))[("pendulum", "gym-form", 100)]
+    assert battery.worse_than_ml(cell, "rbms-default", PENDULUM.return_range) is None, cell
