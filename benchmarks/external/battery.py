@@ -85,17 +85,26 @@ class TrueStep:
     """``true_step`` for :meth:`rbms.Domain.custom`: one step of the
     system's environment from a given state. rbms calls it from several
     threads at once, and an environment holds its state (MuJoCo's MjData
-    may not even be stepped by two threads), so each thread has its own."""
+    may not even be stepped by two threads), so each thread has its own.
+
+    Not ``threading.local()``: rbms's worker threads are not Python
+    threads, and each call gets a fresh Python thread state, so a
+    thread-local value is gone by the next call (a new environment every
+    step: ten times slower on the pendulum, and a crash on MuJoCo). The
+    environments are kept by OS thread id instead."""
 
     def __init__(self, system: System):
         self.system = system
         self.values = np.asarray(system.action_values, dtype=np.float64)
-        self.local = threading.local()
+        self.envs: Dict[int, object] = {}
+        self.lock = threading.Lock()
 
     def env(self):
-        env = getattr(self.local, "env", None)
+        thread = threading.get_ident()
+        env = self.envs.get(thread)
         if env is None:
-            env = self.local.env = make_env(self.system)
+            with self.lock:  # one environment built at a time
+                env = self.envs[thread] = make_env(self.system)
         return env
 
     def __call__(self, state, action_value, rng):
@@ -112,9 +121,8 @@ def collect(system: System, episodes: int, seed: int) -> Dict[str, np.ndarray]:
     the n-episode log. Rewards are the task's ``R(s)`` of the state a step
     leaves (what MFMC adds up; gym's own rewards may differ, e.g. by
     pendulum's torque cost)."""
-    env = make_env(system)
     step = TrueStep(system)
-    step.local.env = env
+    env = step.env()
     rows: Dict[str, List] = {k: [] for k in ("observations", "actions", "next_observations", "terminated",
                                              "truncated", "episode_ids")}
     n_actions = len(system.action_values)
