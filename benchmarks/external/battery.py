@@ -280,7 +280,8 @@ def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, cl
 
 def run_system(system, profile, classes, methods, done, writer, f, log, commit) -> None:
     class_names = [c for c in system.classes if classes is None or c in classes]
-    jobs = [(seed, n, c, m) for seed in profile.seeds for n in profile.episodes for c in class_names
+    # Smallest data first, every seed, so a run cut short has whole cells.
+    jobs = [(seed, n, c, m) for n in profile.episodes for seed in profile.seeds for c in class_names
             for m in methods if not (m == "true-constants" and system.classes[c].truth is None)]
     todo = [j for j in jobs if (profile.name, system.name, j[2], j[1], j[0], j[3]) not in done]
     log(f"{system.name}: {len(jobs) - len(todo)} of {len(jobs)} jobs already done")
@@ -296,7 +297,7 @@ def run_system(system, profile, classes, methods, done, writer, f, log, commit) 
     for i, (seed, episodes, c, method) in enumerate(todo, 1):
         if seed not in logs:
             start = time.perf_counter()
-            logs = {seed: collect(system, max(profile.episodes), seed)}
+            logs[seed] = collect(system, max(profile.episodes), seed)
             log(f"{system.name}: logged {max(profile.episodes)} random episodes for seed {seed} "
                 f"({time.perf_counter() - start:.1f} s)")
         arrays = first_episodes(logs[seed], episodes)
