@@ -250,9 +250,10 @@ def job_key(row) -> Tuple[str, str, str, int, int, str]:
 
 
 def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, classes: Optional[Sequence[str]] = None,
-        rules: Sequence[str] = (), log=print) -> Path:
+        rules: Sequence[str] = (), log=print, plots: bool = True) -> Path:
     """Every job of ``profile`` not yet in ``out/runs.csv``, appended to it
-    as each finishes; then the summary. Returns the CSV's path."""
+    as each finishes; then the summary (and with ``plots`` the figures).
+    Returns the CSV's path."""
     out.mkdir(parents=True, exist_ok=True)
     store = out / "runs.csv"
     done = {job_key(r) for r in read_rows(store)}
@@ -274,7 +275,7 @@ def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, cl
                 log(f"skipping {name}: {why}")
                 continue
             run_system(system, profile, classes, methods, done, writer, f, log, commit)
-    summarise(out, profile.name, log=log)
+    summarise(out, profile.name, log=log, plots=plots)
     return store
 
 
@@ -379,7 +380,7 @@ def summary_table(rows: List[Dict[str, str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summarise(out: Path, profile: Optional[str] = None, log=print) -> Optional[Path]:
+def summarise(out: Path, profile: Optional[str] = None, log=print, plots: bool = True) -> Optional[Path]:
     """Write ``summary.md`` (and, with matplotlib, ``plots/``) from the
     rows of ``out/runs.csv`` (of ``profile``, when given)."""
     rows = [r for r in read_rows(out / "runs.csv") if profile is None or r["profile"] == profile]
@@ -396,7 +397,8 @@ def summarise(out: Path, profile: Optional[str] = None, log=print) -> Optional[P
     path = out / "summary.md"
     path.write_text(text)
     log(f"wrote {path}")
-    plot(rows, out / "plots", log)
+    if plots:
+        plot(rows, out / "plots", log)
     return path
 
 
