@@ -352,7 +352,10 @@ def summary_table(rows: List[Dict[str, str]]) -> str:
     table = cells(rows)
     methods = [m for m in BASE_METHODS if any(m in v for v in table.values())]
     methods += sorted({m for v in table.values() for m in v} - set(methods))
-    head = ["system", "class", "episodes", "seeds"] + methods + ["worse than ML"]
+    # The default's column names the rule the package applied under it.
+    default_rules = sorted({r["rule"] for r in rows if r["method"] == "rbms-default" and r["rule"]})
+    labels = [f"{m} ({', '.join(default_rules)})" if m == "rbms-default" and default_rules else m for m in methods]
+    head = ["system", "class", "episodes", "seeds"] + labels + ["worse than ML"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for (system, class_name, episodes), by_method in sorted(table.items()):
         return_range = SYSTEMS[system].return_range
