@@ -50,7 +50,7 @@ class Profile:
 
 PROFILES = {
     "quick": Profile("quick", episodes=(100,), seeds=(1,), budget=20, restarts=1,
-                     systems=("pendulum", "mountain-car"), grid="quick"),
+                     systems=("pendulum", "mountain-car"), grid="quick", rollouts=16),
     "full": Profile("full", episodes=(100, 300, 1000), seeds=(1, 2, 3, 4, 5), budget=None, restarts=None,
                     systems=tuple(SYSTEMS), grid="full"),
 }
