@@ -15,7 +15,6 @@ import importlib.metadata
 import importlib.util
 import json
 import math
-import os
 import subprocess
 import tempfile
 import threading
@@ -28,7 +27,7 @@ import numpy as np
 
 import rbms
 
-from .systems import SYSTEMS, ModelSpec, System, make_env
+from .systems import SYSTEMS, System, make_env
 
 
 @dataclass(frozen=True)
@@ -250,14 +249,17 @@ def job_key(row) -> Tuple[str, str, str, int, int, str]:
 
 
 def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, classes: Optional[Sequence[str]] = None,
-        rules: Sequence[str] = (), log=print, plots: bool = True) -> Path:
+        rules: Sequence[str] = (), log=print, plots: bool = True, only: Optional[Sequence[str]] = None) -> Path:
     """Every job of ``profile`` not yet in ``out/runs.csv``, appended to it
     as each finishes; then the summary (and with ``plots`` the figures).
-    Returns the CSV's path."""
+    ``only`` restricts the methods (``ml``, ``rbms-default``, ...). Returns
+    the CSV's path."""
     out.mkdir(parents=True, exist_ok=True)
     store = out / "runs.csv"
     done = {job_key(r) for r in read_rows(store)}
     methods = BASE_METHODS + tuple(f"rbms-{r}" for r in rules if f"rbms-{r}" not in BASE_METHODS)
+    if only is not None:
+        methods = tuple(m for m in methods if m in only)
     names = list(systems or profile.systems)
     for name in names:
         if name not in SYSTEMS:

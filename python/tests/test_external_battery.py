@@ -5,7 +5,6 @@ minutes and run with RBMS_SLOW_TESTS=1."""
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import sys
@@ -129,8 +128,11 @@ def test_true_step_gives_each_thread_its_own_environment():
         np.testing.assert_array_equal(results[k], step(np.array([0.3 * k, 0.1]), 2.0, None))
 
 
-#: The pendulum case at the package's default search: 100 episodes, three seeds.
-PENDULUM_100 = battery.Profile("integration", episodes=(100,), seeds=(1, 2, 3), budget=None, restarts=None,
+#: The pendulum case at the package's default search: 100 episodes, five
+#: seeds. Not three: measured with `confident`, seeds 1-3 lose 2, 195 and
+#: 124 to ML, and that spread's 2 SE (113) hides a mean loss of 107; five
+#: seeds show a loss of 103 +- 31.
+PENDULUM_100 = battery.Profile("integration", episodes=(100,), seeds=(1, 2, 3, 4, 5), budget=None, restarts=None,
                                systems=("pendulum",), grid="full")
 
 
@@ -140,9 +142,10 @@ PENDULUM_100 = battery.Profile("integration", episodes=(100,), seeds=(1, 2, 3), 
 def test_default_rule_keeps_mls_return_on_the_pendulum(tmp_path):
     """The safe default's promise on a system rbms did not write: with the
     class that contains Pendulum-v1 and 100 random episodes, the default
-    rule's mean true return over three seeds is at least ML's minus
+    rule's mean true return over five seeds is at least ML's minus
     max(2 SE, 1 % of the return range)."""
-    battery.run(PENDULUM_100, tmp_path, classes=["gym-form"], log=lambda _: None, plots=False)
+    battery.run(PENDULUM_100, tmp_path, classes=["gym-form"], log=lambda _: None, plots=False,
+                only=["ml", "rbms-default"])
     cell = battery.cells(battery.read_rows(tmp_path / "runs.csv"))[("pendulum", "gym-form", 100)]
     assert battery.worse_than_ml(cell, "rbms-default", PENDULUM.return_range) is None, cell
 
@@ -164,7 +167,8 @@ def test_default_rule_keeps_rbms_gain_with_the_textbook_cart_pole(tmp_path):
     and the default rule's answer is better than ML's by more than
     max(2 SE, 1 % of the return range) too."""
     pytest.importorskip("mujoco")
-    battery.run(INVERTED_PENDULUM_3000, tmp_path, classes=["textbook"], log=lambda _: None, plots=False)
+    battery.run(INVERTED_PENDULUM_3000, tmp_path, classes=["textbook"], log=lambda _: None, plots=False,
+                only=["ml", "rbms-always", "rbms-default"])
     rows = battery.read_rows(tmp_path / "runs.csv")
     ml, always, default = (rows_by(rows, method=m)[0] for m in ("ml", "rbms-always", "rbms-default"))
     lo, hi = SYSTEMS["inverted-pendulum"].return_range
