@@ -15,6 +15,7 @@ made by :func:`make_env` when a battery runs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, Optional, Sequence, Tuple
@@ -498,7 +499,10 @@ INVERTED_PENDULUM = System(
     state_names=["x", "phi", "xdot", "phidot"],
     low=[-1.0, -INVERTED_PENDULUM_LIMIT, -2.0, -3.0],
     high=[1.0, INVERTED_PENDULUM_LIMIT, 2.0, 3.0],
-    action_values=[-1.0, 0.0, 1.0],
+    # ctrl 0.3 is 30 N through the gear of 100: at gym's full 3 (300 N) or
+    # 1 a step moves the cart's speed by more than a cell of the grid, and
+    # even the true constants' plan drops the pole within 40 steps.
+    action_values=[-0.3, 0.0, 0.3],
     discrete=False,
     set_state=_inverted_pendulum_set,
     get_state=_inverted_pendulum_get,
@@ -516,4 +520,12 @@ INVERTED_PENDULUM = System(
     },
 )
 
-SYSTEMS: Dict[str, System] = {s.name: s for s in (PENDULUM, CARTPOLE, MOUNTAIN_CAR, ACROBOT, INVERTED_PENDULUM)}
+#: The same with pushes of 100 N: too coarse for the grids, so even the
+#: true constants' plan drops the pole (about 37 steps), while the
+#: textbook class's RBMS search finds a model whose plan holds it for most
+#: of the 300 steps: a case where RBMS beats ML for a reason.
+INVERTED_PENDULUM_STRONG_PUSH = dataclasses.replace(INVERTED_PENDULUM, name="inverted-pendulum-strong-push",
+                                                    action_values=[-1.0, 0.0, 1.0])
+
+SYSTEMS: Dict[str, System] = {s.name: s for s in (PENDULUM, CARTPOLE, MOUNTAIN_CAR, ACROBOT, INVERTED_PENDULUM,
+                                                  INVERTED_PENDULUM_STRONG_PUSH)}

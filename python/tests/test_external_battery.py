@@ -150,11 +150,11 @@ def test_default_rule_keeps_mls_return_on_the_pendulum(tmp_path):
     assert battery.worse_than_ml(cell, "rbms-default", PENDULUM.return_range) is None, cell
 
 
-#: MuJoCo's inverted pendulum with the textbook class: 3000 random
-#: episodes (they fall within about ten steps), one seed, a 20-evaluation
-#: search, the quick 5x9x9x13 grid.
+#: MuJoCo's inverted pendulum pushed with 100 N, the textbook class: 3000
+#: random episodes (they fall within about ten steps), one seed, a
+#: 20-evaluation search, the quick 5x9x9x13 grid.
 INVERTED_PENDULUM_3000 = battery.Profile("integration", episodes=(3000,), seeds=(1,), budget=20, restarts=1,
-                                         systems=("inverted-pendulum",), grid="quick", rollouts=32)
+                                         systems=("inverted-pendulum-strong-push",), grid="quick", rollouts=32)
 
 
 @SLOW
@@ -162,7 +162,7 @@ INVERTED_PENDULUM_3000 = battery.Profile("integration", episodes=(3000,), seeds=
                                         "default rule's 95 % lower bound of the gain was 0 and it kept ML's fit")
 def test_default_rule_keeps_rbms_gain_with_the_textbook_cart_pole(tmp_path):
     """Where the class is wrong and RBMS truly beats ML, the safe default
-    keeps the gain: on MuJoCo's inverted pendulum the textbook cart-pole's
+    keeps the gain: on MuJoCo's inverted pendulum (100 N pushes) the textbook cart-pole's
     ML plan drops the pole early, the unguarded RBMS answer balances it,
     and the default rule's answer is better than ML's by more than
     max(2 SE, 1 % of the return range) too."""
@@ -171,7 +171,7 @@ def test_default_rule_keeps_rbms_gain_with_the_textbook_cart_pole(tmp_path):
                 only=["ml", "rbms-always", "rbms-default"])
     rows = battery.read_rows(tmp_path / "runs.csv")
     ml, always, default = (rows_by(rows, method=m)[0] for m in ("ml", "rbms-always", "rbms-default"))
-    lo, hi = SYSTEMS["inverted-pendulum"].return_range
+    lo, hi = SYSTEMS["inverted-pendulum-strong-push"].return_range
     for better in (always, default):
         se = np.hypot(float(better["true_se"]), float(ml["true_se"]))
         assert float(better["true_return"]) - float(ml["true_return"]) > max(2 * se, 0.01 * (hi - lo)), (ml, better)
