@@ -254,16 +254,20 @@ def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, cl
     as each finishes; then the summary (and with ``plots`` the figures).
     ``only`` restricts the methods (``ml``, ``rbms-default``, ...). Returns
     the CSV's path."""
+    names = list(systems or profile.systems)
+    for name in names:
+        if name not in SYSTEMS:
+            raise ValueError(f"unknown system {name!r}; the systems are {', '.join(SYSTEMS)}")
+    known = {c for name in names for c in SYSTEMS[name].classes}
+    for c in classes or ():
+        if c not in known:
+            raise ValueError(f"unknown model class {c!r}; these systems' classes are {', '.join(sorted(known))}")
     out.mkdir(parents=True, exist_ok=True)
     store = out / "runs.csv"
     done = {job_key(r) for r in read_rows(store)}
     methods = BASE_METHODS + tuple(f"rbms-{r}" for r in rules if f"rbms-{r}" not in BASE_METHODS)
     if only is not None:
         methods = tuple(m for m in methods if m in only)
-    names = list(systems or profile.systems)
-    for name in names:
-        if name not in SYSTEMS:
-            raise ValueError(f"unknown system {name!r}; the systems are {', '.join(SYSTEMS)}")
     commit = source_commit()  # once: the code this process imported
     new_file = not store.exists()
     with store.open("a", newline="") as f:
