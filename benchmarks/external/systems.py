@@ -70,7 +70,7 @@ class System:
     is_terminal: Callable[[np.ndarray], np.ndarray]
     horizon: int
     return_range: Tuple[float, float]
-    task_starts: Callable[[np.random.Generator], np.ndarray]
+    task_starts: Callable[[], np.ndarray]
     data_start: Callable[[np.random.Generator], np.ndarray]
     data_steps: int
     grids: Dict[str, Sequence[int]]
@@ -95,11 +95,7 @@ def make_env(system: System):
 
 def _uniform_starts(lo, hi, count=64, seed=20130506):
     """``count`` start states uniform in the box [lo, hi], the same every run."""
-    def starts(_rng):
-        rng = np.random.default_rng(seed)
-        return rng.uniform(lo, hi, size=(count, len(lo)))
-
-    return starts
+    return lambda: np.random.default_rng(seed).uniform(lo, hi, size=(count, len(lo)))
 
 
 def _uniform(lo, hi):
