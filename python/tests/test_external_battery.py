@@ -1,7 +1,8 @@
-"""The external battery (benchmarks/external): Gymnasium's Pendulum-v1 as
-the truth, fitted and judged through the public API. The quick case runs
-by default; the two measured claims about the default acceptance rule take
-minutes and run with RBMS_SLOW_TESTS=1."""
+"""The external battery (benchmarks/external): Gymnasium's Pendulum-v1
+(and, in a slow test, MuJoCo's inverted pendulum) as the truth, fitted and
+judged through the public API. The small case runs by default; the two
+measured claims about the default acceptance rule take minutes and run
+with RBMS_SLOW_TESTS=1."""
 
 from __future__ import annotations
 
@@ -25,9 +26,9 @@ PENDULUM = SYSTEMS["pendulum"]
 SLOW = pytest.mark.skipif(os.environ.get("RBMS_SLOW_TESTS") != "1", reason="minutes of fits: set RBMS_SLOW_TESTS=1")
 
 #: One seed, 100 episodes, an 8-evaluation search and 8 judging rollouts:
-#: the battery's whole pipeline on the pendulum's two classes in under a
-#: minute (rbms steps the environment from several threads, each step
-#: taking the GIL: on two busy cores a rollout step costs about 1 ms).
+#: the battery's whole pipeline on the pendulum's two classes in about a
+#: minute on two busy cores (49 to 73 s measured; rbms steps the environment from several threads, each step
+#: taking the GIL: there a rollout step costs about 1 ms).
 TINY = battery.Profile("test", episodes=(100,), seeds=(1,), budget=8, restarts=0, systems=("pendulum",),
                        grid="quick", rollouts=8)
 
