@@ -27,8 +27,9 @@ SLOW = pytest.mark.skipif(os.environ.get("RBMS_SLOW_TESTS") != "1", reason="minu
 
 #: One seed, 100 episodes, an 8-evaluation search and 8 judging rollouts:
 #: the battery's whole pipeline on the pendulum's two classes in about a
-#: minute on two busy cores (49 to 73 s measured; rbms steps the environment from several threads, each step
-#: taking the GIL: there a rollout step costs about 1 ms).
+#: minute on two busy cores (49 to 73 s measured). rbms steps the
+#: environment from several threads, each step taking the GIL: there a
+#: rollout step costs about 1 ms.
 TINY = battery.Profile("test", episodes=(100,), seeds=(1,), budget=8, restarts=0, systems=("pendulum",),
                        grid="quick", rollouts=8)
 
