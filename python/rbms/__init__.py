@@ -135,6 +135,16 @@ class Task:
     drawn uniformly. ``reward_range`` bounds the per-step reward, used when
     data run out (pessimistic fill); by default the extremes of ``reward``
     over the planner grid.
+
+    ``periodic`` names the state dimensions that are angles (for example
+    ``periodic=["theta"]``): such a dimension is a circle of circumference
+    ``high - low`` on which ``low`` and ``high`` are the same point, so
+    ``-pi`` and ``pi`` are neighbours for the MFMC distance, and the
+    planner wraps predicted states into ``[low, high)`` instead of clamping
+    them. The model class is then asked only about wrapped states; logged
+    data may hold the angle unwrapped. A name that is not in
+    ``state_names``, or one given twice, raises ``ValueError`` naming
+    ``task.periodic``.
     """
 
     state_names: Sequence[str]
@@ -146,6 +156,7 @@ class Task:
     is_terminal: Callable[[np.ndarray], np.ndarray]
     start_states: np.ndarray
     reward_range: Optional[Tuple[float, float]] = field(default=None)
+    periodic: Sequence[str] = field(default=())
 
 
 def make_env(name: str, **settings):

@@ -43,7 +43,9 @@ class Domain:
         policy_class: Optional[Any] = None,
     ) -> "Domain":
         """A domain from an :class:`rbms.Task`, a model class and grid point
-        counts per state dimension. ``true_step(state, action_value, rng)``
+        counts per state dimension (a periodic dimension of the task, see
+        :class:`rbms.Task`, wraps: its last grid point is its first).
+        ``true_step(state, action_value, rng)``
         makes ``collect`` and ``evaluate`` available; ``policy_class``
         makes ``method="rbms-ps"`` available."""
     @property
@@ -52,6 +54,9 @@ class Domain:
     def settings(self) -> Dict[str, Any]: ...
     @property
     def state_names(self) -> List[str]: ...
+    @property
+    def periodic(self) -> List[str]:
+        """Names of the periodic (angle) state dimensions."""
     @property
     def low(self) -> npt.NDArray[np.float64]: ...
     @property

@@ -8,6 +8,11 @@
 //! out), and the action term either infinite when the actions differ
 //! ([`ActionTerm::Exact`]) or `w_a |a - a'|` on the action values
 //! ([`ActionTerm::Weighted`], for many ordered actions).
+//!
+//! On a dimension the task's [`StateSpace`] declares periodic, `|s_d - s'_d|`
+//! is the shorter way round its circle ([`StateSpace::difference`]); the
+//! weights are the same, so the periodic part of the distance is read from
+//! the task, never from the spec.
 
 use crate::config::{check, ConfigError};
 use crate::task::StateSpace;

@@ -11,6 +11,12 @@
 //! parameter box (linear or log scale), from several starts: the box centre
 //! and seeded random points. Every sum runs in a fixed block order, so a
 //! fit is the same on any number of threads.
+//!
+//! Fitted in a state space with periodic dimensions ([`MlFit::fit_in`]), a
+//! periodic dimension's change and residual are the signed shorter way round
+//! its circle ([`StateSpace::signed_difference`]), so a prediction of
+//! `pi - 0.01` for a logged `-pi + 0.01` misses by 0.02, not by almost a
+//! turn; and the class is asked about logged states wrapped into the box.
 
 use rand::Rng;
 use rayon::prelude::*;
@@ -18,7 +24,7 @@ use rayon::prelude::*;
 use crate::config::{check, ConfigError};
 use crate::dataset::Dataset;
 use crate::rng::{rng_for, Stream};
-use crate::task::{ModelClass, ParamSpec};
+use crate::task::{ModelClass, ParamSpec, StateSpace};
 
 /// Why an ML fit has no result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -121,13 +127,38 @@ impl MlFit {
 
     /// Fit `class` to `data`: screen every start (in parallel), refine the
     /// best on all the data. Deterministic for a given seed and dataset.
+    /// Every state dimension is on a line; see [`MlFit::fit_in`].
     pub fn fit(&self, class: &dyn ModelClass, data: &Dataset) -> Result<FitResult, FitError> {
+        self.fit_wrapping(class, data, None)
+    }
+
+    /// [`MlFit::fit`] in the state space `space` (the task's): residuals
+    /// and changes along its periodic dimensions go the shorter way round,
+    /// and the class predicts from logged states wrapped into the box.
+    /// Without periodic dimensions it is [`MlFit::fit`], bit for bit.
+    pub fn fit_in(
+        &self,
+        space: &StateSpace,
+        class: &dyn ModelClass,
+        data: &Dataset,
+    ) -> Result<FitResult, FitError> {
+        self.fit_wrapping(class, data, Some(space).filter(|s| s.any_periodic()))
+    }
+
+    /// The fit, with `periodic` the state space when it has a periodic
+    /// dimension (`None` keeps the plain loops).
+    fn fit_wrapping(
+        &self,
+        class: &dyn ModelClass,
+        data: &Dataset,
+        periodic: Option<&StateSpace>,
+    ) -> Result<FitResult, FitError> {
         self.validate()?;
         if data.is_empty() {
             return Err(FitError::Empty);
         }
         let specs = class.params();
-        let scales = delta_scales(data);
+        let scales = delta_scales(data, periodic);
         let mut rng = rng_for(self.seed, Stream::Fit, 0);
         let initials: Vec<Vec<f64>> = (0..self.starts)
             .map(|i| {
@@ -141,6 +172,7 @@ impl MlFit {
             class,
             data,
             scales: &scales,
+            periodic,
         };
         let subset;
         let screened_on_subset = data.len() > self.screening_transitions;
@@ -188,14 +220,19 @@ impl MlFit {
     }
 }
 
-/// Standard deviation of `s'_d - s_d` per dimension (1 where it is 0).
-fn delta_scales(data: &Dataset) -> Vec<f64> {
+/// Standard deviation of `s'_d - s_d` per dimension (1 where it is 0);
+/// the shorter way round on a dimension `periodic` declares so.
+fn delta_scales(data: &Dataset, periodic: Option<&StateSpace>) -> Vec<f64> {
     let (n, d) = (data.len() as f64, data.dim());
     let mut sum = vec![0.0; d];
     let mut sq = vec![0.0; d];
     for i in 0..data.len() {
         for k in 0..d {
-            let delta = data.next_state(i)[k] - data.state(i)[k];
+            let (to, from) = (data.next_state(i)[k], data.state(i)[k]);
+            let delta = match periodic {
+                Some(space) => space.signed_difference(k, to, from),
+                None => to - from,
+            };
             sum[k] += delta;
             sq[k] += delta * delta;
         }
@@ -236,6 +273,8 @@ struct Residuals<'a> {
     class: &'a dyn ModelClass,
     data: &'a Dataset,
     scales: &'a [f64],
+    /// The state space, when it has a periodic dimension.
+    periodic: Option<&'a StateSpace>,
 }
 
 /// Central-difference step in the unbounded coordinate `u`.
@@ -271,14 +310,23 @@ impl Residuals<'_> {
         let rows = b * self.block()..b * self.block() + out.len() / d;
         let actions: Vec<usize> = rows.clone().map(|i| self.data.action(i)).collect();
         let range = rows.start * d..rows.end * d;
-        self.class
-            .predict_batch(theta, &self.data.states()[range.clone()], &actions, out);
-        for ((r, o), s) in out
-            .iter_mut()
-            .zip(&self.data.next_states()[range])
-            .zip(scales)
-        {
-            *r = (*r - o) / s;
+        let states = &self.data.states()[range.clone()];
+        let observed = &self.data.next_states()[range];
+        match self.periodic {
+            None => {
+                self.class.predict_batch(theta, states, &actions, out);
+                for ((r, o), s) in out.iter_mut().zip(observed).zip(scales) {
+                    *r = (*r - o) / s;
+                }
+            }
+            Some(space) => {
+                let mut wrapped = states.to_vec();
+                space.wrap_rows(&mut wrapped);
+                self.class.predict_batch(theta, &wrapped, &actions, out);
+                for (j, ((r, o), s)) in out.iter_mut().zip(observed).zip(scales).enumerate() {
+                    *r = space.signed_difference(j % d, *r, *o) / s;
+                }
+            }
         }
         out.iter().all(|v| v.is_finite())
     }
@@ -696,11 +744,12 @@ mod tests {
         let (d, data) = mountain_car_with_rock(30, 2);
         let class = d.model_class();
         let specs = class.params();
-        let scales = delta_scales(&data);
+        let scales = delta_scales(&data, None);
         let problem = Residuals {
             class,
             data: &data,
             scales: &scales,
+            periodic: None,
         };
         let u = u_of(specs, &[-0.006, 2.7]);
         let r = problem.at(&theta_of(specs, &u)).unwrap();

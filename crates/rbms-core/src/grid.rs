@@ -1,7 +1,16 @@
 //! Uniform grids over 2 to 4 of a state's dimensions, with multilinear
 //! interpolation. Nodes are numbered row-major, the last axis fastest.
+//!
+//! An axis on a periodic dimension spans its state box `[lo, hi]` exactly,
+//! so its last node (at `hi`) is the first node's state again: it is
+//! stepped and rewarded as that state ([`Grid::node_state`]), and
+//! [`Grid::nearest`] names the first. A state is wrapped into `[lo, hi)`
+//! before it is located, never clamped, so interpolation across the wrap
+//! reads the last cell, whose upper corner is that alias: the interpolated
+//! function is continuous round the circle without a wrap-around cell.
 
 use crate::config::{check, ConfigError};
+use crate::task::{wrap_into, StateSpace};
 
 /// One grid axis: state dimension `dim` sampled at `points` evenly spaced
 /// values from `lo` to `hi` inclusive.
@@ -94,14 +103,25 @@ pub struct Grid {
     spec: GridSpec,
     strides: Vec<usize>,
     step: Vec<f64>,
+    /// Per axis, whether its dimension is periodic.
+    periodic: Vec<bool>,
     len: usize,
 }
 
 impl Grid {
-    /// Validate `spec` (see [`GridSpec::validate`]) and precompute strides
-    /// and node spacing.
-    pub fn new(spec: GridSpec, state_dim: usize) -> Result<Self, ConfigError> {
-        spec.validate(state_dim)?;
+    /// Validate `spec` against `space` (see [`GridSpec::validate`]; an axis
+    /// on a periodic dimension must also run from exactly its box's `lo`
+    /// to its `hi`) and precompute strides and node spacing.
+    pub fn new(spec: GridSpec, space: &StateSpace) -> Result<Self, ConfigError> {
+        spec.validate(space.dim())?;
+        for a in &spec.axes {
+            check(
+                !space.periodic[a.dim] || (a.lo == space.lo[a.dim] && a.hi == space.hi[a.dim]),
+                "grid.axes",
+                "an axis on a periodic dimension must span its state box, lo to hi",
+            )?;
+        }
+        let periodic = spec.axes.iter().map(|a| space.periodic[a.dim]).collect();
         let d = spec.axes.len();
         let mut strides = vec![1usize; d];
         for j in (0..d - 1).rev() {
@@ -117,6 +137,7 @@ impl Grid {
             spec,
             strides,
             step,
+            periodic,
             len,
         })
     }
@@ -152,23 +173,48 @@ impl Grid {
         self.len == 0
     }
 
-    /// The full state at node `n` (grid coordinates over `fill`).
+    /// The full state at node `n` (grid coordinates over `fill`); the last
+    /// node of a periodic axis is at its first node's coordinate, `lo`.
     pub fn node_state(&self, mut n: usize, out: &mut [f64]) {
         out.copy_from_slice(&self.spec.fill);
         for (j, a) in self.spec.axes.iter().enumerate() {
             let k = n / self.strides[j];
             n -= k * self.strides[j];
-            out[a.dim] = a.lo + k as f64 * self.step[j];
+            out[a.dim] = a.lo + self.canonical(j, k) as f64 * self.step[j];
         }
     }
 
-    /// The interpolation cell of `s` (clamped to the grid's box): the index
-    /// of its lowest corner and the fractional position along each axis.
+    /// Node index `k` along axis `j`, with a periodic axis's last node
+    /// named by its first.
+    #[inline]
+    fn canonical(&self, j: usize, k: usize) -> usize {
+        if self.periodic[j] && k == self.spec.axes[j].points - 1 {
+            0
+        } else {
+            k
+        }
+    }
+
+    /// Coordinate of `s` along axis `j`: wrapped into `[lo, hi)` on a
+    /// periodic axis, as it is otherwise.
+    #[inline]
+    fn coordinate(&self, j: usize, s: &[f64]) -> f64 {
+        let a = &self.spec.axes[j];
+        if self.periodic[j] {
+            wrap_into(s[a.dim], a.lo, a.hi)
+        } else {
+            s[a.dim]
+        }
+    }
+
+    /// The interpolation cell of `s` (wrapped on periodic axes, then
+    /// clamped to the grid's box): the index of its lowest corner and the
+    /// fractional position along each axis.
     #[inline]
     pub fn locate(&self, s: &[f64], frac: &mut [f32]) -> u32 {
         let mut base = 0usize;
         for (j, a) in self.spec.axes.iter().enumerate() {
-            let u = ((s[a.dim] - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
+            let u = ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
             // NaN clamps to NaN; treat it as the lower edge rather than index garbage.
             let u = if u.is_nan() { 0.0 } else { u };
             let k = (u.floor() as usize).min(a.points - 2);
@@ -178,13 +224,15 @@ impl Grid {
         base as u32
     }
 
-    /// The node nearest to `s` (clamped to the box).
+    /// The node nearest to `s` (wrapped on periodic axes, then clamped to
+    /// the box); on a periodic axis never the last node, whose state is
+    /// the first's.
     pub fn nearest(&self, s: &[f64]) -> usize {
         let mut n = 0usize;
         for (j, a) in self.spec.axes.iter().enumerate() {
-            let u = ((s[a.dim] - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
+            let u = ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
             let u = if u.is_nan() { 0.0 } else { u };
-            n += (u.round() as usize) * self.strides[j];
+            n += self.canonical(j, u.round() as usize) * self.strides[j];
         }
         n
     }
@@ -296,7 +344,7 @@ mod tests {
                 ],
                 vec![7.0, 0.0, 0.0, 0.0],
             ),
-            4,
+            &StateSpace::new(&["a", "b", "c", "d"], &[0.0; 4], &[1.0; 4]),
         )
         .unwrap()
     }
@@ -338,6 +386,84 @@ mod tests {
         );
     }
 
+    /// A 2-D grid whose first axis is an angle: 9 nodes over `[-4, 4]`
+    /// (period 8, one node per unit; the last node is the first's state).
+    fn circle_grid() -> Grid {
+        let space = StateSpace::new(&["theta", "v"], &[-4.0, 0.0], &[4.0, 1.0])
+            .with_periodic(&[0])
+            .unwrap();
+        let axes = vec![
+            Axis {
+                dim: 0,
+                lo: -4.0,
+                hi: 4.0,
+                points: 9,
+            },
+            Axis {
+                dim: 1,
+                lo: 0.0,
+                hi: 1.0,
+                points: 3,
+            },
+        ];
+        Grid::new(GridSpec::new(axes, vec![0.0; 2]), &space).unwrap()
+    }
+
+    /// On a periodic axis the last node is stepped as the first, nearest
+    /// never names it, and a state whole periods away locates in the same
+    /// cell with the same fractions; interpolation across the cut (between
+    /// the nodes at 3 and at 4, the latter the one at -4) is continuous.
+    /// Breaks if locate or nearest clamp instead of wrapping, or if the
+    /// alias node keeps its own state.
+    #[test]
+    fn a_periodic_axis_wraps() {
+        let g = circle_grid();
+        let mut s = [0.0; 2];
+        g.node_state(8 * 3 + 2, &mut s);
+        assert_eq!(s, [-4.0, 1.0], "the last angle node is the first's state");
+        assert_eq!(g.nearest(&[3.9, 0.0]), 0, "rounds to the alias, named by node 0");
+        assert_eq!(g.nearest(&[4.0, 1.0]), 2);
+        assert_eq!(g.nearest(&[-4.6, 0.0]), 7 * 3, "-4.6 is 3.4 round the circle");
+        assert_eq!(g.nearest(&[1.0 + 16.0, 0.5]), g.nearest(&[1.0, 0.5]));
+        for x in [-3.75, 0.5, 3.5] {
+            let (mut f, mut h) = ([0f32; 2], [0f32; 2]);
+            let (a, b) = (g.locate(&[x, 0.25], &mut f), g.locate(&[x - 24.0, 0.25], &mut h));
+            assert_eq!((a, f), (b, h), "{x}");
+        }
+        // A function of the angle on the circle: equal at -4 and at 4.
+        let v: Vec<f32> = (0..g.len() + 8)
+            .map(|n| {
+                if n >= g.len() {
+                    return 0.0;
+                }
+                g.node_state(n, &mut s);
+                (s[0] * std::f64::consts::PI / 4.0).cos() as f32
+            })
+            .collect();
+        let below = g.interpolate(&v, &[4.0 - 1e-9, 0.5]);
+        let above = g.interpolate(&v, &[-4.0 + 1e-9, 0.5]);
+        assert!((below - above).abs() < 1e-6 && (below + 1.0).abs() < 1e-6);
+        // Half way between the nodes at 3 and at 4 (= -4), approached from outside.
+        let mid = g.interpolate(&v, &[3.5 - 8.0 * 5.0, 0.5]);
+        assert!((mid - 0.5 * (v[7 * 3 + 1] + v[1])).abs() < 1e-6, "{mid}");
+    }
+
+    /// A periodic dimension's axis must span exactly its box: else its
+    /// ends would not be one state.
+    #[test]
+    fn a_periodic_axis_must_span_its_box() {
+        let space = StateSpace::new(&["theta", "v"], &[-4.0, 0.0], &[4.0, 1.0])
+            .with_periodic(&[0])
+            .unwrap();
+        let mut spec = circle_grid().spec().clone();
+        spec.axes[0].hi = 3.0;
+        let err = Grid::new(spec.clone(), &space).unwrap_err();
+        assert_eq!(err.field, "grid.axes");
+        // The same axis on a line is fine.
+        let line = StateSpace::new(&["theta", "v"], &[-4.0, 0.0], &[4.0, 1.0]);
+        assert!(Grid::new(spec, &line).is_ok());
+    }
+
     #[test]
     fn rejects_bad_specs() {
         let bad = GridSpec::new(
@@ -349,7 +475,8 @@ mod tests {
             }],
             vec![0.0],
         );
-        assert!(Grid::new(bad, 1).is_err());
+        let line = StateSpace::new(&["x"], &[0.0], &[1.0]);
+        assert!(Grid::new(bad, &line).is_err());
         let dup = GridSpec::new(
             vec![
                 Axis {
@@ -367,6 +494,9 @@ mod tests {
             ],
             vec![0.0],
         );
-        assert!(Grid::new(dup, 1).unwrap_err().to_string().contains("twice"));
+        assert!(Grid::new(dup, &line)
+            .unwrap_err()
+            .to_string()
+            .contains("twice"));
     }
 }

@@ -1,6 +1,12 @@
 //! A static kd-tree over weighted coordinates with nearest-neighbour queries
 //! under the L1 distance and point removal, the hot loop of MFMC.
 //!
+//! A coordinate may be periodic (an angle): its difference is then the
+//! shorter way round the circle, `min(|x - y|, P - |x - y|)` for period `P`
+//! ([`periodic_l1`]). The tree is the same; only the distance and the
+//! pruning bound change, and a tree with no periodic coordinate runs the
+//! plain L1 code (the choice is made once per query, not per coordinate).
+//!
 //! The tree is built once per dataset; removal state (which points are used,
 //! how many live points each subtree holds) is kept in a separate
 //! [`Removals`] so that several estimates can run at once over one tree and
@@ -40,6 +46,10 @@ pub struct KdTree {
     nodes: Vec<Node>,
     /// Per reordered point: the leaf that holds it.
     leaf_of: Vec<u32>,
+    /// Per coordinate, its period (`INFINITY` on a line).
+    periods: Vec<f64>,
+    /// Whether any period is finite (else queries take the plain L1 path).
+    periodic: bool,
 }
 
 /// Mutable removal state over one [`KdTree`].
@@ -54,9 +64,20 @@ pub struct Removals {
 
 impl KdTree {
     /// Build over `points` (row-major, `k` coordinates each) with ids
-    /// `ids[i]` (the caller's index of point `i`).
+    /// `ids[i]` (the caller's index of point `i`), every coordinate on a
+    /// line.
     pub fn build(k: usize, points: &[f64], ids: &[u32]) -> Self {
-        assert!(k >= 1 && points.len() == k * ids.len());
+        Self::build_periodic(k, points, ids, &vec![f64::INFINITY; k])
+    }
+
+    /// [`KdTree::build`] with coordinate `d` periodic of period
+    /// `periods[d]` (finite and positive; `INFINITY` for a line). The
+    /// caller keeps every point's and every query's periodic coordinates
+    /// within one window `[c, c + P)` per coordinate (wraps them there), so
+    /// that `|x - y| < P` and the bounding boxes are arcs that do not wrap.
+    pub fn build_periodic(k: usize, points: &[f64], ids: &[u32], periods: &[f64]) -> Self {
+        assert!(k >= 1 && points.len() == k * ids.len() && periods.len() == k);
+        assert!(periods.iter().all(|&p| p > 0.0), "periods must be positive");
         let n = ids.len();
         let mut order: Vec<u32> = (0..n as u32).collect();
         let mut tree = KdTree {
@@ -66,6 +87,8 @@ impl KdTree {
             bbox: Vec::new(),
             nodes: Vec::new(),
             leaf_of: vec![0; n],
+            periods: periods.to_vec(),
+            periodic: periods.iter().any(|p| p.is_finite()),
         };
         if n > 0 {
             tree.split(points, &mut order, 0, u32::MAX);
@@ -175,7 +198,11 @@ impl KdTree {
             return None;
         }
         let mut best = (f64::INFINITY, u32::MAX, usize::MAX);
-        self.search(0, q, rm, absent, &mut best);
+        if self.periodic {
+            self.search::<true>(0, q, rm, absent, &mut best);
+        } else {
+            self.search::<false>(0, q, rm, absent, &mut best);
+        }
         (best.2 != usize::MAX).then_some((best.2, best.1, best.0))
     }
 
@@ -183,17 +210,32 @@ impl KdTree {
     /// is a rounded difference that is never larger than the rounded
     /// difference to any point in the box, so the bound never exceeds a
     /// computed distance.
+    ///
+    /// With `PERIODIC`, a coordinate outside its box is near the box's
+    /// nearer end one way and its farther end the other way round:
+    /// [`arc_gap`] of the two rounded differences, each monotone in the
+    /// point's position, so again no point of the box computes a smaller
+    /// term. On a line (`P` infinite) that term is the plain one, bit for
+    /// bit.
     #[inline]
-    fn bound(&self, n: usize, q: &[f64]) -> f64 {
+    fn bound<const PERIODIC: bool>(&self, n: usize, q: &[f64]) -> f64 {
         let k = self.k;
         let b = &self.bbox[n * 2 * k..(n + 1) * 2 * k];
         let mut s = 0.0;
         for d in 0..k {
             let (lo, hi) = (b[d], b[k + d]);
             s += if q[d] < lo {
-                lo - q[d]
+                if PERIODIC {
+                    arc_gap(lo - q[d], hi - q[d], self.periods[d])
+                } else {
+                    lo - q[d]
+                }
             } else if q[d] > hi {
-                q[d] - hi
+                if PERIODIC {
+                    arc_gap(q[d] - hi, q[d] - lo, self.periods[d])
+                } else {
+                    q[d] - hi
+                }
             } else {
                 0.0
             };
@@ -201,7 +243,7 @@ impl KdTree {
         s
     }
 
-    fn search(
+    fn search<const PERIODIC: bool>(
         &self,
         n: usize,
         q: &[f64],
@@ -216,7 +258,12 @@ impl KdTree {
                 if rm.used[j] || absent(j) {
                     continue;
                 }
-                let d = l1(q, &self.coords[j * k..(j + 1) * k]);
+                let p = &self.coords[j * k..(j + 1) * k];
+                let d = if PERIODIC {
+                    periodic_l1(q, p, &self.periods)
+                } else {
+                    l1(q, p)
+                };
                 let id = self.ids[j];
                 if d < best.0 || (d == best.0 && id < best.1) {
                     *best = (d, id, j);
@@ -225,7 +272,7 @@ impl KdTree {
             return;
         }
         let (l, r) = (node.left as usize, node.right as usize);
-        let (bl, br) = (self.bound(l, q), self.bound(r, q));
+        let (bl, br) = (self.bound::<PERIODIC>(l, q), self.bound::<PERIODIC>(r, q));
         let (first, bf, second, bs) = if bl <= br {
             (l, bl, r, br)
         } else {
@@ -233,10 +280,10 @@ impl KdTree {
         };
         // `<=` keeps tied subtrees in play: they may hold a lower id.
         if rm.alive[first] > 0 && bf <= best.0 {
-            self.search(first, q, rm, absent, best);
+            self.search::<PERIODIC>(first, q, rm, absent, best);
         }
         if rm.alive[second] > 0 && bs <= best.0 {
-            self.search(second, q, rm, absent, best);
+            self.search::<PERIODIC>(second, q, rm, absent, best);
         }
     }
 
@@ -280,21 +327,49 @@ pub fn l1(a: &[f64], b: &[f64]) -> f64 {
     s
 }
 
+/// The distance along a coordinate of period `period` (`INFINITY` on a
+/// line) to the nearest point of an arc whose ends are `near` and `far`
+/// away one way round (`near <= far < period`): `near`, or the other way
+/// round, `period - far`. Clamped at 0 so a `far` that rounds up to the
+/// period cannot give a negative distance; on a line it is `near` exactly.
+/// A point is the arc `near = far = |x - y|`.
+#[inline]
+pub fn arc_gap(near: f64, far: f64, period: f64) -> f64 {
+    near.min((period - far).max(0.0))
+}
+
+/// L1 distance with coordinate `d` of period `periods[d]` (`INFINITY` on a
+/// line): the sum, in coordinate order, of each coordinate's shorter way
+/// round, `min(|x - y|, P - |x - y|)`. Both points must lie in one window of
+/// width `P` per periodic coordinate. With no finite period it equals
+/// [`l1`] bit for bit.
+#[inline]
+pub fn periodic_l1(a: &[f64], b: &[f64], periods: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for ((x, y), &p) in a.iter().zip(b).zip(periods) {
+        let gap = (x - y).abs();
+        s += arc_gap(gap, gap, p);
+    }
+    s
+}
+
 /// The oracle: nearest point among `points` (row-major, `k` each, with
-/// `ids`) not in `used`, by a linear scan; ties to the lowest id.
+/// `ids`) not in `used`, by a linear scan under [`periodic_l1`] with
+/// `periods` (all `INFINITY` for plain L1); ties to the lowest id.
 pub fn brute_force_nearest(
     k: usize,
     points: &[f64],
     ids: &[u32],
     used: &[bool],
     q: &[f64],
+    periods: &[f64],
 ) -> Option<(usize, f64)> {
     let mut best: Option<(usize, f64)> = None;
     for i in 0..ids.len() {
         if used[i] {
             continue;
         }
-        let d = l1(q, &points[i * k..(i + 1) * k]);
+        let d = periodic_l1(q, &points[i * k..(i + 1) * k], periods);
         best = match best {
             Some((b, bd)) if bd < d || (bd == d && ids[b] < ids[i]) => Some((b, bd)),
             _ => Some((i, d)),
@@ -308,27 +383,42 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The window every periodic coordinate of the property test lies in:
+    /// `[-1.5, 1.5)`, period 3.
+    const PERIOD: f64 = 3.0;
+
     proptest! {
         /// Repeated nearest-with-removal agrees with the brute-force scan,
-        /// including on heavily duplicated points (exact ties).
+        /// including on heavily duplicated points (exact ties), on a line
+        /// and with a random set of coordinates periodic. Points and
+        /// queries spread over the whole window, so many nearest points
+        /// lie across the wrap. Breaks if the tree prunes with the line's
+        /// bound on a circle (misses the neighbour across the wrap), if the
+        /// arc's bound takes the far end as its near one, or if ties lose
+        /// their order.
         #[test]
         fn matches_brute_force(
             k in 1usize..4,
+            mask in prop::collection::vec(any::<bool>(), 3),
             raw in prop::collection::vec(-3i32..3, 3..400),
             queries in prop::collection::vec(-4i32..4, 4..40),
         ) {
             let n = raw.len() / k;
             prop_assume!(n >= 1);
+            let periods: Vec<f64> = mask[..k]
+                .iter()
+                .map(|&p| if p { PERIOD } else { f64::INFINITY })
+                .collect();
             let points: Vec<f64> = raw[..n * k].iter().map(|&v| v as f64 * 0.5).collect();
             let ids: Vec<u32> = (0..n as u32).map(|i| (i * 7919) % 100_003).collect();
-            let tree = KdTree::build(k, &points, &ids);
+            let tree = KdTree::build_periodic(k, &points, &ids, &periods);
             let mut rm = tree.removals();
             let mut used = vec![false; n];
             for qs in queries.chunks(k) {
                 if qs.len() < k { break; }
                 let q: Vec<f64> = qs.iter().map(|&v| v as f64 * 0.37).collect();
                 let fast = tree.nearest(&q, &rm);
-                let slow = brute_force_nearest(k, &points, &ids, &used, &q);
+                let slow = brute_force_nearest(k, &points, &ids, &used, &q, &periods);
                 match (fast, slow) {
                     (None, None) => {}
                     (Some((pos, id, d)), Some((i, bd))) => {
@@ -344,6 +434,69 @@ mod tests {
             tree.reset(&mut rm);
             prop_assert_eq!(rm, tree.removals());
         }
+
+        /// The same on real-valued points and queries spread over the
+        /// whole window of a period that is not a power of two (so the
+        /// differences round), some within a few ulps of either end: the
+        /// bound on the circle must stay below every rounded distance.
+        #[test]
+        fn matches_brute_force_on_rounded_circles(
+            mask in prop::collection::vec(any::<bool>(), 2),
+            raw in prop::collection::vec(0.0f64..1.0, 2..600),
+            queries in prop::collection::vec(0.0f64..1.0, 2..60),
+        ) {
+            let k = 2;
+            let period = std::f64::consts::TAU;
+            let lo = -std::f64::consts::PI;
+            // A tenth of the values on the window's ends: `lo` and the
+            // last double below `lo + period`.
+            let place = |t: f64| {
+                if t < 0.05 {
+                    lo
+                } else if t > 0.95 {
+                    (lo + period).next_down()
+                } else {
+                    lo + t * period
+                }
+            };
+            let periods: Vec<f64> = mask
+                .iter()
+                .map(|&p| if p { period } else { f64::INFINITY })
+                .collect();
+            let n = raw.len() / k;
+            let points: Vec<f64> = raw[..n * k].iter().map(|&t| place(t)).collect();
+            let ids: Vec<u32> = (0..n as u32).collect();
+            let tree = KdTree::build_periodic(k, &points, &ids, &periods);
+            let mut rm = tree.removals();
+            let mut used = vec![false; n];
+            for qs in queries.chunks_exact(k) {
+                let q: Vec<f64> = qs.iter().map(|&t| place(t)).collect();
+                let fast = tree.nearest(&q, &rm);
+                let slow = brute_force_nearest(k, &points, &ids, &used, &q, &periods);
+                let (Some((pos, id, d)), Some((i, bd))) = (fast, slow) else {
+                    prop_assert!(fast.is_none() && slow.is_none(), "{:?} vs {:?}", fast, slow);
+                    break;
+                };
+                prop_assert_eq!((id, d), (ids[i], bd));
+                tree.remove(pos, &mut rm);
+                used[i] = true;
+            }
+        }
+    }
+
+    /// Across the wrap: on a circle of period 2 (window `[-1, 1)`), the
+    /// point at 0.9 is 0.15 from a query at -0.95 and the one at -0.5 is
+    /// 0.45 away; on a line the order flips. Breaks if the tree (or the
+    /// oracle) measures a periodic coordinate on the line.
+    #[test]
+    fn the_nearest_point_may_lie_across_the_wrap() {
+        let points = [-0.5, 0.0, 0.9];
+        let circle = KdTree::build_periodic(1, &points, &[0, 1, 2], &[2.0]);
+        let line = KdTree::build(1, &points, &[0, 1, 2]);
+        let (_, id, d) = circle.nearest(&[-0.95], &circle.removals()).unwrap();
+        assert_eq!(id, 2);
+        assert!((d - 0.15).abs() < 1e-12, "{d}");
+        assert_eq!(line.nearest(&[-0.95], &line.removals()).unwrap().1, 0);
     }
 
     #[test]

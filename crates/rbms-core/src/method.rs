@@ -37,7 +37,7 @@ use crate::stats::{quantile, recentred_interval, Interval};
 use crate::tabular::{TabularCounter, TabularModel, TabularPolicy, Unvisited};
 use crate::task::{
     named, named_in, Bound, BoundPolicy, Dynamics, ModelClass, Named, ParamSpec, Policy,
-    PolicyClass, Task,
+    PolicyClass, StateSpace, Task,
 };
 
 /// The learners the paper compares, and the true-model reference.
@@ -780,13 +780,14 @@ impl<'a> SharedFits<'a> {
     /// computed for the same class, settings and seed.
     fn ml_fit(
         &self,
+        space: &StateSpace,
         class: &dyn ModelClass,
         settings: &MlSettings,
         seed: u64,
     ) -> Result<(Vec<f64>, MlReport), MethodError> {
         let key = (class.name().to_string(), settings.clone(), seed);
         self.ml
-            .get_or_compute(key, || ml_fit(class, self.data, settings, seed))
+            .get_or_compute(key, || ml_fit(space, class, self.data, settings, seed))
             .map(Cow::into_owned)
     }
 
@@ -803,14 +804,16 @@ impl<'a> SharedFits<'a> {
     }
 }
 
-/// ML's least-squares fit of `class` to `data`, with its report.
+/// ML's least-squares fit of `class` to `data` in the task's state
+/// `space` (periodic dimensions round their circle), with its report.
 fn ml_fit(
+    space: &StateSpace,
     class: &dyn ModelClass,
     data: &Dataset,
     settings: &MlSettings,
     seed: u64,
 ) -> Result<(Vec<f64>, MlReport), MethodError> {
-    let fit = settings.fit(seed).fit(class, data)?;
+    let fit = settings.fit(seed).fit_in(space, class, data)?;
     let report = MlReport {
         mse: fit.mse,
         transitions: fit.transitions,
@@ -856,6 +859,7 @@ pub fn fit_shared(
     settings.validate()?;
     let started = Instant::now();
     let class = domain.model_class();
+    let space = domain.task().state_space();
     let shared = data;
     let data = shared.data();
     let (model, report) = match method {
@@ -864,7 +868,7 @@ pub fn fit_shared(
             (Model::TrueModel, FitReport::TrueModel)
         }
         Method::Ml => {
-            let (theta, report) = shared.ml_fit(class, &settings.ml, seed)?;
+            let (theta, report) = shared.ml_fit(space, class, &settings.ml, seed)?;
             (Model::Parametric(theta), FitReport::Ml(report))
         }
         Method::MlTrimmed => {
@@ -876,7 +880,7 @@ pub fn fit_shared(
             if kept.is_empty() && !data.is_empty() {
                 return Err(MethodError::EmptyAfterTrim);
             }
-            let (theta, report) = ml_fit(class, &kept, &settings.ml, seed)?;
+            let (theta, report) = ml_fit(space, class, &kept, &settings.ml, seed)?;
             (Model::Parametric(theta), FitReport::Ml(report))
         }
         Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
@@ -889,7 +893,7 @@ pub fn fit_shared(
             } else {
                 None
             };
-            let (start, ml_report) = shared.ml_fit(class, &settings.ml, seed)?;
+            let (start, ml_report) = shared.ml_fit(space, class, &settings.ml, seed)?;
             let (model, report) = fit_rbms(
                 domain,
                 shared,

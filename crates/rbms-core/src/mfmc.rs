@@ -30,7 +30,7 @@ use crate::distance::{ActionTerm, DistanceSpec};
 use crate::kdtree::{KdTree, Removals};
 use crate::rng::{rng_for, Stream};
 use crate::stats::mean_and_standard_error;
-use crate::task::{Policy, Task, DEFAULT_BATCH_ROWS};
+use crate::task::{Policy, StateSpace, Task, DEFAULT_BATCH_ROWS};
 
 /// What to do when the data cannot serve another match.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -217,6 +217,8 @@ impl MfmcEstimate {
 #[derive(Clone)]
 pub struct MfmcIndex {
     distance: DistanceSpec,
+    /// The task's state space: which dimensions wrap, and where.
+    space: StateSpace,
     /// State dimensions with non-zero weight.
     dims: Vec<usize>,
     /// One tree per action ([`ActionTerm::Exact`]) or a single tree.
@@ -229,7 +231,10 @@ impl MfmcIndex {
     /// Index every transition of `data` by its state and action under
     /// `distance`: one tree per action of `task` when actions must match
     /// exactly, else one tree with the weighted action value as a
-    /// coordinate; zero-weight state dimensions are left out. Errors if the
+    /// coordinate; zero-weight state dimensions are left out. A periodic
+    /// dimension of the task's state space is a periodic coordinate of the
+    /// trees (period `weight * (hi - lo)`), its values wrapped into
+    /// `[lo, hi)` first, here and in every query. Errors if the
     /// distance does not fit the task, the data's dimension is not the
     /// task's, or the data is empty.
     pub fn new(data: &Dataset, task: &dyn Task, distance: DistanceSpec) -> Result<Self, MfmcError> {
@@ -247,8 +252,10 @@ impl MfmcIndex {
             .filter(|&d| distance.weights[d] > 0.0)
             .collect();
         let action_values = task.actions().values().to_vec();
+        let space = task.state_space().clone();
         let mut index = Self {
             distance,
+            space,
             dims,
             trees: Vec::new(),
             position: vec![(0, 0); data.len()],
@@ -268,10 +275,11 @@ impl MfmcIndex {
             points[g].extend_from_slice(&q);
             ids[g].push(i as u32);
         }
+        let periods = index.periods();
         index.trees = points
             .iter()
             .zip(&ids)
-            .map(|(p, id)| KdTree::build(k, p, id))
+            .map(|(p, id)| KdTree::build_periodic(k, p, id, &periods))
             .collect();
         for (g, tree) in index.trees.iter().enumerate() {
             for pos in 0..tree.len() {
@@ -285,10 +293,24 @@ impl MfmcIndex {
         self.dims.len() + matches!(self.distance.action, ActionTerm::Weighted(_)) as usize
     }
 
-    /// The weighted coordinates of `(s, action value)`; L1 on them is the distance.
+    /// Per coordinate, its period in weighted units (`INFINITY` on a line:
+    /// the action value and every non-periodic dimension).
+    fn periods(&self) -> Vec<f64> {
+        let mut periods = vec![f64::INFINITY; self.coords_len()];
+        for (p, &d) in periods.iter_mut().zip(&self.dims) {
+            if self.space.periodic[d] {
+                *p = self.distance.weights[d] * self.space.range(d);
+            }
+        }
+        periods
+    }
+
+    /// The weighted coordinates of `(s, action value)`, periodic dimensions
+    /// wrapped into their box; [`periodic_l1`](crate::kdtree::periodic_l1)
+    /// on them is the distance.
     fn coords(&self, s: &[f64], action_value: f64, out: &mut [f64]) {
         for (o, &d) in out.iter_mut().zip(&self.dims) {
-            *o = s[d] * self.distance.weights[d];
+            *o = self.space.wrap(d, s[d]) * self.distance.weights[d];
         }
         if let ActionTerm::Weighted(w) = self.distance.action {
             out[self.dims.len()] = action_value * w;
@@ -705,7 +727,8 @@ fn episode_runs(data: &Dataset) -> Vec<std::ops::Range<usize>> {
 /// nearest sample. Estimated as the maximum over `probes` random points of
 /// the box per action (a lower bound on the supremum that tightens with
 /// more probes); MFMC's bias is at most `C * alpha_{pT}(D)` for a
-/// Lipschitz constant `C`.
+/// Lipschitz constant `C`. Periodic dimensions are measured round their
+/// circle, as MFMC matches them.
 pub fn sparsity(
     data: &Dataset,
     task: &dyn Task,
@@ -742,7 +765,7 @@ pub fn sparsity(
                 };
                 let st = data.state(i);
                 let d: f64 = (0..s.len())
-                    .map(|d| distance.weights[d] * (s[d] - st[d]).abs())
+                    .map(|d| distance.weights[d] * space.difference(d, s[d], st[d]))
                     .sum();
                 dists.push(d + action_term);
             }

@@ -11,7 +11,9 @@
 //! where `E` is multilinear interpolation for a deterministic model, or an
 //! expectation over a sparse successor list for a stochastic (tabular) one:
 //! the sweep is one function, generic over how a row's expectation is read.
-//! Successors outside the grid are clamped to it; terminal successors and
+//! Successors outside the grid are clamped to it, except along a periodic
+//! dimension, where they are wrapped into its box (see [`crate::grid`]), so
+//! the value function is continuous round the circle; terminal successors and
 //! terminal nodes have value 0. Stationary iteration is not used because it
 //! diverges with positive rewards.
 //!
@@ -352,7 +354,7 @@ impl ValueIteration {
         let horizon = task.horizon();
         check(horizon >= 1, "horizon", "must be >= 1")?;
         Ok(Self {
-            grid: Grid::new(spec, task.state_dim())?,
+            grid: Grid::new(spec, task.state_space())?,
             horizon,
         })
     }
@@ -415,6 +417,10 @@ impl ValueIteration {
                 }
                 let mut next = vec![0.0; states.len()];
                 model.step_batch(&states, &acts, &mut next);
+                // Before the terminal test, which then sees the state the
+                // grid locates (and the cells of the sweep are the wrapped
+                // ones: the vector kernels need nothing of their own).
+                task.state_space().wrap_rows(&mut next);
                 let mut terminal = vec![false; cells.len()];
                 task.terminal_batch(&next, &mut terminal);
                 let mut bad = 0;
@@ -639,7 +645,9 @@ impl Plan {
 
 /// Acts on a continuous state by `argmax_a V(f(s, a))`, with the model
 /// the plan was made for; terminal successors count as 0; ties go to the
-/// lowest action index.
+/// lowest action index. Periodic dimensions of the state and of its
+/// successors are wrapped into their box, as the planner's are, so a model
+/// written for the box is only ever asked about states in it.
 pub struct LookaheadPolicy<'a> {
     plan: &'a Plan,
     task: &'a dyn Task,
@@ -676,11 +684,14 @@ impl Policy for LookaheadPolicy<'_> {
         for row in states[..actions * d].chunks_exact_mut(d) {
             row.copy_from_slice(s);
         }
+        let space = self.task.state_space();
+        space.wrap_rows(&mut states[..actions * d]);
         let acts: [usize; ROWS] = std::array::from_fn(|a| a);
         let mut next = [0.0; ROWS * *GRID_DIMS.end()];
         let next = &mut next[..actions * d];
         self.model
             .step_batch(&states[..actions * d], &acts[..actions], next);
+        space.wrap_rows(next);
         let mut terminal = [false; ROWS];
         let terminal = &mut terminal[..actions];
         self.task.terminal_batch(next, terminal);
@@ -693,6 +704,7 @@ impl Policy for LookaheadPolicy<'_> {
         let actions = self.task.actions().len();
         let d = states.len() / out.len().max(1);
         let block = (self.model.batch_rows() / actions).max(1);
+        let space = self.task.state_space();
         let acts: Vec<usize> = (0..block.min(out.len()) * actions)
             .map(|r| r % actions)
             .collect();
@@ -704,8 +716,10 @@ impl Policy for LookaheadPolicy<'_> {
                     repeated.extend_from_slice(s);
                 }
             }
+            space.wrap_rows(&mut repeated);
             let mut next = vec![0.0; rows * d];
             self.model.step_batch(&repeated, &acts[..rows], &mut next);
+            space.wrap_rows(&mut next);
             let mut terminal = vec![false; rows];
             self.task.terminal_batch(&next, &mut terminal);
             for ((o, next), terminal) in out

@@ -11,10 +11,20 @@
 //! * [`ModelClass`]: a parameterised family of [`Dynamics`].
 //! * [`Policy`]: maps an observed state to an action index.
 
+use crate::config::{check, ConfigError};
 use crate::rng::SimRng;
 
 /// Names and bounds of the observed state. The bounds are the "natural" box
 /// used for range normalisation (MFMC distance, sparsity); states may leave it.
+///
+/// A dimension may be *periodic* (an angle): it is then a circle of
+/// circumference `hi - lo` on which `lo` and `hi` are the same point, so
+/// `-pi` and `pi` are neighbours. Its values may be logged anywhere on the
+/// real line; every comparison (the MFMC distance and kd-trees, the
+/// sparsity, the planner's interpolation and nearest node, a lookahead
+/// policy's model step) first [wraps](StateSpace::wrap) them into
+/// `[lo, hi)`. Nothing is periodic unless declared with
+/// [`StateSpace::with_periodic`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct StateSpace {
     /// One name per dimension (`"x"`, `"psi"`, ...); dataset files name
@@ -25,18 +35,49 @@ pub struct StateSpace {
     /// Upper end of each dimension's natural range; `hi[d] > lo[d]` is
     /// expected, since distances divide by the width.
     pub hi: Vec<f64>,
+    /// Per dimension, whether it is periodic with period `hi - lo` (set
+    /// through [`StateSpace::with_periodic`], which checks the box).
+    pub periodic: Vec<bool>,
 }
 
 impl StateSpace {
-    /// A state space from per-dimension names and bounds. Panics if the
-    /// three slices differ in length (domain code, not user data).
+    /// A state space from per-dimension names and bounds, with no periodic
+    /// dimension. Panics if the three slices differ in length (domain
+    /// code, not user data).
     pub fn new(names: &[&str], lo: &[f64], hi: &[f64]) -> Self {
         assert!(names.len() == lo.len() && lo.len() == hi.len());
         Self {
             names: names.iter().map(|s| s.to_string()).collect(),
             lo: lo.to_vec(),
             hi: hi.to_vec(),
+            periodic: vec![false; names.len()],
         }
+    }
+
+    /// This space with the dimensions `dims` periodic (the others as they
+    /// were). Errors, naming the field `periodic`, on a dimension the state
+    /// does not have, one listed twice, or one whose box is not finite
+    /// with `lo < hi` (the period is the box's width).
+    pub fn with_periodic(mut self, dims: &[usize]) -> Result<Self, ConfigError> {
+        for (i, &d) in dims.iter().enumerate() {
+            check(
+                d < self.dim(),
+                "periodic",
+                "names a dimension the state does not have",
+            )?;
+            check(
+                !dims[..i].contains(&d),
+                "periodic",
+                "a dimension appears twice",
+            )?;
+            check(
+                self.lo[d].is_finite() && self.hi[d].is_finite() && self.lo[d] < self.hi[d],
+                "periodic",
+                "a periodic dimension needs a finite box with lo < hi (its period)",
+            )?;
+            self.periodic[d] = true;
+        }
+        Ok(self)
     }
 
     /// The number of observed state dimensions.
@@ -44,9 +85,81 @@ impl StateSpace {
         self.names.len()
     }
 
-    /// Width of dimension `d` (`hi - lo`).
+    /// Width of dimension `d` (`hi - lo`; a periodic dimension's period).
     pub fn range(&self, d: usize) -> f64 {
         self.hi[d] - self.lo[d]
+    }
+
+    /// Whether any dimension is periodic.
+    pub fn any_periodic(&self) -> bool {
+        self.periodic.iter().any(|&p| p)
+    }
+
+    /// Coordinate `x` of dimension `d` as the space compares it: unchanged
+    /// on a non-periodic dimension; on a periodic one, the point of
+    /// `[lo, hi)` on the same place of the circle (`x` itself when it
+    /// already lies there, so in-box data are never perturbed). NaN stays
+    /// NaN.
+    #[inline]
+    pub fn wrap(&self, d: usize, x: f64) -> f64 {
+        if self.periodic[d] {
+            wrap_into(x, self.lo[d], self.hi[d])
+        } else {
+            x
+        }
+    }
+
+    /// `x - y` along dimension `d`; on a circle, moved by whole periods
+    /// into `[-P/2, P/2]`: the signed shorter way round (how the ML fit
+    /// measures a change or a residual).
+    #[inline]
+    pub fn signed_difference(&self, d: usize, x: f64, y: f64) -> f64 {
+        let diff = x - y;
+        if self.periodic[d] {
+            let period = self.range(d);
+            diff - period * (diff / period).round()
+        } else {
+            diff
+        }
+    }
+
+    /// How far apart `x` and `y` are along dimension `d`: `|x - y|` on a
+    /// line, and on a circle the shorter way round, `min(|x - y|, P - |x -
+    /// y|)` for values in one period.
+    #[inline]
+    pub fn difference(&self, d: usize, x: f64, y: f64) -> f64 {
+        self.signed_difference(d, x, y).abs()
+    }
+
+    /// [`StateSpace::wrap`] every coordinate of `states` (rows of
+    /// [`StateSpace::dim`] values) in place; nothing to do, and no pass
+    /// over the rows, when no dimension is periodic.
+    pub fn wrap_rows(&self, states: &mut [f64]) {
+        if !self.any_periodic() {
+            return;
+        }
+        for row in states.chunks_exact_mut(self.dim()) {
+            for (d, x) in row.iter_mut().enumerate() {
+                *x = self.wrap(d, *x);
+            }
+        }
+    }
+}
+
+/// `x` moved by whole periods `hi - lo` into `[lo, hi)`; `x` itself if it
+/// is there already, NaN for a non-finite `x`.
+#[inline]
+pub(crate) fn wrap_into(x: f64, lo: f64, hi: f64) -> f64 {
+    if (lo..hi).contains(&x) {
+        return x;
+    }
+    let y = lo + (x - lo).rem_euclid(hi - lo);
+    // A remainder just below the period can round up to `hi`, which is
+    // `lo`'s point of the circle.
+    if y >= hi {
+        lo
+    } else {
+        y
     }
 }
 
@@ -714,6 +827,74 @@ impl Policy for BoundPolicy<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn pendulum_space() -> StateSpace {
+        StateSpace::new(
+            &["theta", "omega"],
+            &[-std::f64::consts::PI, -8.0],
+            &[std::f64::consts::PI, 8.0],
+        )
+    }
+
+    /// Wrapping leaves in-box values and every non-periodic value alone
+    /// bit for bit, moves others by whole periods into `[lo, hi)`, sends a
+    /// value that rounds onto `hi` to `lo` (never to `hi`), and keeps NaN.
+    /// Breaks if the in-box shortcut is lost (values would move by an ulp)
+    /// or `hi` is let through.
+    #[test]
+    fn wrap_moves_by_whole_periods_into_the_box() {
+        use std::f64::consts::{PI, TAU};
+        let space = pendulum_space().with_periodic(&[0]).unwrap();
+        for x in [-PI, -1.0, 0.3, PI.next_down()] {
+            assert_eq!(space.wrap(0, x).to_bits(), x.to_bits());
+        }
+        assert_eq!(space.wrap(1, 100.0), 100.0, "omega is a line");
+        for (x, want) in [(PI, -PI), (0.5 + TAU, 0.5), (0.5 - 3.0 * TAU, 0.5)] {
+            assert!((space.wrap(0, x) - want).abs() < 1e-14, "{x}");
+        }
+        for x in [PI + 1e-300, -PI - 1e-17, 1e6 * TAU + PI, -PI.next_down() - TAU] {
+            let y = space.wrap(0, x);
+            assert!((-PI..PI).contains(&y), "{x} wraps to {y}");
+        }
+        assert!(space.wrap(0, f64::NAN).is_nan());
+        assert!(space.wrap(0, f64::INFINITY).is_nan());
+        let mut rows = [PI + 1.0, 9.0, -PI, -9.0];
+        space.wrap_rows(&mut rows);
+        assert!((rows[0] - (1.0 - PI)).abs() < 1e-14);
+        assert_eq!(&rows[1..], &[9.0, -PI, -9.0]);
+    }
+
+    /// The difference along a periodic dimension is the shorter way round;
+    /// along a line it is `|x - y|` exactly.
+    #[test]
+    fn difference_goes_the_shorter_way_round() {
+        use std::f64::consts::{PI, TAU};
+        let space = pendulum_space().with_periodic(&[0]).unwrap();
+        assert!((space.difference(0, 3.1, -3.1) - (TAU - 6.2)).abs() < 1e-12);
+        assert!((space.difference(0, 3.1 + 2.0 * TAU, -3.1) - (TAU - 6.2)).abs() < 1e-12);
+        assert_eq!(space.difference(0, -0.25, 0.5), 0.75);
+        assert!((space.difference(0, -PI, PI)).abs() < 1e-12, "the same point");
+        assert_eq!(space.difference(1, 7.5, -7.5), 15.0);
+        assert_eq!(pendulum_space().difference(0, 3.1, -3.1), 6.2);
+        assert!((space.signed_difference(0, 3.1, -3.1) + (TAU - 6.2)).abs() < 1e-12);
+        assert!((space.signed_difference(0, -3.1, 3.1) - (TAU - 6.2)).abs() < 1e-12);
+        assert_eq!(space.signed_difference(0, -0.25, 0.5), -0.75);
+    }
+
+    /// `with_periodic` names the field on a dimension the state lacks, a
+    /// repeated one, or an unbounded box; nothing is periodic by default.
+    #[test]
+    fn with_periodic_checks_its_dimensions() {
+        assert!(!pendulum_space().any_periodic());
+        let err = |dims: &[usize], space: StateSpace| space.with_periodic(dims).unwrap_err();
+        assert_eq!(err(&[2], pendulum_space()).field, "periodic");
+        assert!(err(&[0, 0], pendulum_space()).reason.contains("twice"));
+        let open = StateSpace::new(&["x"], &[f64::NEG_INFINITY], &[0.0]);
+        assert!(err(&[0], open).reason.contains("finite"));
+        let space = pendulum_space().with_periodic(&[0]).unwrap();
+        assert_eq!(space.periodic, [true, false]);
+        assert!(space.any_periodic());
+    }
 
     #[test]
     fn unit_mapping_round_trips() {

@@ -354,9 +354,8 @@ pub struct PyTask {
 
 /// What [`PyTask::new`] reads from an `rbms.Task`.
 pub struct TaskParts {
-    pub names: Vec<String>,
-    pub low: Vec<f64>,
-    pub high: Vec<f64>,
+    /// Names, box and periodic dimensions, checked.
+    pub space: StateSpace,
     pub action_values: Vec<f64>,
     pub horizon: usize,
     pub reward: Py<PyAny>,
@@ -367,9 +366,8 @@ pub struct TaskParts {
 
 impl PyTask {
     pub fn new(parts: TaskParts, guard: Arc<Guard>) -> Self {
-        let names: Vec<&str> = parts.names.iter().map(String::as_str).collect();
         Self {
-            space: StateSpace::new(&names, &parts.low, &parts.high),
+            space: parts.space,
             actions: ActionSet::new(parts.action_values),
             horizon: parts.horizon,
             reward: parts.reward,

@@ -7,14 +7,14 @@ use std::sync::Arc;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyString};
 use rbms_core::distance::{ActionTerm, DistanceSpec};
 use rbms_core::domains::registry::{BuiltDomain, Registry};
 use rbms_core::domains::{Domain, DomainOptions, Simulator};
 use rbms_core::grid::{Axis, Grid, GridSpec};
 use rbms_core::rng::SimRng;
 use rbms_core::rollout::{StartDistribution, UniformRandom};
-use rbms_core::task::{ModelClass, PolicyClass, Task};
+use rbms_core::task::{ModelClass, PolicyClass, StateSpace, Task};
 
 use crate::callbacks::{PyModelClass, PyPolicyClass, PyTask, PyTrueSystem, TaskParts};
 use crate::convert::{kwargs_to_map, to_py, value_error};
@@ -162,8 +162,41 @@ fn floats(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
     Ok(v)
 }
 
-/// Read and check an `rbms.Task`.
-fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
+/// The state dimensions an `rbms.Task` declares periodic: `task.periodic`,
+/// a sequence of distinct state names (absent or `None`: none).
+fn periodic_dims(task: &Bound<'_, PyAny>, names: &[String]) -> PyResult<Vec<usize>> {
+    let declared = match task.getattr("periodic") {
+        Ok(p) if !p.is_none() => p,
+        _ => return Ok(Vec::new()),
+    };
+    if declared.is_instance_of::<PyString>() {
+        return Err(PyValueError::new_err(
+            "task.periodic must be a sequence of state names, not one string",
+        ));
+    }
+    let declared: Vec<String> = declared.extract().map_err(|_| {
+        PyValueError::new_err("task.periodic must be a sequence of state names")
+    })?;
+    let mut dims = Vec::with_capacity(declared.len());
+    for name in &declared {
+        let d = names.iter().position(|n| n == name).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "task.periodic: `{name}` is not a state name (state_names are {names:?})"
+            ))
+        })?;
+        if dims.contains(&d) {
+            return Err(PyValueError::new_err(format!(
+                "task.periodic: `{name}` appears twice"
+            )));
+        }
+        dims.push(d);
+    }
+    Ok(dims)
+}
+
+/// Read and check an `rbms.Task`, and the planner grid `spec` over its
+/// state space.
+fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
     let get = |name: &str| {
         task.getattr(name)
             .map_err(|_| PyValueError::new_err(format!("task has no attribute `{name}`")))
@@ -185,6 +218,12 @@ fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
             low[i], high[i]
         )));
     }
+    let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
+    let space = StateSpace::new(&name_refs, &low, &high)
+        .with_periodic(&periodic_dims(task, &names)?)
+        .map_err(|e| PyValueError::new_err(format!("task.{}: {}", e.field, e.reason)))?;
+    let grid = Grid::new(spec.clone(), &space)
+        .map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
     let action_values = floats(&get("action_values")?, "task.action_values")?;
     if !rbms_core::task::ACTION_COUNT_RANGE.contains(&action_values.len()) {
         return Err(PyValueError::new_err(format!(
@@ -237,9 +276,7 @@ fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
         r
     };
     Ok(TaskParts {
-        names,
-        low,
-        high,
+        space,
         action_values,
         horizon,
         reward,
@@ -345,10 +382,8 @@ impl PyDomain {
             })
             .collect();
         let spec = GridSpec::new(axes, low.clone());
-        let checked = Grid::new(spec.clone(), low.len())
-            .map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
         let guard = Arc::new(Guard::default());
-        let parts = task_parts(task, &checked)?;
+        let parts = task_parts(task, &spec)?;
         let task = Arc::new(PyTask::new(parts, guard.clone()));
         let class = Arc::new(PyModelClass::new(
             model_class,
@@ -419,6 +454,19 @@ impl PyDomain {
     #[getter]
     fn state_names(&self) -> Vec<String> {
         self.domain().task().state_space().names.clone()
+    }
+
+    /// Names of the periodic (angle) dimensions, in state order.
+    #[getter]
+    fn periodic(&self) -> Vec<String> {
+        let space = self.domain().task().state_space();
+        space
+            .names
+            .iter()
+            .zip(&space.periodic)
+            .filter(|(_, &p)| p)
+            .map(|(n, _)| n.clone())
+            .collect()
     }
 
     /// The state space's lower corner.
