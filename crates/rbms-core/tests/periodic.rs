@@ -31,6 +31,8 @@ struct Pendulum {
     horizon: usize,
     /// Every MFMC episode starts here.
     start: [f64; 2],
+    /// Calls of `reward` or `is_terminal` with an angle outside the box.
+    outside: AtomicUsize,
 }
 
 impl Pendulum {
@@ -45,6 +47,14 @@ impl Pendulum {
             actions: ActionSet::new(vec![-2.0, 0.0, 2.0]),
             horizon,
             start: [lo, 0.0],
+            outside: AtomicUsize::new(0),
+        }
+    }
+
+    /// Count `s` if its angle lies outside the box.
+    fn watch(&self, s: &[f64]) {
+        if !(self.space.lo[0]..self.space.hi[0]).contains(&s[0]) {
+            self.outside.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -74,12 +84,14 @@ impl Task for Pendulum {
         &self.actions
     }
     fn reward(&self, s: &[f64]) -> f64 {
+        self.watch(s);
         s[0].cos() - 0.01 * s[1] * s[1]
     }
     fn reward_bounds(&self) -> (f64, f64) {
         (-1.0 - 0.01 * MAX_SPEED * MAX_SPEED, 1.0)
     }
-    fn is_terminal(&self, _s: &[f64]) -> bool {
+    fn is_terminal(&self, s: &[f64]) -> bool {
+        self.watch(s);
         false
     }
     fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
@@ -167,39 +179,34 @@ fn values_are_continuous_round_the_circle() {
     }
 }
 
-/// The pendulum's dynamics, counting calls with an angle outside the box.
-struct Watched<'a> {
-    pendulum: &'a Pendulum,
-    outside: AtomicUsize,
-}
+/// The pendulum's dynamics, counting calls with an angle outside the box
+/// (in the pendulum's own counter).
+struct Watched<'a>(&'a Pendulum);
 
 impl Dynamics for Watched<'_> {
     fn step(&self, s: &[f64], a: usize, next: &mut [f64]) {
-        let space = &self.pendulum.space;
-        if !(space.lo[0]..space.hi[0]).contains(&s[0]) {
-            self.outside.fetch_add(1, Ordering::Relaxed);
-        }
-        self.pendulum.step(s, a, next);
+        self.0.watch(s);
+        self.0.step(s, a, next);
     }
 }
 
-/// The planner steps the model from nodes inside the box (the axis's last
-/// node is stepped as its first), and a lookahead policy asked about an
-/// angle whole turns away wraps it first: it acts as at the wrapped angle,
-/// and the model never sees the unwrapped one. Breaks if the last node is
-/// stepped at `hi`, or if `act` / `act_batch` pass the state on unwrapped.
+/// The planner steps the model from and rewards nodes inside the box (the
+/// axis's last node is its first), and tests successors for termination
+/// wrapped; a lookahead policy asked about an angle whole turns away wraps
+/// it, and its successors, first: it acts as at the wrapped angle, and
+/// neither the model nor the task ever sees an unwrapped angle, though the
+/// model's successors leave the box. Breaks if the last node is stepped at
+/// `hi`, or if successors (planning or acting) or the acting state are
+/// passed on unwrapped.
 #[test]
-fn the_model_is_only_asked_about_states_in_the_box() {
+fn the_model_and_task_are_only_asked_about_states_in_the_box() {
     let pendulum = Pendulum::new(-PI, true, 30);
-    let model = Watched {
-        pendulum: &pendulum,
-        outside: AtomicUsize::new(0),
-    };
+    let model = Watched(&pendulum);
     let plan = ValueIteration::new(pendulum.grid(), &pendulum)
         .unwrap()
         .plan(&pendulum, &model)
         .unwrap();
-    assert_eq!(model.outside.load(Ordering::Relaxed), 0, "planning");
+    assert_eq!(pendulum.outside.load(Ordering::Relaxed), 0, "planning");
     let policy = plan.policy(&pendulum, &model);
     let states = [[-3.0, 1.0], [0.3, -6.0], [2.9, 4.0], [PI - 1e-9, 0.5]];
     let turned: Vec<f64> = states
@@ -213,7 +220,7 @@ fn the_model_is_only_asked_about_states_in_the_box() {
         assert_eq!(policy.act(&turned[2 * i..2 * i + 2]), policy.act(s), "{s:?}");
         assert_eq!(batch[i], policy.act(s), "{s:?} in a batch");
     }
-    assert_eq!(model.outside.load(Ordering::Relaxed), 0, "acting");
+    assert_eq!(pendulum.outside.load(Ordering::Relaxed), 0, "acting");
 }
 
 /// A policy that always takes action 0.
