@@ -89,16 +89,21 @@ def test_the_domain_reports_its_periodic_dimensions(pendulum):
 def test_a_periodic_pendulum_swings_up_end_to_end(pendulum, pendulum_data):
     """ML recovers the class's constants from random-torque data, and its
     plan, made on a circle cut at the bottom, swings the pendulum up and
-    holds it: the true return beats doing nothing by far, and MFMC rates
-    it from the same data. A short RBMS search runs on the same domain."""
+    holds it: the true return beats hanging (about -pi^2 a step) by far,
+    and beats by far the same task with the angle on a line, whose planner
+    clamps every swing through the bottom (-293 against -747 on these
+    seeds). MFMC rates the plan from the same data, and a short RBMS search
+    runs on the same domain."""
     ml = rbms.fit(pendulum, pendulum_data, method="ml")
     assert ml.theta["gravity"] == pytest.approx(15.0, rel=0.02)
     assert ml.theta["gain"] == pytest.approx(3.0, rel=0.05)
     planned = pendulum.evaluate(ml, rollouts=6, seed=2)
-    # Hanging still costs about pi^2 a step; upright costs almost nothing.
-    assert planned.mean_return > -0.35 * np.pi**2 * HORIZON
+    assert planned.mean > -0.35 * np.pi**2 * HORIZON
+    on_a_line = domain(task(periodic=()))
+    clamped = on_a_line.evaluate(rbms.fit(on_a_line, pendulum_data, method="ml"), rollouts=6, seed=2)
+    assert planned.mean > clamped.mean + 200.0
     estimate = rbms.mfmc(pendulum, pendulum_data, ml, episodes=5, seed=3, on_exhausted="pessimistic")
-    assert np.isfinite(estimate.mean_return)
+    assert np.isfinite(estimate.mean)
     fit = rbms.fit(pendulum, pendulum_data, method="rbms", budget=4, restarts=0, accept="always")
     assert set(fit.theta) == {"gravity", "gain"}
 

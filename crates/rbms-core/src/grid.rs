@@ -214,7 +214,8 @@ impl Grid {
     pub fn locate(&self, s: &[f64], frac: &mut [f32]) -> u32 {
         let mut base = 0usize;
         for (j, a) in self.spec.axes.iter().enumerate() {
-            let u = ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
+            let u =
+                ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
             // NaN clamps to NaN; treat it as the lower edge rather than index garbage.
             let u = if u.is_nan() { 0.0 } else { u };
             let k = (u.floor() as usize).min(a.points - 2);
@@ -230,7 +231,8 @@ impl Grid {
     pub fn nearest(&self, s: &[f64]) -> usize {
         let mut n = 0usize;
         for (j, a) in self.spec.axes.iter().enumerate() {
-            let u = ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
+            let u =
+                ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
             let u = if u.is_nan() { 0.0 } else { u };
             n += self.canonical(j, u.round() as usize) * self.strides[j];
         }
@@ -421,13 +423,24 @@ mod tests {
         let mut s = [0.0; 2];
         g.node_state(8 * 3 + 2, &mut s);
         assert_eq!(s, [-4.0, 1.0], "the last angle node is the first's state");
-        assert_eq!(g.nearest(&[3.9, 0.0]), 0, "rounds to the alias, named by node 0");
+        assert_eq!(
+            g.nearest(&[3.9, 0.0]),
+            0,
+            "rounds to the alias, named by node 0"
+        );
         assert_eq!(g.nearest(&[4.0, 1.0]), 2);
-        assert_eq!(g.nearest(&[-4.6, 0.0]), 7 * 3, "-4.6 is 3.4 round the circle");
+        assert_eq!(
+            g.nearest(&[-4.6, 0.0]),
+            7 * 3,
+            "-4.6 is 3.4 round the circle"
+        );
         assert_eq!(g.nearest(&[1.0 + 16.0, 0.5]), g.nearest(&[1.0, 0.5]));
         for x in [-3.75, 0.5, 3.5] {
             let (mut f, mut h) = ([0f32; 2], [0f32; 2]);
-            let (a, b) = (g.locate(&[x, 0.25], &mut f), g.locate(&[x - 24.0, 0.25], &mut h));
+            let (a, b) = (
+                g.locate(&[x, 0.25], &mut f),
+                g.locate(&[x - 24.0, 0.25], &mut h),
+            );
             assert_eq!((a, f), (b, h), "{x}");
         }
         // A function of the angle on the circle: equal at -4 and at 4.

@@ -852,7 +852,12 @@ mod tests {
         for (x, want) in [(PI, -PI), (0.5 + TAU, 0.5), (0.5 - 3.0 * TAU, 0.5)] {
             assert!((space.wrap(0, x) - want).abs() < 1e-14, "{x}");
         }
-        for x in [PI + 1e-300, -PI - 1e-17, 1e6 * TAU + PI, -PI.next_down() - TAU] {
+        for x in [
+            PI + 1e-300,
+            -PI - 1e-17,
+            1e6 * TAU + PI,
+            -PI.next_down() - TAU,
+        ] {
             let y = space.wrap(0, x);
             assert!((-PI..PI).contains(&y), "{x} wraps to {y}");
         }
@@ -873,7 +878,10 @@ mod tests {
         assert!((space.difference(0, 3.1, -3.1) - (TAU - 6.2)).abs() < 1e-12);
         assert!((space.difference(0, 3.1 + 2.0 * TAU, -3.1) - (TAU - 6.2)).abs() < 1e-12);
         assert_eq!(space.difference(0, -0.25, 0.5), 0.75);
-        assert!((space.difference(0, -PI, PI)).abs() < 1e-12, "the same point");
+        assert!(
+            (space.difference(0, -PI, PI)).abs() < 1e-12,
+            "the same point"
+        );
         assert_eq!(space.difference(1, 7.5, -7.5), 15.0);
         assert_eq!(pendulum_space().difference(0, 3.1, -3.1), 6.2);
         assert!((space.signed_difference(0, 3.1, -3.1) + (TAU - 6.2)).abs() < 1e-12);

@@ -37,7 +37,11 @@ struct Pendulum {
 
 impl Pendulum {
     fn new(lo: f64, periodic: bool, horizon: usize) -> Self {
-        let space = StateSpace::new(&["theta", "omega"], &[lo, -MAX_SPEED], &[lo + TAU, MAX_SPEED]);
+        let space = StateSpace::new(
+            &["theta", "omega"],
+            &[lo, -MAX_SPEED],
+            &[lo + TAU, MAX_SPEED],
+        );
         Self {
             space: if periodic {
                 space.with_periodic(&[0]).unwrap()
@@ -158,7 +162,10 @@ fn plans_agree_under_a_rotation_of_the_wrap_point() {
         &Pendulum::new(-PI, false, horizon).plan(),
         &Pendulum::new(0.0, false, horizon).plan(),
     );
-    assert!(clamped > 1.0, "without wrapping the plans differ by only {clamped}");
+    assert!(
+        clamped > 1.0,
+        "without wrapping the plans differ by only {clamped}"
+    );
 }
 
 /// Interpolated values are continuous across the cut and the same a whole
@@ -217,7 +224,11 @@ fn the_model_and_task_are_only_asked_about_states_in_the_box() {
     let mut batch = vec![0; states.len()];
     policy.act_batch(&turned, &mut batch);
     for (i, s) in states.iter().enumerate() {
-        assert_eq!(policy.act(&turned[2 * i..2 * i + 2]), policy.act(s), "{s:?}");
+        assert_eq!(
+            policy.act(&turned[2 * i..2 * i + 2]),
+            policy.act(s),
+            "{s:?}"
+        );
         assert_eq!(batch[i], policy.act(s), "{s:?} in a batch");
     }
     assert_eq!(pendulum.outside.load(Ordering::Relaxed), 0, "acting");
@@ -269,7 +280,10 @@ fn mfmc_matches_the_neighbour_across_the_wrap() {
             .unwrap()
             .estimate(&First)
             .unwrap();
-        assert_eq!(estimate.trace[0].transition, matched, "periodic: {periodic}");
+        assert_eq!(
+            estimate.trace[0].transition, matched,
+            "periodic: {periodic}"
+        );
         assert_eq!(estimate.mean_return, reward);
         if periodic {
             let want = (TAU - 6.2) / TAU;
@@ -361,7 +375,10 @@ fn ml_measures_residuals_round_the_circle() {
     let (mut wrapped, mut turned) = (Dataset::new(2, 3), Dataset::new(2, 3));
     let mut crossings = 0;
     for i in 0..600u32 {
-        let s = [rng.random_range(-PI..PI), rng.random_range(-MAX_SPEED..MAX_SPEED)];
+        let s = [
+            rng.random_range(-PI..PI),
+            rng.random_range(-MAX_SPEED..MAX_SPEED),
+        ];
         let a = rng.random_range(0..3);
         let mut next = [0.0; 2];
         truth.step(&s, a, &mut next);
@@ -394,6 +411,11 @@ fn ml_measures_residuals_round_the_circle() {
     let on_turned = fit.fit_in(&truth.space, &small_angle, &turned).unwrap();
     let on_wrapped = fit.fit_in(&truth.space, &small_angle, &wrapped).unwrap();
     for (a, b) in on_turned.theta.iter().zip(&on_wrapped.theta) {
-        assert!((a - b).abs() < 1e-9, "{:?} vs {:?}", on_turned.theta, on_wrapped.theta);
+        assert!(
+            (a - b).abs() < 1e-9,
+            "{:?} vs {:?}",
+            on_turned.theta,
+            on_wrapped.theta
+        );
     }
 }

@@ -174,9 +174,9 @@ fn periodic_dims(task: &Bound<'_, PyAny>, names: &[String]) -> PyResult<Vec<usiz
             "task.periodic must be a sequence of state names, not one string",
         ));
     }
-    let declared: Vec<String> = declared.extract().map_err(|_| {
-        PyValueError::new_err("task.periodic must be a sequence of state names")
-    })?;
+    let declared: Vec<String> = declared
+        .extract()
+        .map_err(|_| PyValueError::new_err("task.periodic must be a sequence of state names"))?;
     let mut dims = Vec::with_capacity(declared.len());
     for name in &declared {
         let d = names.iter().position(|n| n == name).ok_or_else(|| {
@@ -222,8 +222,8 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
     let space = StateSpace::new(&name_refs, &low, &high)
         .with_periodic(&periodic_dims(task, &names)?)
         .map_err(|e| PyValueError::new_err(format!("task.{}: {}", e.field, e.reason)))?;
-    let grid = Grid::new(spec.clone(), &space)
-        .map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
+    let grid =
+        Grid::new(spec.clone(), &space).map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
     let action_values = floats(&get("action_values")?, "task.action_values")?;
     if !rbms_core::task::ACTION_COUNT_RANGE.contains(&action_values.len()) {
         return Err(PyValueError::new_err(format!(
