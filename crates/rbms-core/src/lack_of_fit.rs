@@ -33,7 +33,10 @@ use crate::stats::quantile;
 use crate::task::{Dynamics, StateSpace, Task};
 
 /// The one-step residuals `s' - f(s, a)` of a model on every transition of
-/// a dataset, row-major (`len * dim`).
+/// a dataset, row-major (`len * dim`); on a periodic dimension of the
+/// state space, the signed shorter difference round the circle, with the
+/// model asked about logged states wrapped into the box (as the ML fit
+/// measures them).
 #[derive(Clone, Debug, PartialEq)]
 pub struct OneStepResiduals {
     dim: usize,
@@ -45,7 +48,7 @@ impl OneStepResiduals {
     /// model's [`Dynamics::batch_rows`] (one call for a model that pays per
     /// call, parallel blocks for a native one; the same numbers either
     /// way, since each row is predicted alone).
-    pub fn new(model: &dyn Dynamics, data: &Dataset) -> Self {
+    pub fn new(model: &dyn Dynamics, data: &Dataset, space: &StateSpace) -> Self {
         let dim = data.dim();
         let mut values = vec![0.0; data.len() * dim];
         let rows = model.batch_rows().max(1);
@@ -55,16 +58,12 @@ impl OneStepResiduals {
             .enumerate()
             .for_each(|(b, out)| {
                 let (start, n) = (b * rows, out.len() / dim);
-                model.step_batch(
-                    &data.states()[start * dim..(start + n) * dim],
-                    &actions[start..start + n],
-                    out,
-                );
-                for (e, s2) in out
-                    .iter_mut()
-                    .zip(&data.next_states()[start * dim..(start + n) * dim])
-                {
-                    *e = s2 - *e;
+                let mut states = data.states()[start * dim..(start + n) * dim].to_vec();
+                space.wrap_rows(&mut states);
+                model.step_batch(&states, &actions[start..start + n], out);
+                let next = &data.next_states()[start * dim..(start + n) * dim];
+                for (k, (e, &s2)) in out.iter_mut().zip(next).enumerate() {
+                    *e = space.signed_difference(k % dim, s2, *e);
                 }
             });
         Self { dim, values }
@@ -367,7 +366,7 @@ mod tests {
         };
         let index =
             MfmcIndex::new(data, &task, DistanceSpec::range_normalised(&task.space)).unwrap();
-        let residuals = OneStepResiduals::new(model, data);
+        let residuals = OneStepResiduals::new(model, data, &task.space);
         let config = LackOfFitConfig {
             queries: DEFAULT_LACK_OF_FIT_QUERIES,
             resamples: 200,

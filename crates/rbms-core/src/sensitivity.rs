@@ -338,7 +338,9 @@ pub fn sensitivity(
         theta,
     });
     let residuals = match (data, &ml_model) {
-        (Some(d), Some(m)) => Some(OneStepResiduals::new(m, d)).filter(|r| r.all_finite()),
+        (Some(d), Some(m)) => {
+            Some(OneStepResiduals::new(m, d, task.state_space())).filter(|r| r.all_finite())
+        }
         _ => None,
     };
     let correction = match (&ml_model, &residuals) {
