@@ -4,6 +4,12 @@
 # README's Slurm recipe, for real. Needs root (it installs Debian's
 # slurm-wlm and munge and starts their daemons); not part of CI.
 #
+# It never touches a machine's own Slurm: it refuses to run where a Slurm
+# configuration exists (/etc/slurm/slurm.conf, or $SLURM_CONF) or a Slurm
+# daemon already runs, and writes its configuration, state and logs under
+# OUT_DIR/slurm, pointing SLURM_CONF there for the daemons and commands.
+# On a real cluster, submit the job script below with its own sbatch.
+#
 #   scripts/slurm-quick.sh [EXPERIMENT] [PROFILE] [SHARDS] [OUT_DIR]
 #   (defaults: fig3a quick 2 slurm-run)
 set -euo pipefail
@@ -12,6 +18,18 @@ profile=${2:-quick}
 shards=${3:-2}
 out=$(realpath -m "${4:-slurm-run}")
 repo=$(cd "$(dirname "$0")/.." && pwd)
+
+for conf in /etc/slurm/slurm.conf /etc/slurm-llnl/slurm.conf ${SLURM_CONF:+"$SLURM_CONF"}; do
+    if [ -e "$conf" ]; then
+        echo "error: a Slurm configuration exists at $conf; this script only sets up its own" >&2
+        echo "single-node Slurm on a machine without one (submit the job array to your cluster instead)" >&2
+        exit 1
+    fi
+done
+if pgrep -x slurmctld >/dev/null || pgrep -x slurmd >/dev/null; then
+    echo "error: a Slurm daemon is already running; this script will not start a second one" >&2
+    exit 1
+fi
 
 echo "== build rbms"
 (cd "$repo" && cargo build --release --locked -p rbms)
@@ -31,8 +49,10 @@ pgrep -x munged >/dev/null || munged --force
 host=$(hostname -s)
 cpus=$(nproc)
 mem=$(( $(awk '/MemTotal/ {print $2}' /proc/meminfo) / 1024 - 1024 ))
-mkdir -p /etc/slurm /var/spool/slurmctld /var/spool/slurmd /var/log/slurm
-cat > /etc/slurm/slurm.conf <<CONF
+slurm="$out/slurm"
+mkdir -p "$slurm/spool/slurmctld" "$slurm/spool/slurmd" "$slurm/log"
+export SLURM_CONF="$slurm/slurm.conf"
+cat > "$SLURM_CONF" <<CONF
 ClusterName=rbms
 SlurmctldHost=$host
 SlurmUser=root
@@ -43,15 +63,17 @@ SchedulerType=sched/backfill
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 ReturnToService=2
-StateSaveLocation=/var/spool/slurmctld
-SlurmdSpoolDir=/var/spool/slurmd
-SlurmctldLogFile=/var/log/slurm/slurmctld.log
-SlurmdLogFile=/var/log/slurm/slurmd.log
+StateSaveLocation=$slurm/spool/slurmctld
+SlurmdSpoolDir=$slurm/spool/slurmd
+SlurmctldPidFile=$slurm/slurmctld.pid
+SlurmdPidFile=$slurm/slurmd.pid
+SlurmctldLogFile=$slurm/log/slurmctld.log
+SlurmdLogFile=$slurm/log/slurmd.log
 NodeName=$host CPUs=$cpus RealMemory=$mem State=UNKNOWN
 PartitionName=main Nodes=$host Default=YES MaxTime=INFINITE State=UP
 CONF
-pgrep -x slurmctld >/dev/null || slurmctld
-pgrep -x slurmd >/dev/null || slurmd
+slurmctld
+slurmd
 for _ in $(seq 30); do
     sinfo -h -o %T 2>/dev/null | grep -qE '^(idle|mixed|allocated)' && break
     sleep 1

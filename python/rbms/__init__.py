@@ -83,7 +83,10 @@ class ModelClass:
     :class:`Param`), and implement :meth:`predict`. rbms calls ``predict``
     with large batches: the whole planner grid per plan, the whole dataset
     per least-squares residual, and all actions of one state when a policy
-    acts.
+    acts. ``predict`` must be a function of its arguments: it is never
+    called from two threads at once (unless the domain is declared
+    ``thread_safe``), but the order of the calls may depend on the thread
+    count.
     """
 
     name: str = ""
@@ -135,6 +138,12 @@ class Task:
     drawn uniformly. ``reward_range`` bounds the per-step reward, used when
     data run out (pessimistic fill); by default the extremes of ``reward``
     over the planner grid.
+
+    ``reward`` and ``is_terminal`` must be functions of their arguments:
+    they are called with large blocks of states, one call at a time (never
+    from two threads at once, unless the domain is declared
+    ``thread_safe``), in an order that may depend on the thread count. See
+    :meth:`Domain.custom` for the threading contract of every callback.
     """
 
     state_names: Sequence[str]

@@ -26,12 +26,14 @@ class Domain:
         name: str,
         model_class: Optional[Any] = None,
         policy_class: Optional[Any] = None,
+        thread_safe: bool = False,
         **settings: Any,
     ) -> None:
         """A built-in domain with the CLI's ``--set`` settings; ``model_class``
         (an :class:`rbms.ModelClass`) and ``policy_class`` (an
         :class:`rbms.PolicyClass`) replace the built-in classes. Bad keys
-        and values raise ``ValueError`` naming the key."""
+        and values raise ``ValueError`` naming the key. ``thread_safe``: as
+        for :meth:`custom` (it concerns the user's classes only)."""
     @staticmethod
     def custom(
         task: Any,
@@ -41,11 +43,29 @@ class Domain:
         true_step: Optional[Any] = None,
         name: str = "custom",
         policy_class: Optional[Any] = None,
+        thread_safe: bool = False,
     ) -> "Domain":
         """A domain from an :class:`rbms.Task`, a model class and grid point
         counts per state dimension. ``true_step(state, action_value, rng)``
         makes ``collect`` and ``evaluate`` available; ``policy_class``
-        makes ``method="rbms-ps"`` available."""
+        makes ``method="rbms-ps"`` available.
+
+        Threading. By default rbms never runs two of the domain's callbacks
+        (``true_step``, the model class's ``predict``, the policy class's
+        ``act``, the task's ``reward`` and ``is_terminal``) at the same time,
+        even where a callback releases the GIL (numpy on large arrays, a
+        MuJoCo step), so a simulator with state of its own needs no lock.
+        ``true_step`` is moreover called in the order of a single thread
+        (every step of rollout 0, then of rollout 1, ...), so ``collect``,
+        ``evaluate`` and ``sensitivity`` give the same numbers for any
+        thread count (``RAYON_NUM_THREADS``) even if it carries state
+        between calls. The other callbacks are called in an order that
+        depends on the thread count, so they must be functions of their
+        arguments; they are (the core's work around them stays parallel).
+        ``thread_safe=True`` declares every callback safe to run on several
+        threads at once: the lock is dropped and rollouts run in parallel;
+        results stay the same only if ``true_step`` depends on its arguments
+        alone (its ``rng`` is seeded from the rollout's own stream)."""
     @property
     def name(self) -> str: ...
     @property

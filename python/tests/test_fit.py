@@ -14,11 +14,10 @@ from rbms.examples import MountainCarModel
 
 
 def _value(entry):
-    """An RBMS trace entry's MFMC value. The `Fit.trace` docstring calls it
-    `value`; the implementation names it `J`: accept exactly one."""
-    keys = {"value", "J"} & set(entry)
-    assert len(keys) == 1, f"trace entry {entry} has no (single) value key"
-    return entry[keys.pop()]
+    """An RBMS trace entry's MFMC value: the key `J`, as the `Fit.trace`
+    docstring and the model file's trace name it (and nothing else)."""
+    assert set(entry) == {"start", "theta", "J"}, f"trace entry {entry}"
+    return entry["J"]
 
 
 def _theta_vector(fit, domain):

@@ -45,7 +45,7 @@ def test_a_policy_fit_saves_loads_and_evaluates_the_same(car, car_data, tmp_path
     ps = rbms.fit(car, car_data, method="rbms-ps", seed=1, **QUICK)
     path = tmp_path / "policy.json"
     ps.save(path)
-    assert '"rbms-policy/1"' in path.read_text()
+    assert '"rbms-policy/2"' in path.read_text()
     back = rbms.load_fit(path, car)
     assert back.is_policy and back.theta == ps.theta and back.method == "rbms-ps"
     assert car.evaluate(back, rollouts=5).returns == car.evaluate(ps, rollouts=5).returns

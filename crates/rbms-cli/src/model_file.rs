@@ -21,11 +21,32 @@ use serde::{Deserialize, Serialize};
 use crate::atomic::write_atomically;
 use crate::settings::ACTIONS_KEY;
 
-/// The format tag every model file carries.
-pub const FORMAT: &str = "rbms-model/1";
+/// The format tag every model file carries: its kind and schema version.
+/// Version 2 writes non-finite report numbers as strings
+/// ([`rbms_core::float_encoding`]; version 1 wrote them as `null`, which
+/// did not read back).
+pub const FORMAT: &str = "rbms-model/2";
 
 /// The format tag of a policy file.
-pub const POLICY_FORMAT: &str = "rbms-policy/1";
+pub const POLICY_FORMAT: &str = "rbms-policy/2";
+
+/// The newest schema version this build reads (it reads every older one).
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// A format tag's kind (`rbms-model` or `rbms-policy`) and version, if it
+/// is one of ours.
+fn parse_format(format: &str) -> Option<(&str, u32)> {
+    let (kind, version) = format.split_once('/')?;
+    let version = version.parse().ok().filter(|&v| v >= 1)?;
+    matches!(kind, "rbms-model" | "rbms-policy").then_some((kind, version))
+}
+
+/// Just the format tag, read before the rest so that a newer file is named
+/// as such rather than failing on a field this build does not know.
+#[derive(Deserialize)]
+struct Header {
+    format: Option<String>,
+}
 
 /// The `model_class` of tabular model files.
 pub const TABULAR_CLASS: &str = "tabular";
@@ -103,6 +124,12 @@ pub enum ModelFileError {
     },
     #[error("{path}: unsupported format `{found}` (expected `{FORMAT}` or `{POLICY_FORMAT}`)")]
     Format { path: PathBuf, found: String },
+    #[error("{path}: format `{found}` is schema version {version}, written by a newer rbms; this one reads versions 1 to {SCHEMA_VERSION}")]
+    Newer {
+        path: PathBuf,
+        found: String,
+        version: u32,
+    },
     #[error("{path}: the model is for domain `{found}`, not `{expected}`")]
     Domain {
         path: PathBuf,
@@ -193,12 +220,6 @@ impl ModelFile {
     ) -> Result<(), ModelFileError> {
         let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
-        if self.format != FORMAT && self.format != POLICY_FORMAT {
-            return Err(ModelFileError::Format {
-                path: p(),
-                found: self.format.clone(),
-            });
-        }
         if self.domain != built.name {
             return Err(ModelFileError::Domain {
                 path: p(),
@@ -282,7 +303,7 @@ impl ModelFile {
         self.check_domain(path, registry, built)?;
         let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
-        if self.format == POLICY_FORMAT {
+        if self.is_policy() {
             if self.method != Method::RbmsPs {
                 return Err(ModelFileError::PolicyMethod {
                     path: p(),
@@ -348,10 +369,34 @@ impl ModelFile {
             path: path.to_path_buf(),
             source,
         })?;
-        serde_json::from_str(&text).map_err(|source| ModelFileError::Json {
+        let json = |source| ModelFileError::Json {
             path: path.to_path_buf(),
             source,
-        })
+        };
+        let header: Header = serde_json::from_str(&text).map_err(json)?;
+        let found = header.format.unwrap_or_default();
+        match parse_format(&found) {
+            Some((_, version)) if version > SCHEMA_VERSION => {
+                return Err(ModelFileError::Newer {
+                    path: path.to_path_buf(),
+                    found,
+                    version,
+                })
+            }
+            Some(_) => {}
+            None => {
+                return Err(ModelFileError::Format {
+                    path: path.to_path_buf(),
+                    found,
+                })
+            }
+        }
+        serde_json::from_str(&text).map_err(json)
+    }
+
+    /// Whether this is a policy file (of any schema version).
+    fn is_policy(&self) -> bool {
+        parse_format(&self.format).is_some_and(|(kind, _)| kind == "rbms-policy")
     }
 
     pub fn write(&self, path: &Path) -> Result<()> {

@@ -244,7 +244,7 @@ fn check_fit_report(stdout: &str, method: &str, model_path: &Path) {
 
     // The model file agrees with the report.
     let model: Value = serde_json::from_slice(&std::fs::read(model_path).unwrap()).unwrap();
-    assert_eq!(model["format"], "rbms-model/1");
+    assert_eq!(model["format"], "rbms-model/2");
     assert_eq!(model["domain"], "mountain-car");
     assert_eq!(model["model_class"], "standard-mountain-car");
     assert_eq!(model["method"], method);
@@ -523,6 +523,60 @@ fn fit_rejects_bad_datasets_with_file_line_and_column() {
          0,0,-0.5,0.01,0,1,-1,-0.49,0.011,0,0,0\n",
         &["line 1", "header", HEADER, "next_w"],
     );
+    // Numbers beyond f64 overflow to infinity: refused, not clamped.
+    fit_fails(
+        d,
+        "overflow.csv",
+        &format!("{HEADER}\n{ROW}\n0,1,1e400,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &["line 3", "`x`"],
+    );
+    fit_fails(
+        d,
+        "negative-episode.csv",
+        &format!("{HEADER}\n-1,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &["line 2", "`episode`", "`-1`"],
+    );
+    fit_fails(
+        d,
+        "huge-episode.csv",
+        &format!("{HEADER}\n4294967296,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &["line 2", "`episode`", "`4294967296`"],
+    );
+    fit_fails(
+        d,
+        "fractional-step.csv",
+        &format!("{HEADER}\n0,0.5,-0.5,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &["line 2", "`step`", "`0.5`"],
+    );
+    fit_fails(
+        d,
+        "empty-field.csv",
+        &format!("{HEADER}\n0,0,,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &["line 2", "`x`"],
+    );
+    fit_fails(
+        d,
+        "trailing-comma.csv",
+        &format!("{HEADER}\n0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0,\n"),
+        &["line 2", "expected 10 columns, found 11"],
+    );
+    write(d, "binary.csv", "");
+    std::fs::write(
+        d.join("binary.csv"),
+        [HEADER.as_bytes(), b"\n0,0,\xff\xfe,0.01,1,-1,-0.49,0.011,0,0\n"].concat(),
+    )
+    .unwrap();
+    fails(
+        d,
+        &["fit", "--data", "binary.csv", "--out", "model.json"],
+        &["binary.csv", "line 2"],
+    );
+    fit_fails(
+        d,
+        "bad-actions-declaration.csv",
+        &format!("# actions = [1, oops]\n{HEADER}\n{ROW}\n"),
+        &["line 1", "actions"],
+    );
     // CRLF files are read (the line number is checked in
     // `fit_line_numbers_count_blank_lines_and_crlf`).
     fit_fails(
@@ -670,7 +724,25 @@ fn evaluate_rejects_bad_model_files() {
     evaluate_fails(d, "class.json", &["`linear`", "`standard-mountain-car`"]);
 
     edit_model(d, "format.json", |m| m["format"] = "rbms-model/9".into());
-    evaluate_fails(d, "format.json", &["`rbms-model/9`"]);
+    evaluate_fails(
+        d,
+        "format.json",
+        &["`rbms-model/9`", "schema version 9", "newer rbms", "1 to 2"],
+    );
+
+    // A version-1 file (non-finite numbers as `null`) still reads.
+    edit_model(d, "version1.json", |m| m["format"] = "rbms-model/1".into());
+    let args = [
+        "evaluate",
+        "--set",
+        ROCK,
+        "--model",
+        "version1.json",
+        "--rollouts",
+        "2",
+    ];
+    let out = rbms(d, &args);
+    assert!(out.status.success(), "{}", describe(&args.join(" "), &out));
 
     edit_model(d, "string-param.json", |m| {
         m["parameters"]["theta1"] = "small".into()
@@ -680,7 +752,7 @@ fn evaluate_rejects_bad_model_files() {
     evaluate_fails(d, "no-such-model.json", &["No such file"]);
 }
 
-/// Policy search writes a policy file (`rbms-policy/1`) that `evaluate`
+/// Policy search writes a policy file (`rbms-policy/2`) that `evaluate`
 /// and `mfmc` read like a model file, and that is checked the same way.
 #[test]
 fn policy_files_are_written_read_and_checked() {
@@ -709,7 +781,7 @@ fn policy_files_are_written_read_and_checked() {
     );
     let report = json(&out);
     let policy: Value = serde_json::from_slice(&read(d, "policy.json")).unwrap();
-    assert_eq!(policy["format"], "rbms-policy/1", "{policy}");
+    assert_eq!(policy["format"], "rbms-policy/2", "{policy}");
     assert_eq!(policy["model_class"], "switching-line");
     assert_eq!(policy["method"], "rbms-ps");
     assert_eq!(policy["parameters"], report["parameters"]);
@@ -763,8 +835,14 @@ fn policy_files_are_written_read_and_checked() {
     evaluate_fails(d, "missing.json", &["`offset`", "missing"]);
     edit("method.json", &|p| p["method"] = "ml".into());
     evaluate_fails(d, "method.json", &["policy file", "rbms-ps", "`ml`"]);
-    edit("format.json", &|p| p["format"] = "rbms-policy/2".into());
-    evaluate_fails(d, "format.json", &["`rbms-policy/2`", "rbms-policy/1"]);
+    edit("format.json", &|p| p["format"] = "rbms-policy/9".into());
+    evaluate_fails(
+        d,
+        "format.json",
+        &["`rbms-policy/9`", "schema version 9", "newer rbms", "1 to 2"],
+    );
+    edit("kind.json", &|p| p["format"] = "rbms-dataset/1".into());
+    evaluate_fails(d, "kind.json", &["unsupported format `rbms-dataset/1`"]);
 }
 
 /// `rbms ... | head` closes the pipe before the output is written: the
@@ -1457,7 +1535,22 @@ fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
         assert_eq!(c["ml"], report["ml"][ml_key]["mean"], "{column}");
     }
     assert!(report["ml"]["parameters"]["theta1"].is_number());
-    assert!(!report["findings"].as_array().unwrap().is_empty());
+    // The findings word the report's own numbers by the command's
+    // thresholds (75 % for "hardly matters", rho 0.5 for "a poor judge").
+    let findings: Vec<&str> = report["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f.as_str().unwrap())
+        .collect();
+    let share = report["true_system"]["poor_share"].as_f64().unwrap();
+    let flat = findings[0].starts_with("the parameters hardly matter");
+    assert_eq!(flat, share >= 0.75, "{share}: {findings:?}");
+    assert!(findings[0].contains(&format!("{:.0} %", 100.0 * share)));
+    let rho = report["rank_correlation"].as_f64().unwrap();
+    let judged = findings.iter().find(|f| f.starts_with("MFMC ranks")).unwrap();
+    assert_eq!(judged.contains("a poor judge"), rho < 0.5, "{rho}: {judged}");
+    assert!(judged.contains(&format!("rho = {rho:.2}")), "{judged}");
     // Every draw and ML's fit are CSV rows with the class's parameters.
     let csv = text(&read(d, "draws.csv"));
     let mut lines = csv.lines();

@@ -136,3 +136,46 @@ fn claims_of_dead_runs_are_taken_over_and_other_hosts_respected() {
     );
     assert_eq!(count(&db, "SELECT COUNT(*) FROM claims"), 1);
 }
+
+/// A live run's claim is known by the lock on its owner file, not by
+/// `/proc`: a claim whose start time `/proc` cannot confirm (as on a system
+/// without `/proc`) is respected while its owner file is locked, and taken
+/// over once the lock is gone. (Judged by `/proc` alone, the locked claim
+/// would be taken over and its job computed twice.)
+#[test]
+fn a_claim_whose_owner_file_is_locked_is_alive_without_proc() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("pair.toml"), SPEC).unwrap();
+    let db = d.join("same.db");
+    let created = Command::new(BIN)
+        .args(["experiment", "run", "pair.toml", "--store", "same.db"])
+        .args(["--shard", "999/1000", "--quiet"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert!(created.status.success());
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap();
+    let host = host.trim();
+    // This test process is the live owner, under a start-time token that
+    // `/proc` knows nothing of.
+    let pid = std::process::id();
+    let owner_file = d
+        .join("same.db.owners")
+        .join(format!("{host}-{pid}-token_1.lock"));
+    let owner = std::fs::File::create(&owner_file).unwrap();
+    owner.lock().unwrap();
+    let conn = Connection::open(&db).unwrap();
+    conn.execute(
+        "INSERT INTO claims (key, host, pid, started) VALUES ('pair/quick/0/ml/1', ?1, ?2, 'token:1')",
+        rusqlite::params![host, pid],
+    )
+    .unwrap();
+    let out = run(d).output().unwrap();
+    assert_eq!(jobs_run(&out), JOBS - 1, "the live claim was taken over");
+    drop(owner);
+    let out = run(d).output().unwrap();
+    assert_eq!(jobs_run(&out), 1, "the ended owner's claim was not taken over");
+    assert_eq!(count(&db, "SELECT COUNT(*) FROM claims"), 0);
+    assert!(!owner_file.exists(), "the dead owner file was left behind");
+}

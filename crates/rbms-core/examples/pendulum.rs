@@ -505,9 +505,14 @@ fn main() -> Result<(), Box<dyn Error>> {
         );
     }
 
-    // For CI: every method produced a finite score. RBMS's lead is printed,
-    // not asserted: it rests on a small search budget finding the edge of
-    // the cliff, which a change to the search may legitimately move.
+    // For CI: the README's table, within stated tolerances. The numbers
+    // are deterministic (seeded, the same on any thread count), so the
+    // tolerances only leave room for a deliberate change to the search or
+    // the acceptance rule that moves RBMS's pick a little; a change that
+    // loses the swing-up, or makes ML's plan pump, fails here.
+    //   true model  -209.0 +- 1.1, 100 % swung up
+    //   ML          -300.0 +- 0.0,   0 %
+    //   RBMS        -215.5 +- 2.0,  96 %
     for r in &rows {
         assert!(
             r.mean.is_finite() && r.standard_error.is_finite() && r.mfmc.is_finite(),
@@ -515,5 +520,24 @@ fn main() -> Result<(), Box<dyn Error>> {
             r.method
         );
     }
+    let within = |r: &Row, expected: f64, tolerance: f64, min_up: f64, max_up: f64| {
+        assert!(
+            (r.mean - expected).abs() <= tolerance && (min_up..=max_up).contains(&r.swung_up),
+            "{}: true return {:.1} (expected {expected} +- {tolerance}), {:.0}% swung up \
+             (expected {:.0}% to {:.0}%)",
+            r.method,
+            r.mean,
+            100.0 * r.swung_up,
+            100.0 * min_up,
+            100.0 * max_up
+        );
+    };
+    within(truth, -209.0, 5.0, 0.98, 1.0);
+    within(ml, -300.0, 5.0, 0.0, 0.05);
+    within(rbms, -215.5, 10.0, 0.90, 1.0);
+    assert!(
+        gap > noise,
+        "RBMS's lead over ML ({gap:.1}) is within the noise ({noise:.1})"
+    );
     Ok(())
 }

@@ -261,17 +261,14 @@ impl Dataset {
         out
     }
 
-    /// The first `n` episodes (by order of appearance), for data-size sweeps.
+    /// The transitions of the first `n` distinct episode ids, by order of
+    /// first appearance, for data-size sweeps. Ids are counted as
+    /// [`Dataset::episode_count`] counts them, so interleaved or repeated
+    /// runs of one id are one episode: `first_episodes(n).episode_count()`
+    /// is `min(n, episode_count())`.
     pub fn first_episodes(&self, n: usize) -> Dataset {
-        let mut seen = 0usize;
-        let mut last = None;
-        self.filter(|t| {
-            if last != Some(t.episode) {
-                last = Some(t.episode);
-                seen += 1;
-            }
-            seen <= n
-        })
+        let mut kept = std::collections::HashSet::new();
+        self.filter(|t| kept.contains(&t.episode) || (kept.len() < n && kept.insert(t.episode)))
     }
 
     /// Error unless the dataset has at least one transition.
@@ -362,5 +359,24 @@ mod tests {
         assert_eq!(kept.state(0), &[0.0, 1.0]);
         assert_eq!(d.first_episodes(1).len(), 1);
         assert_eq!(d.episode_count(), 2);
+    }
+
+    /// `first_episodes` counts distinct ids like `episode_count`: with ids
+    /// interleaved (0, 1, 0, 2, 1) the first two episodes are ids 0 and 1,
+    /// all four of their transitions (counting runs of consecutive ids would
+    /// keep only the first two transitions).
+    #[test]
+    fn first_episodes_counts_distinct_ids_when_interleaved() {
+        let mut d = Dataset::new(2, 2);
+        for ep in [0, 1, 0, 2, 1] {
+            d.push(t(ep, &[0.0, 1.0], 1, &[0.5, 1.0])).unwrap();
+        }
+        let first = d.first_episodes(2);
+        assert_eq!(first.len(), 4);
+        assert_eq!(first.episode_count(), 2);
+        let ids: Vec<u32> = first.iter().map(|t| t.episode).collect();
+        assert_eq!(ids, [0, 1, 0, 1]);
+        assert_eq!(d.first_episodes(3).len(), 5);
+        assert_eq!(d.first_episodes(0).len(), 0);
     }
 }

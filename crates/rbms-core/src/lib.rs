@@ -12,6 +12,7 @@ pub mod distance;
 pub mod domains;
 pub mod experiment;
 pub mod fit;
+pub mod float_encoding;
 pub mod grid;
 pub mod kdtree;
 pub mod method;

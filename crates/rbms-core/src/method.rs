@@ -515,10 +515,12 @@ pub enum Model {
 #[serde(deny_unknown_fields)]
 pub struct MlReport {
     /// Mean squared scaled residual per state dimension and transition.
+    #[serde(with = "crate::float_encoding")]
     pub mse: f64,
     /// Transitions fitted (after trimming).
     pub transitions: usize,
     /// What each dimension's residual was divided by.
+    #[serde(with = "crate::float_encoding::vec")]
     pub residual_scales: Vec<f64>,
     /// Levenberg-Marquardt starts.
     pub starts: usize,
@@ -535,7 +537,7 @@ pub struct SearchPoint {
     /// The parameters by name.
     pub theta: Named,
     /// `J(theta)`, or `None` where the evaluation failed.
-    #[serde(rename = "J")]
+    #[serde(rename = "J", default, with = "crate::float_encoding::option")]
     pub value: Option<f64>,
 }
 
@@ -546,14 +548,15 @@ pub struct SearchPoint {
 pub struct RbmsReport {
     /// `J` at the chosen parameters (on the finalists' fresh start states
     /// when they were judged again, else the search's).
-    #[serde(rename = "J")]
+    #[serde(rename = "J", default, with = "crate::float_encoding::option")]
     pub value: Option<f64>,
     /// `J` at ML's fit, by the same judge as `J`.
-    #[serde(rename = "J_ml")]
+    #[serde(rename = "J_ml", default, with = "crate::float_encoding::option")]
     pub value_ml: Option<f64>,
     /// The ML fit the search started from.
     pub ml_parameters: Named,
     /// Its residual.
+    #[serde(with = "crate::float_encoding")]
     pub ml_mse: f64,
     /// The search strategy.
     pub search: SearchKind,
@@ -574,6 +577,7 @@ pub struct RbmsReport {
     /// Seed of the ML starts and the restarts.
     pub seed: u64,
     /// Wall time of the fit (omitted where output must be reproducible).
+    #[serde(default, with = "crate::float_encoding::option")]
     pub wall_seconds: Option<f64>,
     /// Every evaluated point, in order.
     pub trace: Vec<SearchPoint>,
@@ -595,10 +599,10 @@ pub struct Finalist {
     /// The parameters by name.
     pub theta: Named,
     /// Its estimate in the search.
-    #[serde(rename = "J_search")]
+    #[serde(rename = "J_search", with = "crate::float_encoding")]
     pub search_value: f64,
     /// Its estimate on the fresh start states (`None`: that failed).
-    #[serde(rename = "J_final")]
+    #[serde(rename = "J_final", default, with = "crate::float_encoding::option")]
     pub final_value: Option<f64>,
 }
 
@@ -611,20 +615,25 @@ pub struct Selection {
     /// The search's best point by its estimate: the answer unless rejected.
     pub candidate: Named,
     /// Its `J`.
-    #[serde(rename = "J_candidate")]
+    #[serde(rename = "J_candidate", default, with = "crate::float_encoding::option")]
     pub candidate_value: Option<f64>,
     /// `alpha_pT(D)`, when the bias bound was needed.
+    #[serde(default, with = "crate::float_encoding::option")]
     pub alpha_pt: Option<f64>,
     /// The gain required: `2 C alpha_pT` (0 without a Lipschitz constant).
+    #[serde(with = "crate::float_encoding::null_is_infinity")]
     pub margin: f64,
     /// `confident`: mean of the paired bootstrap replicates of
     /// `J(candidate) - J(ML)`.
+    #[serde(default, with = "crate::float_encoding::option")]
     pub improvement_mean: Option<f64>,
     /// `confident`: their one-sided lower bound at `confidence`.
+    #[serde(default, with = "crate::float_encoding::option")]
     pub improvement_lower_bound: Option<f64>,
     /// `confident`: resamples and confidence used.
     pub resamples: Option<usize>,
     /// `confident`: the bound's confidence.
+    #[serde(default, with = "crate::float_encoding::option")]
     pub confidence: Option<f64>,
     /// `confident`: the fewest logged transitions any action's matches
     /// can draw on ([`crate::mfmc::MfmcIndex::smallest_pool`]).
@@ -651,6 +660,7 @@ pub struct TabularReport {
     /// Memory of the table.
     pub memory_bytes: usize,
     /// Wall time of the fit (omitted where output must be reproducible).
+    #[serde(default, with = "crate::float_encoding::option")]
     pub fit_seconds: Option<f64>,
 }
 

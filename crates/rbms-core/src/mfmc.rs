@@ -155,15 +155,20 @@ pub struct Match {
 #[serde(deny_unknown_fields)]
 pub struct MfmcEstimate {
     /// Mean of the `p` episode returns: the estimate of the policy's return.
+    #[serde(with = "crate::float_encoding")]
     pub mean_return: f64,
     /// Standard error over the `p` episode returns.
+    #[serde(with = "crate::float_encoding")]
     pub standard_error: f64,
     /// Return of each artificial episode, in start-state order (including
     /// any pessimistic fill).
+    #[serde(with = "crate::float_encoding::vec")]
     pub returns: Vec<f64>,
     /// Mean distance over all matched steps (0 if none).
+    #[serde(with = "crate::float_encoding")]
     pub mean_match_distance: f64,
     /// Largest distance of any matched step (0 if none).
+    #[serde(with = "crate::float_encoding")]
     pub max_match_distance: f64,
     /// Transitions consumed (= matched steps).
     pub transitions_used: usize,

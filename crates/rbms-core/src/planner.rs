@@ -167,6 +167,72 @@ impl<const D: usize> Backup for InterpolatedSuccessors<D> {
 }
 
 /// One action's cells for a run of nodes.
+/// The interpolated-successor sweep's kernels, from slowest to fastest.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+enum Kernel {
+    Scalar,
+    Avx2,
+    Avx512,
+}
+
+impl Kernel {
+    /// Every kernel this CPU can run, slowest first.
+    #[cfg(test)]
+    fn available() -> Vec<Kernel> {
+        let mut kernels = vec![Kernel::Scalar];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx2") {
+                kernels.push(Kernel::Avx2);
+            }
+            if is_x86_feature_detected!("avx512f") {
+                kernels.push(Kernel::Avx512);
+            }
+        }
+        kernels
+    }
+
+    /// The kernel sweeps use: the fastest this CPU has, unless a test has
+    /// forced one ([`forced_kernel`]).
+    fn chosen() -> Kernel {
+        #[cfg(test)]
+        if let Some(k) = forced_kernel::get() {
+            return k;
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx512f") {
+                return Kernel::Avx512;
+            }
+            if is_x86_feature_detected!("avx2") {
+                return Kernel::Avx2;
+            }
+        }
+        Kernel::Scalar
+    }
+}
+
+/// Tests run whole plans through each kernel in turn, whatever the fastest
+/// one is. Process-wide (sweeps run on rayon's threads); a concurrent test
+/// that plans meanwhile gets the same values from any kernel, which is the
+/// invariant under test.
+#[cfg(test)]
+mod forced_kernel {
+    use super::Kernel;
+    use std::sync::Mutex;
+
+    static FORCED: Mutex<Option<Kernel>> = Mutex::new(None);
+
+    pub(super) fn get() -> Option<Kernel> {
+        *FORCED.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    pub(super) fn set(kernel: Option<Kernel>) {
+        *FORCED.lock().unwrap_or_else(|p| p.into_inner()) = kernel;
+    }
+}
+
 struct CellRun<'a, const D: usize> {
     base: &'a [u32],
     frac: [&'a [f32]; D],
@@ -194,11 +260,10 @@ impl<const D: usize> CellRun<'_, D> {
         );
         #[cfg(target_arch = "x86_64")]
         if v.len() <= i32::MAX as usize {
-            if is_x86_feature_detected!("avx512f") {
-                return self.expected_into_avx512(v, out, first);
-            }
-            if is_x86_feature_detected!("avx2") {
-                return self.expected_into_avx2(v, out, first);
+            match Kernel::chosen() {
+                Kernel::Avx512 => return self.expected_into_avx512(v, out, first),
+                Kernel::Avx2 => return self.expected_into_avx2(v, out, first),
+                Kernel::Scalar => {}
             }
         }
         self.expected_into_scalar(v, out, first, 0);
@@ -1033,9 +1098,25 @@ mod tests {
 
     /// Every built-in domain's plan (2-, 3- and 4-axis grids) through the
     /// vectorised sweep equals the row-by-row default loop bit for bit,
-    /// at the centre of its model class's box.
+    /// at the centre of its model class's box, through each kernel this CPU
+    /// has in turn (the scalar loop, AVX2, AVX-512), not only the fastest.
     #[test]
     fn vectorised_plans_of_every_builtin_domain_equal_the_row_by_row_loop() {
+        let kernels = Kernel::available();
+        for &kernel in &kernels {
+            forced_kernel::set(Some(kernel));
+            plans_equal_the_row_by_row_loop(&format!("{kernel:?}"));
+        }
+        forced_kernel::set(None);
+        #[cfg(target_arch = "x86_64")]
+        assert!(
+            !is_x86_feature_detected!("avx2") || kernels.contains(&Kernel::Avx2),
+            "the AVX2 kernel was not run on a CPU that has it"
+        );
+        eprintln!("kernels checked: {kernels:?}");
+    }
+
+    fn plans_equal_the_row_by_row_loop(kernel: &str) {
         use crate::domains::registry::Registry;
         use crate::task::Bound;
         let registry = Registry::builtin();
@@ -1061,7 +1142,7 @@ mod tests {
                 rows.values.iter().any(|&v| v != 0.0),
                 "{name}: a trivial plan"
             );
-            assert_eq!(bits(fast), bits(rows), "{name}");
+            assert_eq!(bits(fast), bits(rows), "{name}, kernel {kernel}");
             dims.push(vi.grid().dims());
         }
         dims.sort();

@@ -179,6 +179,21 @@ pub fn run_episode(
     }
 }
 
+/// `episode(i)` for `i` in `0..n`, in index order: in parallel when the
+/// system may be stepped concurrently ([`TrueSystem::concurrent`]), else one
+/// after another on this thread.
+pub fn in_rollout_order<T: Send>(
+    system: &dyn TrueSystem,
+    n: usize,
+    episode: impl Fn(usize) -> T + Send + Sync,
+) -> Vec<T> {
+    if system.concurrent() {
+        (0..n).into_par_iter().map(episode).collect()
+    } else {
+        (0..n).map(episode).collect()
+    }
+}
+
 /// Collect `episodes` episodes of `behaviour` on `system`, from `starts`.
 pub fn collect(
     system: &dyn TrueSystem,
@@ -189,9 +204,7 @@ pub fn collect(
 ) -> Dataset {
     let task = system.task();
     let (dim, actions) = (task.state_dim(), task.actions().len());
-    let parts: Vec<Dataset> = (0..episodes)
-        .into_par_iter()
-        .map(|e| {
+    let parts: Vec<Dataset> = in_rollout_order(system, episodes, |e| {
             let mut rng = rng_for(seed, Stream::Data, e as u64);
             let mut s0 = vec![0.0; dim];
             starts.sample(&mut rng, &mut s0);
@@ -217,8 +230,7 @@ pub fn collect(
                 },
             );
             part
-        })
-        .collect();
+        });
     let mut data = Dataset::new(dim, actions);
     for p in &parts {
         data.extend(p);
@@ -255,9 +267,7 @@ pub fn evaluate(
 ) -> Evaluation {
     let task = system.task();
     let dim = task.state_dim();
-    let episodes: Vec<EpisodeSummary> = (0..rollouts)
-        .into_par_iter()
-        .map(|i| {
+    let episodes: Vec<EpisodeSummary> = in_rollout_order(system, rollouts, |i| {
             let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
             let mut s0 = vec![0.0; dim];
             task.sample_start(&mut rng, &mut s0);
@@ -268,8 +278,7 @@ pub fn evaluate(
                 |s, _| policy.act(s),
                 |_, _, _, _, _, _, _| {},
             )
-        })
-        .collect();
+        });
     let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
     let (mean_return, standard_error) = mean_and_standard_error(&returns);
     Evaluation {

@@ -355,21 +355,30 @@ pub fn sensitivity(
         .transpose()?
         .map(|fit| score(fit.model))
         .transpose()?;
-    let draws = (0..settings.draws)
-        .into_par_iter()
-        .map(|i| {
-            let mut rng = rng_for(seed, Stream::Sensitivity, i as u64);
-            let theta: Vec<f64> = params
-                .iter()
-                .map(|p| p.from_unit(rng.random::<f64>()))
-                .collect();
-            score(if settings.policies {
-                Model::Policy(theta)
-            } else {
-                Model::Parametric(theta)
-            })
+    let draw = |i: usize| {
+        let mut rng = rng_for(seed, Stream::Sensitivity, i as u64);
+        let theta: Vec<f64> = params
+            .iter()
+            .map(|p| p.from_unit(rng.random::<f64>()))
+            .collect();
+        score(if settings.policies {
+            Model::Policy(theta)
+        } else {
+            Model::Parametric(theta)
         })
-        .collect::<Result<Vec<_>, _>>()?;
+    };
+    // A system that must not be stepped concurrently scores the draws in
+    // draw order (each still plans in parallel), so it is stepped in the
+    // order of a single thread.
+    let draws = match &simulator {
+        Some(s) if !s.system.concurrent() => (0..settings.draws)
+            .map(draw)
+            .collect::<Result<Vec<_>, _>>()?,
+        _ => (0..settings.draws)
+            .into_par_iter()
+            .map(draw)
+            .collect::<Result<Vec<_>, _>>()?,
+    };
     let (r_lo, r_hi) = task.reward_bounds();
     let horizon = task.horizon() as f64;
     Ok(SensitivityReport {

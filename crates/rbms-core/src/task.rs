@@ -270,6 +270,17 @@ pub trait TrueSystem: Send + Sync {
     /// One step: from observed `s` (and `hidden`, updated in place) under
     /// action index `a`, write the next observed state to `next`.
     fn step(&self, s: &[f64], hidden: &mut [f64], a: usize, rng: &mut SimRng, next: &mut [f64]);
+
+    /// Whether `step` may run on several threads at once. A system that
+    /// answers `false` (one wrapping a simulator with state of its own, say)
+    /// is stepped by one thread at a time, in rollout order (every step of
+    /// episode 0, then of episode 1, ...: the order of a single thread), so
+    /// even a simulator that carries state between calls gives the same
+    /// numbers on any thread count; the rest of the work around it (the
+    /// planning of the policies it scores) stays parallel.
+    fn concurrent(&self) -> bool {
+        true
+    }
 }
 
 /// Deterministic one-step dynamics `s' = f(s, a)` over the observed state.

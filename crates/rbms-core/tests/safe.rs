@@ -1,7 +1,9 @@
 //! Safe selection: where no parameter is truly better than ML's, the
 //! `confident` rule keeps ML's fit although the search's noisy best
 //! estimate beats it; it also keeps ML's fit where the data are too few to
-//! show a whole horizon; its settings are checked.
+//! show a whole horizon; the `margin` rule with a Lipschitz constant
+//! rejects a gain below `2 C alpha_pT`, accepts one above it and holds the
+//! search's steps back; the settings are checked.
 
 mod common;
 
@@ -113,6 +115,56 @@ fn confident_keeps_ml_where_the_data_cannot_hold_p_full_horizon_episodes() {
     let (enough, kept_ml) = run(150);
     assert!(enough.smallest_pool.unwrap() >= need);
     assert!(enough.accepted && !kept_ml, "{enough:?}");
+}
+
+/// `margin` with `C > 0` (the paper's Sec. IV-B): the required gain is
+/// `2 C alpha_pT`; with a tiny `C` the search's best point (which beats ML
+/// on noise) is accepted, with a huge one it is rejected and the answer is
+/// ML's fit, and no step of the climb is taken (every point the climb
+/// evaluates lies on a probe ring or a first step around ML's fit, while
+/// with the tiny margin the climb moves beyond them).
+#[test]
+fn margin_rejects_gains_below_2_c_alpha_pt_accepts_above_and_holds_steps_back() {
+    let d = domain();
+    let data = d.simulator().unwrap().collect(60, 3);
+    let spec = d.model_class().params()[0].clone();
+    let run = |c: f64| {
+        let mut s = settings(Acceptance::Margin);
+        s.rbms.lipschitz = Some(c);
+        s.rbms.restarts = 0;
+        s.rbms.budget = 40;
+        let f = fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap();
+        let FitReport::Rbms(r) = f.report else {
+            unreachable!()
+        };
+        let selection = r.selection.clone().unwrap();
+        let alpha = selection.alpha_pt.expect("margin needs alpha_pT");
+        assert!(alpha.is_finite() && alpha > 0.0, "alpha_pT = {alpha}");
+        assert_eq!(selection.margin, 2.0 * c * alpha);
+        let gain = selection.candidate_value.unwrap() - r.value_ml.unwrap();
+        assert_eq!(selection.accepted, gain > selection.margin, "{selection:?}");
+        let ml = spec.to_unit(r.ml_parameters["gain"]);
+        // How far from ML's fit the climb went, in the unit cube.
+        let reach = r
+            .trace
+            .iter()
+            .map(|p| (spec.to_unit(p.theta["gain"]) - ml).abs())
+            .fold(0.0, f64::max);
+        let answer = f.model.theta().unwrap()[0];
+        (selection, gain, answer, r.ml_parameters["gain"], reach)
+    };
+    let (small, gain, answer, ml, reach) = run(1e-9);
+    assert!(gain > small.margin && small.accepted, "{small:?}");
+    assert_eq!(answer, small.candidate["gain"]);
+    assert_ne!(answer, ml, "the search found no gain over ML to test with");
+    // The largest probe ring is 0.2 wide and the first step 0.1 long.
+    assert!(reach > 0.2 + 1e-12, "the climb never stepped: reach {reach}");
+
+    let (large, gain, answer, ml, reach) = run(1e9);
+    assert!(gain <= large.margin && !large.accepted, "{large:?}");
+    assert!(large.reason.contains("not above"), "{}", large.reason);
+    assert_eq!(answer, ml, "a rejected candidate must leave ML's fit");
+    assert!(reach <= 0.2 + 1e-12, "a step was taken: reach {reach}");
 }
 
 #[test]

@@ -8,6 +8,13 @@
 //! the domain's [`Guard`] and writes its input back as a finite placeholder
 //! (the core never sees NaN from us); the call in progress then stops and
 //! raises that exception.
+//!
+//! Threading: unless the domain was declared thread-safe, every callback of
+//! a domain runs under its guard's callback lock ([`Guard::call_python`]),
+//! so no two threads are ever inside the user's code at once, and the true
+//! step also tells the core it must not be stepped concurrently
+//! ([`TrueSystem::concurrent`]), so rollouts step it in the order of a
+//! single thread.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -180,7 +187,7 @@ impl PyModelClass {
         actions: &[usize],
         next: &mut [f64],
     ) -> PyResult<()> {
-        Python::with_gil(|py| {
+        self.guard.call_python(|py| {
             let values: Vec<f64> = actions.iter().map(|&a| self.action_values[a]).collect();
             let out = self.object.bind(py).call_method1(
                 "predict",
@@ -268,7 +275,7 @@ impl PyPolicyClass {
     /// result checked (an integer array of shape `(N,)` with indices
     /// below the action count).
     fn call(&self, theta: &[f64], states: &[f64], out: &mut [usize]) -> PyResult<()> {
-        Python::with_gil(|py| {
+        self.guard.call_python(|py| {
             let result = self.object.bind(py).call_method1(
                 "act",
                 (
@@ -392,7 +399,7 @@ impl PyTask {
     ) {
         if !self.guard.stopped() {
             self.count.add(out.len());
-            let result = Python::with_gil(|py| {
+            let result = self.guard.call_python(|py| {
                 let got = f.bind(py).call1((matrix(py, states, self.space.dim())?,))?;
                 read(&got, &format!("task.{which}"), out.len())
             });
@@ -489,10 +496,16 @@ impl<T: Task> TrueSystem for PyTrueSystem<T> {
         self.task.as_ref()
     }
 
+    /// Only when the user declared the domain thread-safe: a Python
+    /// simulator (MuJoCo's, say) usually keeps state of its own.
+    fn concurrent(&self) -> bool {
+        self.guard.thread_safe()
+    }
+
     fn step(&self, s: &[f64], _hidden: &mut [f64], a: usize, rng: &mut SimRng, next: &mut [f64]) {
         let seed: u64 = rand::Rng::random(rng);
         if !self.guard.stopped() {
-            let result = Python::with_gil(|py| -> PyResult<Vec<f64>> {
+            let result = self.guard.call_python(|py| -> PyResult<Vec<f64>> {
                 let generator = py
                     .import("numpy.random")?
                     .call_method1("default_rng", (seed,))?;

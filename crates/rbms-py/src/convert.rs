@@ -78,10 +78,44 @@ pub fn kwargs_to_map(
     Ok(map)
 }
 
-/// A serialisable value as a Python object (through `json`).
+/// A serialisable value as a Python object (through `json`). Reports write
+/// non-finite numbers as the strings of [`rbms_core::float_encoding`];
+/// here they become Python's `inf`, `-inf` and `nan` floats again.
 pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<Bound<'py, PyAny>> {
     let text = serde_json::to_string(value).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-    py.import("json")?.call_method1("loads", (text,))
+    let loaded = py.import("json")?.call_method1("loads", (text,))?;
+    decode_non_finite(py, &loaded)
+}
+
+/// `value` (parsed JSON) with the non-finite encodings as floats. Strings
+/// equal to one of them are numbers: no report has a text field that could
+/// hold exactly "Infinity", "-Infinity" or "NaN" (parameter names are keys,
+/// which stay strings).
+fn decode_non_finite<'py>(py: Python<'py>, value: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    use rbms_core::float_encoding::{INFINITY, NAN, NEG_INFINITY};
+    if let Ok(s) = value.downcast::<PyString>() {
+        let s = s.to_str()?;
+        let number = match s {
+            INFINITY => f64::INFINITY,
+            NEG_INFINITY => f64::NEG_INFINITY,
+            NAN => f64::NAN,
+            _ => return Ok(value.clone()),
+        };
+        return Ok(PyFloat::new(py, number).into_any());
+    }
+    if let Ok(list) = value.downcast::<PyList>() {
+        for i in 0..list.len() {
+            let item = list.get_item(i)?;
+            list.set_item(i, decode_non_finite(py, &item)?)?;
+        }
+        return Ok(value.clone());
+    }
+    if let Ok(dict) = value.downcast::<PyDict>() {
+        for (k, v) in dict.iter() {
+            dict.set_item(k, decode_non_finite(py, &v)?)?;
+        }
+    }
+    Ok(value.clone())
 }
 
 /// A core error as the `ValueError` Python users expect for bad input or a

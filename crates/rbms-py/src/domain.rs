@@ -251,21 +251,23 @@ fn task_parts(task: &Bound<'_, PyAny>, grid: &Grid) -> PyResult<TaskParts> {
 
 #[pymethods]
 impl PyDomain {
-    /// `Domain(name, model_class=None, policy_class=None, **settings)`: a
-    /// built-in domain with the CLI's `--set` settings, optionally with the
-    /// user's model class and policy class in place of its own.
+    /// `Domain(name, model_class=None, policy_class=None, thread_safe=False,
+    /// **settings)`: a built-in domain with the CLI's `--set` settings,
+    /// optionally with the user's model class and policy class in place of
+    /// its own (`thread_safe`: as for `Domain.custom`).
     #[new]
-    #[pyo3(signature = (name, model_class=None, policy_class=None, **settings))]
+    #[pyo3(signature = (name, model_class=None, policy_class=None, thread_safe=false, **settings))]
     fn new(
         name: &str,
         model_class: Option<&Bound<'_, PyAny>>,
         policy_class: Option<&Bound<'_, PyAny>>,
+        thread_safe: bool,
         settings: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         let built = Registry::builtin()
             .build(name, kwargs_to_map(settings)?)
             .map_err(value_error)?;
-        let guard = Arc::new(Guard::default());
+        let guard = Arc::new(Guard::new(thread_safe));
         if model_class.is_none() && policy_class.is_none() {
             return Ok(Self {
                 built,
@@ -311,10 +313,10 @@ impl PyDomain {
     }
 
     /// `Domain.custom(task, model_class, grid, distance_weights=None,
-    /// true_step=None, name="custom", policy_class=None)`: a domain known
-    /// by its logs.
+    /// true_step=None, name="custom", policy_class=None, thread_safe=False)`:
+    /// a domain known by its logs.
     #[staticmethod]
-    #[pyo3(signature = (task, model_class, grid, distance_weights=None, true_step=None, name="custom", policy_class=None))]
+    #[pyo3(signature = (task, model_class, grid, distance_weights=None, true_step=None, name="custom", policy_class=None, thread_safe=false))]
     #[allow(clippy::too_many_arguments)]
     fn custom(
         task: &Bound<'_, PyAny>,
@@ -324,6 +326,7 @@ impl PyDomain {
         true_step: Option<&Bound<'_, PyAny>>,
         name: &str,
         policy_class: Option<&Bound<'_, PyAny>>,
+        thread_safe: bool,
     ) -> PyResult<Self> {
         let low = floats(&task.getattr("low")?, "task.low")?;
         let high = floats(&task.getattr("high")?, "task.high")?;
@@ -347,7 +350,7 @@ impl PyDomain {
         let spec = GridSpec::new(axes, low.clone());
         let checked = Grid::new(spec.clone(), low.len())
             .map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
-        let guard = Arc::new(Guard::default());
+        let guard = Arc::new(Guard::new(thread_safe));
         let parts = task_parts(task, &checked)?;
         let task = Arc::new(PyTask::new(parts, guard.clone()));
         let class = Arc::new(PyModelClass::new(

@@ -30,9 +30,53 @@ pub struct Guard {
     call: Mutex<()>,
     stopped: AtomicBool,
     error: Mutex<Option<PyErr>>,
+    /// Whether the user declared the domain's callbacks safe to run on
+    /// several threads at once (`thread_safe=True`).
+    thread_safe: bool,
+    /// Held through every callback of a domain that is not thread-safe:
+    /// the GIL alone does not keep two threads out of one callback, since
+    /// a callback may release it (numpy on large arrays, MuJoCo's step).
+    callback: Mutex<()>,
 }
 
 impl Guard {
+    /// The call state of a domain whose callbacks are (`thread_safe`) or
+    /// are not safe to run concurrently.
+    pub fn new(thread_safe: bool) -> Self {
+        Self {
+            thread_safe,
+            ..Self::default()
+        }
+    }
+
+    /// Whether the callbacks may run on several threads at once.
+    pub fn thread_safe(&self) -> bool {
+        self.thread_safe
+    }
+
+    /// Run `f` with the GIL and, unless the domain is thread-safe, with its
+    /// callback lock, so no two threads are ever inside a callback of the
+    /// domain at once. The lock is waited for without the GIL (whoever holds
+    /// it may need the GIL to finish).
+    pub fn call_python<R>(&self, f: impl FnOnce(Python<'_>) -> R) -> R {
+        Python::with_gil(|py| {
+            let _held = if self.thread_safe {
+                None
+            } else {
+                Some(loop {
+                    match self.callback.try_lock() {
+                        Ok(g) => break g,
+                        Err(std::sync::TryLockError::Poisoned(p)) => break p.into_inner(),
+                        Err(std::sync::TryLockError::WouldBlock) => py.allow_threads(|| {
+                            drop(self.callback.lock());
+                        }),
+                    }
+                })
+            };
+            f(py)
+        })
+    }
+
     /// Whether callbacks should stop calling Python (an error or Ctrl-C).
     pub fn stopped(&self) -> bool {
         self.stopped.load(Ordering::Relaxed)

@@ -339,3 +339,53 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rbms_core::sensitivity::Judge;
+
+    fn column(judge: Judge, poor_share: f64) -> Column {
+        Column {
+            judge,
+            scored: 8,
+            mean: -100.0,
+            quantiles: [-200.0, -150.0, -120.0, -100.0, -80.0, -60.0, -50.0],
+            poor_share,
+            ml: Some(-90.0),
+            above_ml: Some(3),
+            at_least: None,
+        }
+    }
+
+    /// The wording switches exactly at the thresholds: a poor draw's share
+    /// of `FLAT_SHARE` (75 %) or more "hardly matters", below it "matters";
+    /// a rank correlation below `WEAK_CORRELATION` (0.5) is "a poor judge",
+    /// from 0.5 up "much as the true system does"; without a true system,
+    /// MFMC's own flat column is called out. (Moving either threshold, or
+    /// turning `>=` into `>`, fails one of these lines.)
+    #[test]
+    fn findings_word_the_numbers_at_the_thresholds() {
+        let truth = |share| column(Judge::TrueSystem, share);
+        let first = |share: f64, rho: f64| findings(Some(&truth(share)), None, Some(rho), 0);
+        assert!(first(0.75, 0.9)[0].starts_with("the parameters hardly matter"));
+        assert!(first(0.7499, 0.9)[0].starts_with("the parameters matter:"));
+        assert!(first(0.75, 0.9)[0].contains("75 %"));
+        assert_eq!(
+            first(0.2, 0.9)[1],
+            "3 of 8 draws plan a policy truly better than ML's (-90.00)"
+        );
+        assert!(first(0.2, 0.4999)[2].contains("a poor judge"), "{:?}", first(0.2, 0.4999));
+        assert!(first(0.2, 0.5)[2].starts_with("MFMC ranks the draws much as the true system does (rho = 0.50)"));
+        let mfmc = |share| column(Judge::Mfmc, share);
+        assert_eq!(
+            findings(None, Some(&mfmc(0.75)), None, 0),
+            ["MFMC scores the draws nearly alike: the data may not separate them (no true system to check against)"]
+        );
+        assert!(findings(None, Some(&mfmc(0.7499)), None, 0).is_empty());
+        assert_eq!(
+            findings(None, None, None, 2),
+            ["2 draws could not be scored (see `error` in --json)"]
+        );
+    }
+}

@@ -7,12 +7,19 @@
 //! Runs that share a store cooperate through claims: before computing a
 //! job a run claims its key, and skips keys that are stored or claimed by
 //! another live run. Storing a record drops its claim. A claim names its
-//! run's host, pid and process start time, so the claims of a run that was
+//! run's host, pid and process start time (from `/proc`; where there is no
+//! `/proc`, a token unique to the process), and a live run holds an
+//! exclusive advisory lock on its own owner file beside the store
+//! (`<store>.owners/`) for as long as the store is open. A claim on this
+//! host is alive while its owner file is locked: the kernel drops the lock
+//! when the run ends, `kill -9` included, so the claims of a run that was
 //! killed (or of an older process that reused its pid) are dead and taken
-//! over by the next run on the same host; claims from other hosts cannot
-//! be checked and are respected until their run releases them.
+//! over by the next run on the same host, with or without `/proc`. Claims
+//! from other hosts cannot be checked and are respected until their run
+//! releases them.
 
-use std::path::Path;
+use std::fs::{File, TryLockError};
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
@@ -86,6 +93,11 @@ impl rusqlite::types::FromSql for Status {
 
 pub struct Store {
     conn: Connection,
+    /// Where the owner files of runs on this store live.
+    owners: PathBuf,
+    /// This run's owner file, locked while the store is open (the lock is
+    /// what tells other runs that this run's claims are alive).
+    _owner: File,
 }
 
 /// A finite value or NULL: NaN never reaches the store.
@@ -140,7 +152,23 @@ impl Store {
                 path.display()
             ),
         }
-        Ok(Self { conn })
+        let owners = owners_dir(path);
+        std::fs::create_dir_all(&owners)
+            .with_context(|| format!("creating the owner-file directory {}", owners.display()))?;
+        let owner_path = owners.join(Process::this().file_name());
+        let owner = File::create(&owner_path)
+            .with_context(|| format!("creating owner file {}", owner_path.display()))?;
+        owner.lock().with_context(|| {
+            format!(
+                "{}: cannot lock this run's owner file (a second writer on this store needs advisory file locks)",
+                owner_path.display()
+            )
+        })?;
+        Ok(Self {
+            conn,
+            owners,
+            _owner: owner,
+        })
     }
 
     pub fn contains(&self, key: &str) -> Result<bool> {
@@ -191,6 +219,7 @@ impl Store {
     /// returns which were claimed.
     pub fn claim(&mut self, keys: &[String]) -> Result<Vec<bool>> {
         let me = Process::this();
+        let owners = &self.owners;
         let tx = self
             .conn
             .transaction_with_behavior(TransactionBehavior::Immediate)?;
@@ -213,7 +242,7 @@ impl Store {
                     },
                 )
                 .optional()?;
-            let free = !stored && holder.is_none_or(|h| !h.is_alive());
+            let free = !stored && holder.is_none_or(|h| !is_alive(owners, &h));
             if free {
                 tx.execute(
                     "INSERT OR REPLACE INTO claims (key, host, pid, started) VALUES (?1, ?2, ?3, ?4)",
@@ -302,14 +331,61 @@ impl Store {
     }
 }
 
+impl Drop for Store {
+    /// A run that ends cleanly removes its owner file (its lock goes with
+    /// it); one that is killed leaves it unlocked, and the next run that
+    /// meets one of its claims removes it.
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(self.owners.join(Process::this().file_name()));
+    }
+}
+
 /// A process, identified across pid reuse by its start time.
 #[derive(Clone, Debug, PartialEq)]
 struct Process {
     host: String,
     pid: u32,
-    /// The boot and the start time in clock ticks after it, from `/proc`
-    /// (empty where there is no `/proc`).
+    /// The boot and the start time in clock ticks after it, from `/proc`;
+    /// where there is no `/proc`, `token:` and the wall-clock nanoseconds
+    /// at which this process first opened a store (unique enough with the
+    /// pid: two processes of one pid cannot start in the same nanosecond).
     started: String,
+}
+
+/// Whether the run that made a claim still runs (`owners`: the store's
+/// owner-file directory). Only checkable on this host (a run elsewhere
+/// counts as alive): by its owner file's lock, or, for a claim made
+/// without one (by an older rbms), by `/proc`.
+fn is_alive(owners: &Path, holder: &Process) -> bool {
+    let me = Process::this();
+    if holder.host != me.host {
+        return true;
+    }
+    if holder == me {
+        return true;
+    }
+    let path = owners.join(holder.file_name());
+    match File::open(&path) {
+        Ok(file) => match file.try_lock() {
+            Err(TryLockError::WouldBlock) => true,
+            Ok(()) => {
+                // Its run has ended: nobody will lock this file again.
+                drop(file);
+                let _ = std::fs::remove_file(&path);
+                false
+            }
+            // A file system without locks: only `/proc` can tell.
+            Err(TryLockError::Error(_)) => holder.in_proc(),
+        },
+        Err(_) => holder.in_proc(),
+    }
+}
+
+/// The directory of owner files beside the store at `path`.
+fn owners_dir(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".owners");
+    path.with_file_name(name)
 }
 
 impl Process {
@@ -320,19 +396,35 @@ impl Process {
             Process {
                 host: host_name(),
                 pid,
-                started: start_time(pid).unwrap_or_default(),
+                started: start_time(pid).unwrap_or_else(|| {
+                    let nanos = std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map(|d| d.as_nanos())
+                        .unwrap_or_default();
+                    format!("token:{nanos}")
+                }),
             }
         })
     }
 
-    /// Whether the process still runs. Only checkable on this host; a
-    /// process elsewhere counts as alive.
-    fn is_alive(&self) -> bool {
-        let me = Process::this();
-        if self.host != me.host {
-            return true;
-        }
-        self == me || start_time(self.pid).is_some_and(|s| s == self.started)
+    /// The name of this process's owner file: its pid and start time, with
+    /// anything but letters, digits, `-` and `.` as `_`.
+    fn file_name(&self) -> String {
+        format!("{}-{}-{}.lock", self.host, self.pid, self.started)
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '.' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect()
+    }
+
+    /// Whether `/proc` shows this process running (false without `/proc`).
+    fn in_proc(&self) -> bool {
+        start_time(self.pid).is_some_and(|s| s == self.started)
     }
 }
 

@@ -615,16 +615,34 @@ mod tests {
     #[test]
     fn one_substep_and_no_clips_is_the_spec_step_and_clips_bound_the_state() {
         // Pole leaning left and falling, pushed right: every bound below is crossed.
-        let s = [2.39, -0.1, 5.99, -1.99];
+        let s: [f64; 4] = [2.39, -0.1, 5.99, -1.99];
+        // The spec's step, written out: one Euler step of dt = 0.02 of the
+        // Barto-Sutton-Anderson equations with unit masses and length,
+        // g = 9.8, F = +5 N and no wind.
+        let (g, dt, m, l, f) = (9.8f64, 0.02, 1.0, 1.0, 5.0);
+        let (sin, cos) = s[1].sin_cos();
+        let temp = (f + m * l * s[3] * s[3] * sin) / (2.0 * m);
+        let psiacc = (g * sin - cos * temp) / (l * (4.0 / 3.0 - m * cos * cos / (2.0 * m)));
+        let xacc = temp - m * l * psiacc * cos / (2.0 * m);
+        let written_out = [
+            s[0] + dt * s[2],
+            s[1] + dt * s[3],
+            s[2] + dt * xacc,
+            s[3] + dt * psiacc,
+        ];
         let spec = pole(CartPoleConfig::default());
-        let explicit = pole(CartPoleConfig {
-            true_substeps: 1,
-            ..Default::default()
-        });
         let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
         Dynamics::step(&spec, &s, 1, &mut a);
-        Dynamics::step(&explicit, &s, 1, &mut b);
-        assert_eq!(a, b);
+        for (got, want) in a.iter().zip(&written_out) {
+            assert!((got - want).abs() < 1e-12, "{a:?} vs {written_out:?}");
+        }
+        // Substeps are read: two half steps differ from the spec's step.
+        let halves = pole(CartPoleConfig {
+            true_substeps: 2,
+            ..Default::default()
+        });
+        Dynamics::step(&halves, &s, 1, &mut b);
+        assert!((b[3] - a[3]).abs() > 1e-6, "{b:?} vs {a:?}");
         // Unclipped, the step leaves every bound; clipped, it stays.
         assert!(a[0] > 2.4 && a[2] > 6.0 && a[3] < -2.0, "{a:?}");
         let rlpy = pole(CartPoleConfig {
