@@ -42,7 +42,7 @@ def test_datasets_round_trip_through_csv_bit_for_bit(tmp_path):
     edge = np.array([[5e-324, -0.0], [1.7976931348623157e308, -2.2250738585072014e-308], [0.1, 1 / 3]])
     columns = {
         "observations": edge,
-        "actions": np.array([0, 1, 2]),
+        "actions": np.array([0, 1, 0]),
         "rewards": np.array([-1.0, 1e-300, -1e300]),
         "next_observations": edge[::-1].copy(),
         "terminated": np.array([False, False, True]),

@@ -540,7 +540,7 @@ fn fit_rejects_bad_datasets_with_file_line_and_column() {
         d,
         "huge-episode.csv",
         &format!("{HEADER}\n4294967296,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n"),
-        &["line 2", "`episode`", "`4294967296`"],
+        &["line 2", "`episode`", "4294967296 is too large"],
     );
     fit_fails(
         d,

@@ -194,8 +194,8 @@ fn report() -> impl Strategy<Value = FitReport> {
                 fit_seconds: secs,
             }
         )),
-        Just(FitReport::TrueModel),
     ]
+    // No `TrueModel`: nothing is fitted, so no model file is written for it.
 }
 
 proptest! {
@@ -217,7 +217,10 @@ proptest! {
         };
         file.write(&path).unwrap();
         let back = ModelFile::read(&path)
-            .map_err(|e| format!("{e:#}: {}", std::fs::read_to_string(&path).unwrap()))
+            .map_err(|e| {
+                let cause = std::error::Error::source(&e).map(|c| c.to_string());
+                format!("{e} ({cause:?}): {}", std::fs::read_to_string(&path).unwrap())
+            })
             .unwrap();
         prop_assert_eq!(back, file);
     }

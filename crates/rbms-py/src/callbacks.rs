@@ -76,7 +76,8 @@ fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyRe
     Ok(typed.readonly().as_array().iter().copied().collect())
 }
 
-/// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values).
+/// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values:
+/// anything else, NaN included, is an error rather than `True`).
 fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<bool>> {
     let np = obj.py().import("numpy")?;
     let array = np.call_method1("asarray", (obj,))?;
@@ -84,6 +85,17 @@ fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<boo
     if shape != [n] {
         return Err(PyValueError::new_err(format!(
             "{who} returned shape {shape:?}, expected ({n},)"
+        )));
+    }
+    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
+    let zero_or_one = || -> PyResult<bool> {
+        np.call_method1("isin", (&array, (0, 1)))?
+            .call_method0("all")?
+            .extract()
+    };
+    if kind != "b" && !(matches!(kind.as_str(), "i" | "u" | "f") && zero_or_one()?) {
+        return Err(PyValueError::new_err(format!(
+            "{who} must return booleans (or 0/1), got dtype kind `{kind}` with other values"
         )));
     }
     array

@@ -3,7 +3,7 @@
 
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyStringMethods, PyTuple};
 use serde_json::Value;
 
 /// A keyword argument's value as JSON (bool, int, float, str, and lists,
@@ -94,8 +94,7 @@ pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<B
 fn decode_non_finite<'py>(py: Python<'py>, value: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     use rbms_core::float_encoding::{INFINITY, NAN, NEG_INFINITY};
     if let Ok(s) = value.downcast::<PyString>() {
-        let s = s.to_str()?;
-        let number = match s {
+        let number = match s.to_cow()?.as_ref() {
             INFINITY => f64::INFINITY,
             NEG_INFINITY => f64::NEG_INFINITY,
             NAN => f64::NAN,

@@ -83,6 +83,41 @@ fn column<'py, T: numpy::Element + Copy>(
     Ok(a.as_array().iter().copied().collect())
 }
 
+/// A flag column: booleans, or numbers that are all 0 or 1 (anything
+/// else, strings and NaN included, would otherwise cast to `True`).
+fn flags(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
+    let np = x.py().import("numpy")?;
+    let array = np.call_method1("asarray", (x,))?;
+    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
+    let zero_or_one = || -> PyResult<bool> {
+        np.call_method1("isin", (&array, (0, 1)))?
+            .call_method0("all")?
+            .extract()
+    };
+    if kind != "b" && !(matches!(kind.as_str(), "i" | "u" | "f") && zero_or_one()?) {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` must hold booleans (or 0/1), got dtype kind `{kind}` with other values"
+        )));
+    }
+    column(name, &as_array(&array, "bool")?, n)
+}
+
+/// An integer column read as numbers first, so a fractional or non-finite
+/// value is an error rather than truncated.
+fn integers(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
+    let values: Vec<f64> = column(name, &as_array(x, "float64")?, n)?;
+    if let Some(i) = values
+        .iter()
+        .position(|v| !v.is_finite() || v.fract() != 0.0)
+    {
+        return Err(PyValueError::new_err(format!(
+            "{name}[{i}] = {} is not an integer",
+            values[i]
+        )));
+    }
+    Ok(values)
+}
+
 fn matrix_rows(name: &str, a: &Bound<'_, PyAny>) -> PyResult<(usize, usize, Vec<f64>)> {
     let a: PyReadonlyArray2<f64> = a.extract().map_err(|_| {
         PyValueError::new_err(format!("`{name}` must be a 2-D float64 numpy array [N, d]"))
@@ -142,10 +177,12 @@ impl PyDataset {
         }
         let actions: Vec<i64> = actions.iter().map(|&a| a as i64).collect();
         let rewards: Vec<f64> = column("rewards", &as_array(rewards, "float64")?, n)?;
-        let terminated: Vec<bool> = column("terminated", &as_array(terminated, "bool")?, n)?;
-        let truncated: Vec<bool> = column("truncated", &as_array(truncated, "bool")?, n)?;
+        let terminated = flags("terminated", terminated, n)?;
+        let truncated = flags("truncated", truncated, n)?;
         let episodes: Option<Vec<i64>> = episode_ids
-            .map(|e| column("episode_ids", &as_array(e, "int64")?, n))
+            .map(|e| {
+                integers("episode_ids", e, n).map(|v| v.iter().map(|&x| x as i64).collect())
+            })
             .transpose()?;
         if let Some(i) = actions.iter().position(|&a| a < 0) {
             return Err(PyValueError::new_err(format!(

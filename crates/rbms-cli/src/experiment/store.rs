@@ -93,11 +93,54 @@ impl rusqlite::types::FromSql for Status {
 
 pub struct Store {
     conn: Connection,
-    /// Where the owner files of runs on this store live.
+    /// Where the owner files of runs on this store live; this process's
+    /// is locked while the store is open ([`hold_owner_file`]).
     owners: PathBuf,
-    /// This run's owner file, locked while the store is open (the lock is
-    /// what tells other runs that this run's claims are alive).
-    _owner: File,
+}
+
+/// This process's locked owner files, by directory, with the number of
+/// open stores using each. One process may open a store more than once,
+/// and a second lock on the file through another descriptor would wait
+/// for the first forever, so the lock is taken once and counted.
+static HELD: std::sync::Mutex<Vec<(PathBuf, File, usize)>> = std::sync::Mutex::new(Vec::new());
+
+/// Lock this process's owner file in `owners` (or count one more user of
+/// the lock already held); the directory's canonical path, which names
+/// it however the store was named.
+fn hold_owner_file(owners: &Path) -> Result<PathBuf> {
+    let ctx = || format!("creating the owner-file directory {}", owners.display());
+    std::fs::create_dir_all(owners).with_context(ctx)?;
+    let owners = &std::fs::canonicalize(owners).with_context(ctx)?;
+    let mut held = HELD.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(entry) = held.iter_mut().find(|(dir, _, _)| dir == owners) {
+        entry.2 += 1;
+        return Ok(owners.clone());
+    }
+    let path = owners.join(Process::this().file_name());
+    let file =
+        File::create(&path).with_context(|| format!("creating owner file {}", path.display()))?;
+    file.lock().with_context(|| {
+        format!(
+            "{}: cannot lock this run's owner file (runs sharing this store need advisory file locks)",
+            path.display()
+        )
+    })?;
+    held.push((owners.clone(), file, 1));
+    Ok(owners.clone())
+}
+
+/// One store fewer uses the owner file in `owners`; the last removes it
+/// (its lock goes with it). A run that is killed leaves it unlocked, and
+/// the next run that meets one of its claims removes it.
+fn release_owner_file(owners: &Path) {
+    let mut held = HELD.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(i) = held.iter().position(|(dir, _, _)| dir == owners) {
+        held[i].2 -= 1;
+        if held[i].2 == 0 {
+            let _ = std::fs::remove_file(owners.join(Process::this().file_name()));
+            held.swap_remove(i);
+        }
+    }
 }
 
 /// A finite value or NULL: NaN never reaches the store.
@@ -152,23 +195,8 @@ impl Store {
                 path.display()
             ),
         }
-        let owners = owners_dir(path);
-        std::fs::create_dir_all(&owners)
-            .with_context(|| format!("creating the owner-file directory {}", owners.display()))?;
-        let owner_path = owners.join(Process::this().file_name());
-        let owner = File::create(&owner_path)
-            .with_context(|| format!("creating owner file {}", owner_path.display()))?;
-        owner.lock().with_context(|| {
-            format!(
-                "{}: cannot lock this run's owner file (a second writer on this store needs advisory file locks)",
-                owner_path.display()
-            )
-        })?;
-        Ok(Self {
-            conn,
-            owners,
-            _owner: owner,
-        })
+        let owners = hold_owner_file(&owners_dir(path))?;
+        Ok(Self { conn, owners })
     }
 
     pub fn contains(&self, key: &str) -> Result<bool> {
@@ -332,11 +360,8 @@ impl Store {
 }
 
 impl Drop for Store {
-    /// A run that ends cleanly removes its owner file (its lock goes with
-    /// it); one that is killed leaves it unlocked, and the next run that
-    /// meets one of its claims removes it.
     fn drop(&mut self) {
-        let _ = std::fs::remove_file(self.owners.join(Process::this().file_name()));
+        release_owner_file(&self.owners);
     }
 }
 
