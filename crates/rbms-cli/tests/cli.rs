@@ -563,7 +563,11 @@ fn fit_rejects_bad_datasets_with_file_line_and_column() {
     write(d, "binary.csv", "");
     std::fs::write(
         d.join("binary.csv"),
-        [HEADER.as_bytes(), b"\n0,0,\xff\xfe,0.01,1,-1,-0.49,0.011,0,0\n"].concat(),
+        [
+            HEADER.as_bytes(),
+            b"\n0,0,\xff\xfe,0.01,1,-1,-0.49,0.011,0,0\n",
+        ]
+        .concat(),
     )
     .unwrap();
     fails(
@@ -839,7 +843,12 @@ fn policy_files_are_written_read_and_checked() {
     evaluate_fails(
         d,
         "format.json",
-        &["`rbms-policy/9`", "schema version 9", "newer rbms", "1 to 2"],
+        &[
+            "`rbms-policy/9`",
+            "schema version 9",
+            "newer rbms",
+            "1 to 2",
+        ],
     );
     edit("kind.json", &|p| p["format"] = "rbms-dataset/1".into());
     evaluate_fails(d, "kind.json", &["unsupported format `rbms-dataset/1`"]);
@@ -1548,8 +1557,15 @@ fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
     assert_eq!(flat, share >= 0.75, "{share}: {findings:?}");
     assert!(findings[0].contains(&format!("{:.0} %", 100.0 * share)));
     let rho = report["rank_correlation"].as_f64().unwrap();
-    let judged = findings.iter().find(|f| f.starts_with("MFMC ranks")).unwrap();
-    assert_eq!(judged.contains("a poor judge"), rho < 0.5, "{rho}: {judged}");
+    let judged = findings
+        .iter()
+        .find(|f| f.starts_with("MFMC ranks"))
+        .unwrap();
+    assert_eq!(
+        judged.contains("a poor judge"),
+        rho < 0.5,
+        "{rho}: {judged}"
+    );
     assert!(judged.contains(&format!("rho = {rho:.2}")), "{judged}");
     // Every draw and ML's fit are CSV rows with the class's parameters.
     let csv = text(&read(d, "draws.csv"));

@@ -175,7 +175,11 @@ fn a_claim_whose_owner_file_is_locked_is_alive_without_proc() {
     assert_eq!(jobs_run(&out), JOBS - 1, "the live claim was taken over");
     drop(owner);
     let out = run(d).output().unwrap();
-    assert_eq!(jobs_run(&out), 1, "the ended owner's claim was not taken over");
+    assert_eq!(
+        jobs_run(&out),
+        1,
+        "the ended owner's claim was not taken over"
+    );
     assert_eq!(count(&db, "SELECT COUNT(*) FROM claims"), 0);
     assert!(!owner_file.exists(), "the dead owner file was left behind");
 }

@@ -90,7 +90,15 @@ fn selection() -> impl Strategy<Value = Selection> {
         ".{0,12}",
     )
         .prop_map(
-            |(rule, candidate, (value, alpha_pt, margin), (mean, lower, confidence), counts, accepted, reason)| {
+            |(
+                rule,
+                candidate,
+                (value, alpha_pt, margin),
+                (mean, lower, confidence),
+                counts,
+                accepted,
+                reason,
+            )| {
                 Selection {
                     rule,
                     candidate,
@@ -121,10 +129,18 @@ fn rbms_report() -> impl Strategy<Value = RbmsReport> {
             0..50usize,
             1..50usize,
         ),
-        (any::<u64>(), prop::option::of(estimate()), any::<u64>(), maybe_number()),
+        (
+            any::<u64>(),
+            prop::option::of(estimate()),
+            any::<u64>(),
+            maybe_number(),
+        ),
         prop::collection::vec(
-            (0..4usize, named(), maybe_number())
-                .prop_map(|(start, theta, value)| SearchPoint { start, theta, value }),
+            (0..4usize, named(), maybe_number()).prop_map(|(start, theta, value)| SearchPoint {
+                start,
+                theta,
+                value,
+            }),
             0..4,
         ),
         prop::option::of(selection()),
@@ -185,15 +201,13 @@ fn report() -> impl Strategy<Value = FitReport> {
                     seed,
                 }
             )),
-        (0..100usize, maybe_number()).prop_map(|(pairs, secs)| FitReport::Tabular(
-            TabularReport {
-                unvisited: Unvisited::Pessimistic,
-                visited_pairs: pairs,
-                entries: pairs * 2,
-                memory_bytes: pairs * 16,
-                fit_seconds: secs,
-            }
-        )),
+        (0..100usize, maybe_number()).prop_map(|(pairs, secs)| FitReport::Tabular(TabularReport {
+            unvisited: Unvisited::Pessimistic,
+            visited_pairs: pairs,
+            entries: pairs * 2,
+            memory_bytes: pairs * 16,
+            fit_seconds: secs,
+        })),
     ]
     // No `TrueModel`: nothing is fitted, so no model file is written for it.
 }

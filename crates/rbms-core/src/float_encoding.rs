@@ -51,7 +51,10 @@ impl<'de> Visitor<'de> for FloatVisitor {
     type Value = f64;
 
     fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "a number, or \"{INFINITY}\", \"{NEG_INFINITY}\" or \"{NAN}\"")
+        write!(
+            f,
+            "a number, or \"{INFINITY}\", \"{NEG_INFINITY}\" or \"{NAN}\""
+        )
     }
 
     fn visit_f64<E: de::Error>(self, v: f64) -> Result<f64, E> {

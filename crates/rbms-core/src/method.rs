@@ -615,7 +615,11 @@ pub struct Selection {
     /// The search's best point by its estimate: the answer unless rejected.
     pub candidate: Named,
     /// Its `J`.
-    #[serde(rename = "J_candidate", default, with = "crate::float_encoding::option")]
+    #[serde(
+        rename = "J_candidate",
+        default,
+        with = "crate::float_encoding::option"
+    )]
     pub candidate_value: Option<f64>,
     /// `alpha_pT(D)`, when the bias bound was needed.
     #[serde(default, with = "crate::float_encoding::option")]

@@ -205,32 +205,32 @@ pub fn collect(
     let task = system.task();
     let (dim, actions) = (task.state_dim(), task.actions().len());
     let parts: Vec<Dataset> = in_rollout_order(system, episodes, |e| {
-            let mut rng = rng_for(seed, Stream::Data, e as u64);
-            let mut s0 = vec![0.0; dim];
-            starts.sample(&mut rng, &mut s0);
-            let settings = behaviour.begin_episode(&mut rng);
-            let mut part = Dataset::new(dim, actions);
-            run_episode(
-                system,
-                &s0,
-                &mut rng,
-                |s, rng| behaviour.act(&settings, s, rng),
-                |step, s, a, r, s2, terminated, truncated| {
-                    part.push(Transition {
-                        episode: e as u32,
-                        step: step as u32,
-                        state: s,
-                        action: a,
-                        reward: r,
-                        next_state: s2,
-                        terminated,
-                        truncated,
-                    })
-                    .expect("simulators produce finite states");
-                },
-            );
-            part
-        });
+        let mut rng = rng_for(seed, Stream::Data, e as u64);
+        let mut s0 = vec![0.0; dim];
+        starts.sample(&mut rng, &mut s0);
+        let settings = behaviour.begin_episode(&mut rng);
+        let mut part = Dataset::new(dim, actions);
+        run_episode(
+            system,
+            &s0,
+            &mut rng,
+            |s, rng| behaviour.act(&settings, s, rng),
+            |step, s, a, r, s2, terminated, truncated| {
+                part.push(Transition {
+                    episode: e as u32,
+                    step: step as u32,
+                    state: s,
+                    action: a,
+                    reward: r,
+                    next_state: s2,
+                    terminated,
+                    truncated,
+                })
+                .expect("simulators produce finite states");
+            },
+        );
+        part
+    });
     let mut data = Dataset::new(dim, actions);
     for p in &parts {
         data.extend(p);
@@ -268,17 +268,17 @@ pub fn evaluate(
     let task = system.task();
     let dim = task.state_dim();
     let episodes: Vec<EpisodeSummary> = in_rollout_order(system, rollouts, |i| {
-            let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
-            let mut s0 = vec![0.0; dim];
-            task.sample_start(&mut rng, &mut s0);
-            run_episode(
-                system,
-                &s0,
-                &mut rng,
-                |s, _| policy.act(s),
-                |_, _, _, _, _, _, _| {},
-            )
-        });
+        let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
+        let mut s0 = vec![0.0; dim];
+        task.sample_start(&mut rng, &mut s0);
+        run_episode(
+            system,
+            &s0,
+            &mut rng,
+            |s, _| policy.act(s),
+            |_, _, _, _, _, _, _| {},
+        )
+    });
     let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
     let (mean_return, standard_error) = mean_and_standard_error(&returns);
     Evaluation {

@@ -158,7 +158,10 @@ fn margin_rejects_gains_below_2_c_alpha_pt_accepts_above_and_holds_steps_back() 
     assert_eq!(answer, small.candidate["gain"]);
     assert_ne!(answer, ml, "the search found no gain over ML to test with");
     // The largest probe ring is 0.2 wide and the first step 0.1 long.
-    assert!(reach > 0.2 + 1e-12, "the climb never stepped: reach {reach}");
+    assert!(
+        reach > 0.2 + 1e-12,
+        "the climb never stepped: reach {reach}"
+    );
 
     let (large, gain, answer, ml, reach) = run(1e9);
     assert!(gain <= large.margin && !large.accepted, "{large:?}");

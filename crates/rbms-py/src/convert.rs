@@ -91,7 +91,10 @@ pub fn to_py<'py, T: serde::Serialize>(py: Python<'py>, value: &T) -> PyResult<B
 /// equal to one of them are numbers: no report has a text field that could
 /// hold exactly "Infinity", "-Infinity" or "NaN" (parameter names are keys,
 /// which stay strings).
-fn decode_non_finite<'py>(py: Python<'py>, value: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+fn decode_non_finite<'py>(
+    py: Python<'py>,
+    value: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
     use rbms_core::float_encoding::{INFINITY, NAN, NEG_INFINITY};
     if let Ok(s) = value.downcast::<PyString>() {
         let number = match s.to_cow()?.as_ref() {

@@ -105,7 +105,7 @@ fn flags(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
 /// An integer column read as numbers first, so a fractional or non-finite
 /// value is an error rather than truncated.
 fn integers(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
-    let values: Vec<f64> = column(name, &as_array(x, "float64")?, n)?;
+    let values: Vec<f64> = column(name, &as_floats(name, x)?, n)?;
     if let Some(i) = values
         .iter()
         .position(|v| !v.is_finite() || v.fract() != 0.0)
@@ -133,6 +133,21 @@ fn as_array<'py>(x: &Bound<'py, PyAny>, dtype: &str) -> PyResult<Bound<'py, PyAn
         .call_method1("ascontiguousarray", (x, dtype))
 }
 
+/// `x` as a contiguous float64 array, if it holds real numbers (booleans,
+/// integers or floats): a complex array would lose its imaginary part and
+/// strings would be parsed, so both are errors naming the column.
+fn as_floats<'py>(name: &str, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let array = x.py().import("numpy")?.call_method1("asarray", (x,))?;
+    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
+    if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
+        return Err(PyValueError::new_err(format!(
+            "`{name}` must hold real numbers, got dtype `{}`",
+            array.getattr("dtype")?.str()?
+        )));
+    }
+    as_array(&array, "float64")
+}
+
 #[pymethods]
 impl PyDataset {
     /// From arrays: `observations[N, d]`, `actions[N]` (indices),
@@ -153,10 +168,11 @@ impl PyDataset {
         episode_ids: Option<&Bound<'_, PyAny>>,
         domain: Option<Bound<'_, PyDomain>>,
     ) -> PyResult<Self> {
-        let (n, d, states) = matrix_rows("observations", &as_array(observations, "float64")?)?;
+        let (n, d, states) =
+            matrix_rows("observations", &as_floats("observations", observations)?)?;
         let (n2, d2, next) = matrix_rows(
             "next_observations",
-            &as_array(next_observations, "float64")?,
+            &as_floats("next_observations", next_observations)?,
         )?;
         if (n2, d2) != (n, d) {
             return Err(PyValueError::new_err(format!(
@@ -165,7 +181,7 @@ impl PyDataset {
         }
         // Read as numbers first: a fractional index is an error, never
         // truncated.
-        let actions: Vec<f64> = column("actions", &as_array(actions, "float64")?, n)?;
+        let actions: Vec<f64> = column("actions", &as_floats("actions", actions)?, n)?;
         if let Some(i) = actions
             .iter()
             .position(|a| !a.is_finite() || a.fract() != 0.0)
@@ -176,13 +192,11 @@ impl PyDataset {
             )));
         }
         let actions: Vec<i64> = actions.iter().map(|&a| a as i64).collect();
-        let rewards: Vec<f64> = column("rewards", &as_array(rewards, "float64")?, n)?;
+        let rewards: Vec<f64> = column("rewards", &as_floats("rewards", rewards)?, n)?;
         let terminated = flags("terminated", terminated, n)?;
         let truncated = flags("truncated", truncated, n)?;
         let episodes: Option<Vec<i64>> = episode_ids
-            .map(|e| {
-                integers("episode_ids", e, n).map(|v| v.iter().map(|&x| x as i64).collect())
-            })
+            .map(|e| integers("episode_ids", e, n).map(|v| v.iter().map(|&x| x as i64).collect()))
             .transpose()?;
         if let Some(i) = actions.iter().position(|&a| a < 0) {
             return Err(PyValueError::new_err(format!(

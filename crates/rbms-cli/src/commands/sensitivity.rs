@@ -375,8 +375,13 @@ mod tests {
             first(0.2, 0.9)[1],
             "3 of 8 draws plan a policy truly better than ML's (-90.00)"
         );
-        assert!(first(0.2, 0.4999)[2].contains("a poor judge"), "{:?}", first(0.2, 0.4999));
-        assert!(first(0.2, 0.5)[2].starts_with("MFMC ranks the draws much as the true system does (rho = 0.50)"));
+        assert!(
+            first(0.2, 0.4999)[2].contains("a poor judge"),
+            "{:?}",
+            first(0.2, 0.4999)
+        );
+        assert!(first(0.2, 0.5)[2]
+            .starts_with("MFMC ranks the draws much as the true system does (rho = 0.50)"));
         let mfmc = |share| column(Judge::Mfmc, share);
         assert_eq!(
             findings(None, Some(&mfmc(0.75)), None, 0),
