@@ -110,8 +110,11 @@ def test_from_arrays_refuses_wrong_shapes_and_dtypes(n, column, damage):
         "scalar": np.float64(1.0),
         "none": None,
     }[damage]
-    if damage == "1d" and good.ndim == 1 and n == 1:
-        return  # the same column: nothing was damaged
+    if (damage == "1d" and good.ndim == 1 and n == 1) or (damage == "scalar" and n == 1 and good.ndim == 1):
+        # The same column (a 1-D column of one entry, or the scalar that
+        # numpy reads as one): a correct one-transition dataset.
+        assert len(rbms.Dataset.from_arrays(**columns)) == 1
+        return
     with pytest.raises(CLEAR):
         rbms.Dataset.from_arrays(**columns)
 
