@@ -83,7 +83,10 @@ class ModelClass:
     :class:`Param`), and implement :meth:`predict`. rbms calls ``predict``
     with large batches: the whole planner grid per plan, the whole dataset
     per least-squares residual, and all actions of one state when a policy
-    acts.
+    acts. ``predict`` must be a function of its arguments: it is never
+    called from two threads at once (unless the domain is declared
+    ``thread_safe``), but the order of the calls may depend on the thread
+    count.
     """
 
     name: str = ""
@@ -145,6 +148,12 @@ class Task:
     data may hold the angle unwrapped. A name that is not in
     ``state_names``, or one given twice, raises ``ValueError`` naming
     ``task.periodic``.
+
+    ``reward`` and ``is_terminal`` must be functions of their arguments:
+    they are called with large blocks of states, one call at a time (never
+    from two threads at once, unless the domain is declared
+    ``thread_safe``), in an order that may depend on the thread count. See
+    :meth:`Domain.custom` for the threading contract of every callback.
     """
 
     state_names: Sequence[str]

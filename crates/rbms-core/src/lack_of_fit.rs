@@ -134,20 +134,26 @@ pub struct LackOfFit {
     /// The verdict.
     pub verdict: FitVerdict,
     /// `F`: mean squared residual over the noise floor's estimate.
+    #[serde(with = "crate::float_encoding::vec")]
     pub ratio: Vec<f64>,
     /// Its one-sided lower bound at `confidence`; above 1 means the
     /// residuals hold a systematic part.
+    #[serde(with = "crate::float_encoding::vec")]
     pub lower_bound: Vec<f64>,
     /// Root mean squared residual.
+    #[serde(with = "crate::float_encoding::vec")]
     pub residual_rms: Vec<f64>,
     /// Root of the noise floor's estimate (half the mean squared residual
     /// difference over the near pairs).
+    #[serde(with = "crate::float_encoding::vec")]
     pub noise_floor_rms: Vec<f64>,
     /// Near pairs used.
     pub pairs: usize,
     /// Mean distance of a pair, under MFMC's distance.
+    #[serde(with = "crate::float_encoding")]
     pub mean_pair_distance: f64,
     /// The bound's confidence (over every dimension at once).
+    #[serde(with = "crate::float_encoding")]
     pub confidence: f64,
 }
 

@@ -8,6 +8,13 @@
 //! the domain's [`Guard`] and writes its input back as a finite placeholder
 //! (the core never sees NaN from us); the call in progress then stops and
 //! raises that exception.
+//!
+//! Threading: unless the domain was declared thread-safe, every callback of
+//! a domain runs under its guard's callback lock ([`Guard::call_python`]),
+//! so no two threads are ever inside the user's code at once, and the true
+//! step also tells the core it must not be stepped concurrently
+//! ([`TrueSystem::concurrent`]), so rollouts step it in the order of a
+//! single thread.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -69,7 +76,8 @@ fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyRe
     Ok(typed.readonly().as_array().iter().copied().collect())
 }
 
-/// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values).
+/// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values:
+/// anything else, NaN included, is an error rather than `True`).
 fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<bool>> {
     let np = obj.py().import("numpy")?;
     let array = np.call_method1("asarray", (obj,))?;
@@ -77,6 +85,17 @@ fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<boo
     if shape != [n] {
         return Err(PyValueError::new_err(format!(
             "{who} returned shape {shape:?}, expected ({n},)"
+        )));
+    }
+    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
+    let zero_or_one = || -> PyResult<bool> {
+        np.call_method1("isin", (&array, (0, 1)))?
+            .call_method0("all")?
+            .extract()
+    };
+    if kind != "b" && !(matches!(kind.as_str(), "i" | "u" | "f") && zero_or_one()?) {
+        return Err(PyValueError::new_err(format!(
+            "{who} must return booleans (or 0/1), got dtype kind `{kind}` with other values"
         )));
     }
     array
@@ -180,7 +199,7 @@ impl PyModelClass {
         actions: &[usize],
         next: &mut [f64],
     ) -> PyResult<()> {
-        Python::with_gil(|py| {
+        self.guard.call_python(|py| {
             let values: Vec<f64> = actions.iter().map(|&a| self.action_values[a]).collect();
             let out = self.object.bind(py).call_method1(
                 "predict",
@@ -268,7 +287,7 @@ impl PyPolicyClass {
     /// result checked (an integer array of shape `(N,)` with indices
     /// below the action count).
     fn call(&self, theta: &[f64], states: &[f64], out: &mut [usize]) -> PyResult<()> {
-        Python::with_gil(|py| {
+        self.guard.call_python(|py| {
             let result = self.object.bind(py).call_method1(
                 "act",
                 (
@@ -390,7 +409,7 @@ impl PyTask {
     ) {
         if !self.guard.stopped() {
             self.count.add(out.len());
-            let result = Python::with_gil(|py| {
+            let result = self.guard.call_python(|py| {
                 let got = f.bind(py).call1((matrix(py, states, self.space.dim())?,))?;
                 read(&got, &format!("task.{which}"), out.len())
             });
@@ -487,10 +506,16 @@ impl<T: Task> TrueSystem for PyTrueSystem<T> {
         self.task.as_ref()
     }
 
+    /// Only when the user declared the domain thread-safe: a Python
+    /// simulator (MuJoCo's, say) usually keeps state of its own.
+    fn concurrent(&self) -> bool {
+        self.guard.thread_safe()
+    }
+
     fn step(&self, s: &[f64], _hidden: &mut [f64], a: usize, rng: &mut SimRng, next: &mut [f64]) {
         let seed: u64 = rand::Rng::random(rng);
         if !self.guard.stopped() {
-            let result = Python::with_gil(|py| -> PyResult<Vec<f64>> {
+            let result = self.guard.call_python(|py| -> PyResult<Vec<f64>> {
                 let generator = py
                     .import("numpy.random")?
                     .call_method1("default_rng", (seed,))?;

@@ -7,12 +7,19 @@
 //! Runs that share a store cooperate through claims: before computing a
 //! job a run claims its key, and skips keys that are stored or claimed by
 //! another live run. Storing a record drops its claim. A claim names its
-//! run's host, pid and process start time, so the claims of a run that was
+//! run's host, pid and process start time (from `/proc`; where there is no
+//! `/proc`, a token unique to the process), and a live run holds an
+//! exclusive advisory lock on its own owner file beside the store
+//! (`<store>.owners/`) for as long as the store is open. A claim on this
+//! host is alive while its owner file is locked: the kernel drops the lock
+//! when the run ends, `kill -9` included, so the claims of a run that was
 //! killed (or of an older process that reused its pid) are dead and taken
-//! over by the next run on the same host; claims from other hosts cannot
-//! be checked and are respected until their run releases them.
+//! over by the next run on the same host, with or without `/proc`. Claims
+//! from other hosts cannot be checked and are respected until their run
+//! releases them.
 
-use std::path::Path;
+use std::fs::{File, TryLockError};
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
@@ -86,6 +93,54 @@ impl rusqlite::types::FromSql for Status {
 
 pub struct Store {
     conn: Connection,
+    /// Where the owner files of runs on this store live; this process's
+    /// is locked while the store is open ([`hold_owner_file`]).
+    owners: PathBuf,
+}
+
+/// This process's locked owner files, by directory, with the number of
+/// open stores using each. One process may open a store more than once,
+/// and a second lock on the file through another descriptor would wait
+/// for the first forever, so the lock is taken once and counted.
+static HELD: std::sync::Mutex<Vec<(PathBuf, File, usize)>> = std::sync::Mutex::new(Vec::new());
+
+/// Lock this process's owner file in `owners` (or count one more user of
+/// the lock already held); the directory's canonical path, which names
+/// it however the store was named.
+fn hold_owner_file(owners: &Path) -> Result<PathBuf> {
+    let ctx = || format!("creating the owner-file directory {}", owners.display());
+    std::fs::create_dir_all(owners).with_context(ctx)?;
+    let owners = &std::fs::canonicalize(owners).with_context(ctx)?;
+    let mut held = HELD.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(entry) = held.iter_mut().find(|(dir, _, _)| dir == owners) {
+        entry.2 += 1;
+        return Ok(owners.clone());
+    }
+    let path = owners.join(Process::this().file_name());
+    let file =
+        File::create(&path).with_context(|| format!("creating owner file {}", path.display()))?;
+    file.lock().with_context(|| {
+        format!(
+            "{}: cannot lock this run's owner file (runs sharing this store need advisory file locks)",
+            path.display()
+        )
+    })?;
+    held.push((owners.clone(), file, 1));
+    Ok(owners.clone())
+}
+
+/// One store fewer uses the owner file in `owners`; the last removes it
+/// (its lock goes with it). A run that is killed leaves it unlocked, and
+/// the next run that meets one of its claims removes it.
+fn release_owner_file(owners: &Path) {
+    let mut held = HELD.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(i) = held.iter().position(|(dir, _, _)| dir == owners) {
+        held[i].2 -= 1;
+        if held[i].2 == 0 {
+            let _ = std::fs::remove_file(owners.join(Process::this().file_name()));
+            held.swap_remove(i);
+        }
+    }
 }
 
 /// A finite value or NULL: NaN never reaches the store.
@@ -140,7 +195,8 @@ impl Store {
                 path.display()
             ),
         }
-        Ok(Self { conn })
+        let owners = hold_owner_file(&owners_dir(path))?;
+        Ok(Self { conn, owners })
     }
 
     pub fn contains(&self, key: &str) -> Result<bool> {
@@ -191,6 +247,7 @@ impl Store {
     /// returns which were claimed.
     pub fn claim(&mut self, keys: &[String]) -> Result<Vec<bool>> {
         let me = Process::this();
+        let owners = &self.owners;
         let tx = self
             .conn
             .transaction_with_behavior(TransactionBehavior::Immediate)?;
@@ -213,7 +270,7 @@ impl Store {
                     },
                 )
                 .optional()?;
-            let free = !stored && holder.is_none_or(|h| !h.is_alive());
+            let free = !stored && holder.is_none_or(|h| !is_alive(owners, &h));
             if free {
                 tx.execute(
                     "INSERT OR REPLACE INTO claims (key, host, pid, started) VALUES (?1, ?2, ?3, ?4)",
@@ -302,14 +359,58 @@ impl Store {
     }
 }
 
+impl Drop for Store {
+    fn drop(&mut self) {
+        release_owner_file(&self.owners);
+    }
+}
+
 /// A process, identified across pid reuse by its start time.
 #[derive(Clone, Debug, PartialEq)]
 struct Process {
     host: String,
     pid: u32,
-    /// The boot and the start time in clock ticks after it, from `/proc`
-    /// (empty where there is no `/proc`).
+    /// The boot and the start time in clock ticks after it, from `/proc`;
+    /// where there is no `/proc`, `token:` and the wall-clock nanoseconds
+    /// at which this process first opened a store (unique enough with the
+    /// pid: two processes of one pid cannot start in the same nanosecond).
     started: String,
+}
+
+/// Whether the run that made a claim still runs (`owners`: the store's
+/// owner-file directory). Only checkable on this host (a run elsewhere
+/// counts as alive): by its owner file's lock, or, for a claim made
+/// without one (by an older rbms), by `/proc`.
+fn is_alive(owners: &Path, holder: &Process) -> bool {
+    let me = Process::this();
+    if holder.host != me.host {
+        return true;
+    }
+    if holder == me {
+        return true;
+    }
+    let path = owners.join(holder.file_name());
+    match File::open(&path) {
+        Ok(file) => match file.try_lock() {
+            Err(TryLockError::WouldBlock) => true,
+            Ok(()) => {
+                // Its run has ended: nobody will lock this file again.
+                drop(file);
+                let _ = std::fs::remove_file(&path);
+                false
+            }
+            // A file system without locks: only `/proc` can tell.
+            Err(TryLockError::Error(_)) => holder.in_proc(),
+        },
+        Err(_) => holder.in_proc(),
+    }
+}
+
+/// The directory of owner files beside the store at `path`.
+fn owners_dir(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".owners");
+    path.with_file_name(name)
 }
 
 impl Process {
@@ -320,19 +421,35 @@ impl Process {
             Process {
                 host: host_name(),
                 pid,
-                started: start_time(pid).unwrap_or_default(),
+                started: start_time(pid).unwrap_or_else(|| {
+                    let nanos = std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map(|d| d.as_nanos())
+                        .unwrap_or_default();
+                    format!("token:{nanos}")
+                }),
             }
         })
     }
 
-    /// Whether the process still runs. Only checkable on this host; a
-    /// process elsewhere counts as alive.
-    fn is_alive(&self) -> bool {
-        let me = Process::this();
-        if self.host != me.host {
-            return true;
-        }
-        self == me || start_time(self.pid).is_some_and(|s| s == self.started)
+    /// The name of this process's owner file: its pid and start time, with
+    /// anything but letters, digits, `-` and `.` as `_`.
+    fn file_name(&self) -> String {
+        format!("{}-{}-{}.lock", self.host, self.pid, self.started)
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '.' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect()
+    }
+
+    /// Whether `/proc` shows this process running (false without `/proc`).
+    fn in_proc(&self) -> bool {
+        start_time(self.pid).is_some_and(|s| s == self.started)
     }
 }
 
