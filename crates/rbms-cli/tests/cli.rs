@@ -1535,7 +1535,7 @@ fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
     ));
     assert_eq!(report["draws"].as_array().unwrap().len(), 8);
     assert_eq!(report["return_range"], serde_json::json!([-200.0, 0.0]));
-    for column in ["true_system", "mfmc"] {
+    for column in ["true_system", "mfmc", "corrected_mfmc"] {
         let c = &report[column];
         assert_eq!(c["scored"], 8, "{column}: {c}");
         // The quantiles are ordered and ML's score is the ML row's.
@@ -1546,14 +1546,16 @@ fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
             .map(|v| v.as_f64().unwrap())
             .collect();
         assert!(q.windows(2).all(|w| w[0] <= w[1]), "{column}: {q:?}");
-        let ml_key = if column == "mfmc" {
-            "mfmc"
-        } else {
-            "true_return"
+        let ml_key = match column {
+            "true_system" => "true_return",
+            other => other,
         };
         assert_eq!(c["ml"], report["ml"][ml_key]["mean"], "{column}");
     }
     assert!(report["ml"]["parameters"]["theta1"].is_number());
+    // The rock car's class misses the rock, and the findings say so and
+    // whether the two MFMC judges agree on ML's policy.
+    assert_eq!(report["lack_of_fit"]["verdict"], "misspecified");
     // The findings word the report's own numbers by the command's
     // thresholds (75 % for "hardly matters", rho 0.5 for "a poor judge").
     let findings: Vec<&str> = report["findings"]
@@ -1577,12 +1579,32 @@ fn sensitivity_reports_both_judges_writes_csv_and_plot_and_rejects_bad_input() {
         "{rho}: {judged}"
     );
     assert!(judged.contains(&format!("rho = {rho:.2}")), "{judged}");
+    assert!(
+        findings
+            .iter()
+            .any(|f| f.starts_with("ML's fit: the class misses structure")),
+        "{findings:?}"
+    );
+    // The judges disagree when they are 10 % of the return range apart.
+    let (plain, corrected) = (
+        report["ml"]["mfmc"]["mean"].as_f64().unwrap(),
+        report["ml"]["corrected_mfmc"]["mean"].as_f64().unwrap(),
+    );
+    let apart = (plain - corrected).abs() / 200.0 > 0.1;
+    assert!(
+        findings.iter().any(|f| if apart {
+            f.contains("not to be trusted")
+        } else {
+            f.starts_with("MFMC and model-corrected MFMC agree")
+        }),
+        "{plain} {corrected}: {findings:?}"
+    );
     // Every draw and ML's fit are CSV rows with the class's parameters.
     let csv = text(&read(d, "draws.csv"));
     let mut lines = csv.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "draw,theta1,theta2,mfmc,mfmc_se,true_return,true_se,error"
+        "draw,theta1,theta2,mfmc,mfmc_se,corrected_mfmc,corrected_mfmc_se,true_return,true_se,error"
     );
     assert!(lines.next().unwrap().starts_with("ml,"));
     assert_eq!(lines.count(), 8);
