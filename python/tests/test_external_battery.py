@@ -139,8 +139,6 @@ PENDULUM_100 = battery.Profile("integration", episodes=(100,), seeds=(1, 2, 3, 4
 
 
 @SLOW
-@pytest.mark.xfail(strict=False, reason="the default rule trusts MFMC's bias on these logs; a rule that "
-                                        "accounts for it is not yet the default")
 def test_default_rule_keeps_mls_return_on_the_pendulum(tmp_path):
     """The safe default's promise on a system rbms did not write: with the
     class that contains Pendulum-v1 and 100 random episodes, the default
@@ -160,8 +158,9 @@ INVERTED_PENDULUM_3000 = battery.Profile("integration", episodes=(3000,), seeds=
 
 
 @SLOW
-@pytest.mark.xfail(strict=False, reason="measured on this profile: always 219.6 against ML's 45.6, but the "
-                                        "default rule's 95 % lower bound of the gain was 0 and it kept ML's fit")
+@pytest.mark.xfail(strict=False, reason="measured on this profile: always 219.6 against ML's 45.6, but "
+                                        "`confident`'s 95 % lower bound of the gain was 0, so it kept ML's fit "
+                                        "(the default, which adds conditions to it, keeps it too)")
 def test_default_rule_keeps_rbms_gain_with_the_textbook_cart_pole(tmp_path):
     """Where the class is wrong and RBMS truly beats ML, the safe default
     keeps the gain: on MuJoCo's inverted pendulum (100 N pushes) the textbook cart-pole's

@@ -321,10 +321,14 @@ fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
         counted(&|| fit(&d, Method::RbmsSafe, &data, &s, 3, &|_| {}).unwrap());
     let shared = SharedFits::new(&data);
     fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
+    // Again: what an RBMS fit spends besides ML's fit and the search (the
+    // lack-of-fit residuals and the model-corrected estimates).
+    let (_, besides) = counted(&|| fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap());
     let (safe, shared_safe) =
         counted(&|| fit_shared(&d, Method::RbmsSafe, &shared, &s, 3, &|_| {}).unwrap());
-    assert!(fresh_rbms > 0 && shared_safe < fresh_safe);
-    assert_eq!(shared_safe, fresh_safe - fresh_rbms);
+    assert!(fresh_rbms > besides && shared_safe < fresh_safe);
+    // The shared safe fit saves exactly the RBMS fit's ML fit and search.
+    assert_eq!(shared_safe, fresh_safe - (fresh_rbms - besides));
     assert_eq!(safe.model, fresh.model);
     let (a, b) = (rbms_report(&safe), rbms_report(&fresh));
     assert_eq!(
