@@ -706,6 +706,9 @@ impl<'a> MfmcEstimator<'a> {
         let mut tallies = vec![Tally::default(); lanes.len()];
         for step in 0..horizon {
             let alive: Vec<usize> = (0..rows.len()).filter(|&r| live[r]).collect();
+            if alive.is_empty() {
+                break;
+            }
             let mut terminal = vec![false; alive.len()];
             task.terminal_batch(&gather(&x, &alive, dim), &mut terminal);
             let acting: Vec<usize> = alive
@@ -778,6 +781,9 @@ impl<'a> MfmcEstimator<'a> {
                         moving.push((k, i));
                     }
                 }
+            }
+            if moving.is_empty() {
+                continue;
             }
             let moved: Vec<usize> = moving.iter().map(|&(k, _)| k).collect();
             let from = gather(&states, &moved, dim);
