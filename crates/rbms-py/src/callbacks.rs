@@ -27,6 +27,7 @@ use rbms_core::task::{
     ActionSet, ModelClass, ParamSpec, PolicyClass, StateSpace, Task, TrueSystem,
 };
 
+use crate::convert::check_flags;
 use crate::guard::Guard;
 
 /// Calls into Python and rows passed, for the closing measurements and
@@ -87,13 +88,7 @@ fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<boo
             "{who} returned shape {shape:?}, expected ({n},)"
         )));
     }
-    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
-    let zero_or_one = || -> PyResult<bool> {
-        np.call_method1("isin", (&array, (0, 1)))?
-            .call_method0("all")?
-            .extract()
-    };
-    if kind != "b" && !(matches!(kind.as_str(), "i" | "u" | "f") && zero_or_one()?) {
+    if let Err(kind) = check_flags(&np, &array)? {
         return Err(PyValueError::new_err(format!(
             "{who} must return booleans (or 0/1), got dtype kind `{kind}` with other values"
         )));

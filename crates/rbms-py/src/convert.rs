@@ -134,3 +134,25 @@ pub fn value_error(e: impl std::error::Error) -> PyErr {
     }
     PyValueError::new_err(message)
 }
+
+/// Whether a numpy `array` holds flags: booleans, or numbers that are all 0
+/// or 1 (a string, an object or NaN would otherwise cast to `True`).
+/// `Err(kind)` names the dtype kind it holds instead.
+pub fn check_flags(
+    np: &Bound<'_, PyAny>,
+    array: &Bound<'_, PyAny>,
+) -> PyResult<Result<(), String>> {
+    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
+    let zero_or_one = || -> PyResult<bool> {
+        np.call_method1("isin", (array, (0, 1)))?
+            .call_method0("all")?
+            .extract()
+    };
+    Ok(
+        if kind == "b" || (matches!(kind.as_str(), "i" | "u" | "f") && zero_or_one()?) {
+            Ok(())
+        } else {
+            Err(kind)
+        },
+    )
+}

@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rbms_core::dataset::{Dataset, Transition};
 
-use crate::convert::value_error;
+use crate::convert::{check_flags, value_error};
 use crate::domain::PyDomain;
 
 /// Logged transitions `(s, a, r, s', terminated, truncated)` grouped in
@@ -88,13 +88,7 @@ fn column<'py, T: numpy::Element + Copy>(
 fn flags(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
     let np = x.py().import("numpy")?;
     let array = np.call_method1("asarray", (x,))?;
-    let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
-    let zero_or_one = || -> PyResult<bool> {
-        np.call_method1("isin", (&array, (0, 1)))?
-            .call_method0("all")?
-            .extract()
-    };
-    if kind != "b" && !(matches!(kind.as_str(), "i" | "u" | "f") && zero_or_one()?) {
+    if let Err(kind) = check_flags(&np, &array)? {
         return Err(PyValueError::new_err(format!(
             "`{name}` must hold booleans (or 0/1), got dtype kind `{kind}` with other values"
         )));
