@@ -5,7 +5,14 @@
 use std::process::Command;
 
 fn git(args: &[&str]) -> Option<String> {
-    let out = Command::new("git").args(args).output().ok()?;
+    // `--no-optional-locks`: `git status` would otherwise refresh the
+    // index it is watched through below, and the next build would see it
+    // changed.
+    let out = Command::new("git")
+        .arg("--no-optional-locks")
+        .args(args)
+        .output()
+        .ok()?;
     out.status
         .success()
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
@@ -32,7 +39,10 @@ fn main() {
         git(&["symbolic-ref", "-q", "HEAD"]).and_then(|r| git(&["rev-parse", "--git-path", &r])),
     );
     watched.extend(["build.rs", "src", "experiments", "../rbms-core/src"].map(String::from));
-    for path in watched {
+    // Cargo treats a watched path that does not exist as changed on every
+    // build (a fresh clone has no `packed-refs`), so only existing ones are
+    // watched; creating one is a ref change that also touches `HEAD`'s ref.
+    for path in watched.iter().filter(|p| std::path::Path::new(p).exists()) {
         println!("cargo:rerun-if-changed={path}");
     }
 }
