@@ -336,20 +336,47 @@ fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
         (&b.trace, b.evaluations, &b.selection)
     );
 
-    // The same settings but the rule: `margin` (with C = 0, so its steps
-    // are `always`'s) must still search afresh.
-    let mut always = s.clone();
-    always.rbms.lipschitz = Some(0.0);
-    let mut margin = always.clone();
-    margin.rbms.accept = Acceptance::Margin;
-    let shared = SharedFits::new(&data);
-    fit_shared(&d, Method::Rbms, &shared, &always, 3, &|_| {}).unwrap();
-    let (_, shared_margin) =
-        counted(&|| fit_shared(&d, Method::Rbms, &shared, &margin, 3, &|_| {}).unwrap());
-    let (_, fresh_margin) = counted(&|| fit(&d, Method::Rbms, &data, &margin, 3, &|_| {}).unwrap());
-    let (_, ml) = counted(&|| fit(&d, Method::Ml, &data, &margin, 3, &|_| {}).unwrap());
-    // Only ML's fit is reused: the search runs again.
-    assert_eq!(shared_margin, fresh_margin - ml);
+    // A search depends on the rule only through the gain a step must
+    // make: `margin` with C = 0 steps as `always` does and reuses its
+    // search exactly; with C > 0 (a positive bias bound) it searches
+    // afresh, and only ML's fit is reused.
+    for (c, reused) in [(0.0, true), (1.0, false)] {
+        let mut always = s.clone();
+        always.rbms.lipschitz = Some(c);
+        let mut margin = always.clone();
+        margin.rbms.accept = Acceptance::Margin;
+        let shared = SharedFits::new(&data);
+        let first = fit_shared(&d, Method::Rbms, &shared, &always, 3, &|_| {}).unwrap();
+        let (through, shared_margin) =
+            counted(&|| fit_shared(&d, Method::Rbms, &shared, &margin, 3, &|_| {}).unwrap());
+        let (fresh, fresh_margin) =
+            counted(&|| fit(&d, Method::Rbms, &data, &margin, 3, &|_| {}).unwrap());
+        let (_, ml) = counted(&|| fit(&d, Method::Ml, &data, &margin, 3, &|_| {}).unwrap());
+        let (through, fresh, first) = (
+            rbms_report(&through),
+            rbms_report(&fresh),
+            rbms_report(&first),
+        );
+        assert_eq!(
+            (&through.trace, &through.selection),
+            (&fresh.trace, &fresh.selection),
+            "C = {c}"
+        );
+        if reused {
+            assert_eq!(through.trace, first.trace);
+            assert!(
+                shared_margin < fresh_margin - ml,
+                "C = 0: the search ran again"
+            );
+        } else {
+            assert!(through.selection.as_ref().unwrap().margin > 0.0);
+            assert_eq!(
+                shared_margin,
+                fresh_margin - ml,
+                "C = 1: the search was reused"
+            );
+        }
+    }
 }
 
 /// Counts its calls; says it pays per call, as a Python class does.

@@ -1,0 +1,163 @@
+//! MFMC estimates of given policies from data, with the data's sparsity,
+//! bootstrap intervals and paired comparisons.
+
+use crate::dataset::Dataset;
+use crate::domains::Domain;
+use crate::mfmc::{sparsity, Exhaustion, MfmcEstimate, MfmcEstimator};
+use crate::stats::{recentred_interval, Interval};
+use crate::task::Policy;
+
+use super::{MethodError, MfmcSettings, Model, SharedFits};
+
+/// An MFMC estimate and the data's sparsity.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MfmcReport {
+    /// The estimate and its diagnostics.
+    pub estimate: MfmcEstimate,
+    /// `alpha_{pT}(D)`, when probes were asked for.
+    pub sparsity_alpha_pt: Option<f64>,
+    /// The bootstrap interval of the return, when resamples were asked for.
+    pub interval: Option<Interval>,
+    /// The bias bound `C alpha_pT`, when both are known.
+    pub bias_bound: Option<f64>,
+    /// The fewest logged transitions any action can be matched to.
+    pub smallest_pool: usize,
+    /// `p T`: what `p` full-horizon episodes need in every pool; with
+    /// fewer, `alpha_pT` is infinite and the estimate cannot show whether
+    /// a policy lasts the horizon (`confident` then keeps ML's fit).
+    pub full_horizon_need: usize,
+}
+
+/// Two policies estimated on the same data, start states and resamples.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Comparison {
+    /// The first policy's estimate.
+    pub first: MfmcReport,
+    /// The second's.
+    pub second: MfmcReport,
+    /// `J(first) - J(second)` on the estimator's start states.
+    pub difference: f64,
+    /// Its paired bootstrap interval, when resamples were asked for.
+    pub difference_interval: Option<Interval>,
+}
+
+/// The MFMC estimate of `policy`'s return from `data`.
+pub fn estimate(
+    domain: &dyn Domain,
+    data: &Dataset,
+    policy: &dyn Policy,
+    settings: &MfmcSettings,
+) -> Result<MfmcReport, MethodError> {
+    estimate_shared(domain, &SharedFits::new(data), policy, settings)
+}
+
+/// [`estimate`] over `shared`'s dataset with its kept MFMC index (what an
+/// experiment group's jobs call: one index serves every method's estimate).
+pub fn estimate_shared(
+    domain: &dyn Domain,
+    shared: &SharedFits<'_>,
+    policy: &dyn Policy,
+    settings: &MfmcSettings,
+) -> Result<MfmcReport, MethodError> {
+    let (mut reports, _) = estimate_all(domain, shared, &[policy], settings)?;
+    Ok(reports.remove(0))
+}
+
+/// Estimate `first` and `second` on the same start states (and, with
+/// `bootstrap`, the same resamples), with their paired difference.
+pub fn compare(
+    domain: &dyn Domain,
+    data: &Dataset,
+    first: &dyn Policy,
+    second: &dyn Policy,
+    settings: &MfmcSettings,
+) -> Result<Comparison, MethodError> {
+    let (mut reports, replicates) =
+        estimate_all(domain, &SharedFits::new(data), &[first, second], settings)?;
+    let second = reports.remove(1);
+    let first = reports.remove(0);
+    let difference = first.estimate.mean_return - second.estimate.mean_return;
+    let difference_interval = replicates.map(|r| {
+        let gains: Vec<f64> = r[0].iter().zip(&r[1]).map(|(a, b)| a - b).collect();
+        recentred_interval(difference, &gains, settings.confidence)
+    });
+    Ok(Comparison {
+        first,
+        second,
+        difference,
+        difference_interval,
+    })
+}
+
+/// Each policy's report, and the bootstrap replicates when asked for.
+#[allow(clippy::type_complexity)]
+fn estimate_all(
+    domain: &dyn Domain,
+    shared: &SharedFits<'_>,
+    policies: &[&dyn Policy],
+    settings: &MfmcSettings,
+) -> Result<(Vec<MfmcReport>, Option<Vec<Vec<f64>>>), MethodError> {
+    settings.validate()?;
+    let task = domain.task();
+    let data = shared.data();
+    let index = shared.mfmc_index(task, domain.distance())?;
+    let mfmc = MfmcEstimator::new(task, data, &index, settings.config())?;
+    let probes = settings.probes();
+    let sparsity_alpha_pt = if probes > 0 {
+        Some(sparsity(
+            data,
+            task,
+            &domain.distance(),
+            mfmc.full_horizon_need(),
+            probes,
+            settings.seed,
+        )?)
+    } else {
+        None
+    };
+    let bias_bound = sparsity_alpha_pt
+        .zip(settings.lipschitz)
+        .map(|(a, c)| a * c);
+    let replicates = (settings.bootstrap > 0)
+        .then(|| mfmc.bootstrap(policies, settings.bootstrap, settings.seed))
+        .transpose()?;
+    let reports = policies
+        .iter()
+        .enumerate()
+        .map(|(k, policy)| {
+            let estimate = mfmc.estimate(*policy)?;
+            let interval = replicates
+                .as_ref()
+                .map(|r| recentred_interval(estimate.mean_return, &r[k], settings.confidence));
+            Ok(MfmcReport {
+                estimate,
+                sparsity_alpha_pt,
+                interval,
+                bias_bound,
+                smallest_pool: index.smallest_pool(),
+                full_horizon_need: mfmc.full_horizon_need(),
+            })
+        })
+        .collect::<Result<Vec<_>, MethodError>>()?;
+    Ok((reports, replicates))
+}
+
+/// The paper's Fig. 2: the true-model policy's `episodes_p` MFMC episodes
+/// on `data` (pessimistic on exhaustion), with every match kept.
+pub fn mfmc_trace(
+    domain: &dyn Domain,
+    data: &Dataset,
+    episodes_p: usize,
+    seed: u64,
+) -> Result<MfmcEstimate, MethodError> {
+    let truth = Model::TrueModel;
+    let policy = truth.plan(domain)?;
+    let settings = MfmcSettings {
+        episodes_p,
+        on_exhausted: Exhaustion::Pessimistic,
+        seed,
+        trace: true,
+        ..MfmcSettings::default()
+    };
+    Ok(estimate(domain, data, &policy, &settings)?.estimate)
+}

@@ -1,0 +1,298 @@
+//! Every method's settings, with their defaults and range checks: what
+//! experiment files, the command line and the bindings deserialise.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{check, ConfigError};
+use crate::fit::MlFit;
+use crate::mfmc::{Exhaustion, MfmcConfig};
+use crate::search::{RbmsConfig, SearchKind};
+
+use super::Acceptance;
+
+/// Settings of the least-squares fit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MlSettings {
+    /// Levenberg-Marquardt starts (the box centre, then seeded random points).
+    pub starts: usize,
+}
+
+impl Default for MlSettings {
+    fn default() -> Self {
+        Self {
+            starts: MlFit::default().starts,
+        }
+    }
+}
+
+impl MlSettings {
+    pub(super) fn fit(&self, seed: u64) -> MlFit {
+        MlFit {
+            starts: self.starts,
+            seed,
+            ..MlFit::default()
+        }
+    }
+}
+
+/// Settings of RBMS's search and of its MFMC objective.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RbmsSettings {
+    /// The search strategy; `None`: [`SearchKind::Gradient`] (the paper's)
+    /// for model search, [`SearchKind::Compass`] for policy search (see
+    /// [`RbmsSettings::search_for`]).
+    pub search: Option<SearchKind>,
+    /// Random restarts in addition to the ML start.
+    pub restarts: usize,
+    /// Objective evaluations for the whole search.
+    pub budget: usize,
+    /// MFMC artificial episodes `p` per objective evaluation.
+    pub episodes_p: usize,
+    /// What MFMC does when the data run out during the search.
+    pub on_exhausted: Exhaustion,
+    /// Seed of the MFMC start states; the fit's seed when `None`.
+    pub mfmc_seed: Option<u64>,
+    /// When a point beats the incumbent (and the answer beats ML).
+    pub accept: Acceptance,
+    /// Bootstrap resamples of the `confident` rule's final comparison.
+    pub bootstrap: usize,
+    /// Confidence of that comparison's lower bound, in (0, 1).
+    pub confidence: f64,
+    /// A Lipschitz constant `C` of the return (the paper's bias bound
+    /// `C alpha_pT`); required by `margin`, optional for `confident`.
+    pub lipschitz: Option<f64>,
+    /// Random probes per action for `alpha_pT` (when `lipschitz` is set).
+    pub sparsity_probes: usize,
+    /// How many of the search's best distinct points are judged again on
+    /// fresh start states before one is the answer (1: the best estimate
+    /// wins, the paper's rule); `None`: see [`RbmsSettings::finalists_for`].
+    pub finalists: Option<usize>,
+    /// Independent estimates per finalist in that second judgement, each
+    /// like the search's (`episodes_p` episodes, its own removal state) on
+    /// fresh start states; their episodes are pooled.
+    pub finalist_replicates: usize,
+}
+
+impl Default for RbmsSettings {
+    fn default() -> Self {
+        let search = RbmsConfig::default();
+        Self {
+            search: None,
+            restarts: search.restarts,
+            budget: search.budget,
+            episodes_p: MfmcConfig::default().episodes,
+            on_exhausted: Exhaustion::Pessimistic,
+            mfmc_seed: None,
+            accept: Acceptance::default(),
+            bootstrap: DEFAULT_BOOTSTRAP,
+            confidence: DEFAULT_CONFIDENCE,
+            lipschitz: None,
+            sparsity_probes: DEFAULT_SPARSITY_PROBES,
+            finalists: None,
+            finalist_replicates: DEFAULT_FINALIST_REPLICATES,
+        }
+    }
+}
+
+/// Policy search's finalists when a caller does not say.
+pub const DEFAULT_POLICY_FINALISTS: usize = 10;
+/// Replicate estimates per finalist when a caller does not say.
+pub const DEFAULT_FINALIST_REPLICATES: usize = 5;
+
+/// Bootstrap resamples when a caller does not say: enough for a 95 %
+/// one-sided bound to rest on 10 replicates in its tail.
+pub const DEFAULT_BOOTSTRAP: usize = 200;
+/// Confidence of intervals and bounds when a caller does not say.
+pub const DEFAULT_CONFIDENCE: f64 = 0.95;
+/// Random probes per action for `alpha_pT` when the bias bound is needed.
+pub const DEFAULT_SPARSITY_PROBES: usize = 20;
+
+/// Check the settings of a bootstrap interval, naming the field.
+fn check_bootstrap(
+    resamples: usize,
+    confidence: f64,
+    lipschitz: Option<f64>,
+) -> Result<(), ConfigError> {
+    check(resamples >= 1, "bootstrap", "must be >= 1")?;
+    check(
+        confidence > 0.0 && confidence < 1.0,
+        "confidence",
+        "must be in (0, 1)",
+    )?;
+    check(
+        lipschitz.is_none_or(|c| c.is_finite() && c >= 0.0),
+        "lipschitz",
+        "must be finite and >= 0",
+    )
+}
+
+impl RbmsSettings {
+    /// The strategy a search over models (`policies == false`) or policies
+    /// runs. Policy search defaults to compass search because it found
+    /// better policies: mountain car c = 0.005, 2500 episodes, seeds 1-4,
+    /// true returns -118, -118, -209, -115 against gradient ascent's -242,
+    /// -149, -125, -238 (the switching line's J has wide flat plateaus,
+    /// where central differences see no slope).
+    pub fn search_for(&self, policies: bool) -> SearchKind {
+        self.search.unwrap_or(if policies {
+            SearchKind::Compass
+        } else {
+            SearchKind::Gradient
+        })
+    }
+
+    /// How many finalists a search over models or policies judges again.
+    /// The search's best estimate is the maximum of ~150 noisy ones on the
+    /// same 10 start states, so it is biased up (the winner's curse);
+    /// judging the best 10 distinct points again on fresh start states
+    /// took policy search on mountain car (c = 0.005, 2500 episodes) from
+    /// true returns -180.6 and -235.9 to about -120 on the two seeds where
+    /// the curse had struck (5 and 10 of Fig. 3(a)). A finalist costs a
+    /// few MFMC estimates for a policy but a plan for a model, and model
+    /// search's figures are the paper's rule: 1 there.
+    pub fn finalists_for(&self, policies: bool) -> usize {
+        self.finalists.unwrap_or(if policies {
+            DEFAULT_POLICY_FINALISTS
+        } else {
+            1
+        })
+    }
+
+    /// The MFMC estimator of the search's objective, its start states
+    /// drawn from `seed`.
+    pub fn mfmc_config(&self, seed: u64) -> MfmcConfig {
+        MfmcConfig {
+            episodes: self.episodes_p,
+            on_exhausted: self.on_exhausted,
+            seed,
+            trace: false,
+        }
+    }
+
+    /// These settings with the acceptance rule set aside (as `always`):
+    /// what a search depends on besides the rule's step margin.
+    pub(super) fn without_rule(&self) -> Self {
+        Self {
+            accept: Acceptance::Always,
+            ..self.clone()
+        }
+    }
+
+    /// Check the ranges, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.budget >= 1, "budget", "must be >= 1")?;
+        check(
+            self.finalists.is_none_or(|k| k >= 1),
+            "finalists",
+            "must be >= 1",
+        )?;
+        check(
+            self.finalist_replicates >= 1,
+            "finalist_replicates",
+            "must be >= 1",
+        )?;
+        check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
+        check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
+        check(
+            !self.accept.rule().needs_lipschitz() || self.lipschitz.is_some(),
+            "lipschitz",
+            &format!("is required by accept = {}", self.accept),
+        )?;
+        check(
+            self.lipschitz.is_none() || self.sparsity_probes >= 1,
+            "sparsity_probes",
+            "must be >= 1 when lipschitz is set",
+        )
+    }
+}
+
+/// Settings of every method; each method reads the part it needs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MethodSettings {
+    /// The least-squares fit (ML, trimmed ML, and RBMS's ML start).
+    pub ml: MlSettings,
+    /// RBMS.
+    pub rbms: RbmsSettings,
+}
+
+impl MethodSettings {
+    /// Check the ranges, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.ml.starts >= 1, "starts", "must be >= 1")?;
+        self.rbms.validate()
+    }
+}
+
+/// Settings of an MFMC estimate of one policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MfmcSettings {
+    /// Artificial episodes `p`.
+    pub episodes_p: usize,
+    /// What happens when the data run out.
+    pub on_exhausted: Exhaustion,
+    /// Seed of the start states.
+    pub seed: u64,
+    /// Random probes per action for the data's `k`-sparsity `alpha_{pT}`
+    /// (0: not estimated, unless `lipschitz` asks for the bias bound:
+    /// then [`DEFAULT_SPARSITY_PROBES`]).
+    pub sparsity_probes: usize,
+    /// Keep every match (for plots).
+    pub trace: bool,
+    /// Bootstrap resamples of the logged episodes for a confidence
+    /// interval (0: none).
+    pub bootstrap: usize,
+    /// The interval's confidence, in (0, 1).
+    pub confidence: f64,
+    /// A Lipschitz constant `C` of the return: with `alpha_pT`, the bias
+    /// bound `C alpha_pT` is reported.
+    pub lipschitz: Option<f64>,
+}
+
+impl MfmcSettings {
+    /// The estimator's configuration.
+    pub fn config(&self) -> MfmcConfig {
+        MfmcConfig {
+            episodes: self.episodes_p,
+            on_exhausted: self.on_exhausted,
+            seed: self.seed,
+            trace: self.trace,
+        }
+    }
+
+    /// Check the ranges, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
+        // Without resamples the interval settings are unused; `bootstrap`
+        // itself is then checked as if it were 1.
+        check_bootstrap(self.bootstrap.max(1), self.confidence, self.lipschitz)
+    }
+
+    /// Probes for `alpha_pT`: as set, or the default when only the bias
+    /// bound asks for it.
+    pub(super) fn probes(&self) -> usize {
+        match (self.sparsity_probes, self.lipschitz) {
+            (0, Some(_)) => DEFAULT_SPARSITY_PROBES,
+            (n, _) => n,
+        }
+    }
+}
+
+impl Default for MfmcSettings {
+    fn default() -> Self {
+        let config = MfmcConfig::default();
+        Self {
+            episodes_p: config.episodes,
+            on_exhausted: config.on_exhausted,
+            seed: config.seed,
+            sparsity_probes: 0,
+            trace: config.trace,
+            bootstrap: 0,
+            confidence: DEFAULT_CONFIDENCE,
+            lipschitz: None,
+        }
+    }
+}

@@ -1,0 +1,188 @@
+//! [`SharedFits`]: the deterministic work the methods of one dataset
+//! share, each kept with the key it was computed for.
+
+use std::borrow::Cow;
+
+use crate::dataset::Dataset;
+use crate::distance::DistanceSpec;
+use crate::mfmc::{MfmcError, MfmcIndex};
+use crate::search::RbmsResult;
+use crate::task::{ModelClass, StateSpace, Task};
+
+use super::{ml_fit, MethodError, MlReport, MlSettings, RbmsSettings};
+
+/// A dataset and the deterministic work several methods on it share: ML's
+/// fit, MFMC's index of the data and RBMS's search.
+///
+/// The methods of one experiment group start from ML's fit of the same
+/// data (ML itself, RBMS's start and baseline, the safe rule's, policy
+/// search's baseline), every method's MFMC estimates use the same index
+/// (built per job, its kd-trees were a tenth of a mountain-car group's
+/// work), and `rbms` and `rbms-safe` run the same search (`confident`
+/// judges only the search's answer). Each is deterministic in what it is keyed by, so
+/// one computation serves them all with the same numbers. A result is
+/// kept with its key; a call with another key computes afresh (and keeps
+/// the first).
+pub struct SharedFits<'a> {
+    data: &'a Dataset,
+    ml: Kept<(String, MlSettings, u64), (Vec<f64>, MlReport)>,
+    index: Kept<IndexKey, MfmcIndex>,
+    pub(super) search: Kept<SearchKey, RbmsResult>,
+}
+
+/// What MFMC's index of a dataset depends on besides the data: the
+/// distance and the task's action values (one tree per action when
+/// actions must match, the values as a coordinate when weighted).
+type IndexKey = (DistanceSpec, Vec<f64>);
+
+/// What a search's result depends on: the space searched (the model or
+/// policy class's name), the settings with the acceptance rule set aside
+/// ([`RbmsSettings::without_rule`]), the gain a step must make (the rule's
+/// step margin, as bits), the first point and the seed.
+type SearchKey = (String, RbmsSettings, u64, Vec<f64>, u64);
+
+/// One computed value and the key it was computed for.
+pub(super) struct Kept<K, V>(std::sync::OnceLock<(K, V)>);
+
+impl<K: PartialEq, V: Clone> Kept<K, V> {
+    fn new() -> Self {
+        Self(std::sync::OnceLock::new())
+    }
+
+    /// The kept value if it was computed for `key`, else `compute()`'s
+    /// (kept when nothing is yet; borrowed then too). Errors are never kept.
+    pub(super) fn get_or_compute<E>(
+        &self,
+        key: K,
+        compute: impl FnOnce() -> Result<V, E>,
+    ) -> Result<Cow<'_, V>, E> {
+        if let Some((kept, value)) = self.0.get() {
+            if *kept == key {
+                return Ok(Cow::Borrowed(value));
+            }
+            return compute().map(Cow::Owned);
+        }
+        let value = compute()?;
+        match self.0.set((key, value)) {
+            Ok(()) => Ok(Cow::Borrowed(&self.0.get().expect("just set").1)),
+            // Another thread kept its value first: this one is still ours.
+            Err((_, value)) => Ok(Cow::Owned(value)),
+        }
+    }
+}
+
+impl<'a> SharedFits<'a> {
+    /// `data`, with nothing computed yet.
+    pub fn new(data: &'a Dataset) -> Self {
+        Self {
+            data,
+            ml: Kept::new(),
+            index: Kept::new(),
+            search: Kept::new(),
+        }
+    }
+
+    /// The dataset.
+    pub fn data(&self) -> &'a Dataset {
+        self.data
+    }
+
+    /// ML's fit of `class` to the whole dataset: the kept one when it was
+    /// computed for the same class, settings and seed.
+    pub(super) fn ml_fit(
+        &self,
+        space: &StateSpace,
+        class: &dyn ModelClass,
+        settings: &MlSettings,
+        seed: u64,
+    ) -> Result<(Vec<f64>, MlReport), MethodError> {
+        let key = (class.name().to_string(), settings.clone(), seed);
+        self.ml
+            .get_or_compute(key, || ml_fit(space, class, self.data, settings, seed))
+            .map(Cow::into_owned)
+    }
+
+    /// MFMC's index of the dataset for `task` under `distance`: the kept
+    /// one when it was built for the same distance and action values.
+    pub(super) fn mfmc_index(
+        &self,
+        task: &dyn Task,
+        distance: DistanceSpec,
+    ) -> Result<Cow<'_, MfmcIndex>, MfmcError> {
+        let key = (distance.clone(), task.actions().values().to_vec());
+        self.index
+            .get_or_compute(key, || MfmcIndex::new(self.data, task, distance))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+    use crate::domains::Domain;
+    use crate::method::{
+        estimate, estimate_shared, fit, fit_shared, Acceptance, FitReport, Method, MethodSettings,
+        MfmcSettings,
+    };
+
+    /// The methods of one group estimate over one index of their data
+    /// (the RBMS lines' searches and every job's record): asking again with the same distance and actions returns the
+    /// kept index itself (nothing is rebuilt), another distance gets its
+    /// own and the kept one stays, and fits and estimates through the
+    /// shared index are those of fresh ones (the sharing is exact).
+    #[test]
+    fn the_methods_of_a_group_share_one_mfmc_index() {
+        let d = MountainCarDomain::new(MountainCarConfig {
+            grid_x: 40,
+            grid_v: 30,
+            ..Default::default()
+        })
+        .unwrap();
+        let data = d.simulator().unwrap().collect(20, 1);
+        let shared = SharedFits::new(&data);
+        let task = d.task();
+        let first = shared.mfmc_index(task, d.distance()).unwrap();
+        let again = shared.mfmc_index(task, d.distance()).unwrap();
+        let (Cow::Borrowed(a), Cow::Borrowed(b)) = (&first, &again) else {
+            panic!("the kept index was not lent")
+        };
+        assert!(std::ptr::eq(*a, *b), "the index was built twice");
+        let mut other = d.distance();
+        other.weights[0] *= 2.0;
+        assert!(matches!(
+            shared.mfmc_index(task, other).unwrap(),
+            Cow::Owned(_)
+        ));
+        let kept = shared.mfmc_index(task, d.distance()).unwrap();
+        assert!(matches!(kept, Cow::Borrowed(k) if std::ptr::eq(k, *a)));
+
+        let settings = MethodSettings {
+            rbms: RbmsSettings {
+                budget: 10,
+                restarts: 1,
+                accept: Acceptance::Always,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        for method in [Method::Rbms, Method::RbmsSafe, Method::RbmsPs] {
+            let through = fit_shared(&d, method, &shared, &settings, 2, &|_| {}).unwrap();
+            let fresh = fit(&d, method, &data, &settings, 2, &|_| {}).unwrap();
+            assert_eq!(through.model, fresh.model, "{method:?}");
+            let (FitReport::Rbms(a), FitReport::Rbms(b)) = (&through.report, &fresh.report) else {
+                panic!("RBMS reports")
+            };
+            assert_eq!((&a.trace, &a.mfmc), (&b.trace, &b.mfmc), "{method:?}");
+            let policy = through.model.plan(&d).unwrap();
+            let mfmc = MfmcSettings {
+                seed: 3,
+                ..MfmcSettings::default()
+            };
+            assert_eq!(
+                estimate_shared(&d, &shared, &policy, &mfmc).unwrap(),
+                estimate(&d, &data, &policy, &mfmc).unwrap(),
+                "{method:?}"
+            );
+        }
+    }
+}
