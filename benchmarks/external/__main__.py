@@ -8,6 +8,7 @@ at will: finished jobs are skipped.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -19,6 +20,27 @@ def _names(text: str):
     return [t for t in text.split(",") if t]
 
 
+def _numbers(text: str):
+    try:
+        return tuple(int(t) for t in text.split(",") if t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _narrowed(profile, field: str, given):
+    """``profile`` with ``field`` (episodes or seeds) cut to ``given``, which
+    must be among the profile's own: a shard of a profile writes rows that
+    are the profile's, so shards share one store."""
+    if given is None:
+        return profile
+    own = getattr(profile, field)
+    extra = [v for v in given if v not in own]
+    if extra or not given:
+        raise ValueError(f"--{field} must name some of the {profile.name} profile's {field} "
+                         f"({', '.join(map(str, own))}), got {', '.join(map(str, given)) or 'none'}")
+    return dataclasses.replace(profile, **{field: tuple(v for v in own if v in given)})
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.external", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -27,6 +49,9 @@ def main(argv=None) -> int:
     parser.add_argument("--systems", type=_names, help=f"comma-separated, of {', '.join(SYSTEMS)} "
                         "(default: the profile's)")
     parser.add_argument("--classes", type=_names, help="comma-separated model class names (default: all)")
+    parser.add_argument("--episodes", type=_numbers,
+                        help="comma-separated data sizes, some of the profile's (default: all of them)")
+    parser.add_argument("--seeds", type=_numbers, help="comma-separated seeds, some of the profile's (default: all)")
     parser.add_argument("--rules", type=_names, default=[],
                         help="extra RBMS accept rules to run besides always and the default, e.g. confident")
     parser.add_argument("--summary-only", action="store_true", help="rewrite the summary and plots; run nothing")
@@ -34,7 +59,8 @@ def main(argv=None) -> int:
     if args.summary_only:
         return 0 if summarise(args.out, args.profile) else 1
     try:
-        run(PROFILES[args.profile], args.out, systems=args.systems, classes=args.classes, rules=args.rules,
+        profile = _narrowed(_narrowed(PROFILES[args.profile], "episodes", args.episodes), "seeds", args.seeds)
+        run(profile, args.out, systems=args.systems, classes=args.classes, rules=args.rules,
             log=lambda line: print(line, flush=True))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

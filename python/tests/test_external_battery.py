@@ -176,3 +176,18 @@ def test_default_rule_keeps_rbms_gain_with_the_textbook_cart_pole(tmp_path):
     for better in (always, default):
         se = np.hypot(float(better["true_se"]), float(ml["true_se"]))
         assert float(better["true_return"]) - float(ml["true_return"]) > max(2 * se, 0.01 * (hi - lo)), (ml, better)
+
+
+def test_a_shard_of_a_profile_runs_some_of_its_sizes_and_seeds_and_nothing_else():
+    """``--episodes``/``--seeds`` cut a long profile into shards that write
+    the profile's own rows into one store; a size or seed the profile does
+    not have is an error naming what it has, not a silent extra job."""
+    from benchmarks.external.__main__ import _narrowed, main
+
+    full = battery.PROFILES["full"]
+    shard = _narrowed(_narrowed(full, "episodes", (1000, 100)), "seeds", (2,))
+    assert (shard.name, shard.episodes, shard.seeds) == ("full", (100, 1000), (2,))
+    assert shard.budget == full.budget and shard.systems == full.systems
+    with pytest.raises(ValueError, match=r"--episodes must name some of the full profile's episodes \(100, 300, 1000\), got 100, 5"):
+        _narrowed(full, "episodes", (100, 5))
+    assert main(["--profile", "full", "--out", "unused", "--seeds", "9"]) == 2
