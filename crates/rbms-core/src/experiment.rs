@@ -7,9 +7,7 @@ use std::time::Instant;
 
 use crate::dataset::Dataset;
 use crate::domains::Domain;
-use crate::method::{
-    self, fit_shared, Method, MethodError, MethodSettings, MfmcSettings, SharedFits,
-};
+use crate::method::{self, Learner, Method, MethodError, MethodSettings, MfmcSettings};
 use crate::mfmc::{Exhaustion, MfmcEstimate};
 use crate::monitor::Monitor;
 use crate::rollout::Evaluation;
@@ -57,22 +55,20 @@ pub fn training_data(
     Ok(method::simulator(domain, "collect training data from")?.collect(episodes, seed))
 }
 
-/// Run `method` on `data` (drawn with `seed`) and score it. The fit, the
-/// evaluation rollouts and the MFMC start states all derive from `seed`, on
-/// their own streams. The methods of one group share `data`, so ML's fit
-/// and MFMC's index are computed once for all of them.
+/// Run `method` on the learner's data (drawn with `seed`) and score it.
+/// The fit, the evaluation rollouts and the MFMC start states all derive
+/// from `seed`, on their own streams. The methods of one group share one
+/// learner, so ML's fit and MFMC's index are computed once for all of them.
 pub fn run_job(
-    domain: &dyn Domain,
+    learner: &Learner<'_>,
     method: Method,
-    data: &SharedFits<'_>,
     seed: u64,
     settings: &JobSettings,
     monitor: &dyn Monitor,
 ) -> Result<JobOutcome, MethodError> {
     let started = Instant::now();
-    let fitted = fit_shared(domain, method, data, &settings.methods, seed, monitor)?;
-    let shared = data;
-    let data = shared.data();
+    let fitted = learner.fit(method, &settings.methods, seed, monitor)?;
+    let (domain, data) = (learner.domain(), learner.data());
     let policy = fitted.model.plan(domain)?;
     let evaluation = method::evaluate(domain, &policy, settings.rollouts, seed)?;
     let mfmc = if data.is_empty() {
@@ -84,7 +80,7 @@ pub fn run_job(
             seed,
             ..MfmcSettings::default()
         };
-        Some(method::estimate_shared(domain, shared, &policy, &mfmc)?.estimate)
+        Some(learner.estimate(&policy, &mfmc)?.estimate)
     };
     let (evaluations, selection) = match &fitted.report {
         method::FitReport::Rbms(r) => (Some(r.evaluations), r.selection.clone()),

@@ -15,8 +15,7 @@ use rbms_core::domains::{Domain, Simulator};
 use rbms_core::grid::{Axis, GridSpec};
 use rbms_core::lack_of_fit::FitVerdict;
 use rbms_core::method::{
-    evaluate, fit_shared, Acceptance, Fit, FitReport, Method, MethodSettings, RbmsReport,
-    RbmsSettings, SharedFits,
+    evaluate, Acceptance, Fit, FitReport, Learner, Method, MethodSettings, RbmsReport, RbmsSettings,
 };
 use rbms_core::rng::SimRng;
 use rbms_core::rollout::{StartDistribution, UniformRandom};
@@ -232,9 +231,11 @@ fn guarded_keeps_mls_exact_fit_where_mfmc_is_biased_and_confident_does_not() {
     let mut confident_lost = 0;
     for seed in [1u64, 2, 3] {
         let data = d.simulator().unwrap().collect(100, seed);
-        let shared = SharedFits::new(&data);
+        let shared = Learner::new(&d, &data);
         let run = |method, accept| {
-            let f = fit_shared(&d, method, &shared, &settings(accept), seed, &|_| {}).unwrap();
+            let f = shared
+                .fit(method, &settings(accept), seed, &|_| {})
+                .unwrap();
             let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed).unwrap();
             (f, true_return)
         };
@@ -292,7 +293,7 @@ fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
     let tolerance = 0.01 * (high - low) * HORIZON as f64;
     for seed in [1u64, 2, 3] {
         let data = d.simulator().unwrap().collect(100, seed);
-        let shared = SharedFits::new(&data);
+        let shared = Learner::new(&d, &data);
         let run = |method, accept| {
             let settings = MethodSettings {
                 rbms: RbmsSettings {
@@ -301,7 +302,7 @@ fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
                 },
                 ..MethodSettings::default()
             };
-            let f = fit_shared(&d, method, &shared, &settings, seed, &|_| {}).unwrap();
+            let f = shared.fit(method, &settings, seed, &|_| {}).unwrap();
             let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed).unwrap();
             (f, true_return)
         };

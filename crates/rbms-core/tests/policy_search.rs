@@ -154,7 +154,7 @@ fn a_domain_without_a_policy_class_cannot_run_policy_search() {
 #[test]
 fn a_job_names_a_policys_parameters_by_the_policy_class() {
     use rbms_core::experiment::{run_job, JobSettings};
-    use rbms_core::method::SharedFits;
+    use rbms_core::method::Learner;
     let d = common::domain();
     let data = d.simulator().unwrap().collect(30, 2);
     let settings = JobSettings {
@@ -162,9 +162,8 @@ fn a_job_names_a_policys_parameters_by_the_policy_class() {
         methods: settings(Acceptance::Always, 8),
     };
     let policy = run_job(
-        &d,
+        &Learner::new(&d, &data),
         Method::RbmsPs,
-        &SharedFits::new(&data),
         2,
         &settings,
         &|_| {},
@@ -172,15 +171,7 @@ fn a_job_names_a_policys_parameters_by_the_policy_class() {
     .unwrap();
     let names: Vec<_> = policy.theta.unwrap().into_keys().collect();
     assert_eq!(names, ["threshold"]);
-    let model = run_job(
-        &d,
-        Method::Ml,
-        &SharedFits::new(&data),
-        2,
-        &settings,
-        &|_| {},
-    )
-    .unwrap();
+    let model = run_job(&Learner::new(&d, &data), Method::Ml, 2, &settings, &|_| {}).unwrap();
     let names: Vec<_> = model.theta.unwrap().into_keys().collect();
     assert_eq!(names, ["gain"]);
 }
@@ -268,26 +259,26 @@ fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
 }
 
 /// The methods of one experiment group share ML's fit of their data: a
-/// second ML job on the same `SharedFits` makes no prediction at all, and
+/// second ML job on the same `Learner` makes no prediction at all, and
 /// ML's and RBMS's fits through it are those of fresh fits (the sharing is
 /// exact); another seed is fitted afresh.
 #[test]
 fn methods_of_one_group_share_one_ml_fit_exactly() {
-    use rbms_core::method::{fit_shared, SharedFits};
+    use rbms_core::method::Learner;
     let d = common::domain();
     let data = d.simulator().unwrap().collect(40, 3);
     let s = settings(Acceptance::Always, 12);
-    let shared = SharedFits::new(&data);
+    let shared = Learner::new(&d, &data);
     let before = d.predictions();
-    let ml = fit_shared(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
+    let ml = shared.fit(Method::Ml, &s, 3, &|_| {}).unwrap();
     assert!(d.predictions() > before, "the first ML job fits");
     let before = d.predictions();
-    let again = fit_shared(&d, Method::Ml, &shared, &s, 3, &|_| {}).unwrap();
+    let again = shared.fit(Method::Ml, &s, 3, &|_| {}).unwrap();
     assert_eq!(d.predictions(), before, "the second ML job refitted");
     assert_eq!(again, ml);
     assert_eq!(fit(&d, Method::Ml, &data, &s, 3, &|_| {}).unwrap(), ml);
 
-    let rbms = fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
+    let rbms = shared.fit(Method::Rbms, &s, 3, &|_| {}).unwrap();
     let fresh = fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap();
     assert_eq!(rbms.model, fresh.model);
     let (FitReport::Rbms(a), FitReport::Rbms(b)) = (&rbms.report, &fresh.report) else {
@@ -296,7 +287,7 @@ fn methods_of_one_group_share_one_ml_fit_exactly() {
     assert_eq!((&a.ml_parameters, &a.trace), (&b.ml_parameters, &b.trace));
 
     let before = d.predictions();
-    fit_shared(&d, Method::Ml, &shared, &s, 4, &|_| {}).unwrap();
+    shared.fit(Method::Ml, &s, 4, &|_| {}).unwrap();
     assert!(d.predictions() > before, "another seed must be fitted");
 }
 
@@ -307,7 +298,7 @@ fn methods_of_one_group_share_one_ml_fit_exactly() {
 /// steps, so its search is not reused.
 #[test]
 fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
-    use rbms_core::method::{fit_shared, SharedFits};
+    use rbms_core::method::Learner;
     let d = common::domain();
     let data = d.simulator().unwrap().collect(40, 3);
     let s = settings(Acceptance::Always, 12);
@@ -319,13 +310,12 @@ fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
     let (_, fresh_rbms) = counted(&|| fit(&d, Method::Rbms, &data, &s, 3, &|_| {}).unwrap());
     let (fresh, fresh_safe) =
         counted(&|| fit(&d, Method::RbmsSafe, &data, &s, 3, &|_| {}).unwrap());
-    let shared = SharedFits::new(&data);
-    fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap();
+    let shared = Learner::new(&d, &data);
+    shared.fit(Method::Rbms, &s, 3, &|_| {}).unwrap();
     // Again: what an RBMS fit spends besides ML's fit and the search (the
     // lack-of-fit residuals and the model-corrected estimates).
-    let (_, besides) = counted(&|| fit_shared(&d, Method::Rbms, &shared, &s, 3, &|_| {}).unwrap());
-    let (safe, shared_safe) =
-        counted(&|| fit_shared(&d, Method::RbmsSafe, &shared, &s, 3, &|_| {}).unwrap());
+    let (_, besides) = counted(&|| shared.fit(Method::Rbms, &s, 3, &|_| {}).unwrap());
+    let (safe, shared_safe) = counted(&|| shared.fit(Method::RbmsSafe, &s, 3, &|_| {}).unwrap());
     assert!(fresh_rbms > besides && shared_safe < fresh_safe);
     // The shared safe fit saves exactly the RBMS fit's ML fit and search.
     assert_eq!(shared_safe, fresh_safe - (fresh_rbms - besides));
@@ -345,10 +335,10 @@ fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
         always.rbms.lipschitz = Some(c);
         let mut margin = always.clone();
         margin.rbms.accept = Acceptance::Margin;
-        let shared = SharedFits::new(&data);
-        let first = fit_shared(&d, Method::Rbms, &shared, &always, 3, &|_| {}).unwrap();
+        let shared = Learner::new(&d, &data);
+        let first = shared.fit(Method::Rbms, &always, 3, &|_| {}).unwrap();
         let (through, shared_margin) =
-            counted(&|| fit_shared(&d, Method::Rbms, &shared, &margin, 3, &|_| {}).unwrap());
+            counted(&|| shared.fit(Method::Rbms, &margin, 3, &|_| {}).unwrap());
         let (fresh, fresh_margin) =
             counted(&|| fit(&d, Method::Rbms, &data, &margin, 3, &|_| {}).unwrap());
         let (_, ml) = counted(&|| fit(&d, Method::Ml, &data, &margin, 3, &|_| {}).unwrap());

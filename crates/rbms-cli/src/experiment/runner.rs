@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rbms_core::domains::registry::Registry;
 use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings};
-use rbms_core::method::{mfmc_trace, MethodSettings, SharedFits};
+use rbms_core::method::{mfmc_trace, Learner, MethodSettings};
 use rbms_core::{Domain, Method};
 
 use super::spec::{ExperimentSpec, Kind, Profile};
@@ -278,7 +278,7 @@ impl RunContext<'_> {
         .to_string();
         let data = training_data(domain, episodes, group.seed)?;
         // ML's fit of the group's data, shared by the methods that need it.
-        let shared = SharedFits::new(&data);
+        let learner = Learner::new(domain, &data);
         for &method in pending {
             if stop.load(Ordering::Relaxed) {
                 break;
@@ -321,7 +321,7 @@ impl RunContext<'_> {
                             ..MethodSettings::default()
                         },
                     };
-                    run_job(domain, m, &shared, group.seed, &job, &|_| {})
+                    run_job(&learner, m, group.seed, &job, &|_| {})
                         .map(|o| fill_from_outcome(&mut record, &o))
                         .map_err(anyhow::Error::from)
                 }

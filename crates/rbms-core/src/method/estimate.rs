@@ -7,7 +7,7 @@ use crate::mfmc::{sparsity, Exhaustion, MfmcEstimate, MfmcEstimator};
 use crate::stats::{recentred_interval, Interval};
 use crate::task::Policy;
 
-use super::{MethodError, MfmcSettings, Model, SharedFits};
+use super::{Learner, MethodError, MfmcSettings, Model};
 
 /// An MFMC estimate and the data's sparsity.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,26 +41,15 @@ pub struct Comparison {
     pub difference_interval: Option<Interval>,
 }
 
-/// The MFMC estimate of `policy`'s return from `data`.
+/// The MFMC estimate of `policy`'s return from `data` (one estimate:
+/// [`Learner::estimate`] for several over one dataset).
 pub fn estimate(
     domain: &dyn Domain,
     data: &Dataset,
     policy: &dyn Policy,
     settings: &MfmcSettings,
 ) -> Result<MfmcReport, MethodError> {
-    estimate_shared(domain, &SharedFits::new(data), policy, settings)
-}
-
-/// [`estimate`] over `shared`'s dataset with its kept MFMC index (what an
-/// experiment group's jobs call: one index serves every method's estimate).
-pub fn estimate_shared(
-    domain: &dyn Domain,
-    shared: &SharedFits<'_>,
-    policy: &dyn Policy,
-    settings: &MfmcSettings,
-) -> Result<MfmcReport, MethodError> {
-    let (mut reports, _) = estimate_all(domain, shared, &[policy], settings)?;
-    Ok(reports.remove(0))
+    Learner::new(domain, data).estimate(policy, settings)
 }
 
 /// Estimate `first` and `second` on the same start states (and, with
@@ -72,35 +61,44 @@ pub fn compare(
     second: &dyn Policy,
     settings: &MfmcSettings,
 ) -> Result<Comparison, MethodError> {
-    let (mut reports, replicates) =
-        estimate_all(domain, &SharedFits::new(data), &[first, second], settings)?;
-    let second = reports.remove(1);
-    let first = reports.remove(0);
-    let difference = first.estimate.mean_return - second.estimate.mean_return;
-    let difference_interval = replicates.map(|r| {
-        let gains: Vec<f64> = r[0].iter().zip(&r[1]).map(|(a, b)| a - b).collect();
-        recentred_interval(difference, &gains, settings.confidence)
-    });
-    Ok(Comparison {
-        first,
-        second,
-        difference,
-        difference_interval,
-    })
+    Learner::new(domain, data).compare(first, second, settings)
+}
+
+impl Comparison {
+    /// The two policies' `reports` and their paired difference, with its
+    /// interval from the bootstrap `replicates` when there are any.
+    pub(super) fn of(
+        mut reports: Vec<MfmcReport>,
+        replicates: Option<Vec<Vec<f64>>>,
+        confidence: f64,
+    ) -> Self {
+        let second = reports.remove(1);
+        let first = reports.remove(0);
+        let difference = first.estimate.mean_return - second.estimate.mean_return;
+        let difference_interval = replicates.map(|r| {
+            let gains: Vec<f64> = r[0].iter().zip(&r[1]).map(|(a, b)| a - b).collect();
+            recentred_interval(difference, &gains, confidence)
+        });
+        Comparison {
+            first,
+            second,
+            difference,
+            difference_interval,
+        }
+    }
 }
 
 /// Each policy's report, and the bootstrap replicates when asked for.
 #[allow(clippy::type_complexity)]
-fn estimate_all(
-    domain: &dyn Domain,
-    shared: &SharedFits<'_>,
+pub(super) fn estimate_all(
+    learner: &Learner<'_>,
     policies: &[&dyn Policy],
     settings: &MfmcSettings,
 ) -> Result<(Vec<MfmcReport>, Option<Vec<Vec<f64>>>), MethodError> {
     settings.validate()?;
+    let (domain, data) = (learner.domain(), learner.data());
     let task = domain.task();
-    let data = shared.data();
-    let index = shared.mfmc_index(task, domain.distance())?;
+    let index = learner.mfmc_index(task, domain.distance())?;
     let mfmc = MfmcEstimator::new(task, data, &index, settings.config())?;
     let probes = settings.probes();
     let sparsity_alpha_pt = if probes > 0 {

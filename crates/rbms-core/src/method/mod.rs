@@ -14,11 +14,11 @@
 
 mod accept;
 mod estimate;
+mod learner;
 mod policy;
 mod rbms;
 pub(crate) mod report;
 mod settings;
-mod shared;
 
 use std::time::Instant;
 
@@ -37,7 +37,8 @@ use crate::tabular::{TabularCounter, TabularModel, Unvisited};
 use crate::task::{Dynamics, ModelClass, Policy, PolicyClass, StateSpace};
 
 pub use accept::{Acceptance, UnknownAcceptance};
-pub use estimate::{compare, estimate, estimate_shared, mfmc_trace, Comparison, MfmcReport};
+pub use estimate::{compare, estimate, mfmc_trace, Comparison, MfmcReport};
+pub use learner::Learner;
 pub use policy::PlannedPolicy;
 pub use report::{
     Finalist, FitReport, MlReport, RbmsReport, SearchPoint, Selection, TabularReport,
@@ -46,7 +47,6 @@ pub use settings::{
     MethodSettings, MfmcSettings, MlSettings, RbmsSettings, DEFAULT_BOOTSTRAP, DEFAULT_CONFIDENCE,
     DEFAULT_FINALIST_REPLICATES, DEFAULT_POLICY_FINALISTS, DEFAULT_SPARSITY_PROBES,
 };
-pub use shared::SharedFits;
 
 /// The learners the paper compares, and the true-model reference.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -323,9 +323,10 @@ fn ml_fit(
     Ok((fit.theta, report))
 }
 
-/// Run `method` on `data`. `seed` drives the least-squares starts, RBMS's
-/// restarts and (unless set) its MFMC start states; `monitor` hears the
-/// evaluations used as RBMS searches and can stop it.
+/// Run `method` on `data` (one fit: [`Learner::fit`] for several on one
+/// dataset). `seed` drives the least-squares starts, RBMS's restarts and
+/// (unless set) its MFMC start states; `monitor` hears the evaluations
+/// used as RBMS searches and can stop it.
 pub fn fit(
     domain: &dyn Domain,
     method: Method,
@@ -334,80 +335,7 @@ pub fn fit(
     seed: u64,
     monitor: &dyn Monitor,
 ) -> Result<Fit, MethodError> {
-    fit_shared(
-        domain,
-        method,
-        &SharedFits::new(data),
-        settings,
-        seed,
-        monitor,
-    )
-}
-
-/// [`fit`] on `data`'s dataset, reusing (or keeping) its ML fit and RBMS
-/// search: what runs several methods on one dataset (an experiment group)
-/// calls.
-pub fn fit_shared(
-    domain: &dyn Domain,
-    method: Method,
-    data: &SharedFits<'_>,
-    settings: &MethodSettings,
-    seed: u64,
-    monitor: &dyn Monitor,
-) -> Result<Fit, MethodError> {
-    settings.validate()?;
-    let started = Instant::now();
-    let class = domain.model_class();
-    let space = domain.task().state_space();
-    let shared = data;
-    let data = shared.data();
-    let (model, report) = match method {
-        Method::TrueModel => {
-            true_dynamics(domain)?;
-            (Model::TrueModel, FitReport::TrueModel)
-        }
-        Method::Ml => {
-            let (theta, report) = shared.ml_fit(space, class, &settings.ml, seed)?;
-            (Model::Parametric(theta), FitReport::Ml(report))
-        }
-        Method::MlTrimmed => {
-            let region = domain
-                .options()
-                .relevant_region
-                .ok_or_else(|| MethodError::NoRelevantRegion(domain.name().into()))?;
-            let kept = region.apply(data);
-            if kept.is_empty() && !data.is_empty() {
-                return Err(MethodError::EmptyAfterTrim);
-            }
-            let (theta, report) = ml_fit(space, class, &kept, &settings.ml, seed)?;
-            (Model::Parametric(theta), FitReport::Ml(report))
-        }
-        Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
-            let request = rbms::RbmsRequest {
-                domain,
-                shared,
-                settings: &settings.rbms,
-                accept: method.info().accept.unwrap_or(settings.rbms.accept),
-                policies: match method {
-                    Method::RbmsPs => Some(policy_class(domain)?),
-                    _ => None,
-                },
-                seed,
-            };
-            let (start, ml_report) = shared.ml_fit(space, class, &settings.ml, seed)?;
-            let (model, report) = rbms::run(&request, start, ml_report, monitor)?;
-            (model, FitReport::Rbms(Box::new(report)))
-        }
-        Method::MlTabular => {
-            let model = tabular_model(domain, data, domain.options().unvisited)?;
-            return Ok(tabular_fit(model, started));
-        }
-    };
-    Ok(Fit {
-        method,
-        model,
-        report,
-    })
+    Learner::new(domain, data).fit(method, settings, seed, monitor)
 }
 
 /// The domain's policy class, or an error.

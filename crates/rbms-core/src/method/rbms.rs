@@ -1,6 +1,6 @@
 //! RBMS as a pipeline of stages, each a function of a few typed inputs:
 //! the objective (MFMC over the shared index, the bias bound), the search
-//! (kept in [`SharedFits`] for the methods that search alike), the
+//! (kept in the [`Learner`] for the methods that search alike), the
 //! finalists' second judgement, ML's baseline, the diagnostics every
 //! report carries (lack of fit, model-corrected estimates), the
 //! acceptance rule's decision, and the report.
@@ -8,7 +8,6 @@
 use std::borrow::Cow;
 use std::time::Instant;
 
-use crate::domains::Domain;
 use crate::lack_of_fit::{
     lack_of_fit, LackOfFit, LackOfFitConfig, OneStepResiduals, DEFAULT_LACK_OF_FIT_QUERIES,
 };
@@ -22,7 +21,7 @@ use crate::search::{
 use crate::task::{named, named_in, Bound, ParamSpec, Policy, PolicyClass};
 
 use super::accept::{Acceptance, Contender, Evidence};
-use super::shared::SharedFits;
+use super::learner::Learner;
 use super::{
     Finalist, MethodError, MlReport, Model, RbmsReport, RbmsSettings, SearchPoint, Selection,
 };
@@ -30,8 +29,7 @@ use super::{
 /// One RBMS fit's inputs: where it runs, its settings and rule, and (for
 /// policy search) the policy class searched instead of the model class.
 pub(super) struct RbmsRequest<'a> {
-    pub domain: &'a dyn Domain,
-    pub shared: &'a SharedFits<'a>,
+    pub learner: &'a Learner<'a>,
     pub settings: &'a RbmsSettings,
     pub accept: Acceptance,
     pub policies: Option<&'a dyn PolicyClass>,
@@ -50,11 +48,16 @@ pub(super) fn run(
     monitor: &dyn Monitor,
 ) -> Result<(Model, RbmsReport), MethodError> {
     let started = Instant::now();
-    let (domain, rbms) = (req.domain, req.settings);
+    let (domain, rbms) = (req.learner.domain(), req.settings);
     let task = domain.task();
-    let index = req.shared.mfmc_index(task, domain.distance())?;
+    let index = req.learner.mfmc_index(task, domain.distance())?;
     let mfmc_seed = rbms.mfmc_seed.unwrap_or(req.seed);
-    let mfmc = MfmcEstimator::new(task, req.shared.data(), &index, rbms.mfmc_config(mfmc_seed))?;
+    let mfmc = MfmcEstimator::new(
+        task,
+        req.learner.data(),
+        &index,
+        rbms.mfmc_config(mfmc_seed),
+    )?;
     let (margin, alpha_pt) = bias_bound(req, &mfmc, mfmc_seed)?;
     // Policy search plans nothing (ML's baseline plans with its own planner).
     let planner;
@@ -166,7 +169,7 @@ fn choose(
     ml: &Evaluated,
     start: &[f64],
 ) -> Result<Choice, MethodError> {
-    let (domain, data) = (cx.req.domain, cx.req.shared.data());
+    let (domain, data) = (cx.req.learner.domain(), cx.req.learner.data());
     let candidate = match cx.space {
         SearchSpace::Models { .. } => Model::Parametric(best.theta.clone()),
         SearchSpace::Policies(_) => Model::Policy(best.theta.clone()),
@@ -234,7 +237,7 @@ fn bias_bound(
     mfmc: &MfmcEstimator<'_>,
     mfmc_seed: u64,
 ) -> Result<(f64, Option<f64>), MethodError> {
-    let (rbms, domain) = (req.settings, req.domain);
+    let (rbms, domain) = (req.settings, req.learner.domain());
     let Some(c) = rbms
         .lipschitz
         .filter(|_| req.accept.rule().uses_bias_bound())
@@ -242,7 +245,7 @@ fn bias_bound(
         return Ok((0.0, None));
     };
     let alpha = sparsity(
-        req.shared.data(),
+        req.learner.data(),
         domain.task(),
         &domain.distance(),
         mfmc.full_horizon_need(),
@@ -253,7 +256,7 @@ fn bias_bound(
 }
 
 /// The search over `space` from ML's fit `start` (policy search: from the
-/// policy box's centre), kept in the request's [`SharedFits`]: every rule
+/// policy box's centre), kept in the request's [`Learner`]: every rule
 /// with the same step margin searches alike, so `rbms` and `rbms-safe`
 /// share one search.
 fn search<'s>(
@@ -285,7 +288,7 @@ fn search<'s>(
         first.clone(),
         req.seed,
     );
-    Ok(req.shared.search.get_or_compute(key, || {
+    Ok(req.learner.search.get_or_compute(key, || {
         Rbms {
             objective: &objective,
             strategy: strategy.as_ref(),
@@ -317,8 +320,8 @@ fn finalist_judges<'a>(cx: &Context<'a>) -> Result<Vec<MfmcEstimator<'a>>, Metho
                 ..rbms.mfmc_config(mfmc_seed)
             };
             Ok(MfmcEstimator::new(
-                req.domain.task(),
-                req.shared.data(),
+                req.learner.domain().task(),
+                req.learner.data(),
                 cx.index,
                 config,
             )?)
@@ -347,7 +350,7 @@ fn baseline(
         ),
         SearchSpace::Policies(_) => {
             let baseline = Model::Parametric(start.to_vec());
-            let policy = baseline.plan(cx.req.domain)?;
+            let policy = baseline.plan(cx.req.learner.domain())?;
             let estimate = |m: &MfmcEstimator<'_>| Evaluated {
                 theta: start.to_vec(),
                 outcome: m.estimate(&policy).map_err(EvaluationError::from),
@@ -373,8 +376,8 @@ fn lack_of_fit_of(cx: &Context<'_>, residuals: &OneStepResiduals) -> Option<Lack
     };
     lack_of_fit(
         residuals,
-        req.shared.data(),
-        req.domain.task(),
+        req.learner.data(),
+        req.learner.domain().task(),
         cx.index,
         &config,
     )

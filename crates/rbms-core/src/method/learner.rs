@@ -1,18 +1,29 @@
-//! [`SharedFits`]: the deterministic work the methods of one dataset
-//! share, each kept with the key it was computed for.
+//! [`Learner`]: every method and estimate over one domain and dataset,
+//! with the deterministic work they share kept with the key it was
+//! computed for.
 
 use std::borrow::Cow;
+use std::time::Instant;
 
 use crate::dataset::Dataset;
 use crate::distance::DistanceSpec;
+use crate::domains::Domain;
 use crate::mfmc::{MfmcError, MfmcIndex};
+use crate::monitor::Monitor;
 use crate::search::RbmsResult;
-use crate::task::{ModelClass, StateSpace, Task};
+use crate::task::{ModelClass, Policy, StateSpace, Task};
 
-use super::{ml_fit, MethodError, MlReport, MlSettings, RbmsSettings};
+use super::estimate::estimate_all;
+use super::{
+    ml_fit, policy_class, rbms, tabular_fit, tabular_model, true_dynamics, Comparison, Fit,
+    FitReport, Method, MethodError, MethodSettings, MfmcReport, MfmcSettings, MlReport, MlSettings,
+    Model, RbmsSettings,
+};
 
-/// A dataset and the deterministic work several methods on it share: ML's
-/// fit, MFMC's index of the data and RBMS's search.
+/// The methods over one domain and dataset ([`Learner::fit`]) and MFMC
+/// estimates of policies from the data ([`Learner::estimate`],
+/// [`Learner::compare`]), sharing the deterministic work: ML's fit,
+/// MFMC's index of the data and RBMS's search.
 ///
 /// The methods of one experiment group start from ML's fit of the same
 /// data (ML itself, RBMS's start and baseline, the safe rule's, policy
@@ -23,7 +34,8 @@ use super::{ml_fit, MethodError, MlReport, MlSettings, RbmsSettings};
 /// one computation serves them all with the same numbers. A result is
 /// kept with its key; a call with another key computes afresh (and keeps
 /// the first).
-pub struct SharedFits<'a> {
+pub struct Learner<'a> {
+    domain: &'a dyn Domain,
     data: &'a Dataset,
     ml: Kept<(String, MlSettings, u64), (Vec<f64>, MlReport)>,
     index: Kept<IndexKey, MfmcIndex>,
@@ -71,10 +83,11 @@ impl<K: PartialEq, V: Clone> Kept<K, V> {
     }
 }
 
-impl<'a> SharedFits<'a> {
-    /// `data`, with nothing computed yet.
-    pub fn new(data: &'a Dataset) -> Self {
+impl<'a> Learner<'a> {
+    /// Methods on `domain` over `data`, with nothing computed yet.
+    pub fn new(domain: &'a dyn Domain, data: &'a Dataset) -> Self {
         Self {
+            domain,
             data,
             ml: Kept::new(),
             index: Kept::new(),
@@ -82,9 +95,99 @@ impl<'a> SharedFits<'a> {
         }
     }
 
+    /// The domain.
+    pub fn domain(&self) -> &'a dyn Domain {
+        self.domain
+    }
+
     /// The dataset.
     pub fn data(&self) -> &'a Dataset {
         self.data
+    }
+
+    /// Run `method` (see [`super::fit`]), reusing the kept ML fit, index
+    /// and search where they were computed for the same settings.
+    pub fn fit(
+        &self,
+        method: Method,
+        settings: &MethodSettings,
+        seed: u64,
+        monitor: &dyn Monitor,
+    ) -> Result<Fit, MethodError> {
+        settings.validate()?;
+        let started = Instant::now();
+        let (domain, data) = (self.domain, self.data);
+        let class = domain.model_class();
+        let space = domain.task().state_space();
+        let (model, report) = match method {
+            Method::TrueModel => {
+                true_dynamics(domain)?;
+                (Model::TrueModel, FitReport::TrueModel)
+            }
+            Method::Ml => {
+                let (theta, report) = self.ml_fit(space, class, &settings.ml, seed)?;
+                (Model::Parametric(theta), FitReport::Ml(report))
+            }
+            Method::MlTrimmed => {
+                let region = domain
+                    .options()
+                    .relevant_region
+                    .ok_or_else(|| MethodError::NoRelevantRegion(domain.name().into()))?;
+                let kept = region.apply(data);
+                if kept.is_empty() && !data.is_empty() {
+                    return Err(MethodError::EmptyAfterTrim);
+                }
+                let (theta, report) = ml_fit(space, class, &kept, &settings.ml, seed)?;
+                (Model::Parametric(theta), FitReport::Ml(report))
+            }
+            Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
+                let request = rbms::RbmsRequest {
+                    learner: self,
+                    settings: &settings.rbms,
+                    accept: method.info().accept.unwrap_or(settings.rbms.accept),
+                    policies: match method {
+                        Method::RbmsPs => Some(policy_class(domain)?),
+                        _ => None,
+                    },
+                    seed,
+                };
+                let (start, ml_report) = self.ml_fit(space, class, &settings.ml, seed)?;
+                let (model, report) = rbms::run(&request, start, ml_report, monitor)?;
+                (model, FitReport::Rbms(Box::new(report)))
+            }
+            Method::MlTabular => {
+                let model = tabular_model(domain, data, domain.options().unvisited)?;
+                return Ok(tabular_fit(model, started));
+            }
+        };
+        Ok(Fit {
+            method,
+            model,
+            report,
+        })
+    }
+
+    /// The MFMC estimate of `policy`'s return from the data, over the kept
+    /// index.
+    pub fn estimate(
+        &self,
+        policy: &dyn Policy,
+        settings: &MfmcSettings,
+    ) -> Result<MfmcReport, MethodError> {
+        let (mut reports, _) = estimate_all(self, &[policy], settings)?;
+        Ok(reports.remove(0))
+    }
+
+    /// `first` and `second` estimated on the same start states (and, with
+    /// `bootstrap`, the same resamples), with their paired difference.
+    pub fn compare(
+        &self,
+        first: &dyn Policy,
+        second: &dyn Policy,
+        settings: &MfmcSettings,
+    ) -> Result<Comparison, MethodError> {
+        let (reports, replicates) = estimate_all(self, &[first, second], settings)?;
+        Ok(Comparison::of(reports, replicates, settings.confidence))
     }
 
     /// ML's fit of `class` to the whole dataset: the kept one when it was
@@ -119,11 +222,7 @@ impl<'a> SharedFits<'a> {
 mod tests {
     use super::*;
     use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
-    use crate::domains::Domain;
-    use crate::method::{
-        estimate, estimate_shared, fit, fit_shared, Acceptance, FitReport, Method, MethodSettings,
-        MfmcSettings,
-    };
+    use crate::method::{estimate, fit, Acceptance};
 
     /// The methods of one group estimate over one index of their data
     /// (the RBMS lines' searches and every job's record): asking again with the same distance and actions returns the
@@ -139,7 +238,7 @@ mod tests {
         })
         .unwrap();
         let data = d.simulator().unwrap().collect(20, 1);
-        let shared = SharedFits::new(&data);
+        let shared = Learner::new(&d, &data);
         let task = d.task();
         let first = shared.mfmc_index(task, d.distance()).unwrap();
         let again = shared.mfmc_index(task, d.distance()).unwrap();
@@ -166,7 +265,7 @@ mod tests {
             ..Default::default()
         };
         for method in [Method::Rbms, Method::RbmsSafe, Method::RbmsPs] {
-            let through = fit_shared(&d, method, &shared, &settings, 2, &|_| {}).unwrap();
+            let through = shared.fit(method, &settings, 2, &|_| {}).unwrap();
             let fresh = fit(&d, method, &data, &settings, 2, &|_| {}).unwrap();
             assert_eq!(through.model, fresh.model, "{method:?}");
             let (FitReport::Rbms(a), FitReport::Rbms(b)) = (&through.report, &fresh.report) else {
@@ -179,7 +278,7 @@ mod tests {
                 ..MfmcSettings::default()
             };
             assert_eq!(
-                estimate_shared(&d, &shared, &policy, &mfmc).unwrap(),
+                shared.estimate(&policy, &mfmc).unwrap(),
                 estimate(&d, &data, &policy, &mfmc).unwrap(),
                 "{method:?}"
             );
