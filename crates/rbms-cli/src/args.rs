@@ -7,11 +7,11 @@
 use std::path::PathBuf;
 
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
-use clap::{Args, Parser, Subcommand};
-use rbms_core::method::{Acceptance, DEFAULT_ROLLOUTS};
+use clap::{Args, CommandFactory, Parser, Subcommand};
+use rbms_core::method::{Acceptance, MethodSettings, MfmcSettings, DEFAULT_ROLLOUTS};
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::search::SearchKind;
-use rbms_core::sensitivity::DEFAULT_DRAWS;
+use rbms_core::sensitivity::{SensitivitySettings, DEFAULT_DRAWS};
 use rbms_core::Method;
 
 use crate::experiment::runner::Shard;
@@ -68,6 +68,76 @@ fn exhaustion_choice() -> impl TypedValueParser<Value = Exhaustion> {
         |_| &[],
         Exhaustion::summary,
     )
+}
+
+/// The command line, with each settings flag's default taken from the
+/// core's settings (their `Default`, the one place a default is written)
+/// and added to its help: `fit`'s from [`MethodSettings`], `mfmc`'s from
+/// [`MfmcSettings`], `sensitivity`'s from [`SensitivitySettings`]. A flag
+/// whose default depends on the method or the fit says so in its own help.
+pub fn command() -> clap::Command {
+    let defaults = [
+        ("fit", defaults_of(&MethodSettings::default())),
+        ("mfmc", defaults_of(&MfmcSettings::default())),
+        ("sensitivity", defaults_of(&SensitivitySettings::default())),
+    ];
+    defaults
+        .into_iter()
+        .fold(Cli::command(), |cmd, (name, defaults)| {
+            cmd.mut_subcommand(name, |sub| with_defaults(sub, &defaults))
+        })
+}
+
+/// A settings struct's fields and their defaults, one level of sections
+/// (`ml`, `rbms`) flattened; fields whose default is not a plain value
+/// (`null`: it depends on the fit) are left out.
+fn defaults_of(settings: &impl serde::Serialize) -> Vec<(String, String)> {
+    use serde_json::Value;
+    let plain = |(k, v): (&String, &Value)| match v {
+        Value::String(s) => Some((k.clone(), s.clone())),
+        Value::Number(_) | Value::Bool(_) => Some((k.clone(), v.to_string())),
+        _ => None,
+    };
+    let Ok(Value::Object(fields)) = serde_json::to_value(settings) else {
+        return Vec::new();
+    };
+    let mut out: Vec<(String, String)> = fields.iter().filter_map(plain).collect();
+    for section in fields.values().filter_map(Value::as_object) {
+        out.extend(section.iter().filter_map(plain));
+    }
+    out
+}
+
+/// `cmd` with `[default: value]` appended to the help of each argument
+/// named like a field in `defaults` (clap names an argument by its field,
+/// also in flattened groups).
+fn with_defaults(cmd: clap::Command, defaults: &[(String, String)]) -> clap::Command {
+    // Flags and arguments with a default of their own (clap shows it) are
+    // left alone.
+    let ids: Vec<String> = cmd
+        .get_arguments()
+        .filter(|a| a.get_action().takes_values() && a.get_default_values().is_empty())
+        .map(|a| a.get_id().to_string())
+        .collect();
+    ids.into_iter()
+        .filter_map(|id| {
+            let (_, value) = defaults.iter().find(|(k, _)| *k == id)?;
+            Some((id, value.clone()))
+        })
+        .fold(cmd, |cmd, (id, value)| {
+            cmd.mut_arg(id, |arg| {
+                let help = arg.get_help().map(|h| h.to_string()).unwrap_or_default();
+                let long = arg
+                    .get_long_help()
+                    .map(|h| h.to_string())
+                    .unwrap_or_else(|| help.clone());
+                let add = |text: &str| {
+                    let text = text.trim_end().trim_end_matches('.');
+                    format!("{text} [default: {value}]")
+                };
+                arg.help(add(&help)).long_help(add(&long))
+            })
+        })
 }
 
 #[derive(Parser, Debug)]
@@ -205,7 +275,7 @@ pub struct CollectArgs {
 /// MFMC settings shared by `fit --method rbms` and `mfmc`.
 #[derive(Args, Debug, Clone)]
 pub struct MfmcArgs {
-    /// Number of MFMC artificial episodes `p` [default: the core's, 10].
+    /// Number of MFMC artificial episodes `p`.
     #[arg(long = "episodes-p")]
     pub episodes_p: Option<usize>,
     /// Seed of the MFMC start states [default: `fit`: the fit's `--seed`; `mfmc`: 0].
@@ -219,20 +289,17 @@ pub struct SearchArgs {
     /// Search strategy [default: gradient; compass for rbms-ps].
     #[arg(long, value_parser = search_choice())]
     pub search: Option<SearchKind>,
-    /// Random restarts in addition to the ML start [default: 4].
+    /// Random restarts in addition to the ML start.
     #[arg(long)]
     pub restarts: Option<usize>,
-    /// Objective evaluations for the whole search [default: 200].
+    /// Objective evaluations for the whole search.
     #[arg(long)]
     pub budget: Option<usize>,
-    /// What MFMC does when the data run out during the search [default: pessimistic].
+    /// What MFMC does when the data run out during the search.
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
-    /// When the search's answer replaces ML's fit [default: guarded: a
-    /// bootstrap-confident gain on data that hold p T transitions per
-    /// action, confirmed by model-corrected MFMC, for a class whose
-    /// residuals exceed the data's noise floor; `always` is the paper's
-    /// experiments' rule].
+    /// When the search's answer replaces ML's fit (`always` is the paper's
+    /// experiments' rule).
     #[arg(long, value_parser = acceptance_choice())]
     pub accept: Option<Acceptance>,
     /// Judge the search's best K distinct points again on fresh MFMC start
@@ -241,7 +308,7 @@ pub struct SearchArgs {
     #[arg(long)]
     pub finalists: Option<usize>,
     /// Independent estimates per finalist, each like the search's on fresh
-    /// start states, pooled [default: 5].
+    /// start states, pooled.
     #[arg(long = "finalist-replicates")]
     pub finalist_replicates: Option<usize>,
     #[command(flatten)]
@@ -253,10 +320,10 @@ pub struct SearchArgs {
 /// The bootstrap interval and the bias bound.
 #[derive(Args, Debug, Clone)]
 pub struct BootstrapArgs {
-    /// Bootstrap resamples of the logged episodes [fit: 200; mfmc: none].
+    /// Bootstrap resamples of the logged episodes (`mfmc`: 0 is no interval).
     #[arg(long)]
     pub bootstrap: Option<usize>,
-    /// Confidence of the interval or bound, in (0, 1) [default: 0.95].
+    /// Confidence of the interval or bound, in (0, 1).
     #[arg(long)]
     pub confidence: Option<f64>,
     /// A Lipschitz constant C of the return: report (and require gains
@@ -275,7 +342,7 @@ pub struct FitArgs {
     /// The learner.
     #[arg(long, default_value = "ml", value_parser = method_choice())]
     pub method: Method,
-    /// Number of least-squares starts [default: 6].
+    /// Number of least-squares starts.
     #[arg(long)]
     pub starts: Option<usize>,
     /// Seed of the random least-squares starts, RBMS restarts and (unless
@@ -323,7 +390,7 @@ pub struct MfmcCmdArgs {
     pub model: String,
     #[command(flatten)]
     pub mfmc: MfmcArgs,
-    /// What MFMC does when the data run out [default: fail].
+    /// What MFMC does when the data run out.
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
     /// Also estimate the data's k-sparsity alpha_{pT} from this many random probes per action (0: skip; 20 when --lipschitz is given).
@@ -357,7 +424,7 @@ pub struct SensitivityArgs {
     /// True-system rollouts per draw (0: never use the simulator, as on a rig).
     #[arg(long, default_value_t = DEFAULT_ROLLOUTS)]
     pub rollouts: usize,
-    /// Number of MFMC artificial episodes `p` [default: the core's, 10].
+    /// Number of MFMC artificial episodes `p`.
     #[arg(long = "episodes-p")]
     pub episodes_p: Option<usize>,
     /// Also report the fraction of draws whose return is at least this

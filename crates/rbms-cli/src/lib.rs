@@ -26,7 +26,6 @@ mod settings;
 
 use std::ffi::OsString;
 
-use clap::Parser;
 use rbms_core::domains::registry::Registry;
 
 pub use args::Cli;
@@ -43,7 +42,10 @@ where
     I: IntoIterator<Item = T>,
     T: Into<OsString> + Clone,
 {
-    let cli = match Cli::try_parse_from(args) {
+    let parsed = args::command()
+        .try_get_matches_from(args)
+        .and_then(|matches| <Cli as clap::FromArgMatches>::from_arg_matches(&matches));
+    let cli = match parsed {
         Ok(cli) => cli,
         Err(e) => {
             let _ = e.print();

@@ -1059,6 +1059,63 @@ fn help_works_for_every_subcommand() {
     assert!(ok(d, &["--version"]).contains("rbms"));
 }
 
+/// The defaults the help shows are the core's (written once, in its
+/// settings' `Default`), per command: a changed default cannot leave a
+/// stale help text behind, and `fit` and `mfmc` show their own.
+#[test]
+fn help_shows_the_cores_defaults() {
+    use rbms_core::method::{MethodSettings, MfmcSettings};
+    let dir = tempdir();
+    let d = dir.path();
+    // Each flag's help paragraph, on one line.
+    let paragraph = |help: &str, flag: &str| -> String {
+        let start = help
+            .find(&format!("--{flag} <"))
+            .unwrap_or_else(|| panic!("no --{flag}:\n{help}"));
+        let rest = &help[start..];
+        let end = rest[1..].find("\n      --").map_or(rest.len(), |e| e + 1);
+        rest[..end].split_whitespace().collect::<Vec<_>>().join(" ")
+    };
+    let fit = ok(d, &["fit", "--help"]);
+    let m = MethodSettings::default();
+    for (flag, value) in [
+        ("starts", m.ml.starts.to_string()),
+        ("restarts", m.rbms.restarts.to_string()),
+        ("budget", m.rbms.budget.to_string()),
+        ("episodes-p", m.rbms.episodes_p.to_string()),
+        ("on-exhausted", m.rbms.on_exhausted.name().to_string()),
+        ("accept", m.rbms.accept.name().to_string()),
+        ("bootstrap", m.rbms.bootstrap.to_string()),
+        ("confidence", m.rbms.confidence.to_string()),
+        (
+            "finalist-replicates",
+            m.rbms.finalist_replicates.to_string(),
+        ),
+    ] {
+        let p = paragraph(&fit, flag);
+        assert!(
+            p.contains(&format!("[default: {value}]")),
+            "fit --{flag}: {p}"
+        );
+        assert_eq!(p.matches("[default:").count(), 1, "fit --{flag}: {p}");
+    }
+    let mfmc = ok(d, &["mfmc", "--help"]);
+    let s = MfmcSettings::default();
+    for (flag, value) in [
+        ("on-exhausted", s.on_exhausted.name().to_string()),
+        ("bootstrap", s.bootstrap.to_string()),
+        ("episodes-p", s.episodes_p.to_string()),
+    ] {
+        let p = paragraph(&mfmc, flag);
+        assert!(
+            p.contains(&format!("[default: {value}]")),
+            "mfmc --{flag}: {p}"
+        );
+    }
+    // A default that depends on the method says so instead.
+    assert!(paragraph(&fit, "finalists").contains("10 for rbms-ps"));
+}
+
 /// A coarse grid and short horizon keep RBMS runs in tests to a second.
 const SMALL: [&str; 6] = [
     "--set",

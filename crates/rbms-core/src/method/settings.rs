@@ -219,6 +219,22 @@ pub struct MethodSettings {
 }
 
 impl MethodSettings {
+    /// Every setting's section (`ml`, `rbms`), name and default, read from
+    /// the defaults' own serialisation so that the list cannot drift from
+    /// the structs: what the command line's help and the bindings' keyword
+    /// arguments are built from. `null`: the default depends on the method
+    /// or the fit (see the field's documentation).
+    pub fn defaults() -> Vec<(&'static str, String, serde_json::Value)> {
+        let all = serde_json::to_value(Self::default()).expect("settings serialise");
+        ["ml", "rbms"]
+            .into_iter()
+            .flat_map(|section| {
+                let fields = all[section].as_object().cloned().unwrap_or_default();
+                fields.into_iter().map(move |(k, v)| (section, k, v))
+            })
+            .collect()
+    }
+
     /// Check the ranges, naming the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.ml.starts >= 1, "starts", "must be >= 1")?;
