@@ -9,17 +9,15 @@
 //! std::process::exit(rbms::main_with(&registry));
 //! ```
 //!
-//! All numeric work lives in `rbms-core`; this crate parses arguments
+//! All numeric work lives in `rbms-core` and the file formats (datasets,
+//! model files, atomic writes) in `rbms-io`; this crate parses arguments
 //! (`args`), converts them to core settings (`settings`), runs one module
-//! per command (`commands`), reads and writes files (`dataset_file`,
-//! `model_file`, `experiment::store`), and prints (`render`, `plot`).
+//! per command (`commands`), stores experiments (`experiment::store`), and
+//! prints (`render`, `plot`).
 
 mod args;
-mod atomic;
 mod commands;
-pub mod dataset_file;
 mod experiment;
-pub mod model_file;
 mod plot;
 mod render;
 mod settings;

@@ -5,8 +5,8 @@
 //! phase-space plots of MFMC artificial episodes (the paper's Fig. 2). Text is
 //! drawn with the bundled DejaVu Sans font through plotters' `ab_glyph`
 //! support, so no system font libraries are needed. Every output file is
-//! written atomically (see `atomic`): rendered under a temporary name, then
-//! put in the target's place.
+//! written atomically (see `rbms_io::atomic`): rendered under a temporary
+//! name, then put in the target's place.
 
 use std::ffi::OsString;
 use std::fs::File;
@@ -20,8 +20,7 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::register_font;
-
-use crate::atomic::{self, write_atomically};
+use rbms_io::atomic::{self, write_atomically};
 
 /// One method's curve: points (x, mean, standard error).
 #[derive(Debug, Clone, PartialEq)]
@@ -231,7 +230,7 @@ fn write_png(path: &Path, size: (u32, u32), scene: &impl Scene) -> Result<()> {
             .with_context(|| format!("cannot write {}", tmp.display()))
     })();
     match drawn {
-        Ok(()) => atomic::commit(&tmp, path),
+        Ok(()) => Ok(atomic::commit(&tmp, path)?),
         Err(e) => {
             let _ = std::fs::remove_file(&tmp);
             Err(e)
@@ -246,10 +245,7 @@ fn write_svg(path: &Path, size: (u32, u32), scene: &impl Scene) -> Result<()> {
         scene.draw(&root)?;
         root.present().map_err(plot_error)?;
     }
-    write_atomically(path, |w| {
-        w.write_all(text.as_bytes())?;
-        Ok(())
-    })
+    Ok(write_atomically(path, |w| w.write_all(text.as_bytes()))?)
 }
 
 /// `<stem>.<ext>`, keeping every dot of the stem (`Path::with_extension`

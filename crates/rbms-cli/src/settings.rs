@@ -8,13 +8,9 @@ use std::path::Path;
 use anyhow::{anyhow, bail, Result};
 use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
 use rbms_core::method::{MethodSettings, MfmcSettings};
+use rbms_io::{dataset_file, ACTIONS_KEY};
 
 use crate::args::{DomainArgs, FitArgs, MfmcCmdArgs};
-use crate::dataset_file;
-
-/// The setting that holds a domain's action values, where it is
-/// configurable (a rig's own command set).
-pub const ACTIONS_KEY: &str = "actions";
 
 /// Parse `key=value` pairs; values are TOML literals (numbers, booleans,
 /// quoted strings, arrays) or, failing that, bare strings.

@@ -10,7 +10,6 @@
 use std::collections::BTreeMap;
 
 use proptest::prelude::*;
-use rbms::model_file::{DataSource, FitSection, ModelFile, FORMAT};
 use rbms_core::lack_of_fit::{FitVerdict, LackOfFit};
 use rbms_core::method::{
     Acceptance, Finalist, FitReport, Method, MlReport, RbmsReport, SearchPoint, Selection,
@@ -20,6 +19,7 @@ use rbms_core::mfmc::MfmcEstimate;
 use rbms_core::search::SearchKind;
 use rbms_core::tabular::Unvisited;
 use rbms_core::task::Named;
+use rbms_io::model_file::{DataSource, FitSection, ModelFile, FORMAT};
 
 /// Any float but NaN (NaN is never equal to itself, and no report holds
 /// one): ordinary values, infinities and the edges of the format.

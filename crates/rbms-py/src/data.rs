@@ -322,7 +322,7 @@ impl PyDataset {
     fn from_csv(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<Self> {
         let task = domain.get().domain().task();
         let data = py
-            .allow_threads(|| rbms::dataset_file::read(&path, task))
+            .allow_threads(|| rbms_io::dataset_file::read(&path, task))
             .map_err(value_error)?;
         Ok(Self::new(data, Some(path), Some(domain.unbind())))
     }
@@ -347,8 +347,8 @@ impl PyDataset {
         let domain = domain.get();
         let data = self.for_domain(domain)?;
         let task = domain.domain().task();
-        py.allow_threads(|| rbms::dataset_file::write(&path, task, &data))
-            .map_err(|e| PyValueError::new_err(format!("{e:#}")))
+        py.allow_threads(|| rbms_io::dataset_file::write(&path, task, &data))
+            .map_err(value_error)
     }
 
     /// The columns as numpy arrays: `observations`, `actions`, `rewards`,

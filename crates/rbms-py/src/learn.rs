@@ -6,7 +6,6 @@ use numpy::PyArray1;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use rbms::model_file::{DataSource, ModelFile};
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{
     self, Fit, FitReport, Method, MethodError, MethodSettings, MfmcReport, MfmcSettings, Model,
@@ -14,6 +13,7 @@ use rbms_core::method::{
 };
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::rng::{rng_for, SimRng, Stream};
+use rbms_io::model_file::{DataSource, ModelFile};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -160,7 +160,7 @@ pub fn load_fit(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> P
     let model = d
         .guard
         .run(py, || file.model(&path, &Registry::builtin(), &d.built))?
-        .map_err(|e| PyValueError::new_err(format!("{e:#}")))?;
+        .map_err(value_error)?;
     Ok(PyFit {
         fit: Fit {
             method: file.method,
@@ -233,10 +233,11 @@ impl PyFit {
                 &self.fit,
                 self.fit.report.clone(),
                 self.data.clone(),
-            )?
+            )
+            .map_err(value_error)?
             .write(&path)
+            .map_err(value_error)
         })
-        .map_err(|e| PyValueError::new_err(format!("{e:#}")))
     }
 
     fn __repr__(&self) -> String {

@@ -3,11 +3,12 @@
 use anyhow::{bail, Result};
 use rbms_core::domains::registry::Registry;
 use rbms_core::experiment::training_data;
+use rbms_io::dataset_file;
 use serde::Serialize;
 
 use crate::args::CollectArgs;
 use crate::render::print_json;
-use crate::{dataset_file, settings};
+use crate::settings;
 
 #[derive(Serialize)]
 struct CollectReport<'a> {

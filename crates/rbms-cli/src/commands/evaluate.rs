@@ -4,11 +4,12 @@ use anyhow::Result;
 use rbms_core::domains::registry::Registry;
 use rbms_core::method;
 use rbms_core::rollout::Evaluation;
+use rbms_io::model_file;
 use serde::Serialize;
 
 use crate::args::EvaluateArgs;
 use crate::render::print_json;
-use crate::{model_file, settings};
+use crate::settings;
 
 #[derive(Serialize)]
 pub struct EvaluateReport {

@@ -8,12 +8,13 @@ use rbms_core::domains::registry::Registry;
 use rbms_core::method::{self, FitReport};
 use rbms_core::task::Named;
 use rbms_core::Method;
+use rbms_io::dataset_file;
+use rbms_io::model_file::{DataSource, FitSection, ModelFile};
 use serde::Serialize;
 
 use crate::args::FitArgs;
-use crate::model_file::{DataSource, FitSection, ModelFile};
 use crate::render::{self, print_json, progress_bar, value_or_failed};
-use crate::{dataset_file, settings};
+use crate::settings;
 
 #[derive(Serialize)]
 struct FitOutput<'a> {

@@ -7,11 +7,12 @@ use rbms_core::domains::registry::Registry;
 use rbms_core::method::{self, MfmcReport};
 use rbms_core::mfmc::MfmcEstimate;
 use rbms_core::stats::Interval;
+use rbms_io::{dataset_file, model_file};
 use serde::Serialize;
 
 use crate::args::MfmcCmdArgs;
 use crate::render::print_json;
-use crate::{dataset_file, model_file, settings};
+use crate::settings;
 
 #[derive(Serialize)]
 struct Estimate<'a> {

@@ -13,13 +13,13 @@ use rbms_core::sensitivity::{
     sensitivity, Column, Draw, Judge, Score, SensitivityReport, SensitivitySettings,
 };
 use rbms_core::task::Named;
+use rbms_io::{dataset_file, write_atomically};
 use serde::Serialize;
 
 use crate::args::SensitivityArgs;
-use crate::atomic::write_atomically;
 use crate::plot::{write_histogram, HistogramFigure, HistogramSeries};
 use crate::render::{print_json, progress_bar};
-use crate::{dataset_file, settings};
+use crate::settings;
 
 /// When a poor draw (10 % quantile) gets at least this share of the best
 /// draw's true return (from the lowest possible), the parameters hardly
@@ -195,7 +195,7 @@ fn column_line(c: &Column, threshold: Option<f64>) -> String {
 }
 
 fn write_csv(path: &Path, d: &dyn Domain, r: &SensitivityReport) -> Result<()> {
-    write_atomically(path, |w| {
+    Ok(write_atomically(path, |w| -> Result<()> {
         let mut out = csv::Writer::from_writer(w);
         let mut header = vec!["draw".to_string()];
         header.extend(r.params.iter().map(|p| p.name.clone()));
@@ -240,7 +240,7 @@ fn write_csv(path: &Path, d: &dyn Domain, r: &SensitivityReport) -> Result<()> {
         }
         out.flush()?;
         Ok(())
-    })
+    })?)
 }
 
 fn write_plot(stem: &Path, domain: &str, r: &SensitivityReport) -> Result<()> {

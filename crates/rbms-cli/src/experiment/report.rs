@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Result};
 use rbms_core::stats::mean_and_standard_error;
+use rbms_io::write_atomically;
 
 use super::spec::{ExperimentSpec, Kind, Metric};
 use super::store::{Record, Status};
-use crate::atomic::write_atomically;
 use crate::plot::{
     with_extension_appended, write_line_figure, write_phase_figure, write_phase_panels, LineFigure,
     PhaseFigure, Segment, Series,
@@ -120,7 +120,7 @@ fn csv_header(spec: &ExperimentSpec) -> Vec<&'static str> {
 fn write_points(spec: &ExperimentSpec, points: &[Point], stem: &Path) -> Result<Vec<PathBuf>> {
     let csv = with_extension_appended(stem, "csv");
     let timed = spec.metric == Metric::TimeStabilised;
-    write_atomically(&csv, |w| {
+    write_atomically(&csv, |w| -> Result<()> {
         writeln!(w, "{}", csv_header(spec).join(","))?;
         for p in points {
             write!(
@@ -407,7 +407,7 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
                 bail!("no successful records of `{}` to plot", spec.name);
             }
             let csv = with_extension_appended(&stem, "csv");
-            write_atomically(&csv, |w| Ok(w.write_all(rows.as_bytes())?))?;
+            write_atomically(&csv, |w| w.write_all(rows.as_bytes()))?;
             written.push(csv);
             written.extend(if panels.len() == 1 {
                 write_phase_figure(&panels[0], &stem)?

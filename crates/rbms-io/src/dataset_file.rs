@@ -23,7 +23,7 @@ use std::rc::Rc;
 use rbms_core::dataset::check_transition;
 use rbms_core::{Dataset, DatasetError, Task, Transition};
 
-use crate::atomic::write_atomically;
+use crate::atomic::{write_atomically, WriteError};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetFileError {
@@ -176,8 +176,8 @@ pub fn declared_actions(path: &Path) -> Result<Option<Vec<f64>>, DatasetFileErro
 }
 
 /// Write a dataset (atomically).
-pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> anyhow::Result<()> {
-    write_atomically(path, |w| {
+pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> Result<(), WriteError> {
+    write_atomically(path, |w| -> std::io::Result<()> {
         writeln!(w, "{}", declaration(task))?;
         writeln!(w, "{}", header(task).join(","))?;
         for t in data.iter() {

@@ -7,26 +7,78 @@
 //! over it would replace the device with a plain file. A symbolic link is
 //! followed, so the file it points at is replaced and the link kept.
 
+use std::error::Error;
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use anyhow::{bail, Context, Result};
+/// Writing a file failed: names the file; the cause is its source.
+#[derive(Debug, thiserror::Error)]
+#[error("writing {}", path.display())]
+pub struct WriteError {
+    /// The destination.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub source: WriteFailure,
+}
+
+/// What went wrong in an atomic write, naming the file at fault: the
+/// error of [`temp_path`] and [`commit`], and the cause of a
+/// [`WriteError`].
+#[derive(Debug, thiserror::Error)]
+pub enum WriteFailure {
+    #[error("cannot create {}", tmp.display())]
+    Create {
+        tmp: PathBuf,
+        source: std::io::Error,
+    },
+    /// The content could not be produced (the `fill` closure's error).
+    #[error(transparent)]
+    Fill(Box<dyn Error + Send + Sync>),
+    /// Flushing or syncing the temporary file, or reading it back to copy
+    /// it into a device.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error("{} is a symbolic link to nothing (point it at a file or remove it)", path.display())]
+    DanglingLink { path: PathBuf },
+    #[error("cannot open {} for writing", target.display())]
+    Open {
+        target: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot write into {}", target.display())]
+    Copy {
+        target: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot move the output into {}", target.display())]
+    Rename {
+        target: PathBuf,
+        source: std::io::Error,
+    },
+}
 
 /// Write `path` through `fill`, atomically: either the whole new content is
 /// there afterwards, or the old state (no file, or the old file) is kept.
-pub fn write_atomically(
+/// `fill`'s error may be any error (an `anyhow::Error` too); it becomes
+/// the [`WriteFailure::Fill`] cause.
+pub fn write_atomically<E>(
     path: &Path,
-    fill: impl FnOnce(&mut dyn Write) -> Result<()>,
-) -> Result<()> {
-    let result = (|| -> Result<()> {
+    fill: impl FnOnce(&mut dyn Write) -> Result<(), E>,
+) -> Result<(), WriteError>
+where
+    E: Into<Box<dyn Error + Send + Sync>>,
+{
+    let result = (|| -> Result<(), WriteFailure> {
         let tmp = temp_path(path, "")?;
-        let written = (|| -> Result<()> {
-            let file =
-                File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let written = (|| -> Result<(), WriteFailure> {
+            let file = File::create(&tmp).map_err(|source| WriteFailure::Create {
+                tmp: tmp.clone(),
+                source,
+            })?;
             let mut w = BufWriter::new(file);
-            fill(&mut w)?;
+            fill(&mut w).map_err(|e| WriteFailure::Fill(e.into()))?;
             let file = w.into_inner().map_err(|e| e.into_error())?;
             file.sync_all()?;
             Ok(())
@@ -39,7 +91,10 @@ pub fn write_atomically(
             }
         }
     })();
-    result.with_context(|| format!("writing {}", path.display()))
+    result.map_err(|source| WriteError {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// A fresh temporary path for `path`'s content, ending in `suffix`, unique
@@ -47,7 +102,7 @@ pub fn write_atomically(
 /// (a symbolic link is followed) so that the rename stays on one file
 /// system, or in the system's temporary directory when the target is a
 /// device or FIFO (its directory, `/dev`, may not be writable).
-pub fn temp_path(path: &Path, suffix: &str) -> Result<PathBuf> {
+pub fn temp_path(path: &Path, suffix: &str) -> Result<PathBuf, WriteFailure> {
     static COUNTER: AtomicU64 = AtomicU64::new(0);
     let target = real_target(path)?;
     let name = target
@@ -70,20 +125,26 @@ pub fn temp_path(path: &Path, suffix: &str) -> Result<PathBuf> {
 /// place: renamed over a regular file (or where there is none), copied
 /// into anything else that can be opened for writing. `tmp` is gone
 /// afterwards, also on failure.
-pub fn commit(tmp: &Path, path: &Path) -> Result<()> {
-    let result = (|| -> Result<()> {
+pub fn commit(tmp: &Path, path: &Path) -> Result<(), WriteFailure> {
+    let result = (|| -> Result<(), WriteFailure> {
         let target = real_target(path)?;
         if is_special(&target) {
             let mut out = OpenOptions::new()
                 .write(true)
                 .open(&target)
-                .with_context(|| format!("cannot open {} for writing", target.display()))?;
-            std::io::copy(&mut File::open(tmp)?, &mut out)
-                .with_context(|| format!("cannot write into {}", target.display()))?;
+                .map_err(|source| WriteFailure::Open {
+                    target: target.clone(),
+                    source,
+                })?;
+            std::io::copy(&mut File::open(tmp)?, &mut out).map_err(|source| {
+                WriteFailure::Copy {
+                    target: target.clone(),
+                    source,
+                }
+            })?;
             Ok(())
         } else {
-            std::fs::rename(tmp, &target)
-                .with_context(|| format!("cannot move the output into {}", target.display()))
+            std::fs::rename(tmp, &target).map_err(|source| WriteFailure::Rename { target, source })
         }
     })();
     let _ = std::fs::remove_file(tmp);
@@ -96,14 +157,13 @@ fn is_special(path: &Path) -> bool {
 }
 
 /// `path`, or the file a symbolic link at `path` points at.
-fn real_target(path: &Path) -> Result<PathBuf> {
+fn real_target(path: &Path) -> Result<PathBuf, WriteFailure> {
     match std::fs::symlink_metadata(path) {
         Ok(meta) if meta.file_type().is_symlink() => match std::fs::canonicalize(path) {
             Ok(target) => Ok(target),
-            Err(_) => bail!(
-                "{} is a symbolic link to nothing (point it at a file or remove it)",
-                path.display()
-            ),
+            Err(_) => Err(WriteFailure::DanglingLink {
+                path: path.to_path_buf(),
+            }),
         },
         _ => Ok(path.to_path_buf()),
     }
@@ -116,8 +176,19 @@ mod tests {
     use std::os::unix::fs::FileTypeExt;
     use std::process::Command;
 
-    fn write_text(path: &Path, text: &str) -> Result<()> {
-        write_atomically(path, |w| Ok(w.write_all(text.as_bytes())?))
+    fn write_text(path: &Path, text: &str) -> Result<(), WriteError> {
+        write_atomically(path, |w| w.write_all(text.as_bytes()))
+    }
+
+    /// The error and its causes on one line, as the CLI prints them.
+    fn chain(e: &dyn Error) -> String {
+        let mut text = e.to_string();
+        let mut source = e.source();
+        while let Some(s) = source {
+            text = format!("{text}: {s}");
+            source = s.source();
+        }
+        text
     }
 
     fn leftovers(dir: &Path) -> Vec<String> {
@@ -145,12 +216,14 @@ mod tests {
         write_text(&path, "old").unwrap();
         let err = write_atomically(&path, |w| {
             w.write_all(b"half")?;
-            bail!("the producer failed")
+            Err(std::io::Error::other("the producer failed"))
         })
         .unwrap_err();
+        let err = chain(&err);
         assert!(
-            format!("{err:#}").contains("the producer failed"),
-            "{err:#}"
+            err.starts_with(&format!("writing {}", path.display()))
+                && err.contains("the producer failed"),
+            "{err}"
         );
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "old");
         assert!(leftovers(dir.path()).is_empty());
@@ -205,11 +278,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let link = dir.path().join("dangling.txt");
         std::os::unix::fs::symlink(dir.path().join("missing"), &link).unwrap();
-        let err = format!("{:#}", write_text(&link, "x").unwrap_err());
+        let err = chain(&write_text(&link, "x").unwrap_err());
         assert!(err.contains("symbolic link to nothing"), "{err}");
         let sub = dir.path().join("sub");
         std::fs::create_dir(&sub).unwrap();
-        let err = format!("{:#}", write_text(&sub, "x").unwrap_err());
+        let err = chain(&write_text(&sub, "x").unwrap_err());
         assert!(err.contains("sub"), "{err}");
         assert!(sub.is_dir());
         assert!(leftovers(dir.path()).is_empty());

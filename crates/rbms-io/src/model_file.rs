@@ -11,15 +11,15 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
-use rbms_core::method::{self, Fit, FitReport, Method, Model};
+use rbms_core::method::{self, Fit, FitReport, Method, MethodError, Model};
 use rbms_core::task::{check_params_in, ParamSpec};
 use rbms_core::Domain;
 use serde::{Deserialize, Serialize};
 
-use crate::atomic::write_atomically;
-use crate::settings::ACTIONS_KEY;
+use crate::atomic::{write_atomically, WriteError};
+use crate::dataset_file::DatasetFileError;
+use crate::ACTIONS_KEY;
 
 /// The format tag every model file carries: its kind and schema version.
 /// Version 2 writes non-finite report numbers as strings
@@ -52,14 +52,18 @@ struct Header {
 pub const TABULAR_CLASS: &str = "tabular";
 
 /// FNV-1a (64-bit) of a file's bytes, as 16 hex digits: identifies the
-/// dataset a tabular model must be rebuilt from.
-pub fn file_hash(path: &Path) -> Result<String> {
+/// dataset a tabular model must be rebuilt from. An error names the file
+/// ([`ModelFileError::Io`]).
+pub fn file_hash(path: &Path) -> Result<String, ModelFileError> {
     use std::io::BufRead;
-    let ctx = || format!("{}", path.display());
-    let mut r = std::io::BufReader::new(std::fs::File::open(path).with_context(ctx)?);
+    let io = |source| ModelFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut r = std::io::BufReader::new(std::fs::File::open(path).map_err(io)?);
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     loop {
-        let buf = r.fill_buf().with_context(ctx)?;
+        let buf = r.fill_buf().map_err(io)?;
         if buf.is_empty() {
             break;
         }
@@ -170,6 +174,27 @@ pub enum ModelFileError {
     PolicyMethod { path: PathBuf, method: Method },
     #[error("{path}: domain `{domain}` has no policy class to read a policy file with")]
     NoPolicyClass { path: PathBuf, domain: String },
+    /// The dataset a tabular model is rebuilt from could not be read for
+    /// its hash (the source names it).
+    #[error("{path}: the tabular model is rebuilt from its dataset")]
+    Rebuild {
+        path: PathBuf,
+        source: Box<ModelFileError>,
+    },
+    #[error("{path}: the dataset {data} has changed since the tabular model was fitted (hash {hash} != {recorded})")]
+    DataChanged {
+        path: PathBuf,
+        data: PathBuf,
+        hash: String,
+        recorded: String,
+    },
+    /// Reading the dataset a tabular model is rebuilt from.
+    #[error(transparent)]
+    Dataset(#[from] DatasetFileError),
+    /// The core's error: a fit's parameters by name, or rebuilding a
+    /// tabular model.
+    #[error(transparent)]
+    Core(#[from] MethodError),
 }
 
 impl ModelFile {
@@ -182,7 +207,7 @@ impl ModelFile {
         fit: &Fit,
         report: FitReport,
         data: DataSource,
-    ) -> Result<Self> {
+    ) -> Result<Self, ModelFileError> {
         let domain = built.domain.as_ref();
         let class = domain.model_class();
         let data_hash = match fit.model {
@@ -299,7 +324,12 @@ impl ModelFile {
     /// The model, checked against `domain`. A tabular model is rebuilt from
     /// the dataset it was fitted on (its table is a deterministic function
     /// of the data), which must not have changed since.
-    pub fn model(&self, path: &Path, registry: &Registry, built: &BuiltDomain) -> Result<Model> {
+    pub fn model(
+        &self,
+        path: &Path,
+        registry: &Registry,
+        built: &BuiltDomain,
+    ) -> Result<Model, ModelFileError> {
         self.check_domain(path, registry, built)?;
         let domain = built.domain.as_ref();
         let p = || path.to_path_buf();
@@ -308,8 +338,7 @@ impl ModelFile {
                 return Err(ModelFileError::PolicyMethod {
                     path: p(),
                     method: self.method,
-                }
-                .into());
+                });
             }
             let policies = domain
                 .policy_class()
@@ -323,39 +352,34 @@ impl ModelFile {
         match (self.method, &self.fit.report) {
             (Method::MlTabular, FitReport::Tabular(report)) => {
                 let data_path = Path::new(&self.data.path);
-                let hash = file_hash(data_path).with_context(|| {
-                    format!(
-                        "{}: the tabular model is rebuilt from its dataset",
-                        path.display()
-                    )
+                let hash = file_hash(data_path).map_err(|e| ModelFileError::Rebuild {
+                    path: p(),
+                    source: Box::new(e),
                 })?;
                 let recorded = self.fit.data_hash.as_deref().unwrap_or("none");
                 if recorded != hash {
-                    anyhow::bail!(
-                        "{}: the dataset {} has changed since the tabular model was fitted (hash {} != {})",
-                        path.display(),
-                        data_path.display(),
+                    return Err(ModelFileError::DataChanged {
+                        path: p(),
+                        data: data_path.to_path_buf(),
                         hash,
-                        recorded
-                    );
+                        recorded: recorded.into(),
+                    });
                 }
                 // Counted while the file is read, as `fit` does.
                 let model = method::tabular_model_streamed(domain, report.unvisited, |add| {
                     crate::dataset_file::read_each(data_path, domain.task(), |t| add(&t))?;
-                    Ok::<(), anyhow::Error>(())
+                    Ok::<(), ModelFileError>(())
                 })?;
                 Ok(Model::Tabular(model))
             }
             (Method::MlTabular, _) => Err(ModelFileError::Report {
                 path: p(),
                 method: self.method,
-            }
-            .into()),
+            }),
             (Method::TrueModel, _) => Err(ModelFileError::Method {
                 path: p(),
                 method: self.method,
-            }
-            .into()),
+            }),
             _ => {
                 let class = domain.model_class();
                 let theta = self.theta(path, domain, class.name(), class.params())?;
@@ -399,21 +423,103 @@ impl ModelFile {
         parse_format(&self.format).is_some_and(|(kind, _)| kind == "rbms-policy")
     }
 
-    pub fn write(&self, path: &Path) -> Result<()> {
-        write_atomically(path, |w| {
-            serde_json::to_writer_pretty(&mut *w, self)?;
-            writeln!(w)?;
-            Ok(())
-        })
+    /// Write the file (atomically).
+    pub fn write(&self, path: &Path) -> Result<(), WriteError> {
+        write_atomically(
+            path,
+            |w| -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+                serde_json::to_writer_pretty(&mut *w, self)?;
+                writeln!(w)?;
+                Ok(())
+            },
+        )
     }
 }
 
 /// The model named on the command line: `true` for the true-model
 /// planner, or a model file.
-pub fn load(spec: &str, registry: &Registry, built: &BuiltDomain) -> Result<Model> {
+pub fn load(spec: &str, registry: &Registry, built: &BuiltDomain) -> Result<Model, ModelFileError> {
     if spec == "true" {
         return Ok(Model::TrueModel);
     }
     let path = Path::new(spec);
     ModelFile::read(path)?.model(path, registry, built)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rbms_core::method::TabularReport;
+    use rbms_core::tabular::Unvisited;
+
+    /// The error and its causes on one line, as the CLI prints them.
+    fn chain(e: &dyn std::error::Error) -> String {
+        let mut text = e.to_string();
+        let mut source = e.source();
+        while let Some(s) = source {
+            text = format!("{text}: {s}");
+            source = s.source();
+        }
+        text
+    }
+
+    #[test]
+    fn a_tabular_model_names_its_dataset_when_it_is_gone_or_changed() {
+        let dir = tempfile::tempdir().unwrap();
+        let (data, path) = (dir.path().join("d.csv"), dir.path().join("m.json"));
+        let registry = Registry::builtin();
+        let built = registry.build("mountain-car", Settings::new()).unwrap();
+        let file = ModelFile {
+            format: FORMAT.into(),
+            domain: built.name.clone(),
+            domain_config: built.settings.clone(),
+            model_class: TABULAR_CLASS.into(),
+            parameters: BTreeMap::new(),
+            method: Method::MlTabular,
+            fit: FitSection {
+                report: FitReport::Tabular(TabularReport {
+                    unvisited: Unvisited::Pessimistic,
+                    visited_pairs: 1,
+                    entries: 1,
+                    memory_bytes: 1,
+                    fit_seconds: None,
+                }),
+                data_hash: Some("0123456789abcdef".into()),
+            },
+            data: DataSource {
+                path: data.display().to_string(),
+                transitions: 1,
+                episodes: 1,
+            },
+        };
+        let e = chain(&file.model(&path, &registry, &built).unwrap_err());
+        let gone = format!(
+            "{}: the tabular model is rebuilt from its dataset: {}: ",
+            path.display(),
+            data.display()
+        );
+        assert!(e.starts_with(&gone), "{e}");
+        std::fs::write(&data, "other data\n").unwrap();
+        let e = chain(&file.model(&path, &registry, &built).unwrap_err());
+        let changed = format!(
+            "{}: the dataset {} has changed since the tabular model was fitted (hash {} != 0123456789abcdef)",
+            path.display(),
+            data.display(),
+            file_hash(&data).unwrap()
+        );
+        assert_eq!(e, changed);
+        // The recorded hash right, the data bad: the dataset's own error.
+        let file = ModelFile {
+            fit: FitSection {
+                data_hash: Some(file_hash(&data).unwrap()),
+                ..file.fit.clone()
+            },
+            ..file
+        };
+        let e = chain(&file.model(&path, &registry, &built).unwrap_err());
+        assert!(
+            e.starts_with(&format!("{}: line 1: ", data.display())),
+            "{e}"
+        );
+    }
 }
