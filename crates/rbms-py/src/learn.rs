@@ -21,24 +21,6 @@ use crate::convert::{kwargs_to_map, to_py, value_error};
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
 
-/// Keyword arguments of `rbms.fit` and the settings section each sets.
-const FIT_KEYS: &[(&str, &str)] = &[
-    ("starts", "ml"),
-    ("search", "rbms"),
-    ("restarts", "rbms"),
-    ("budget", "rbms"),
-    ("episodes_p", "rbms"),
-    ("on_exhausted", "rbms"),
-    ("mfmc_seed", "rbms"),
-    ("accept", "rbms"),
-    ("bootstrap", "rbms"),
-    ("confidence", "rbms"),
-    ("lipschitz", "rbms"),
-    ("sparsity_probes", "rbms"),
-    ("finalists", "rbms"),
-    ("finalist_replicates", "rbms"),
-];
-
 /// A method's error as a Python exception: bad settings and unusable
 /// models are `ValueError`s.
 pub fn method_error(e: MethodError) -> PyErr {
@@ -110,11 +92,11 @@ pub fn fit(
     }
     let mut sections = json!({"ml": {}, "rbms": {}});
     for (key, value) in kwargs_to_map(settings)? {
-        let Some((_, section)) = FIT_KEYS.iter().find(|(k, _)| *k == key) else {
-            let known: Vec<&str> = FIT_KEYS.iter().map(|(k, _)| *k).collect();
+        let keys = MethodSettings::defaults();
+        let Some((section, _, _)) = keys.iter().find(|(_, k, _)| *k == key) else {
             return Err(PyValueError::new_err(format!(
                 "unknown setting `{key}` for fit (known: {})",
-                known.join(", ")
+                fit_keys().join(", ")
             )));
         };
         sections[section][&key] = value;
@@ -617,7 +599,11 @@ impl PyDomain {
     }
 }
 
-/// The keyword settings `rbms.fit` accepts.
-pub fn fit_keys() -> Vec<&'static str> {
-    FIT_KEYS.iter().map(|(k, _)| *k).collect()
+/// The keyword settings `rbms.fit` accepts: every ML and RBMS setting,
+/// by the core's own names.
+pub fn fit_keys() -> Vec<String> {
+    MethodSettings::defaults()
+        .into_iter()
+        .map(|(_, key, _)| key)
+        .collect()
 }

@@ -36,7 +36,7 @@ fn methods() -> Vec<&'static str> {
 
 /// The keyword settings `fit` accepts.
 #[pyfunction]
-fn fit_settings() -> Vec<&'static str> {
+fn fit_settings() -> Vec<String> {
     learn::fit_keys()
 }
 

@@ -225,13 +225,12 @@ impl MethodSettings {
     /// arguments are built from. `null`: the default depends on the method
     /// or the fit (see the field's documentation).
     pub fn defaults() -> Vec<(&'static str, String, serde_json::Value)> {
-        let all = serde_json::to_value(Self::default()).expect("settings serialise");
-        ["ml", "rbms"]
-            .into_iter()
-            .flat_map(|section| {
-                let fields = all[section].as_object().cloned().unwrap_or_default();
-                fields.into_iter().map(move |(k, v)| (section, k, v))
-            })
+        let ml = fields_in_order(&MlSettings::default());
+        let rbms = fields_in_order(&RbmsSettings::default());
+        let tag = |section: &'static str| move |(k, v)| (section, k, v);
+        ml.into_iter()
+            .map(tag("ml"))
+            .chain(rbms.into_iter().map(tag("rbms")))
             .collect()
     }
 
@@ -310,5 +309,62 @@ impl Default for MfmcSettings {
             confidence: DEFAULT_CONFIDENCE,
             lipschitz: None,
         }
+    }
+}
+
+/// A struct's fields and their values in declaration order (a JSON object
+/// read back into a map would sort them).
+fn fields_in_order(settings: &impl Serialize) -> Vec<(String, serde_json::Value)> {
+    struct Ordered(Vec<(String, serde_json::Value)>);
+    impl<'de> Deserialize<'de> for Ordered {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct Fields;
+            impl<'de> serde::de::Visitor<'de> for Fields {
+                type Value = Ordered;
+                fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                    f.write_str("a settings object")
+                }
+                fn visit_map<A: serde::de::MapAccess<'de>>(
+                    self,
+                    mut map: A,
+                ) -> Result<Ordered, A::Error> {
+                    let mut fields = Vec::new();
+                    while let Some(entry) = map.next_entry()? {
+                        fields.push(entry);
+                    }
+                    Ok(Ordered(fields))
+                }
+            }
+            d.deserialize_map(Fields)
+        }
+    }
+    let text = serde_json::to_string(settings).expect("settings serialise");
+    serde_json::from_str::<Ordered>(&text)
+        .expect("settings serialise to an object")
+        .0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The settings list the command line and the bindings are built from
+    /// is every field, in declaration order, with its default; and each
+    /// name set to its listed default reads back as the defaults.
+    #[test]
+    fn the_settings_list_is_every_field_with_its_default() {
+        let listed = MethodSettings::defaults();
+        let names: Vec<&str> = listed.iter().map(|(_, k, _)| k.as_str()).collect();
+        assert_eq!(names[..2], ["starts", "search"]);
+        assert_eq!(names.last(), Some(&"finalist_replicates"));
+        assert_eq!(listed.len(), 1 + 13);
+        let mut sections = serde_json::json!({"ml": {}, "rbms": {}});
+        for (section, key, value) in &listed {
+            sections[section][key] = value.clone();
+        }
+        let read: MethodSettings = serde_json::from_value(sections).unwrap();
+        assert_eq!(read, MethodSettings::default());
+        let budget = listed.iter().find(|(_, k, _)| k == "budget").unwrap();
+        assert_eq!(budget.2, serde_json::json!(RbmsSettings::default().budget));
     }
 }
