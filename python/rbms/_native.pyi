@@ -5,9 +5,55 @@ from typing import Any, Dict, Iterable, List, Literal, Mapping, Optional, Sequen
 
 import numpy as np
 import numpy.typing as npt
+from typing_extensions import TypedDict, Unpack
 
 _Path = Union[str, PathLike]
 _FitOrTrue = Union["Fit", str]
+
+#: A learner's name (canonical, or an alias).
+MethodName = Literal[
+    "true-model", "ml", "ml-trimmed", "rbms", "rbms-safe", "rbms-ps", "ml-tabular",
+    "true", "tabular", "policy-search",
+]
+#: When RBMS's answer replaces ML's fit.
+AcceptRule = Literal["always", "margin", "confident", "guarded"]
+#: RBMS's search strategy.
+SearchName = Literal["gradient", "compass"]
+#: What MFMC does when the data run out.
+ExhaustionRule = Literal["fail", "pessimistic"]
+
+class FitSettings(TypedDict, total=False):
+    """The keyword settings of :func:`fit`; each unset one takes the core's
+    default (``rbms fit --help`` shows them)."""
+
+    #: Least-squares starts.
+    starts: int
+    #: The search strategy (default: gradient; compass for rbms-ps).
+    search: SearchName
+    #: Random restarts in addition to the ML start.
+    restarts: int
+    #: Objective evaluations for the whole search.
+    budget: int
+    #: MFMC artificial episodes ``p`` per objective evaluation.
+    episodes_p: int
+    #: What MFMC does when the data run out during the search.
+    on_exhausted: ExhaustionRule
+    #: Seed of the MFMC start states (default: the fit's seed).
+    mfmc_seed: int
+    #: When the search's answer replaces ML's fit.
+    accept: AcceptRule
+    #: Bootstrap resamples of the final comparison.
+    bootstrap: int
+    #: Confidence of its lower bound, in (0, 1).
+    confidence: float
+    #: A Lipschitz constant ``C`` of the return (the bias bound ``2 C alpha_pT``).
+    lipschitz: float
+    #: Random probes per action for ``alpha_pT``.
+    sparsity_probes: int
+    #: Best distinct points judged again (default: 10 for rbms-ps, 1 for rbms).
+    finalists: int
+    #: Independent estimates per finalist.
+    finalist_replicates: int
 
 def domains() -> List[str]:
     """The built-in domains' names."""
@@ -219,7 +265,7 @@ class Simulation:
     def reset(self, seed: int) -> npt.NDArray[np.float64]: ...
     def step(self, action: int) -> Tuple[npt.NDArray[np.float64], float, bool, bool]: ...
 
-def fit(domain: Domain, data: Dataset, method: str = "ml", seed: int = 0, **settings: Any) -> Fit:
+def fit(domain: Domain, data: Dataset, method: MethodName = "ml", seed: int = 0, **settings: Unpack[FitSettings]) -> Fit:
     """Fit ``method`` (ml, ml-trimmed, rbms, rbms-safe, rbms-ps, ml-tabular)
     on ``data``. RBMS's ``accept`` is ``"guarded"`` (ML's fit unless the
     class misses structure in the data, the bootstrap is confident of the
@@ -237,7 +283,7 @@ def mfmc(
     data: Dataset,
     fit: _FitOrTrue,
     episodes: Optional[int] = None,
-    on_exhausted: Optional[str] = None,
+    on_exhausted: Optional[ExhaustionRule] = None,
     seed: Optional[int] = None,
     sparsity_probes: Optional[int] = None,
     bootstrap: int = 0,
@@ -255,7 +301,7 @@ def compare(
     bootstrap: int = 200,
     confidence: Optional[float] = None,
     episodes: Optional[int] = None,
-    on_exhausted: Optional[str] = None,
+    on_exhausted: Optional[ExhaustionRule] = None,
     seed: Optional[int] = None,
 ) -> Comparison:
     """Both policies on the same start states and resamples, with the
