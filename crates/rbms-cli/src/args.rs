@@ -330,6 +330,10 @@ pub struct BootstrapArgs {
     /// above) the bias bound 2 C alpha_pT.
     #[arg(long)]
     pub lipschitz: Option<f64>,
+    /// Random probes per action that estimate the data's k-sparsity
+    /// alpha_pT (`mfmc`: 0 skips it, and --lipschitz asks for 20).
+    #[arg(long = "sparsity-probes")]
+    pub sparsity_probes: Option<usize>,
 }
 
 #[derive(Args, Debug)]
@@ -393,9 +397,6 @@ pub struct MfmcCmdArgs {
     /// What MFMC does when the data run out.
     #[arg(long = "on-exhausted", value_parser = exhaustion_choice())]
     pub on_exhausted: Option<Exhaustion>,
-    /// Also estimate the data's k-sparsity alpha_{pT} from this many random probes per action (0: skip; 20 when --lipschitz is given).
-    #[arg(long = "sparsity-probes")]
-    pub sparsity_probes: Option<usize>,
     #[command(flatten)]
     pub bootstrap: BootstrapArgs,
     /// A second model (file or `true`): also estimate it on the same
@@ -462,4 +463,67 @@ pub struct DemoArgs {
     pub rollouts: usize,
     #[command(flatten)]
     pub output: OutputArgs,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The settings table of the guide: every ML and RBMS setting, its
+    /// `rbms fit` flag, its default and its help, all read from the code.
+    fn settings_table() -> String {
+        let fit = command()
+            .find_subcommand("fit")
+            .expect("fit is a subcommand")
+            .clone();
+        let mut table = String::from(
+            "<!-- Generated from the code by `cargo test -p rbms settings_table`; \
+             RBMS_BLESS=1 rewrites it. -->\n\n\
+             # Settings\n\n\
+             Every setting of ML and RBMS: its name (a keyword of Python's `rbms.fit`, \
+             and a key of a profile's `ml` or `rbms` table in an experiment file), its \
+             `rbms fit` flag and its default.\n\n\
+             | setting | section | `rbms fit` flag | default | meaning |\n|---|---|---|---|---|\n",
+        );
+        for (section, key, default) in MethodSettings::defaults() {
+            let arg = fit
+                .get_arguments()
+                .find(|a| a.get_id() == key.as_str())
+                .unwrap_or_else(|| panic!("setting `{key}` has no `rbms fit` flag"));
+            let help = arg.get_help().map(|h| h.to_string()).unwrap_or_default();
+            let (help, stated) = match help.split_once(" [default: ") {
+                Some((text, stated)) => (text.to_string(), stated.trim_end_matches(']')),
+                None => (help.clone(), ""),
+            };
+            // A default that depends on the method or the fit is the one
+            // its help states.
+            let default = match default {
+                serde_json::Value::Null if stated.is_empty() => "none".to_string(),
+                serde_json::Value::Null => stated.to_string(),
+                serde_json::Value::String(s) => format!("`{s}`"),
+                v => format!("`{v}`"),
+            };
+            let flag = arg.get_long().expect("settings flags are long");
+            table.push_str(&format!(
+                "| `{key}` | {section} | `--{flag}` | {default} | {help} |\n"
+            ));
+        }
+        table
+    }
+
+    /// The guide's settings table is the code's: a setting added, removed
+    /// or given another default fails this until the page is regenerated.
+    #[test]
+    fn the_guides_settings_table_is_current() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/settings.md");
+        let table = settings_table();
+        if std::env::var_os("RBMS_BLESS").is_some() {
+            std::fs::write(path, &table).unwrap();
+        }
+        let committed = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(
+            committed == table,
+            "docs/settings.md is stale: run RBMS_BLESS=1 cargo test -p rbms settings_table\n{table}"
+        );
+    }
 }

@@ -120,6 +120,9 @@ impl FitArgs {
             s.rbms.confidence = v;
         }
         s.rbms.lipschitz = b.lipschitz;
+        if let Some(v) = b.sparsity_probes {
+            s.rbms.sparsity_probes = v;
+        }
         s
     }
 }
@@ -145,7 +148,7 @@ impl MfmcCmdArgs {
             s.confidence = v;
         }
         s.lipschitz = b.lipschitz;
-        if let Some(v) = self.sparsity_probes {
+        if let Some(v) = b.sparsity_probes {
             s.sparsity_probes = v;
         }
         s
