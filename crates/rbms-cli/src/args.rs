@@ -61,6 +61,16 @@ fn acceptance_choice() -> impl TypedValueParser<Value = Acceptance> {
     )
 }
 
+/// A finite number: settings carry no NaN or infinity (the core would
+/// refuse them anyway; refusing them here names the flag).
+fn finite(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err("must be a finite number".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 fn exhaustion_choice() -> impl TypedValueParser<Value = Exhaustion> {
     choice(
         &Exhaustion::ALL,
@@ -273,7 +283,7 @@ pub struct CollectArgs {
 }
 
 /// MFMC settings shared by `fit --method rbms` and `mfmc`.
-#[derive(Args, Debug, Clone)]
+#[derive(Args, Debug, Clone, serde::Serialize)]
 pub struct MfmcArgs {
     /// Number of MFMC artificial episodes `p`.
     #[arg(long = "episodes-p")]
@@ -283,8 +293,10 @@ pub struct MfmcArgs {
     pub mfmc_seed: Option<u64>,
 }
 
-/// RBMS search settings; unset flags take the core's defaults.
-#[derive(Args, Debug, Clone)]
+/// RBMS search settings; unset flags take the core's defaults. Each field
+/// is named for its setting (`RbmsSettings`), which is how `fit` passes
+/// them on.
+#[derive(Args, Debug, Clone, serde::Serialize)]
 pub struct SearchArgs {
     /// Search strategy [default: gradient; compass for rbms-ps].
     #[arg(long, value_parser = search_choice())]
@@ -312,23 +324,25 @@ pub struct SearchArgs {
     #[arg(long = "finalist-replicates")]
     pub finalist_replicates: Option<usize>,
     #[command(flatten)]
+    #[serde(flatten)]
     pub mfmc: MfmcArgs,
     #[command(flatten)]
+    #[serde(flatten)]
     pub bootstrap: BootstrapArgs,
 }
 
 /// The bootstrap interval and the bias bound.
-#[derive(Args, Debug, Clone)]
+#[derive(Args, Debug, Clone, serde::Serialize)]
 pub struct BootstrapArgs {
     /// Bootstrap resamples of the logged episodes (`mfmc`: 0 is no interval).
     #[arg(long)]
     pub bootstrap: Option<usize>,
     /// Confidence of the interval or bound, in (0, 1).
-    #[arg(long)]
+    #[arg(long, value_parser = finite)]
     pub confidence: Option<f64>,
     /// A Lipschitz constant C of the return: report (and require gains
     /// above) the bias bound 2 C alpha_pT.
-    #[arg(long)]
+    #[arg(long, value_parser = finite)]
     pub lipschitz: Option<f64>,
     /// Random probes per action that estimate the data's k-sparsity
     /// alpha_pT (`mfmc`: 0 skips it, and --lipschitz asks for 20).

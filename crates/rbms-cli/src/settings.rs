@@ -80,50 +80,24 @@ pub fn build_for_data(registry: &Registry, d: &DomainArgs, data: &Path) -> Resul
 }
 
 impl FitArgs {
-    /// The methods' settings: the core's defaults under the given flags.
-    pub fn method_settings(&self) -> MethodSettings {
-        let mut s = MethodSettings::default();
-        let a = &self.rbms;
-        if let Some(v) = self.starts {
-            s.ml.starts = v;
+    /// The methods' settings: the core's defaults under the given flags,
+    /// checked. Each settings flag is named for its setting, so the flags
+    /// pass through by name ([`MethodSettings::from_named`]).
+    pub fn method_settings(&self) -> Result<MethodSettings> {
+        let mut given = given_flags(&self.rbms);
+        given.extend(self.starts.map(|v| ("starts".to_string(), v.into())));
+        Ok(MethodSettings::from_named(given)?)
+    }
+}
+
+/// The flags of `group` that were given, by their fields' names, in their
+/// settings' serialised form.
+fn given_flags(group: &impl serde::Serialize) -> Vec<(String, serde_json::Value)> {
+    match serde_json::to_value(group) {
+        Ok(serde_json::Value::Object(flags)) => {
+            flags.into_iter().filter(|(_, v)| !v.is_null()).collect()
         }
-        if let Some(v) = a.search {
-            s.rbms.search = Some(v);
-        }
-        if let Some(v) = a.restarts {
-            s.rbms.restarts = v;
-        }
-        if let Some(v) = a.budget {
-            s.rbms.budget = v;
-        }
-        if let Some(v) = a.on_exhausted {
-            s.rbms.on_exhausted = v;
-        }
-        if let Some(v) = a.mfmc.episodes_p {
-            s.rbms.episodes_p = v;
-        }
-        s.rbms.mfmc_seed = a.mfmc.mfmc_seed;
-        if let Some(v) = a.accept {
-            s.rbms.accept = v;
-        }
-        if a.finalists.is_some() {
-            s.rbms.finalists = a.finalists;
-        }
-        if let Some(v) = a.finalist_replicates {
-            s.rbms.finalist_replicates = v;
-        }
-        let b = &a.bootstrap;
-        if let Some(v) = b.bootstrap {
-            s.rbms.bootstrap = v;
-        }
-        if let Some(v) = b.confidence {
-            s.rbms.confidence = v;
-        }
-        s.rbms.lipschitz = b.lipschitz;
-        if let Some(v) = b.sparsity_probes {
-            s.rbms.sparsity_probes = v;
-        }
-        s
+        _ => Vec::new(),
     }
 }
 

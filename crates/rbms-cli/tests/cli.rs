@@ -1059,6 +1059,37 @@ fn help_works_for_every_subcommand() {
     assert!(ok(d, &["--version"]).contains("rbms"));
 }
 
+/// Settings flags reach the core by name: a bad value is an error naming
+/// the flag or the setting, never a silent default (a NaN or an infinity
+/// would otherwise read as "not given").
+#[test]
+fn bad_settings_flags_name_what_is_wrong() {
+    let dir = tempdir();
+    let d = dir.path();
+    ok(d, &["collect", "--episodes", "3", "--out", "data.csv"]);
+    let fit = |extra: &[&str]| {
+        let mut args = vec![
+            "fit", "--data", "data.csv", "--method", "rbms", "--out", "m.json",
+        ];
+        args.extend_from_slice(extra);
+        args.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    // Refused by the argument parser (clap's own error format).
+    for (flag, value) in [("--confidence", "nan"), ("--lipschitz", "inf")] {
+        let out = rbms(d, &fit(&[flag, value]));
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(flag) && err.contains("must be a finite number"),
+            "{err}"
+        );
+    }
+    fails(d, &fit(&["--confidence", "1.5"]), &["confidence", "(0, 1)"]);
+    fails(d, &fit(&["--budget", "0"]), &["budget", ">= 1"]);
+    fails(d, &fit(&["--accept", "margin"]), &["lipschitz", "margin"]);
+    assert!(!d.join("m.json").exists());
+}
+
 /// The defaults the help shows are the core's (written once, in its
 /// settings' `Default`), per command: a changed default cannot leave a
 /// stale help text behind, and `fit` and `mfmc` show their own.

@@ -14,7 +14,6 @@ use rbms_core::method::{
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::rng::{rng_for, SimRng, Stream};
 use rbms_io::model_file::{DataSource, ModelFile};
-use serde_json::json;
 use std::path::PathBuf;
 
 use crate::convert::{kwargs_to_map, to_py, value_error};
@@ -90,20 +89,8 @@ pub fn fit(
             "method true-model learns nothing; pass \"true\" to evaluate or mfmc instead",
         ));
     }
-    let mut sections = json!({"ml": {}, "rbms": {}});
-    for (key, value) in kwargs_to_map(settings)? {
-        let keys = MethodSettings::defaults();
-        let Some((section, _, _)) = keys.iter().find(|(_, k, _)| *k == key) else {
-            return Err(PyValueError::new_err(format!(
-                "unknown setting `{key}` for fit (known: {})",
-                fit_keys().join(", ")
-            )));
-        };
-        sections[section][&key] = value;
-    }
-    let method_settings: MethodSettings = serde_path_to_error::deserialize(sections)
-        .map_err(|e| PyValueError::new_err(format!("bad setting `{}`: {}", e.path(), e.inner())))?;
-    method_settings.validate().map_err(value_error)?;
+    let method_settings =
+        MethodSettings::from_named(kwargs_to_map(settings)?).map_err(value_error)?;
     let d = domain.get();
     let set = data.for_domain(d)?;
     let fitted = d

@@ -29,8 +29,7 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
     if !a.method.learns() {
         bail!("--method true-model learns nothing; use `rbms evaluate --model true`");
     }
-    let method_settings = a.method_settings();
-    method_settings.validate()?;
+    let method_settings = a.method_settings()?;
     let built = settings::build_for_data(registry, &a.domain, &a.data)?;
     let d = built.domain.as_ref();
     let path = a.data.display().to_string();

@@ -208,6 +208,31 @@ impl RbmsSettings {
     }
 }
 
+/// A named setting that is no setting, a value of the wrong type, or one
+/// out of range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SettingError {
+    /// No setting has this name.
+    #[error("unknown setting `{name}` (known: {known})")]
+    Unknown {
+        /// The name given.
+        name: String,
+        /// Every setting's name.
+        known: String,
+    },
+    /// The value does not read as the setting's type or choices.
+    #[error("bad setting `{path}`: {message}")]
+    Bad {
+        /// Where: `section.name`.
+        path: String,
+        /// What is wrong with the value.
+        message: String,
+    },
+    /// The value is out of the setting's range.
+    #[error(transparent)]
+    Range(#[from] ConfigError),
+}
+
 /// Settings of every method; each method reads the part it needs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -232,6 +257,34 @@ impl MethodSettings {
             .map(tag("ml"))
             .chain(rbms.into_iter().map(tag("rbms")))
             .collect()
+    }
+
+    /// The defaults under the named `settings` (names as in
+    /// [`MethodSettings::defaults`], each value in its serialised form),
+    /// checked: what the command line's flags and the bindings' keyword
+    /// arguments become.
+    pub fn from_named(
+        settings: impl IntoIterator<Item = (String, serde_json::Value)>,
+    ) -> Result<Self, SettingError> {
+        let known = Self::defaults();
+        let mut sections = serde_json::json!({"ml": {}, "rbms": {}});
+        for (name, value) in settings {
+            let Some((section, _, _)) = known.iter().find(|(_, k, _)| *k == name) else {
+                let names: Vec<&str> = known.iter().map(|(_, k, _)| k.as_str()).collect();
+                return Err(SettingError::Unknown {
+                    name,
+                    known: names.join(", "),
+                });
+            };
+            sections[section][&name] = value;
+        }
+        let settings: Self =
+            serde_path_to_error::deserialize(sections).map_err(|e| SettingError::Bad {
+                path: e.path().to_string(),
+                message: e.inner().to_string(),
+            })?;
+        settings.validate()?;
+        Ok(settings)
     }
 
     /// Check the ranges, naming the field.
