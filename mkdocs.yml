@@ -25,6 +25,7 @@ nav:
   - Overview: index.md
   - Concepts: concepts.md
   - Command line: cli.md
+  - Settings: settings.md
   - Python: python.md
   - Rust library: rust.md
   - Your own data: data.md
