@@ -180,17 +180,6 @@ mod tests {
         write_atomically(path, |w| w.write_all(text.as_bytes()))
     }
 
-    /// The error and its causes on one line, as the CLI prints them.
-    fn chain(e: &dyn Error) -> String {
-        let mut text = e.to_string();
-        let mut source = e.source();
-        while let Some(s) = source {
-            text = format!("{text}: {s}");
-            source = s.source();
-        }
-        text
-    }
-
     fn leftovers(dir: &Path) -> Vec<String> {
         std::fs::read_dir(dir)
             .unwrap()
@@ -219,7 +208,7 @@ mod tests {
             Err(std::io::Error::other("the producer failed"))
         })
         .unwrap_err();
-        let err = chain(&err);
+        let err = crate::error_chain(&err);
         assert!(
             err.starts_with(&format!("writing {}", path.display()))
                 && err.contains("the producer failed"),
@@ -278,11 +267,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let link = dir.path().join("dangling.txt");
         std::os::unix::fs::symlink(dir.path().join("missing"), &link).unwrap();
-        let err = chain(&write_text(&link, "x").unwrap_err());
+        let err = crate::error_chain(&write_text(&link, "x").unwrap_err());
         assert!(err.contains("symbolic link to nothing"), "{err}");
         let sub = dir.path().join("sub");
         std::fs::create_dir(&sub).unwrap();
-        let err = chain(&write_text(&sub, "x").unwrap_err());
+        let err = crate::error_chain(&write_text(&sub, "x").unwrap_err());
         assert!(err.contains("sub"), "{err}");
         assert!(sub.is_dir());
         assert!(leftovers(dir.path()).is_empty());

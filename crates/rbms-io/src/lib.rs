@@ -21,3 +21,16 @@ pub use atomic::{write_atomically, WriteError, WriteFailure};
 /// The domain setting that holds a domain's action values, where it is
 /// configurable (a rig's own command set).
 pub const ACTIONS_KEY: &str = "actions";
+
+/// An error and its causes on one line, as the command line prints them
+/// (what the tests match messages against).
+#[cfg(test)]
+pub(crate) fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text = format!("{text}: {s}");
+        source = s.source();
+    }
+    text
+}

@@ -452,17 +452,6 @@ mod tests {
     use rbms_core::method::TabularReport;
     use rbms_core::tabular::Unvisited;
 
-    /// The error and its causes on one line, as the CLI prints them.
-    fn chain(e: &dyn std::error::Error) -> String {
-        let mut text = e.to_string();
-        let mut source = e.source();
-        while let Some(s) = source {
-            text = format!("{text}: {s}");
-            source = s.source();
-        }
-        text
-    }
-
     #[test]
     fn a_tabular_model_names_its_dataset_when_it_is_gone_or_changed() {
         let dir = tempfile::tempdir().unwrap();
@@ -492,7 +481,7 @@ mod tests {
                 episodes: 1,
             },
         };
-        let e = chain(&file.model(&path, &registry, &built).unwrap_err());
+        let e = crate::error_chain(&file.model(&path, &registry, &built).unwrap_err());
         let gone = format!(
             "{}: the tabular model is rebuilt from its dataset: {}: ",
             path.display(),
@@ -500,7 +489,7 @@ mod tests {
         );
         assert!(e.starts_with(&gone), "{e}");
         std::fs::write(&data, "other data\n").unwrap();
-        let e = chain(&file.model(&path, &registry, &built).unwrap_err());
+        let e = crate::error_chain(&file.model(&path, &registry, &built).unwrap_err());
         let changed = format!(
             "{}: the dataset {} has changed since the tabular model was fitted (hash {} != 0123456789abcdef)",
             path.display(),
@@ -516,7 +505,7 @@ mod tests {
             },
             ..file
         };
-        let e = chain(&file.model(&path, &registry, &built).unwrap_err());
+        let e = crate::error_chain(&file.model(&path, &registry, &built).unwrap_err());
         assert!(
             e.starts_with(&format!("{}: line 1: ", data.display())),
             "{e}"
