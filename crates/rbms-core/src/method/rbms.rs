@@ -95,6 +95,41 @@ pub(super) fn run(
     };
     let ml = baseline(&cx, &search, &objectives, &judges, &start)?;
     let choice = choose(&cx, &best, &ml, &start)?;
+    let judged = Judged {
+        best,
+        ml,
+        finalists,
+    };
+    Ok(report(
+        &cx, &search, &ml_report, &start, judged, choice, started,
+    ))
+}
+
+/// The search's best point (after the finalists' second look, when there
+/// was one) and ML's fit, by the same judge, with the finalists' numbers.
+struct Judged {
+    best: Evaluated,
+    ml: Evaluated,
+    finalists: Vec<Finalist>,
+}
+
+/// The answer and the fit's report.
+fn report(
+    cx: &Context<'_>,
+    search: &RbmsResult,
+    ml_report: &MlReport,
+    start: &[f64],
+    judged: Judged,
+    choice: Choice,
+    started: Instant,
+) -> (Model, RbmsReport) {
+    let (req, space) = (cx.req, cx.space);
+    let (domain, rbms) = (req.learner.domain(), req.settings);
+    let Judged {
+        best,
+        ml,
+        finalists,
+    } = judged;
     let chosen = if choice.selection.accepted {
         &best
     } else {
@@ -103,7 +138,7 @@ pub(super) fn run(
     let report = RbmsReport {
         value: chosen.value(),
         value_ml: ml.value(),
-        ml_parameters: named(domain.model_class(), &start),
+        ml_parameters: named(domain.model_class(), start),
         ml_mse: ml_report.mse,
         search: rbms.search_for(req.policies.is_some()),
         restarts: rbms.restarts,
@@ -111,7 +146,7 @@ pub(super) fn run(
         evaluations: search.evaluations,
         failed_evaluations: search.failed_evaluations,
         episodes_p: rbms.episodes_p,
-        mfmc_seed,
+        mfmc_seed: cx.mfmc_seed,
         mfmc: chosen.outcome.clone().ok(),
         seed: req.seed,
         wall_seconds: Some(started.elapsed().as_secs_f64()),
@@ -130,7 +165,7 @@ pub(super) fn run(
         value_corrected: choice.chosen_corrected,
         value_ml_corrected: choice.ml_corrected,
     };
-    Ok((choice.model, report))
+    (choice.model, report)
 }
 
 /// What the stages after the objective share: the request, the space
