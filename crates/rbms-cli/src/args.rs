@@ -11,7 +11,7 @@ use clap::{Args, CommandFactory, Parser, Subcommand};
 use rbms_core::method::{Acceptance, MethodSettings, MfmcSettings, DEFAULT_ROLLOUTS};
 use rbms_core::mfmc::Exhaustion;
 use rbms_core::search::SearchKind;
-use rbms_core::sensitivity::{SensitivitySettings, DEFAULT_DRAWS};
+use rbms_core::sensitivity::SensitivitySettings;
 use rbms_core::Method;
 
 use crate::experiment::runner::Shard;
@@ -421,6 +421,26 @@ pub struct MfmcCmdArgs {
     pub output: OutputArgs,
 }
 
+/// `rbms sensitivity`'s settings flags, each named for its field of
+/// [`SensitivitySettings`] (they pass through by name; defaults come from
+/// there).
+#[derive(Args, Debug, Clone, serde::Serialize)]
+pub struct SensitivityFlags {
+    /// Parameter vectors drawn uniformly over the class's box.
+    #[arg(long)]
+    pub draws: Option<usize>,
+    /// Draw from the domain's policy class (as `rbms-ps` searches) instead
+    /// of its model class.
+    #[arg(long)]
+    pub policies: bool,
+    /// True-system rollouts per draw (0: never use the simulator, as on a rig).
+    #[arg(long)]
+    pub rollouts: Option<usize>,
+    /// Number of MFMC artificial episodes `p`.
+    #[arg(long = "episodes-p")]
+    pub episodes_p: Option<usize>,
+}
+
 #[derive(Args, Debug)]
 pub struct SensitivityArgs {
     #[command(flatten)]
@@ -429,19 +449,8 @@ pub struct SensitivityArgs {
     /// it only the true system scores them.
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Parameter vectors drawn uniformly over the class's box.
-    #[arg(long, default_value_t = DEFAULT_DRAWS)]
-    pub draws: usize,
-    /// Draw from the domain's policy class (as `rbms-ps` searches) instead
-    /// of its model class.
-    #[arg(long)]
-    pub policies: bool,
-    /// True-system rollouts per draw (0: never use the simulator, as on a rig).
-    #[arg(long, default_value_t = DEFAULT_ROLLOUTS)]
-    pub rollouts: usize,
-    /// Number of MFMC artificial episodes `p`.
-    #[arg(long = "episodes-p")]
-    pub episodes_p: Option<usize>,
+    #[command(flatten)]
+    pub settings: SensitivityFlags,
     /// Also report the fraction of draws whose return is at least this
     /// (e.g. 400 for a cart-pole that stays up; returns may be negative).
     #[arg(long, allow_negative_numbers = true)]

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::{anyhow, bail, Result};
 use rbms_core::domains::registry::{BuiltDomain, Registry, Settings};
-use rbms_core::method::{MethodSettings, MfmcSettings};
+use rbms_core::method::{MethodSettings, MfmcSettings, NamedSettings};
 use rbms_io::{dataset_file, ACTIONS_KEY};
 
 use crate::args::{DomainArgs, FitArgs, MfmcCmdArgs};
@@ -92,7 +92,7 @@ impl FitArgs {
 
 /// The flags of `group` that were given, by their fields' names, in their
 /// settings' serialised form.
-fn given_flags(group: &impl serde::Serialize) -> Vec<(String, serde_json::Value)> {
+pub fn given_flags(group: &impl serde::Serialize) -> Vec<(String, serde_json::Value)> {
     match serde_json::to_value(group) {
         Ok(serde_json::Value::Object(flags)) => {
             flags.into_iter().filter(|(_, v)| !v.is_null()).collect()
@@ -102,30 +102,23 @@ fn given_flags(group: &impl serde::Serialize) -> Vec<(String, serde_json::Value)
 }
 
 impl MfmcCmdArgs {
-    /// The estimate's settings: the core's defaults under the given flags.
-    pub fn mfmc_settings(&self) -> MfmcSettings {
-        let mut s = MfmcSettings::default();
-        if let Some(v) = self.mfmc.episodes_p {
-            s.episodes_p = v;
+    /// The estimate's settings: the core's defaults under the given flags,
+    /// checked, passed by name like `fit`'s. `--mfmc-seed` is the
+    /// estimate's own seed (its setting `seed`); in `fit` it seeds the
+    /// search's objective.
+    pub fn mfmc_settings(&self) -> Result<MfmcSettings> {
+        let mut given = given_flags(&self.mfmc);
+        for (name, _) in &mut given {
+            if name == "mfmc_seed" {
+                *name = "seed".into();
+            }
         }
-        if let Some(v) = self.mfmc.mfmc_seed {
-            s.seed = v;
-        }
-        if let Some(v) = self.on_exhausted {
-            s.on_exhausted = v;
-        }
-        let b = &self.bootstrap;
-        if let Some(v) = b.bootstrap {
-            s.bootstrap = v;
-        }
-        if let Some(v) = b.confidence {
-            s.confidence = v;
-        }
-        s.lipschitz = b.lipschitz;
-        if let Some(v) = b.sparsity_probes {
-            s.sparsity_probes = v;
-        }
-        s
+        given.extend(given_flags(&self.bootstrap));
+        given.extend(
+            self.on_exhausted
+                .map(|v| ("on_exhausted".to_string(), serde_json::json!(v))),
+        );
+        Ok(MfmcSettings::from_named(given)?)
     }
 }
 

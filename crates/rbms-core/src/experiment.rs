@@ -7,8 +7,8 @@ use std::time::Instant;
 
 use crate::dataset::Dataset;
 use crate::domains::Domain;
-use crate::method::{self, Learner, Method, MethodError, MethodSettings, MfmcSettings};
-use crate::mfmc::{Exhaustion, MfmcEstimate};
+use crate::method::{self, Learner, Method, MethodError, MethodSettings};
+use crate::mfmc::MfmcEstimate;
 use crate::monitor::Monitor;
 use crate::rollout::Evaluation;
 use crate::task::Named;
@@ -74,12 +74,7 @@ pub fn run_job(
     let mfmc = if data.is_empty() {
         None
     } else {
-        let mfmc = MfmcSettings {
-            episodes_p: settings.methods.rbms.episodes_p,
-            on_exhausted: Exhaustion::Pessimistic,
-            seed,
-            ..MfmcSettings::default()
-        };
+        let mfmc = settings.methods.rbms.record_estimate(seed);
         Some(learner.estimate(&policy, &mfmc)?.estimate)
     };
     let (evaluations, selection) = match &fitted.report {

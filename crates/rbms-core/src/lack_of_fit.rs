@@ -168,86 +168,25 @@ pub fn lack_of_fit(
     index: &MfmcIndex,
     config: &LackOfFitConfig,
 ) -> Option<LackOfFit> {
-    let dim = data.dim();
-    let n = data.len();
     let mut rng = rng_for(config.seed, Stream::LackOfFit, 0);
+    let n = data.len();
     let mut queried: Vec<usize> = if n <= config.queries {
         (0..n).collect()
     } else {
         sample(&mut rng, n, config.queries).into_vec()
     };
     queried.sort_unstable();
-    let values = task.actions().values();
-    let fresh = index.fresh_removals();
-    let pairs: Vec<Option<(usize, f64)>> = queried
-        .par_iter()
-        .map(|&i| {
-            let episode = data.get(i).episode;
-            index.nearest_among(
-                data.state(i),
-                data.action(i),
-                values[data.action(i)],
-                &fresh,
-                |j| data.get(j).episode == episode,
-            )
-        })
-        .collect();
-    // Per logged episode, the sums of squared residuals and of half squared
-    // differences, per dimension: what the bootstrap resamples.
-    let mut episode_of: Vec<u32> = Vec::new();
-    let mut sums: Vec<[Vec<f64>; 2]> = Vec::new();
-    let (mut used, mut distance) = (0usize, 0.0f64);
-    for (&i, pair) in queried.iter().zip(&pairs) {
-        let Some((j, d)) = *pair else { continue };
-        let episode = data.get(i).episode;
-        if episode_of.last() != Some(&episode) {
-            // Queries are in dataset order, so an episode's run is
-            // contiguous unless its ids interleave; a repeated id then
-            // starts a second group, which resamples as its own unit.
-            episode_of.push(episode);
-            sums.push([vec![0.0; dim], vec![0.0; dim]]);
-        }
-        let [squares, halves] = sums.last_mut().expect("just pushed");
-        let (ei, ej) = (residuals.of(i), residuals.of(j));
-        for k in 0..dim {
-            squares[k] += ei[k] * ei[k];
-            halves[k] += 0.5 * (ei[k] - ej[k]) * (ei[k] - ej[k]);
-        }
-        used += 1;
-        distance += d;
-    }
-    if used == 0 {
-        return None;
-    }
-    let total = |pick: &dyn Fn(usize) -> usize, count: usize| -> [Vec<f64>; 2] {
-        let mut t = [vec![0.0; dim], vec![0.0; dim]];
-        for r in 0..count {
-            let group = &sums[pick(r)];
-            for k in 0..dim {
-                t[0][k] += group[0][k];
-                t[1][k] += group[1][k];
-            }
-        }
-        t
-    };
-    let groups = sums.len();
-    let all = total(&|g| g, groups);
-    let ratio_of = |t: &[Vec<f64>; 2]| -> Vec<f64> {
-        (0..dim)
-            .map(|k| match (t[0][k], t[1][k]) {
-                (0.0, 0.0) => 1.0,
-                (num, den) => num / den,
-            })
-            .collect()
-    };
-    let ratio = ratio_of(&all);
+    let sums = EpisodeSums::new(&queried, residuals, data, task, index)?;
+    let all = sums.total(0..sums.groups.len());
+    let groups = sums.groups.len();
     let replicates: Vec<Vec<f64>> = (0..config.resamples)
         .map(|_| {
             let picks: Vec<usize> = (0..groups).map(|_| rng.random_range(0..groups)).collect();
-            ratio_of(&total(&|r| picks[r], groups))
+            all_ratios(&sums.total(picks.into_iter()))
         })
         .collect();
     // Bonferroni over the dimensions: the verdict is a claim about all.
+    let dim = data.dim();
     let tail = (1.0 - config.confidence) / dim as f64;
     let lower_bound: Vec<f64> = (0..dim)
         .map(|k| {
@@ -255,11 +194,26 @@ pub fn lack_of_fit(
             quantile(&column, tail)
         })
         .collect();
-    let per_pair = |s: f64| (s / used as f64).sqrt();
-    let residual_rms: Vec<f64> = all[0].iter().map(|&s| per_pair(s)).collect();
-    let noise_floor_rms: Vec<f64> = all[1].iter().map(|&s| per_pair(s)).collect();
-    let space: &StateSpace = task.state_space();
-    let verdict = if residual_rms
+    let per_pair = |s: f64| (s / sums.pairs as f64).sqrt();
+    let residual_rms: Vec<f64> = all.squares.iter().map(|&s| per_pair(s)).collect();
+    let noise_floor_rms: Vec<f64> = all.halves.iter().map(|&s| per_pair(s)).collect();
+    Some(LackOfFit {
+        verdict: verdict(&residual_rms, &lower_bound, task.state_space()),
+        ratio: all_ratios(&all),
+        lower_bound,
+        residual_rms,
+        noise_floor_rms,
+        pairs: sums.pairs,
+        mean_pair_distance: sums.distance / sums.pairs as f64,
+        confidence: config.confidence,
+    })
+}
+
+/// `Exact` when every dimension's residuals vanish at the state space's
+/// scale, `Misspecified` when some dimension's lower bound exceeds 1,
+/// `NoiseFloor` otherwise.
+fn verdict(residual_rms: &[f64], lower_bound: &[f64], space: &StateSpace) -> FitVerdict {
+    if residual_rms
         .iter()
         .enumerate()
         .all(|(k, &r)| r <= EXACT_FIT * space.range(k))
@@ -269,17 +223,118 @@ pub fn lack_of_fit(
         FitVerdict::Misspecified
     } else {
         FitVerdict::NoiseFloor
-    };
-    Some(LackOfFit {
-        verdict,
-        ratio,
-        lower_bound,
-        residual_rms,
-        noise_floor_rms,
-        pairs: used,
-        mean_pair_distance: distance / used as f64,
-        confidence: config.confidence,
-    })
+    }
+}
+
+/// Per dimension, squared residuals and half squared residual
+/// differences of a pair, summed.
+#[derive(Clone)]
+struct SquareSums {
+    squares: Vec<f64>,
+    halves: Vec<f64>,
+}
+
+impl SquareSums {
+    fn zeros(dim: usize) -> Self {
+        SquareSums {
+            squares: vec![0.0; dim],
+            halves: vec![0.0; dim],
+        }
+    }
+
+    fn add(&mut self, other: &SquareSums) {
+        for (t, v) in self.squares.iter_mut().zip(&other.squares) {
+            *t += v;
+        }
+        for (t, v) in self.halves.iter_mut().zip(&other.halves) {
+            *t += v;
+        }
+    }
+}
+
+/// Each dimension's statistic: mean squared residual over half the mean
+/// squared difference (1 where both vanish).
+fn all_ratios(t: &SquareSums) -> Vec<f64> {
+    t.squares
+        .iter()
+        .zip(&t.halves)
+        .map(|(&num, &den)| match (num, den) {
+            (0.0, 0.0) => 1.0,
+            (num, den) => num / den,
+        })
+        .collect()
+}
+
+/// The queried transitions' pair sums grouped by logged episode: the
+/// units the bootstrap resamples.
+struct EpisodeSums {
+    groups: Vec<SquareSums>,
+    /// Queries that found a pair, and the sum of their pair distances.
+    pairs: usize,
+    distance: f64,
+}
+
+impl EpisodeSums {
+    /// Pair each of `queried` (in dataset order) with its nearest
+    /// transition of the same action from another logged episode; `None`
+    /// when no query finds one.
+    fn new(
+        queried: &[usize],
+        residuals: &OneStepResiduals,
+        data: &Dataset,
+        task: &dyn Task,
+        index: &MfmcIndex,
+    ) -> Option<Self> {
+        let values = task.actions().values();
+        let fresh = index.fresh_removals();
+        let found: Vec<Option<(usize, f64)>> = queried
+            .par_iter()
+            .map(|&i| {
+                let episode = data.get(i).episode;
+                index.nearest_among(
+                    data.state(i),
+                    data.action(i),
+                    values[data.action(i)],
+                    &fresh,
+                    |j| data.get(j).episode == episode,
+                )
+            })
+            .collect();
+        let mut episode_of: Vec<u32> = Vec::new();
+        let mut sums = EpisodeSums {
+            groups: Vec::new(),
+            pairs: 0,
+            distance: 0.0,
+        };
+        for (&i, pair) in queried.iter().zip(&found) {
+            let Some((j, d)) = *pair else { continue };
+            let episode = data.get(i).episode;
+            if episode_of.last() != Some(&episode) {
+                // Queries are in dataset order, so an episode's run is
+                // contiguous unless its ids interleave; a repeated id then
+                // starts a second group, which resamples as its own unit.
+                episode_of.push(episode);
+                sums.groups.push(SquareSums::zeros(data.dim()));
+            }
+            let group = sums.groups.last_mut().expect("just pushed");
+            for (k, (&ei, &ej)) in residuals.of(i).iter().zip(residuals.of(j)).enumerate() {
+                group.squares[k] += ei * ei;
+                group.halves[k] += 0.5 * (ei - ej) * (ei - ej);
+            }
+            sums.pairs += 1;
+            sums.distance += d;
+        }
+        (sums.pairs > 0).then_some(sums)
+    }
+
+    /// The sums over the groups `picks` (with repeats, in order).
+    fn total(&self, picks: impl Iterator<Item = usize>) -> SquareSums {
+        let mut t = SquareSums::zeros(self.groups[0].squares.len());
+        for g in picks {
+            t.add(&self.groups[g]);
+        }
+        t
+    }
 }
 
 #[cfg(test)]

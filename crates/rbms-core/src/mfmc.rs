@@ -461,11 +461,11 @@ impl<'a> MfmcEstimator<'a> {
 
     /// Estimate the return of `policy`.
     pub fn estimate(&self, policy: &dyn Policy) -> Result<MfmcEstimate, MfmcError> {
-        let mut removals = self.take_removals();
+        let mut matcher = self.matcher(None);
         let memo = self.batched_memo(policy);
-        let estimate = self.estimate_with(policy, &mut removals, &self.starts, None, memo.as_ref());
+        let estimate = self.estimate_with(policy, &mut matcher, &self.starts, memo.as_ref());
         // Given back on success and on error alike (a panic drops it).
-        self.give_back(removals);
+        self.give_back(matcher.removals);
         estimate
     }
 
@@ -491,6 +491,18 @@ impl<'a> MfmcEstimator<'a> {
             .unwrap_or_else(PoisonError::into_inner)
             .pop();
         taken.unwrap_or_else(|| self.index.trees.iter().map(KdTree::removals).collect())
+    }
+
+    /// A fresh matching state for one estimate (over `drawn`'s resample,
+    /// if given), tracing when the settings ask for it.
+    fn matcher<'r>(&self, drawn: Option<Drawn<'r>>) -> Matcher<'r> {
+        Matcher {
+            removals: self.take_removals(),
+            drawn,
+            query: vec![0.0; self.index.coords_len()],
+            tally: Tally::default(),
+            trace: self.config.trace.then(Vec::new),
+        }
     }
 
     /// Reset `removals` and return it to the pool.
@@ -539,20 +551,9 @@ impl<'a> MfmcEstimator<'a> {
                     .iter()
                     .zip(&memos)
                     .map(|(policy, memo)| {
-                        let mut removals = self.take_removals();
-                        let mut drawn = Drawn {
-                            draws: &draws,
-                            run_of: &run_of,
-                            matched: HashMap::new(),
-                        };
-                        let e = self.estimate_with(
-                            *policy,
-                            &mut removals,
-                            &starts,
-                            Some(&mut drawn),
-                            Some(memo),
-                        );
-                        self.give_back(removals);
+                        let mut matcher = self.matcher(Some(Drawn::new(&draws, &run_of)));
+                        let e = self.estimate_with(*policy, &mut matcher, &starts, Some(memo));
+                        self.give_back(matcher.removals);
                         e.map(|e| e.mean_return)
                     })
                     .collect::<Result<Vec<f64>, MfmcError>>()
@@ -623,13 +624,12 @@ impl<'a> MfmcEstimator<'a> {
         correction: &Correction<'_>,
     ) -> Result<MfmcEstimate, MfmcError> {
         let mut lanes = [Lane {
-            removals: self.take_removals(),
-            drawn: None,
+            matcher: self.matcher(None),
             starts: &self.starts,
         }];
         let estimate = self.corrected_lanes(policy, correction, &mut lanes);
         let [lane] = lanes;
-        self.give_back(lane.removals);
+        self.give_back(lane.matcher.removals);
         estimate.map(|mut e| e.remove(0))
     }
 
@@ -656,18 +656,13 @@ impl<'a> MfmcEstimator<'a> {
                     let mut lanes: Vec<Lane<'_, '_>> = chunk
                         .iter()
                         .map(|(draws, starts)| Lane {
-                            removals: self.take_removals(),
-                            drawn: Some(Drawn {
-                                draws,
-                                run_of: &run_of,
-                                matched: HashMap::new(),
-                            }),
+                            matcher: self.matcher(Some(Drawn::new(draws, &run_of))),
                             starts,
                         })
                         .collect();
                     let estimates = self.corrected_lanes(*policy, correction, &mut lanes);
                     for lane in lanes {
-                        self.give_back(lane.removals);
+                        self.give_back(lane.matcher.removals);
                     }
                     means.extend(estimates?.iter().map(|e| e.mean_return));
                 }
@@ -687,42 +682,14 @@ impl<'a> MfmcEstimator<'a> {
         correction: &Correction<'_>,
         lanes: &mut [Lane<'_, '_>],
     ) -> Result<Vec<MfmcEstimate>, MfmcError> {
-        let (task, index) = (self.task, self.index);
-        let (dim, horizon) = (task.state_dim(), task.horizon());
-        let worst = task.reward_bounds().0;
-        let values = task.actions().values();
-        // Row r is (lane, episode), lane-major.
-        let rows: Vec<(usize, usize)> = lanes
-            .iter()
-            .enumerate()
-            .flat_map(|(l, lane)| (0..lane.starts.len()).map(move |e| (l, e)))
-            .collect();
-        let mut x: Vec<f64> = lanes
-            .iter()
-            .flat_map(|lane| lane.starts.iter().flatten().copied())
-            .collect();
-        let mut live = vec![true; rows.len()];
-        let mut returns = vec![0.0; rows.len()];
-        let mut tallies = vec![Tally::default(); lanes.len()];
+        let (dim, horizon) = (self.task.state_dim(), self.task.horizon());
+        let mut pass = CorrectedPass::new(lanes);
         for step in 0..horizon {
-            let alive: Vec<usize> = (0..rows.len()).filter(|&r| live[r]).collect();
-            if alive.is_empty() {
-                break;
-            }
-            let mut terminal = vec![false; alive.len()];
-            task.terminal_batch(&gather(&x, &alive, dim), &mut terminal);
-            let acting: Vec<usize> = alive
-                .iter()
-                .zip(&terminal)
-                .filter_map(|(&r, &t)| (!t).then_some(r))
-                .collect();
-            for (&r, &t) in alive.iter().zip(&terminal) {
-                live[r] &= !t;
-            }
+            let acting = pass.acting(self.task);
             if acting.is_empty() {
                 break;
             }
-            let states = gather(&x, &acting, dim);
+            let states = gather(&pass.x, &acting, dim);
             let mut actions = vec![0usize; acting.len()];
             in_blocks(
                 policy.batch_rows(),
@@ -731,217 +698,289 @@ impl<'a> MfmcEstimator<'a> {
                 &mut actions,
                 |_, s, a| policy.act_batch(s, a),
             );
-            // Each lane's rows are a contiguous run of `acting`.
-            let bounds: Vec<usize> = (0..=lanes.len())
-                .map(|l| acting.partition_point(|&r| rows[r].0 < l))
-                .collect();
-            let found: Vec<Option<(usize, f64)>> = lanes
-                .par_iter_mut()
-                .enumerate()
-                .map(|(l, lane)| {
-                    (bounds[l]..bounds[l + 1])
-                        .map(|k| {
-                            let a = actions[k];
-                            let m = lane.take_nearest(
-                                index,
-                                &states[k * dim..(k + 1) * dim],
-                                a,
-                                values[a],
-                            );
-                            if m.is_none() && self.config.on_exhausted == Exhaustion::Fail {
-                                return Err(MfmcError::OutOfData {
-                                    episode: rows[acting[k]].1,
-                                    step,
-                                    action: a,
-                                    available: index.available(a),
-                                    needed: lane.starts.len().saturating_mul(horizon),
-                                });
-                            }
-                            Ok(m)
-                        })
-                        .collect::<Result<Vec<_>, _>>()
-                })
-                .collect::<Result<Vec<_>, _>>()?
-                .into_iter()
-                .flatten()
-                .collect();
-            let mut moving = Vec::with_capacity(acting.len());
-            for (k, &r) in acting.iter().enumerate() {
-                let tally = &mut tallies[rows[r].0];
-                match found[k] {
-                    None => {
-                        returns[r] += worst * (horizon - step) as f64;
-                        tally.exhausted += 1;
-                        live[r] = false;
-                    }
-                    Some((i, d)) => {
-                        tally.used += 1;
-                        tally.distance_sum += d;
-                        tally.distance_max = tally.distance_max.max(d);
-                        moving.push((k, i));
-                    }
-                }
-            }
-            if moving.is_empty() {
-                continue;
-            }
-            let moved: Vec<usize> = moving.iter().map(|&(k, _)| k).collect();
-            let from = gather(&states, &moved, dim);
-            let mut rewards = vec![0.0; moved.len()];
-            task.reward_batch(&from, &mut rewards);
-            let moved_actions: Vec<usize> = moved.iter().map(|&k| actions[k]).collect();
-            let mut next = vec![0.0; from.len()];
-            in_blocks(
-                correction.model.batch_rows(),
-                dim,
-                &from,
-                &mut next,
-                |first, s, n| {
-                    let rows = first..first + s.len() / dim;
-                    correction.model.step_batch(s, &moved_actions[rows], n)
-                },
+            let found = self.match_lanes(lanes, &pass.rows, &acting, &states, &actions, step)?;
+            let steps_left = (horizon - step) as f64;
+            let moving = pass.settle(
+                lanes,
+                &acting,
+                &found,
+                self.task.reward_bounds().0 * steps_left,
             );
-            let space = task.state_space();
-            for (m, &(k, i)) in moving.iter().enumerate() {
-                let r = acting[k];
-                returns[r] += rewards[m];
-                let target = &mut x[r * dim..(r + 1) * dim];
-                for (d, ((t, &y), &e)) in target
-                    .iter_mut()
-                    .zip(&next[m * dim..(m + 1) * dim])
-                    .zip(correction.residuals.of(i))
-                    .enumerate()
-                {
-                    *t = space.wrap(d, y + e);
-                }
-                if !target.iter().all(|v| v.is_finite()) {
-                    return Err(MfmcError::CorrectionDiverged {
-                        episode: rows[r].1,
-                        step,
-                    });
-                }
-            }
+            pass.advance(
+                self,
+                correction,
+                (&acting, &states, &actions),
+                &moving,
+                step,
+            )?;
         }
         Ok(lanes
-            .iter()
+            .iter_mut()
             .enumerate()
             .map(|(l, lane)| {
-                let first = rows.partition_point(|&(rl, _)| rl < l);
-                let returns = returns[first..first + lane.starts.len()].to_vec();
-                let (mean_return, standard_error) = mean_and_standard_error(&returns);
-                let t = &tallies[l];
-                MfmcEstimate {
-                    mean_return,
-                    standard_error,
-                    returns,
-                    mean_match_distance: if t.used > 0 {
-                        t.distance_sum / t.used as f64
-                    } else {
-                        0.0
-                    },
-                    max_match_distance: t.distance_max,
-                    transitions_used: t.used,
-                    exhausted_episodes: t.exhausted,
-                    trace: Vec::new(),
-                }
+                let first = pass.rows.partition_point(|&(rl, _)| rl < l);
+                let returns = pass.returns[first..first + lane.starts.len()].to_vec();
+                lane.matcher.estimate(returns)
             })
             .collect())
     }
 
-    /// One estimate with fresh removal state `removals` from `starts`;
-    /// with `drawn` (a bootstrap resample) only drawn transitions match,
-    /// each as often as drawn.
+    /// Match each acting row (`acting`, lane-major, at `states` taking
+    /// `actions`) in its lane: the lanes in parallel, each in row order.
+    /// `None` for a row whose lane has no transition left for its action
+    /// (an error instead under [`Exhaustion::Fail`]).
+    fn match_lanes(
+        &self,
+        lanes: &mut [Lane<'_, '_>],
+        rows: &[(usize, usize)],
+        acting: &[usize],
+        states: &[f64],
+        actions: &[usize],
+        step: usize,
+    ) -> Result<Vec<Option<(usize, f64)>>, MfmcError> {
+        let (index, dim) = (self.index, self.task.state_dim());
+        let values = self.task.actions().values();
+        // Each lane's rows are a contiguous run of `acting`.
+        let bounds: Vec<usize> = (0..=lanes.len())
+            .map(|l| acting.partition_point(|&r| rows[r].0 < l))
+            .collect();
+        let per_lane = lanes
+            .par_iter_mut()
+            .enumerate()
+            .map(|(l, lane)| {
+                (bounds[l]..bounds[l + 1])
+                    .map(|k| {
+                        let a = actions[k];
+                        let state = &states[k * dim..(k + 1) * dim];
+                        let m = lane.matcher.take_nearest(index, state, a, values[a]);
+                        if m.is_none() {
+                            let needed = lane.starts.len().saturating_mul(self.task.horizon());
+                            self.on_exhausted(rows[acting[k]].1, step, a, needed)?;
+                        }
+                        Ok::<_, MfmcError>(m)
+                    })
+                    .collect::<Result<Vec<_>, _>>()
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(per_lane.into_iter().flatten().collect())
+    }
+
+    /// What a step does when nothing is left to match `action`: an error
+    /// under [`Exhaustion::Fail`], else `Ok` (the caller ends the episode
+    /// pessimistically).
+    fn on_exhausted(
+        &self,
+        episode: usize,
+        step: usize,
+        action: usize,
+        needed: usize,
+    ) -> Result<(), MfmcError> {
+        match self.config.on_exhausted {
+            Exhaustion::Fail => Err(MfmcError::OutOfData {
+                episode,
+                step,
+                action,
+                available: self.index.available(action),
+                needed,
+            }),
+            Exhaustion::Pessimistic => Ok(()),
+        }
+    }
+
+    /// One estimate from `starts` with `matcher`'s fresh matching state
+    /// (with a resample, only drawn transitions match, each as often as
+    /// drawn).
     fn estimate_with(
         &self,
         policy: &dyn Policy,
-        removals: &mut [Removals],
+        matcher: &mut Matcher<'_>,
         starts: &[Vec<f64>],
-        mut drawn: Option<&mut Drawn<'_>>,
         memo: Option<&ActionMemo>,
     ) -> Result<MfmcEstimate, MfmcError> {
-        let index = self.index;
+        let needed = starts.len().saturating_mul(self.task.horizon());
+        let returns = starts
+            .iter()
+            .enumerate()
+            .map(|(episode, start)| {
+                self.plain_episode(policy, matcher, start, episode, needed, memo)
+            })
+            .collect::<Result<Vec<f64>, _>>()?;
+        Ok(matcher.estimate(returns))
+    }
+
+    /// The return of artificial episode `episode` from `start`: match,
+    /// collect the logged reward, jump to the logged next state.
+    fn plain_episode(
+        &self,
+        policy: &dyn Policy,
+        matcher: &mut Matcher<'_>,
+        start: &[f64],
+        episode: usize,
+        needed: usize,
+        memo: Option<&ActionMemo>,
+    ) -> Result<f64, MfmcError> {
         let horizon = self.task.horizon();
-        let worst = self.task.reward_bounds().0;
         let values = self.task.actions().values();
-        let mut q = vec![0.0; index.coords_len()];
-        let mut returns = Vec::with_capacity(starts.len());
-        let mut trace = Vec::new();
-        let (mut used, mut exhausted, mut dist_sum, mut dist_max) =
-            (0usize, 0usize, 0.0f64, 0.0f64);
-        for (episode, start) in starts.iter().enumerate() {
-            let mut s: &[f64] = start;
-            // The transition whose next state `s` is (none at the start).
-            let mut at: Option<usize> = None;
-            let mut ret = 0.0;
-            for step in 0..horizon {
-                let a = match (memo, at) {
-                    (Some(memo), Some(i)) => memo.act(i, policy, self.data),
-                    _ => policy.act(s),
-                };
-                let g = index.group(a);
-                index.coords(s, values[a], &mut q);
-                let tree = &index.trees[g];
-                let found = match drawn.as_deref() {
-                    Some(d) => tree.nearest_live(&q, &removals[g], |j| d.copies(g, j) == 0),
-                    None => tree.nearest(&q, &removals[g]),
-                };
-                let Some((pos, id, d)) = found else {
-                    match self.config.on_exhausted {
-                        Exhaustion::Fail => {
-                            return Err(MfmcError::OutOfData {
-                                episode,
-                                step,
-                                action: a,
-                                available: index.available(a),
-                                needed: starts.len().saturating_mul(horizon),
-                            })
-                        }
-                        Exhaustion::Pessimistic => {
-                            ret += worst * (horizon - step) as f64;
-                            exhausted += 1;
-                            break;
-                        }
-                    }
-                };
-                if !drawn.as_deref_mut().is_some_and(|d| d.keeps_a_copy(g, pos)) {
-                    tree.remove(pos, &mut removals[g]);
-                }
-                let i = id as usize;
-                used += 1;
-                dist_sum += d;
-                dist_max = dist_max.max(d);
-                if self.config.trace {
-                    trace.push(Match {
-                        episode,
-                        step,
-                        transition: i,
-                        distance: d,
-                    });
-                }
-                ret += self.data.reward(i);
-                if self.data.terminated(i) {
-                    break;
-                }
-                s = self.data.next_state(i);
-                at = Some(i);
+        let mut s: &[f64] = start;
+        // The transition whose next state `s` is (none at the start).
+        let mut at: Option<usize> = None;
+        let mut ret = 0.0;
+        for step in 0..horizon {
+            let a = match (memo, at) {
+                (Some(memo), Some(i)) => memo.act(i, policy, self.data),
+                _ => policy.act(s),
+            };
+            let Some((i, distance)) = matcher.take_nearest(self.index, s, a, values[a]) else {
+                self.on_exhausted(episode, step, a, needed)?;
+                matcher.tally.exhausted += 1;
+                return Ok(ret + self.task.reward_bounds().0 * (horizon - step) as f64);
+            };
+            if let Some(trace) = matcher.trace.as_mut() {
+                trace.push(Match {
+                    episode,
+                    step,
+                    transition: i,
+                    distance,
+                });
             }
-            returns.push(ret);
+            ret += self.data.reward(i);
+            if self.data.terminated(i) {
+                break;
+            }
+            s = self.data.next_state(i);
+            at = Some(i);
         }
-        let (mean_return, standard_error) = mean_and_standard_error(&returns);
-        Ok(MfmcEstimate {
-            mean_return,
-            standard_error,
-            returns,
-            mean_match_distance: if used > 0 {
-                dist_sum / used as f64
-            } else {
-                0.0
+        Ok(ret)
+    }
+}
+
+/// The shared state of one model-corrected pass over several lanes: a
+/// row per (lane, episode), lane-major, with its current state, whether
+/// it is still running and its return so far.
+struct CorrectedPass {
+    rows: Vec<(usize, usize)>,
+    /// Row-major current states.
+    x: Vec<f64>,
+    live: Vec<bool>,
+    returns: Vec<f64>,
+}
+
+impl CorrectedPass {
+    fn new(lanes: &[Lane<'_, '_>]) -> Self {
+        let rows: Vec<(usize, usize)> = lanes
+            .iter()
+            .enumerate()
+            .flat_map(|(l, lane)| (0..lane.starts.len()).map(move |e| (l, e)))
+            .collect();
+        let x = lanes
+            .iter()
+            .flat_map(|lane| lane.starts.iter().flatten().copied())
+            .collect();
+        CorrectedPass {
+            live: vec![true; rows.len()],
+            returns: vec![0.0; rows.len()],
+            rows,
+            x,
+        }
+    }
+
+    /// The rows that act this step: those still running whose state is not
+    /// terminal (the terminal ones stop here).
+    fn acting(&mut self, task: &dyn Task) -> Vec<usize> {
+        let alive: Vec<usize> = (0..self.rows.len()).filter(|&r| self.live[r]).collect();
+        if alive.is_empty() {
+            return alive;
+        }
+        let mut terminal = vec![false; alive.len()];
+        task.terminal_batch(&gather(&self.x, &alive, task.state_dim()), &mut terminal);
+        for (&r, &t) in alive.iter().zip(&terminal) {
+            self.live[r] &= !t;
+        }
+        alive
+            .into_iter()
+            .zip(terminal)
+            .filter_map(|(r, t)| (!t).then_some(r))
+            .collect()
+    }
+
+    /// Book this step's matches: a row with none ends with `fill` (the
+    /// worst reward over the steps left); the rest move. Returns the moving
+    /// rows as (position in `acting`, matched transition).
+    fn settle(
+        &mut self,
+        lanes: &mut [Lane<'_, '_>],
+        acting: &[usize],
+        found: &[Option<(usize, f64)>],
+        fill: f64,
+    ) -> Vec<(usize, usize)> {
+        let mut moving = Vec::with_capacity(acting.len());
+        for (k, (&r, m)) in acting.iter().zip(found).enumerate() {
+            match m {
+                None => {
+                    self.returns[r] += fill;
+                    lanes[self.rows[r].0].matcher.tally.exhausted += 1;
+                    self.live[r] = false;
+                }
+                Some((i, _)) => moving.push((k, *i)),
+            }
+        }
+        moving
+    }
+
+    /// Move the `moving` rows: collect the task's reward at the episode's
+    /// own state, then step the correction's model and add the matched
+    /// transition's residual. `acting` is this step's (rows, states,
+    /// actions).
+    fn advance(
+        &mut self,
+        estimator: &MfmcEstimator<'_>,
+        correction: &Correction<'_>,
+        (acting, states, actions): (&[usize], &[f64], &[usize]),
+        moving: &[(usize, usize)],
+        step: usize,
+    ) -> Result<(), MfmcError> {
+        if moving.is_empty() {
+            return Ok(());
+        }
+        let task = estimator.task;
+        let dim = task.state_dim();
+        let moved: Vec<usize> = moving.iter().map(|&(k, _)| k).collect();
+        let from = gather(states, &moved, dim);
+        let mut rewards = vec![0.0; moved.len()];
+        task.reward_batch(&from, &mut rewards);
+        let moved_actions: Vec<usize> = moved.iter().map(|&k| actions[k]).collect();
+        let mut next = vec![0.0; from.len()];
+        in_blocks(
+            correction.model.batch_rows(),
+            dim,
+            &from,
+            &mut next,
+            |first, s, n| {
+                let rows = first..first + s.len() / dim;
+                correction.model.step_batch(s, &moved_actions[rows], n)
             },
-            max_match_distance: dist_max,
-            transitions_used: used,
-            exhausted_episodes: exhausted,
-            trace,
-        })
+        );
+        let space = task.state_space();
+        for (m, &(k, i)) in moving.iter().enumerate() {
+            let r = acting[k];
+            self.returns[r] += rewards[m];
+            let target = &mut self.x[r * dim..(r + 1) * dim];
+            for (d, ((t, &y), &e)) in target
+                .iter_mut()
+                .zip(&next[m * dim..(m + 1) * dim])
+                .zip(correction.residuals.of(i))
+                .enumerate()
+            {
+                *t = space.wrap(d, y + e);
+            }
+            if !target.iter().all(|v| v.is_finite()) {
+                return Err(MfmcError::CorrectionDiverged {
+                    episode: self.rows[r].1,
+                    step,
+                });
+            }
+        }
+        Ok(())
     }
 }
 
@@ -959,7 +998,16 @@ struct Drawn<'a> {
     matched: HashMap<(usize, usize), u32>,
 }
 
-impl Drawn<'_> {
+impl<'a> Drawn<'a> {
+    /// A resample with `draws` of each logged episode, none matched yet.
+    fn new(draws: &'a [u32], run_of: &'a [Vec<u32>]) -> Self {
+        Drawn {
+            draws,
+            run_of,
+            matched: HashMap::new(),
+        }
+    }
+
     /// The copies the resample drew of the transition at `pos` in tree `g`.
     fn copies(&self, g: usize, pos: usize) -> u32 {
         self.draws[self.run_of[g][pos] as usize]
@@ -975,17 +1023,28 @@ impl Drawn<'_> {
     }
 }
 
-/// One estimate of a model-corrected pass: its removal state, its
-/// resample (none for a plain estimate) and its start states.
+/// One estimate of a model-corrected pass: its matching state and its
+/// start states.
 struct Lane<'r, 's> {
-    removals: Vec<Removals>,
-    drawn: Option<Drawn<'r>>,
+    matcher: Matcher<'r>,
     starts: &'s [Vec<f64>],
 }
 
-impl Lane<'_, '_> {
-    /// Match `(s, a)` to this lane's nearest unused transition, using it
-    /// up: `(transition, distance)`, or `None` when none is left.
+/// One estimate's matching state: the transitions it has used up (its
+/// removal state and, over a bootstrap resample, the copies matched), its
+/// match statistics and, when traced, its matches.
+struct Matcher<'r> {
+    removals: Vec<Removals>,
+    drawn: Option<Drawn<'r>>,
+    /// Scratch for the query's index coordinates.
+    query: Vec<f64>,
+    tally: Tally,
+    trace: Option<Vec<Match>>,
+}
+
+impl Matcher<'_> {
+    /// Match `(s, a)` to the nearest unused transition, using it up:
+    /// `(transition, distance)`, or `None` when none is left.
     fn take_nearest(
         &mut self,
         index: &MfmcIndex,
@@ -994,22 +1053,45 @@ impl Lane<'_, '_> {
         action_value: f64,
     ) -> Option<(usize, f64)> {
         let g = index.group(a);
-        let mut q = vec![0.0; index.coords_len()];
-        index.coords(s, action_value, &mut q);
+        index.coords(s, action_value, &mut self.query);
         let tree = &index.trees[g];
         let found = match self.drawn.as_ref() {
-            Some(d) => tree.nearest_live(&q, &self.removals[g], |j| d.copies(g, j) == 0),
-            None => tree.nearest(&q, &self.removals[g]),
+            Some(d) => tree.nearest_live(&self.query, &self.removals[g], |j| d.copies(g, j) == 0),
+            None => tree.nearest(&self.query, &self.removals[g]),
         };
         let (pos, id, d) = found?;
         if !self.drawn.as_mut().is_some_and(|d| d.keeps_a_copy(g, pos)) {
             tree.remove(pos, &mut self.removals[g]);
         }
+        self.tally.used += 1;
+        self.tally.distance_sum += d;
+        self.tally.distance_max = self.tally.distance_max.max(d);
         Some((id as usize, d))
+    }
+
+    /// The estimate with these episode `returns` and the statistics of
+    /// the matches made so far (the trace is taken).
+    fn estimate(&mut self, returns: Vec<f64>) -> MfmcEstimate {
+        let (mean_return, standard_error) = mean_and_standard_error(&returns);
+        let t = &self.tally;
+        MfmcEstimate {
+            mean_return,
+            standard_error,
+            returns,
+            mean_match_distance: if t.used > 0 {
+                t.distance_sum / t.used as f64
+            } else {
+                0.0
+            },
+            max_match_distance: t.distance_max,
+            transitions_used: t.used,
+            exhausted_episodes: t.exhausted,
+            trace: self.trace.take().unwrap_or_default(),
+        }
     }
 }
 
-/// One lane's match statistics.
+/// One estimate's match statistics.
 #[derive(Clone, Default)]
 struct Tally {
     used: usize,
@@ -1370,9 +1452,9 @@ mod tests {
             repeated += draws.iter().filter(|&&c| c > 1).count();
             let own_index = MfmcIndex::new(&resampled, task, d.distance()).unwrap();
             let own = MfmcEstimator::new(task, &resampled, &own_index, config.clone()).unwrap();
-            let mut removals = own.take_removals();
+            let mut matcher = own.matcher(None);
             let oracle = own
-                .estimate_with(&WithVelocity, &mut removals, &starts, None, None)
+                .estimate_with(&WithVelocity, &mut matcher, &starts, None)
                 .unwrap();
             assert_eq!(replicate, oracle.mean_return, "resample {b}");
         }

@@ -32,11 +32,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{check, ConfigError};
 use crate::dataset::Dataset;
-use crate::domains::Domain;
-use crate::lack_of_fit::{
-    lack_of_fit, LackOfFit, LackOfFitConfig, OneStepResiduals, DEFAULT_LACK_OF_FIT_QUERIES,
-};
-use crate::method::{self, simulator, Method, MethodError, MethodSettings, Model};
+use crate::domains::{Domain, Simulator};
+use crate::lack_of_fit::{lack_of_fit, LackOfFit, OneStepResiduals};
+use crate::method::{self, simulator, Method, MethodError, MethodSettings, Model, NamedSettings};
 use crate::mfmc::{Correction, Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use crate::monitor::{Interrupted, Monitor};
 use crate::rng::{rng_for, Stream};
@@ -75,6 +73,12 @@ impl Default for SensitivitySettings {
             on_exhausted: rbms.on_exhausted,
             method: MethodSettings::default(),
         }
+    }
+}
+
+impl NamedSettings for SensitivitySettings {
+    fn checked(self) -> Result<Self, ConfigError> {
+        self.validate().map(|()| self)
     }
 }
 
@@ -312,18 +316,14 @@ pub fn sensitivity(
     let index = data
         .map(|d| MfmcIndex::new(d, task, domain.distance()))
         .transpose()?;
+    let mfmc_config = MfmcConfig {
+        episodes: settings.episodes_p,
+        on_exhausted: settings.on_exhausted,
+        seed,
+        trace: false,
+    };
     let mfmc = match (data, &index) {
-        (Some(d), Some(i)) => Some(MfmcEstimator::new(
-            task,
-            d,
-            i,
-            MfmcConfig {
-                episodes: settings.episodes_p,
-                on_exhausted: settings.on_exhausted,
-                seed,
-                trace: false,
-            },
-        )?),
+        (Some(d), Some(i)) => Some(MfmcEstimator::new(task, d, i, mfmc_config)?),
         _ => None,
     };
     // ML's fit is the baseline, and its model corrects MFMC's matches.
@@ -343,61 +343,94 @@ pub fn sensitivity(
         }
         _ => None,
     };
-    let correction = match (&ml_model, &residuals) {
-        (Some(model), Some(residuals)) => Some(Correction { model, residuals }),
-        _ => None,
-    };
     let lack = match (data, &index, &residuals) {
-        (Some(d), Some(i), Some(r)) => lack_of_fit(
-            r,
-            d,
-            task,
-            i,
-            &LackOfFitConfig {
-                queries: DEFAULT_LACK_OF_FIT_QUERIES,
-                resamples: settings.method.rbms.bootstrap,
-                confidence: settings.method.rbms.confidence,
-                seed,
-            },
-        ),
+        (Some(d), Some(i), Some(r)) => {
+            let config = settings.method.rbms.lack_of_fit_config(seed);
+            lack_of_fit(r, d, task, i, &config)
+        }
         _ => None,
     };
-    // Monitors hear a running total.
-    let scored_so_far = AtomicUsize::new(0);
-    let score = |model: Model| -> Result<Draw, Interrupted> {
-        if monitor.should_stop() {
+    let scorer = Scorer {
+        domain,
+        mfmc: mfmc.as_ref(),
+        correction: match (&ml_model, &residuals) {
+            (Some(model), Some(residuals)) => Some(Correction { model, residuals }),
+            _ => None,
+        },
+        simulator: simulator.as_ref(),
+        rollouts: settings.rollouts,
+        seed,
+        monitor,
+        scored: AtomicUsize::new(0),
+    };
+    let ml = ml_fit.map(|fit| scorer.score(fit.model)).transpose()?;
+    let draws = scorer.draws(&params, settings)?;
+    let (r_lo, r_hi) = task.reward_bounds();
+    let horizon = task.horizon() as f64;
+    Ok(SensitivityReport {
+        class,
+        params,
+        draws,
+        ml,
+        lack_of_fit: lack,
+        // An episode may end at once (return 0) or run the whole horizon.
+        return_range: ((horizon * r_lo).min(0.0), (horizon * r_hi).max(0.0)),
+    })
+}
+
+/// What scores a draw: MFMC and model-corrected MFMC on the data (when
+/// given), the true system (when rolled out).
+struct Scorer<'a> {
+    domain: &'a dyn Domain,
+    mfmc: Option<&'a MfmcEstimator<'a>>,
+    correction: Option<Correction<'a>>,
+    simulator: Option<&'a Simulator<'a>>,
+    rollouts: usize,
+    seed: u64,
+    monitor: &'a dyn Monitor,
+    /// Draws scored so far: monitors hear a running total.
+    scored: AtomicUsize,
+}
+
+impl Scorer<'_> {
+    /// `settings.draws` draws over the box of `params`, scored. A system
+    /// that must not be stepped concurrently scores them in draw order
+    /// (each still plans in parallel), so it is stepped in the order of a
+    /// single thread.
+    fn draws(
+        &self,
+        params: &[ParamSpec],
+        settings: &SensitivitySettings,
+    ) -> Result<Vec<Draw>, Interrupted> {
+        let draw = |i: usize| {
+            let mut rng = rng_for(self.seed, Stream::Sensitivity, i as u64);
+            let theta: Vec<f64> = params
+                .iter()
+                .map(|p| p.from_unit(rng.random::<f64>()))
+                .collect();
+            self.score(if settings.policies {
+                Model::Policy(theta)
+            } else {
+                Model::Parametric(theta)
+            })
+        };
+        match self.simulator {
+            Some(s) if !s.system.concurrent() => (0..settings.draws).map(draw).collect(),
+            _ => (0..settings.draws).into_par_iter().map(draw).collect(),
+        }
+    }
+
+    /// `model` planned (or bound) and scored by every judge; a failure is
+    /// the draw's error, not the diagnostic's.
+    fn score(&self, model: Model) -> Result<Draw, Interrupted> {
+        if self.monitor.should_stop() {
             return Err(Interrupted);
         }
-        let as_score = |e: crate::mfmc::MfmcEstimate| Score {
-            mean: e.mean_return,
-            standard_error: e.standard_error,
-        };
-        type Scores = (Option<Score>, Option<Score>, Option<Score>);
-        let scored = (|| -> Result<Scores, MethodError> {
-            let policy = model.plan(domain)?;
-            let by_mfmc = mfmc
-                .as_ref()
-                .map(|m| m.estimate(&policy))
-                .transpose()?
-                .map(as_score);
-            // A corrected estimate that fails (its model diverges from an
-            // episode's state) leaves the column empty for this draw only.
-            let by_corrected = match (&mfmc, &correction) {
-                (Some(m), Some(c)) => m.estimate_corrected(&policy, c).ok().map(as_score),
-                _ => None,
-            };
-            let by_truth = simulator.as_ref().map(|s| {
-                let e = s.evaluate(&policy, settings.rollouts, seed);
-                Score {
-                    mean: e.mean_return,
-                    standard_error: e.standard_error,
-                }
-            });
-            Ok((by_mfmc, by_corrected, by_truth))
-        })();
-        monitor.advance(scored_so_far.fetch_add(1, Ordering::Relaxed) + 1);
+        let scored = self.scores(&model);
+        self.monitor
+            .advance(self.scored.fetch_add(1, Ordering::Relaxed) + 1);
         Ok(match scored {
-            Ok((mfmc, corrected, true_return)) => Draw {
+            Ok([mfmc, corrected, true_return]) => Draw {
                 model,
                 mfmc,
                 corrected,
@@ -412,43 +445,35 @@ pub fn sensitivity(
                 error: Some(e.to_string()),
             },
         })
-    };
-    let ml = ml_fit.map(|fit| score(fit.model)).transpose()?;
-    let draw = |i: usize| {
-        let mut rng = rng_for(seed, Stream::Sensitivity, i as u64);
-        let theta: Vec<f64> = params
-            .iter()
-            .map(|p| p.from_unit(rng.random::<f64>()))
-            .collect();
-        score(if settings.policies {
-            Model::Policy(theta)
-        } else {
-            Model::Parametric(theta)
-        })
-    };
-    // A system that must not be stepped concurrently scores the draws in
-    // draw order (each still plans in parallel), so it is stepped in the
-    // order of a single thread.
-    let draws = match &simulator {
-        Some(s) if !s.system.concurrent() => (0..settings.draws)
-            .map(draw)
-            .collect::<Result<Vec<_>, _>>()?,
-        _ => (0..settings.draws)
-            .into_par_iter()
-            .map(draw)
-            .collect::<Result<Vec<_>, _>>()?,
-    };
-    let (r_lo, r_hi) = task.reward_bounds();
-    let horizon = task.horizon() as f64;
-    Ok(SensitivityReport {
-        class,
-        params,
-        draws,
-        ml,
-        lack_of_fit: lack,
-        // An episode may end at once (return 0) or run the whole horizon.
-        return_range: ((horizon * r_lo).min(0.0), (horizon * r_hi).max(0.0)),
-    })
+    }
+
+    /// The (MFMC, corrected MFMC, true) scores of `model`'s policy.
+    fn scores(&self, model: &Model) -> Result<[Option<Score>; 3], MethodError> {
+        let as_score = |e: crate::mfmc::MfmcEstimate| Score {
+            mean: e.mean_return,
+            standard_error: e.standard_error,
+        };
+        let policy = model.plan(self.domain)?;
+        let by_mfmc = self
+            .mfmc
+            .map(|m| m.estimate(&policy))
+            .transpose()?
+            .map(as_score);
+        // A corrected estimate that fails (its model diverges from an
+        // episode's state) leaves the column empty for this draw only.
+        let by_corrected = match (self.mfmc, &self.correction) {
+            (Some(m), Some(c)) => m.estimate_corrected(&policy, c).ok().map(as_score),
+            _ => None,
+        };
+        let by_truth = self.simulator.map(|s| {
+            let e = s.evaluate(&policy, self.rollouts, self.seed);
+            Score {
+                mean: e.mean_return,
+                standard_error: e.standard_error,
+            }
+        });
+        Ok([by_mfmc, by_corrected, by_truth])
+    }
 }
 
 #[cfg(test)]

@@ -79,8 +79,7 @@ fn line(model: &str, r: &MfmcReport, p: usize, of: usize) -> String {
 }
 
 pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
-    let mfmc_settings = a.mfmc_settings();
-    mfmc_settings.validate()?;
+    let mfmc_settings = a.mfmc_settings()?;
     let built = settings::build_for_data(registry, &a.domain, &a.data)?;
     let d = built.domain.as_ref();
     let data = dataset_file::read(&a.data, d.task())?;

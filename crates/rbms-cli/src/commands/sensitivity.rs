@@ -9,6 +9,7 @@ use plotters::style::RGBColor;
 use rbms_core::domains::registry::Registry;
 use rbms_core::domains::Domain;
 use rbms_core::lack_of_fit::LackOfFit;
+use rbms_core::method::NamedSettings;
 use rbms_core::sensitivity::{
     sensitivity, Column, Draw, Judge, Score, SensitivityReport, SensitivitySettings,
 };
@@ -288,16 +289,8 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
         None => settings::build(registry, &a.domain)?,
     };
     let d = built.domain.as_ref();
-    let defaults = SensitivitySettings::default();
-    let settings = SensitivitySettings {
-        draws: a.draws,
-        policies: a.policies,
-        rollouts: a.rollouts,
-        episodes_p: a.episodes_p.unwrap_or(defaults.episodes_p),
-        ..defaults
-    };
-    settings.validate()?;
-    if a.data.is_none() && a.rollouts == 0 {
+    let settings = SensitivitySettings::from_named(settings::given_flags(&a.settings))?;
+    if a.data.is_none() && settings.rollouts == 0 {
         bail!("--rollouts 0 needs --data: nothing else can score the draws");
     }
     let data = a
@@ -332,7 +325,7 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
         return print_json(&SensitivityOutput {
             domain: d.name(),
             class: &report.class,
-            policies: a.policies,
+            policies: settings.policies,
             params: report
                 .params
                 .iter()
@@ -366,7 +359,7 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
         "{}: {} draws of {} `{}` over its box ({}), seed {}; return range {:.0} to {:.0}",
         d.name(),
         report.draws.len(),
-        if a.policies {
+        if settings.policies {
             "policy class"
         } else {
             "model class"

@@ -3,10 +3,11 @@
 
 use crate::dataset::Dataset;
 use crate::domains::Domain;
-use crate::mfmc::{sparsity, Exhaustion, MfmcEstimate, MfmcEstimator};
+use crate::mfmc::{sparsity, MfmcEstimate, MfmcEstimator};
 use crate::stats::{recentred_interval, Interval};
 use crate::task::Policy;
 
+use super::settings::SEARCH_EXHAUSTION;
 use super::{Learner, MethodError, MfmcSettings, Model};
 
 /// An MFMC estimate and the data's sparsity.
@@ -152,7 +153,7 @@ pub fn mfmc_trace(
     let policy = truth.plan(domain)?;
     let settings = MfmcSettings {
         episodes_p,
-        on_exhausted: Exhaustion::Pessimistic,
+        on_exhausted: SEARCH_EXHAUSTION,
         seed,
         trace: true,
         ..MfmcSettings::default()

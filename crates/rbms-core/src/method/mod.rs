@@ -44,9 +44,9 @@ pub use report::{
     Finalist, FitReport, MlReport, RbmsReport, SearchPoint, Selection, TabularReport,
 };
 pub use settings::{
-    MethodSettings, MfmcSettings, MlSettings, RbmsSettings, SettingError, DEFAULT_BOOTSTRAP,
-    DEFAULT_CONFIDENCE, DEFAULT_FINALIST_REPLICATES, DEFAULT_POLICY_FINALISTS,
-    DEFAULT_SPARSITY_PROBES,
+    MethodSettings, MfmcSettings, MlSettings, NamedSettings, RbmsSettings, SettingError,
+    DEFAULT_BOOTSTRAP, DEFAULT_CONFIDENCE, DEFAULT_FINALIST_REPLICATES, DEFAULT_POLICY_FINALISTS,
+    DEFAULT_SPARSITY_PROBES, SEARCH_EXHAUSTION,
 };
 
 /// The learners the paper compares, and the true-model reference.

@@ -8,9 +8,7 @@
 use std::borrow::Cow;
 use std::time::Instant;
 
-use crate::lack_of_fit::{
-    lack_of_fit, LackOfFit, LackOfFitConfig, OneStepResiduals, DEFAULT_LACK_OF_FIT_QUERIES,
-};
+use crate::lack_of_fit::{lack_of_fit, LackOfFit, OneStepResiduals};
 use crate::mfmc::{sparsity, Correction, MfmcConfig, MfmcEstimate, MfmcEstimator, MfmcIndex};
 use crate::monitor::Monitor;
 use crate::planner::ValueIteration;
@@ -217,7 +215,12 @@ fn choose(
     };
     let residuals = OneStepResiduals::new(&ml_model, data, domain.task().state_space());
     let finite = residuals.all_finite();
-    let lack = finite.then(|| lack_of_fit_of(cx, &residuals)).flatten();
+    let lack = finite
+        .then(|| {
+            let config = cx.req.settings.lack_of_fit_config(cx.mfmc_seed);
+            lack_of_fit(&residuals, data, domain.task(), cx.index, &config)
+        })
+        .flatten();
     let correction = finite.then_some(Correction {
         model: &ml_model,
         residuals: &residuals,
@@ -397,25 +400,6 @@ fn baseline(
             }
         }
     })
-}
-
-/// The lack-of-fit test of ML's `residuals` (`None` where the data
-/// cannot tell).
-fn lack_of_fit_of(cx: &Context<'_>, residuals: &OneStepResiduals) -> Option<LackOfFit> {
-    let req = cx.req;
-    let config = LackOfFitConfig {
-        resamples: req.settings.bootstrap,
-        confidence: req.settings.confidence,
-        seed: cx.mfmc_seed,
-        queries: DEFAULT_LACK_OF_FIT_QUERIES,
-    };
-    lack_of_fit(
-        residuals,
-        req.learner.data(),
-        req.learner.domain().task(),
-        cx.index,
-        &config,
-    )
 }
 
 /// The acceptance rule's choice between the evidence's candidate and ML's

@@ -1,10 +1,12 @@
 //! Every method's settings, with their defaults and range checks: what
 //! experiment files, the command line and the bindings deserialise.
 
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{check, ConfigError};
 use crate::fit::MlFit;
+use crate::lack_of_fit::{LackOfFitConfig, DEFAULT_LACK_OF_FIT_QUERIES};
 use crate::mfmc::{Exhaustion, MfmcConfig};
 use crate::search::{RbmsConfig, SearchKind};
 
@@ -83,7 +85,7 @@ impl Default for RbmsSettings {
             restarts: search.restarts,
             budget: search.budget,
             episodes_p: MfmcConfig::default().episodes,
-            on_exhausted: Exhaustion::Pessimistic,
+            on_exhausted: SEARCH_EXHAUSTION,
             mfmc_seed: None,
             accept: Acceptance::default(),
             bootstrap: DEFAULT_BOOTSTRAP,
@@ -95,6 +97,12 @@ impl Default for RbmsSettings {
         }
     }
 }
+
+/// What an estimate that must always give a number does when the data run
+/// out: the search's objective by default, an experiment job's record of
+/// its policy, Fig. 2's trace. (An estimate asked for on its own fails
+/// instead: [`MfmcConfig::default`].)
+pub const SEARCH_EXHAUSTION: Exhaustion = Exhaustion::Pessimistic;
 
 /// Policy search's finalists when a caller does not say.
 pub const DEFAULT_POLICY_FINALISTS: usize = 10;
@@ -171,6 +179,30 @@ impl RbmsSettings {
         }
     }
 
+    /// The estimate an experiment records of a fitted policy: the search's
+    /// `episodes_p` episodes from start states drawn by `seed`, never
+    /// failing for want of data ([`SEARCH_EXHAUSTION`]).
+    pub fn record_estimate(&self, seed: u64) -> MfmcSettings {
+        MfmcSettings {
+            episodes_p: self.episodes_p,
+            on_exhausted: SEARCH_EXHAUSTION,
+            seed,
+            ..MfmcSettings::default()
+        }
+    }
+
+    /// The lack-of-fit test of ML's residuals, with the bootstrap and
+    /// confidence of the safe rules, its queries and resamples drawn from
+    /// `seed`.
+    pub fn lack_of_fit_config(&self, seed: u64) -> LackOfFitConfig {
+        LackOfFitConfig {
+            queries: DEFAULT_LACK_OF_FIT_QUERIES,
+            resamples: self.bootstrap,
+            confidence: self.confidence,
+            seed,
+        }
+    }
+
     /// These settings with the acceptance rule set aside (as `always`):
     /// what a search depends on besides the rule's step margin.
     pub(super) fn without_rule(&self) -> Self {
@@ -233,6 +265,70 @@ pub enum SettingError {
     Range(#[from] ConfigError),
 }
 
+impl SettingError {
+    /// `name` is none of the `known` settings.
+    fn unknown<'k>(name: String, known: impl Iterator<Item = &'k String>) -> Self {
+        let names: Vec<&str> = known.map(String::as_str).collect();
+        SettingError::Unknown {
+            name,
+            known: names.join(", "),
+        }
+    }
+}
+
+/// Settings read from their serialised form, the error naming the field.
+fn read_named<T: DeserializeOwned>(value: serde_json::Value) -> Result<T, SettingError> {
+    serde_path_to_error::deserialize(value).map_err(|e| SettingError::Bad {
+        path: e.path().to_string(),
+        message: e.inner().to_string(),
+    })
+}
+
+/// A one-section settings struct set by name: its fields are the names,
+/// its `Default` the defaults, so a command's flags or a binding's keyword
+/// arguments pass through without a copy of the list.
+/// [`MethodSettings`] is the same over its two sections.
+///
+/// ```
+/// use rbms_core::method::{MfmcSettings, NamedSettings};
+///
+/// let s = MfmcSettings::from_named([("episodes_p".to_string(), 50.into())]).unwrap();
+/// assert_eq!(s.episodes_p, 50);
+/// assert!(MfmcSettings::from_named([("episodes".to_string(), 50.into())]).is_err());
+/// assert!(MfmcSettings::from_named([("episodes_p".to_string(), 0.into())]).is_err());
+/// ```
+pub trait NamedSettings: Default + Serialize + DeserializeOwned {
+    /// The settings checked (their ranges, naming the field).
+    fn checked(self) -> Result<Self, ConfigError>;
+
+    /// Every setting's name and default, in declaration order.
+    fn defaults() -> Vec<(String, serde_json::Value)> {
+        fields_in_order(&Self::default())
+    }
+
+    /// The defaults under the named `settings` (each value in its
+    /// serialised form), checked.
+    fn from_named(
+        settings: impl IntoIterator<Item = (String, serde_json::Value)>,
+    ) -> Result<Self, SettingError> {
+        let known = Self::defaults();
+        let mut fields = serde_json::Map::new();
+        for (name, value) in settings {
+            if !known.iter().any(|(k, _)| *k == name) {
+                return Err(SettingError::unknown(name, known.iter().map(|(k, _)| k)));
+            }
+            fields.insert(name, value);
+        }
+        Ok(read_named::<Self>(serde_json::Value::Object(fields))?.checked()?)
+    }
+}
+
+impl NamedSettings for MfmcSettings {
+    fn checked(self) -> Result<Self, ConfigError> {
+        self.validate().map(|()| self)
+    }
+}
+
 /// Settings of every method; each method reads the part it needs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -270,19 +366,11 @@ impl MethodSettings {
         let mut sections = serde_json::json!({"ml": {}, "rbms": {}});
         for (name, value) in settings {
             let Some((section, _, _)) = known.iter().find(|(_, k, _)| *k == name) else {
-                let names: Vec<&str> = known.iter().map(|(_, k, _)| k.as_str()).collect();
-                return Err(SettingError::Unknown {
-                    name,
-                    known: names.join(", "),
-                });
+                return Err(SettingError::unknown(name, known.iter().map(|(_, k, _)| k)));
             };
             sections[section][&name] = value;
         }
-        let settings: Self =
-            serde_path_to_error::deserialize(sections).map_err(|e| SettingError::Bad {
-                path: e.path().to_string(),
-                message: e.inner().to_string(),
-            })?;
+        let settings: Self = read_named(sections)?;
         settings.validate()?;
         Ok(settings)
     }
