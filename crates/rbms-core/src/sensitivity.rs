@@ -293,15 +293,7 @@ pub fn sensitivity(
 ) -> Result<SensitivityReport, MethodError> {
     settings.validate()?;
     let task = domain.task();
-    let (class, params) = if settings.policies {
-        let policies = domain
-            .policy_class()
-            .ok_or_else(|| MethodError::NoPolicyClass(domain.name().into()))?;
-        (policies.name().to_string(), policies.params().to_vec())
-    } else {
-        let models = domain.model_class();
-        (models.name().to_string(), models.params().to_vec())
-    };
+    let (class, params) = drawn_class(domain, settings.policies)?;
     let simulator = match settings.rollouts {
         0 => None,
         _ => Some(simulator(domain, "score the draws on")?),
@@ -376,6 +368,23 @@ pub fn sensitivity(
         // An episode may end at once (return 0) or run the whole horizon.
         return_range: ((horizon * r_lo).min(0.0), (horizon * r_hi).max(0.0)),
     })
+}
+
+/// The name and parameters of the class the draws come from: the
+/// domain's policy class (`policies`) or its model class.
+fn drawn_class(
+    domain: &dyn Domain,
+    policies: bool,
+) -> Result<(String, Vec<ParamSpec>), MethodError> {
+    if policies {
+        let policies = domain
+            .policy_class()
+            .ok_or_else(|| MethodError::NoPolicyClass(domain.name().into()))?;
+        Ok((policies.name().to_string(), policies.params().to_vec()))
+    } else {
+        let models = domain.model_class();
+        Ok((models.name().to_string(), models.params().to_vec()))
+    }
 }
 
 /// What scores a draw: MFMC and model-corrected MFMC on the data (when
