@@ -115,7 +115,8 @@ class TrueStep:
 
 def collect(system: System, episodes: int, seed: int) -> Dict[str, np.ndarray]:
     """Episodes of uniformly random actions on the system's environment,
-    as :meth:`rbms.Dataset.from_arrays` columns. Episode ``e`` draws from
+    as :meth:`rbms.Dataset.from_arrays` columns (the actions as the values
+    applied, as a rig logs them). Episode ``e`` draws from
     its own stream (seed, e), so the first n episodes of a larger log are
     the n-episode log. Rewards are the task's ``R(s)`` of the state a step
     leaves (what MFMC adds up; gym's own rewards may differ, e.g. by
@@ -133,7 +134,7 @@ def collect(system: System, episodes: int, seed: int) -> Dict[str, np.ndarray]:
             s2 = step(s, system.action_values[a], rng)
             terminated = bool(system.is_terminal(s2[None, :])[0])
             rows["observations"].append(s)
-            rows["actions"].append(a)
+            rows["actions"].append(system.action_values[a])
             rows["next_observations"].append(s2)
             rows["terminated"].append(terminated)
             rows["truncated"].append(not terminated and t == system.data_steps - 1)

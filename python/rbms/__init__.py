@@ -16,11 +16,13 @@ a task and a true system can be written in numpy.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence, Tuple
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence, Tuple
 
 import numpy as np
 
+from ._errors import CallbackError, DataError, Error, MethodError, ModelFileError, SettingsError
 from ._native import (
     Comparison,
     Dataset,
@@ -40,17 +42,29 @@ from ._native import (
     sensitivity,
 )
 
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+    from ._native import DomainName, DomainSettings
+    from .envs import RbmsEnv
+
 __all__ = [
+    "CallbackError",
     "Comparison",
+    "DataError",
     "Dataset",
     "Domain",
+    "Error",
     "Evaluation",
     "Fit",
+    "MethodError",
     "MfmcEstimate",
     "ModelClass",
+    "ModelFileError",
     "Param",
     "PolicyClass",
     "Sensitivity",
+    "SettingsError",
     "Simulation",
     "Task",
     "compare",
@@ -67,13 +81,33 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Param:
-    """One model parameter and its search box ``[lo, hi]``; ``log=True``
-    searches it on a log scale (then ``lo > 0``)."""
+    """One parameter of a model or policy class and its search box
+    ``[lo, hi]``; ``log=True`` searches it on a log scale (then
+    ``lo > 0``). :attr:`Domain.params` and :attr:`Domain.policy_params`
+    hold them."""
 
     name: str
     lo: float
     hi: float
     log: bool = False
+
+    # Deprecated: the tuple ``(name, lo, hi, log)`` that ``Domain.params``
+    # held before it held Params, unpacked or indexed.
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self._as_tuple())
+
+    def __getitem__(self, index: int) -> Any:
+        return self._as_tuple()[index]
+
+    def _as_tuple(self) -> Tuple[str, float, float, bool]:
+        warnings.warn(
+            "Domain.params and Domain.policy_params hold rbms.Param objects: "
+            "read .name, .lo, .hi and .log instead of unpacking or indexing a parameter",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return (self.name, self.lo, self.hi, self.log)
 
 
 class ModelClass:
@@ -168,7 +202,7 @@ class Task:
     periodic: Sequence[str] = field(default=())
 
 
-def make_env(name: str, **settings):
+def make_env(name: DomainName, **settings: Unpack[DomainSettings]) -> RbmsEnv:
     """A Gymnasium environment of a built-in domain's true system (needs
     ``gymnasium``). Settings are the domain's, as for :class:`Domain`."""
     from .envs import RbmsEnv

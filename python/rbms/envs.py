@@ -10,12 +10,17 @@ episode is truncated at the domain's horizon.
 
 from __future__ import annotations
 
-from typing import Any, Optional, Union
+from typing import TYPE_CHECKING, Optional, Union
 
 import gymnasium as gym
 import numpy as np
 
 from ._native import Domain
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+    from ._native import DomainName, DomainSettings
 
 #: Environment id -> built-in domain name.
 ENVS = {
@@ -30,7 +35,7 @@ class RbmsEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, domain: Union[str, Domain] = "mountain-car", **settings: Any):
+    def __init__(self, domain: Union[DomainName, Domain] = "mountain-car", **settings: Unpack[DomainSettings]):
         self.domain = domain if isinstance(domain, Domain) else Domain(domain, **settings)
         self._simulation = self.domain.simulation()
         # The observed state can leave the planner's box (a falling pole),

@@ -34,7 +34,7 @@ def test_custom_domain_properties(point):
     assert point.action_values == [-1.0, 1.0]
     assert point.horizon == POINT_HORIZON
     assert point.model_class == "point-mass"
-    assert point.params == [("gain", 0.1, 3.0, False)]
+    assert point.params == [rbms.Param("gain", 0.1, 3.0)]
     assert point.has_true_system
 
 
@@ -84,31 +84,32 @@ def test_mfmc_on_a_custom_domain(point, point_data):
     finite estimate between the worst and best returns, from transitions of
     the dataset, reproducible for a seed."""
     ml = rbms.fit(point, point_data)
-    m = rbms.mfmc(point, point_data, ml, episodes=5, seed=3, on_exhausted="pessimistic")
+    m = rbms.mfmc(point, point_data, ml, episodes_p=5, seed=3, on_exhausted="pessimistic")
     assert -POINT_HORIZON <= m.mean <= 0
     assert len(m.returns) == 5
     assert 0 < m.transitions_used <= len(point_data)
-    assert rbms.mfmc(point, point_data, ml, episodes=5, seed=3, on_exhausted="pessimistic").returns == m.returns
+    again = rbms.mfmc(point, point_data, ml, episodes_p=5, seed=3, on_exhausted="pessimistic")
+    np.testing.assert_array_equal(again.returns, m.returns)
 
 
 def test_custom_domain_without_true_system(point_data):
     """Without true_step, a custom domain still fits (ML, RBMS) and
     estimates by MFMC from a Dataset built from arrays; collect, evaluate
-    and simulation raise ValueError saying there is no true system."""
+    and simulation raise MethodError saying there is no true system."""
     rig = point_domain(true_step=None)
     assert not rig.has_true_system
     a = point_data.to_arrays()
-    data = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS}, domain=rig)
+    data = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS})
     ml = rbms.fit(rig, data)
     assert ml.theta["gain"] == pytest.approx(TRUE_GAIN, abs=0.02)
     fit = rbms.fit(rig, data, method="rbms", budget=4, restarts=0)
-    m = rbms.mfmc(rig, data, fit, episodes=5, on_exhausted="pessimistic")
+    m = rbms.mfmc(rig, data, fit, episodes_p=5, on_exhausted="pessimistic")
     assert np.isfinite(m.mean)
-    with pytest.raises(ValueError, match="no true system"):
+    with pytest.raises(rbms.MethodError, match="no true system"):
         rig.collect(3)
-    with pytest.raises(ValueError, match="no (simulator )?\\(?true system"):
+    with pytest.raises(rbms.MethodError, match="no (simulator )?\\(?true system"):
         rig.evaluate(ml, rollouts=2)
-    with pytest.raises(ValueError, match="no true system"):
+    with pytest.raises(rbms.MethodError, match="no true system"):
         rig.simulation()
 
 

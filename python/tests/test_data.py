@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import rbms
-from conftest import ALL_COLUMNS, COLUMNS, assert_arrays_equal
+from conftest import ALL_COLUMNS, COLUMNS, PointMass, assert_arrays_equal, point_task
 
 
 def _random_arrays(rng, n=40, d=3, actions=3):
@@ -106,7 +106,7 @@ def test_default_episode_ids_match_collected(car, car_data):
     infer them recovers the same episodes (collected episodes end only by
     termination or truncation)."""
     a = car_data.to_arrays()
-    inferred = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS}, domain=car)
+    inferred = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS})
     assert inferred.episodes == car_data.episodes == 30
     assert_arrays_equal(inferred.to_arrays(), a)
 
@@ -137,14 +137,18 @@ def test_csv_round_trip_four_dimensional(tmp_path):
 def test_from_episodes_equals_from_arrays(car, car_data):
     """Minari-style episodes built from a collected dataset give the same
     Dataset as from_arrays of its columns: same transitions, episode ids
-    0..n-1 and steps."""
+    0..n-1 and steps; with domain=, their actions are action values, as
+    for from_arrays."""
     a = car_data.to_arrays()
     episodes = _episodes_of(a)
     assert len(episodes) == 30
-    from_eps = rbms.Dataset.from_episodes(episodes, domain=car)
-    from_arr = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS}, episode_ids=a["episode_ids"], domain=car)
+    from_eps = rbms.Dataset.from_episodes(episodes)
+    from_arr = rbms.Dataset.from_arrays(**{k: a[k] for k in COLUMNS}, episode_ids=a["episode_ids"])
     assert_arrays_equal(from_eps.to_arrays(), from_arr.to_arrays())
     assert_arrays_equal(from_eps.to_arrays(), a)
+    values = np.asarray(car.action_values)
+    logged = [dict(e, actions=values[e["actions"]]) for e in episodes]
+    assert_arrays_equal(rbms.Dataset.from_episodes(logged, domain=car).to_arrays(), a)
     # A generator of duck-typed mappings is accepted too.
 
     class Episode:
@@ -178,20 +182,81 @@ def test_from_episodes_checks_lengths():
 
 
 def test_from_arrays_validation():
-    """Bad arrays are ValueErrors saying what is wrong: mismatched lengths,
-    negative or out-of-range actions (with a domain), non-finite states."""
+    """Bad arrays are DataErrors (still ValueErrors) saying what is wrong:
+    mismatched lengths, a negative index, non-finite states, shapes."""
     z = np.zeros((2, 2))
     flags = np.zeros(2, bool)
-    with pytest.raises(ValueError, match="actions"):
+    with pytest.raises(rbms.DataError, match="actions"):
         rbms.Dataset.from_arrays(z, [0], [0.0, 0.0], z, flags, flags)
-    with pytest.raises(ValueError, match="negative"):
+    with pytest.raises(ValueError, match=r"actions\[1\] = -1 is not an index into action_values"):
         rbms.Dataset.from_arrays(z, [0, -1], [0.0, 0.0], z, flags, flags)
-    with pytest.raises(ValueError, match="out of range"):
-        rbms.Dataset.from_arrays(z, [0, 2], [0.0, 0.0], z, flags, flags, domain=rbms.Domain("mountain-car"))
-    with pytest.raises(ValueError, match="finite"):
+    with pytest.raises(rbms.DataError, match="finite"):
         rbms.Dataset.from_arrays(np.full((2, 2), np.nan), [0, 1], [0.0, 0.0], z, flags, flags)
-    with pytest.raises(ValueError, match="next_observations"):
+    with pytest.raises(rbms.DataError, match="next_observations"):
         rbms.Dataset.from_arrays(z, [0, 1], [0.0, 0.0], np.zeros((2, 3)), flags, flags)
+
+
+#: A pendulum-like rig's torques: -2 and 2 are no indices, 0 is index 1.
+TORQUES = [-2.0, 0.0, 2.0]
+
+
+def _rig():
+    """A custom domain whose action values are TORQUES."""
+    task = point_task()
+    task.action_values = TORQUES
+    return rbms.Domain.custom(task, PointMass(), grid=[11, 11])
+
+
+def _transitions(actions):
+    n = len(actions)
+    z = np.zeros((n, 2))
+    return dict(observations=z, actions=actions, rewards=np.zeros(n), next_observations=z,
+                terminated=np.zeros(n, bool), truncated=np.arange(n) == n - 1)
+
+
+def test_from_arrays_with_a_domain_reads_action_values():
+    """With domain=, the actions are the logged torques themselves, mapped
+    to the indices of the domain's action values; float32 logs of the
+    values match too."""
+    rig = _rig()
+    logged = np.array([-2.0, 2.0, 0.0, 2.0, -2.0])
+    data = rbms.Dataset.from_arrays(**_transitions(logged), domain=rig)
+    np.testing.assert_array_equal(data.to_arrays()["actions"], [0, 2, 1, 2, 0])
+    tenth = np.array([-0.1, 0.1, -0.1], dtype=np.float32)  # 0.1 is not a float32
+    car = rbms.Domain("mountain-car", action_magnitude=0.1)
+    assert car.action_values == [-0.1, 0.1]
+    np.testing.assert_array_equal(
+        rbms.Dataset.from_arrays(**_transitions(tenth), domain=car).to_arrays()["actions"], [0, 1, 0]
+    )
+
+
+def test_an_action_outside_the_domains_action_set_names_index_value_and_set():
+    """An action that is no action value of the domain (and the column no
+    valid indices either) is a DataError naming the row, the value and the
+    action set; without domain=, logged torques are refused as no indices
+    into action_values, with a hint to pass domain=."""
+    rig = _rig()
+    with pytest.raises(rbms.DataError) as bad:
+        rbms.Dataset.from_arrays(**_transitions(np.array([-2.0, 0.0, 1.5, 2.0])), domain=rig)
+    message = str(bad.value)
+    assert "actions[2] = 1.5" in message and "[-2.0, 0.0, 2.0]" in message, message
+    assert "indices into action_values" in message, message
+    with pytest.raises(rbms.DataError, match=r"actions\[0\] = -2 is not an index into action_values.*domain="):
+        rbms.Dataset.from_arrays(**_transitions(np.array([-2.0, 0.0, 2.0])))
+
+
+def test_indices_with_a_domain_still_read_with_a_deprecation_warning():
+    """Indices passed with domain= (what domain= meant before it meant
+    action values) are still read as indices for one release, with a
+    DeprecationWarning saying so; so are indices that are all action values
+    too (then the values would be the other actions)."""
+    rig = _rig()
+    with pytest.warns(DeprecationWarning, match="actions are action values"):
+        data = rbms.Dataset.from_arrays(**_transitions(np.array([0, 1, 2, 1])), domain=rig)
+    np.testing.assert_array_equal(data.to_arrays()["actions"], [0, 1, 2, 1])
+    with pytest.warns(DeprecationWarning, match="both"):
+        data = rbms.Dataset.from_arrays(**_transitions(np.array([0, 2, 0])), domain=rig)
+    np.testing.assert_array_equal(data.to_arrays()["actions"], [1, 2, 1])
 
 
 def test_dataset_of_other_dimension_is_rejected(car):
@@ -234,7 +299,8 @@ def test_collected_data_is_consistent(car, car_data):
 
 
 def test_non_integer_action_index_is_rejected():
-    """Actions are indices: a fractional action such as 1.7 is a ValueError
+    """Without domain=, actions are indices: a fractional action such as
+    1.7 is a ValueError
     (as the CSV reader's "not a non-negative integer"), not silently
     truncated to action 1. Integer-valued floats may be accepted."""
     z = np.zeros((2, 2))

@@ -158,9 +158,9 @@ def test_domain_properties():
     assert d.horizon == 321
     assert d.action_values == [-0.001, 0.001]
     assert d.model_class == "standard-mountain-car"
-    assert [p[0] for p in d.params] == ["theta1", "theta2"]
-    for _, lo, hi, log in d.params:
-        assert lo < hi and log is False
+    assert [p.name for p in d.params] == ["theta1", "theta2"]
+    for p in d.params:
+        assert isinstance(p, rbms.Param) and p.lo < p.hi and p.log is False
     np.testing.assert_allclose(d.high, [0.6, 0.07])
     assert np.all(d.low < d.high)
     assert d.has_true_system

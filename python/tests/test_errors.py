@@ -1,7 +1,8 @@
 """Errors reach Python as the right exceptions with useful messages: a
-user's exception from predict comes back as itself, bad returns, settings,
-files and fits are ValueErrors naming the culprit, and Ctrl-C stops a long
-fit promptly."""
+user's exception from predict comes back as itself; bad returns, settings,
+data, files and fits are the matching ``rbms.Error`` subclasses (each also
+a ``ValueError``) naming the culprit; and Ctrl-C stops a long fit
+promptly."""
 
 from __future__ import annotations
 
@@ -65,6 +66,20 @@ def _assert_predict_in_traceback(excinfo):
     assert any(name == "predict" and path.endswith("test_errors.py") for name, path in frames), frames
 
 
+# --- the hierarchy -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("error", [rbms.SettingsError, rbms.DataError, rbms.ModelFileError,
+                                   rbms.CallbackError, rbms.MethodError])
+def test_every_error_is_an_rbms_error_and_still_a_value_error(error):
+    """Each specific error is an ``rbms.Error`` and a ``ValueError``, so
+    ``except ValueError`` written before the hierarchy still catches it; it
+    is shown as ``rbms.<Name>``."""
+    assert issubclass(error, rbms.Error) and issubclass(error, ValueError)
+    assert error.__module__ == "rbms" and getattr(rbms, error.__name__) is error
+    assert issubclass(rbms.Error, Exception) and not issubclass(rbms.Error, ValueError)
+
+
 # --- a user's exception from predict ---------------------------------------
 
 
@@ -76,6 +91,7 @@ def test_predict_exception_propagates_from_ml_fit(car_data):
     domain = rbms.Domain("mountain-car", model_class=cls, **CAR)
     with pytest.raises(Boom, match=f"boom on {len(car_data)} rows") as excinfo:
         rbms.fit(domain, car_data, method="ml")
+    assert type(excinfo.value) is Boom, "not wrapped in an rbms.Error"
     _assert_predict_in_traceback(excinfo)
     cls.armed = False
     assert rbms.fit(domain, car_data, method="ml").theta is not None
@@ -118,52 +134,52 @@ def test_predict_exception_propagates_from_evaluate(car_data):
 
 
 def test_wrong_shape_is_a_value_error_naming_class_and_shape(car_data):
-    """predict returning [N, 3] for a 2-D task is a ValueError naming the
+    """predict returning [N, 3] for a 2-D task is a CallbackError naming the
     class and the shape it returned."""
     domain = rbms.Domain("mountain-car", model_class=Returns("three-columns", lambda y: np.zeros((len(y), 3))), **CAR)
-    with pytest.raises(ValueError, match="three-columns") as excinfo:
+    with pytest.raises(rbms.CallbackError, match="three-columns") as excinfo:
         rbms.fit(domain, car_data)
     assert re.search(rf"\b{len(car_data)},\s*3\b", str(excinfo.value)), str(excinfo.value)
     flat = rbms.Domain("mountain-car", model_class=Returns("flat", lambda y: y.ravel()), **CAR)
-    with pytest.raises(ValueError, match="flat"):
+    with pytest.raises(rbms.CallbackError, match="flat"):
         rbms.fit(flat, car_data)
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.int64])
 def test_wrong_dtype_is_a_value_error(car_data, dtype):
-    """predict returning float32 or int is a ValueError naming the class
+    """predict returning float32 or int is a CallbackError naming the class
     and the dtype, not a silent conversion."""
     name = f"returns-{np.dtype(dtype).name}"
     domain = rbms.Domain("mountain-car", model_class=Returns(name, lambda y: y.astype(dtype)), **CAR)
-    with pytest.raises(ValueError, match=name) as excinfo:
+    with pytest.raises(rbms.CallbackError, match=name) as excinfo:
         rbms.fit(domain, car_data)
     assert np.dtype(dtype).name in str(excinfo.value)
 
 
 def test_non_array_is_a_value_error(car_data):
-    """predict returning a list is a ValueError naming the class."""
+    """predict returning a list is a CallbackError naming the class."""
     domain = rbms.Domain("mountain-car", model_class=Returns("returns-list", lambda y: y.tolist()), **CAR)
-    with pytest.raises(ValueError, match="returns-list"):
+    with pytest.raises(rbms.CallbackError, match="returns-list"):
         rbms.fit(domain, car_data)
 
 
 def test_non_finite_prediction_everywhere_is_a_value_error(car_data):
-    """A class predicting NaN everywhere cannot be fitted (ValueError from
-    the fit, ML and RBMS alike) nor planned (ValueError from evaluate)."""
+    """A class predicting NaN everywhere cannot be fitted (MethodError from
+    the fit, ML and RBMS alike) nor planned (MethodError from evaluate)."""
     nan = Returns("all-nan", lambda y: np.full_like(y, np.nan))
     domain = rbms.Domain("mountain-car", model_class=nan, **CAR)
     for method in ("ml", "rbms"):
-        with pytest.raises(ValueError, match="finite"):
+        with pytest.raises(rbms.MethodError, match="finite"):
             rbms.fit(domain, car_data, method=method, budget=2)
     ok = rbms.Domain("mountain-car", model_class=Returns("all-nan", lambda y: y), **CAR)
     fit = rbms.fit(ok, car_data)
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(rbms.MethodError, match="non-finite"):
         domain.evaluate(fit, rollouts=1)
 
 
 def test_bad_model_class_is_rejected_when_the_domain_is_built():
     """A model class without predict, without params, or with an empty or
-    inverted parameter box is a ValueError at Domain(...)."""
+    inverted parameter box is a CallbackError at Domain(...)."""
 
     class NoPredict:
         name = "no-predict"
@@ -183,10 +199,10 @@ def test_bad_model_class_is_rejected_when_the_domain_is_built():
         name = "log-at-zero"
         params = [rbms.Param("a", 0.0, 1.0, log=True)]
 
-    with pytest.raises(ValueError, match="predict"):
+    with pytest.raises(rbms.CallbackError, match="predict"):
         rbms.Domain("mountain-car", model_class=NoPredict())
     for cls in (NoParams, Inverted, LogAtZero):
-        with pytest.raises(ValueError, match=cls.name):
+        with pytest.raises(rbms.CallbackError, match=cls.name):
             rbms.Domain("mountain-car", model_class=cls())
 
 
@@ -208,14 +224,14 @@ def test_bad_model_class_is_rejected_when_the_domain_is_built():
     ],
 )
 def test_bad_domain_setting_names_the_key(domain, settings, key):
-    """A bad domain setting key or value is a ValueError naming the key."""
-    with pytest.raises(ValueError, match=re.escape(key)):
+    """A bad domain setting key or value is a SettingsError naming the key."""
+    with pytest.raises(rbms.SettingsError, match=re.escape(key)):
         rbms.Domain(domain, **settings)
 
 
 def test_unknown_domain_lists_the_known_ones():
-    """An unknown domain name is a ValueError listing the built-in ones."""
-    with pytest.raises(ValueError, match="mountain-car"):
+    """An unknown domain name is a SettingsError listing the built-in ones."""
+    with pytest.raises(rbms.SettingsError, match="mountain-car"):
         rbms.Domain("moon-car")
 
 
@@ -231,17 +247,17 @@ def test_unknown_domain_lists_the_known_ones():
     ],
 )
 def test_bad_fit_setting_names_the_key(car, car_data, settings, key):
-    """A bad fit setting key or value is a ValueError naming the key."""
-    with pytest.raises(ValueError, match=re.escape(key)):
+    """A bad fit setting key or value is a SettingsError naming the key."""
+    with pytest.raises(rbms.SettingsError, match=re.escape(key)):
         rbms.fit(car, car_data, method="rbms", **settings)
 
 
 def test_bad_method(car, car_data):
-    """An unknown method is a ValueError listing the known ones; the
+    """An unknown method is a SettingsError listing the known ones; the
     true-model 'method' learns nothing and is refused."""
-    with pytest.raises(ValueError, match="ml-trimmed"):
+    with pytest.raises(rbms.SettingsError, match="ml-trimmed"):
         rbms.fit(car, car_data, method="maximum-likelihood")
-    with pytest.raises(ValueError, match="true"):
+    with pytest.raises(rbms.SettingsError, match="true"):
         rbms.fit(car, car_data, method="true-model")
 
 
@@ -249,7 +265,7 @@ def test_bad_method(car, car_data):
 
 
 def test_bad_csv_names_file_and_line(tmp_path, car, car_data):
-    """A CSV with a bad number on line 3 is a ValueError naming the file,
+    """A CSV with a bad number on line 3 is a DataError naming the file,
     the line and the column."""
     good = tmp_path / "good.csv"
     car_data.to_csv(good, car)
@@ -260,63 +276,64 @@ def test_bad_csv_names_file_and_line(tmp_path, car, car_data):
     lines[2] = ",".join(fields)
     bad = tmp_path / "bad.csv"
     bad.write_text("\n".join(lines) + "\n")
-    with pytest.raises(ValueError) as excinfo:
+    with pytest.raises(rbms.DataError) as excinfo:
         rbms.Dataset.from_csv(bad, car)
     message = str(excinfo.value)
     assert str(bad) in message and "line 3" in message and "`v`" in message, message
 
 
 def test_csv_of_another_domain_is_rejected(tmp_path, car):
-    """A cart-pole CSV read as mountain-car data is a ValueError about the
+    """A cart-pole CSV read as mountain-car data is a DataError about the
     header (or the declared actions), naming the file."""
     pole = rbms.Domain("cart-pole")
     path = tmp_path / "pole.csv"
     pole.collect(2).to_csv(path, pole)
-    with pytest.raises(ValueError, match=re.escape(str(path))):
+    with pytest.raises(rbms.DataError, match=re.escape(str(path))):
         rbms.Dataset.from_csv(path, car)
 
 
 def test_missing_csv_names_the_file(tmp_path, car):
-    """A missing CSV file is an error naming the file."""
+    """A missing CSV file is a DataError naming the file."""
     path = tmp_path / "missing.csv"
-    with pytest.raises((ValueError, OSError), match=re.escape(str(path))):
+    with pytest.raises(rbms.DataError, match=re.escape(str(path))):
         rbms.Dataset.from_csv(path, car)
 
 
 def test_corrupted_model_file_names_the_file(tmp_path, car, car_data):
-    """load_fit of a truncated (invalid JSON) model file is a ValueError
-    naming the file; so is a valid file of another domain."""
+    """load_fit of a truncated (invalid JSON) model file is a ModelFileError
+    naming the file; so is a valid file of another domain, and one with a
+    parameter outside its box."""
     good = tmp_path / "fit.json"
     rbms.fit(car, car_data).save(good)
     bad = tmp_path / "corrupt.json"
     bad.write_text(good.read_text()[:120])
-    with pytest.raises(ValueError, match=re.escape(str(bad))):
+    with pytest.raises(rbms.ModelFileError, match=re.escape(str(bad))):
         rbms.load_fit(bad, car)
-    with pytest.raises(ValueError, match=re.escape(str(good))):
+    with pytest.raises(rbms.ModelFileError, match=re.escape(str(good))):
         rbms.load_fit(good, rbms.Domain("cart-pole"))
     edited = json.loads(good.read_text())
     edited["parameters"]["theta1"] = 5.0  # outside its box [-0.03, 0]
     out_of_box = tmp_path / "box.json"
     out_of_box.write_text(json.dumps(edited))
-    with pytest.raises(ValueError, match="theta1"):
+    with pytest.raises(rbms.ModelFileError, match="theta1"):
         rbms.load_fit(out_of_box, car)
 
 
 def test_fit_of_another_domain_is_refused(car, car_data):
     """A fit of another domain or model class passed to evaluate or mfmc is
-    a ValueError, not a policy planned with the wrong model; neither Fit
+    a MethodError, not a policy planned with the wrong model; neither Fit
     nor "true" is accepted from anything else."""
     fit = rbms.fit(car, car_data)
     pole = rbms.Domain("cart-pole")
-    with pytest.raises(ValueError, match="cart-pole"):
+    with pytest.raises(rbms.MethodError, match="cart-pole"):
         pole.evaluate(fit, rollouts=1)
-    with pytest.raises(ValueError, match="cart-pole"):
+    with pytest.raises(rbms.MethodError, match="cart-pole"):
         rbms.mfmc(pole, pole.collect(2), fit)
     numpy_car = rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR)
-    with pytest.raises(ValueError, match="numpy-mountain-car"):
+    with pytest.raises(rbms.MethodError, match="numpy-mountain-car"):
         numpy_car.evaluate(fit, rollouts=1)
     for wrong in ("false", 3, None):
-        with pytest.raises(ValueError, match="Fit"):
+        with pytest.raises(rbms.MethodError, match="Fit"):
             car.evaluate(wrong, rollouts=1)
 
 

@@ -21,7 +21,7 @@ def _value(entry):
 
 
 def _theta_vector(fit, domain):
-    return np.array([fit.theta[name] for name, *_ in domain.params])
+    return np.array([fit.theta[p.name] for p in domain.params])
 
 
 def test_methods_and_settings_are_listed():
@@ -50,8 +50,8 @@ def test_every_method_fits(car, car_data, method, canonical):
         assert fit.theta is None
     else:
         assert sorted(fit.theta) == ["theta1", "theta2"]
-        for name, lo, hi, _ in car.params:
-            assert lo <= fit.theta[name] <= hi
+        for p in car.params:
+            assert p.lo <= fit.theta[p.name] <= p.hi
     assert isinstance(fit.report, dict)
     assert (len(fit.trace) > 0) == (canonical == "rbms")
     e = car.evaluate(fit, rollouts=3)
@@ -196,7 +196,7 @@ def test_save_load_round_trip(tmp_path, car, car_data):
         assert back.method == fit.method
         assert back.report == fit.report
         assert back.theta == fit.theta, f"{method}: {back.theta!r} != {fit.theta!r}"
-        assert car.evaluate(back, rollouts=5).returns == car.evaluate(fit, rollouts=5).returns
+        np.testing.assert_array_equal(car.evaluate(back, rollouts=5).returns, car.evaluate(fit, rollouts=5).returns)
 
 
 def test_load_fit_reads_parameters_exactly(tmp_path, car, car_data):
@@ -220,9 +220,9 @@ def test_load_fit_reads_parameters_exactly(tmp_path, car, car_data):
 
 def test_tabular_fit_is_saved_against_its_csv(tmp_path, car, car_data):
     """A tabular model is rebuilt from its dataset file: saving one fitted
-    on arrays is a ValueError saying so; one fitted on Dataset.from_csv
+    on arrays is a ModelFileError saying so; one fitted on Dataset.from_csv
     saves and loads back to the same policy."""
-    with pytest.raises(ValueError, match="from_csv"):
+    with pytest.raises(rbms.ModelFileError, match="from_csv"):
         rbms.fit(car, car_data, method="tabular").save(tmp_path / "t.json")
     csv = tmp_path / "d.csv"
     car_data.to_csv(csv, car)
@@ -231,51 +231,54 @@ def test_tabular_fit_is_saved_against_its_csv(tmp_path, car, car_data):
     fit.save(tmp_path / "t.json")
     back = rbms.load_fit(tmp_path / "t.json", car)
     assert back.method == "ml-tabular" and back.theta is None
-    assert car.evaluate(back, rollouts=5).returns == car.evaluate(fit, rollouts=5).returns
+    np.testing.assert_array_equal(car.evaluate(back, rollouts=5).returns, car.evaluate(fit, rollouts=5).returns)
 
 
 def test_evaluation_statistics(car):
-    """Evaluation reports `rollouts` returns with mean = their mean, stderr
-    = their standard error, mean_steps = the mean episode length (-return
-    for the mountain car's -1 per step); the same seed repeats them; the
-    true-model planner reaches the goal."""
+    """Evaluation reports `rollouts` returns (a float64 array) with mean =
+    their mean, stderr = their standard error, mean_steps = the mean
+    episode length (-return for the mountain car's -1 per step); the same
+    seed repeats them; the true-model planner reaches the goal."""
     e = car.evaluate("true", rollouts=20, seed=3)
-    r = np.array(e.returns)
+    r = e.returns
+    assert isinstance(r, np.ndarray) and r.dtype == np.float64
     assert e.rollouts == len(r) == 20
     assert e.mean == pytest.approx(r.mean())
     assert e.stderr == pytest.approx(r.std(ddof=1) / np.sqrt(len(r)))
     assert e.mean_steps == pytest.approx(-e.mean)
     assert e.mean > -200
-    assert car.evaluate("true", rollouts=20, seed=3).returns == e.returns
-    assert car.evaluate("true", rollouts=20, seed=4).returns != e.returns
+    np.testing.assert_array_equal(car.evaluate("true", rollouts=20, seed=3).returns, r)
+    assert not np.array_equal(car.evaluate("true", rollouts=20, seed=4).returns, r)
 
 
 def test_mfmc_estimate(car, car_data):
-    """MFMC from logged data: `episodes` artificial episodes whose returns
-    average to .mean, matches at finite distances, transitions used, the
-    same seed gives the same estimate, and sparsity_probes adds alpha_pT."""
-    m = rbms.mfmc(car, car_data, "true", episodes=4, on_exhausted="pessimistic", seed=2)
+    """MFMC from logged data: `episodes_p` artificial episodes whose returns
+    (a float64 array) average to .mean, matches at finite distances,
+    transitions used, the same seed gives the same estimate, and
+    sparsity_probes adds alpha_pT."""
+    m = rbms.mfmc(car, car_data, "true", episodes_p=4, on_exhausted="pessimistic", seed=2)
+    assert isinstance(m.returns, np.ndarray) and m.returns.dtype == np.float64
     assert len(m.returns) == 4
     assert m.mean == pytest.approx(np.mean(m.returns))
     assert -car.horizon <= m.mean <= 0
     assert m.transitions_used > 0
     assert 0 <= m.mean_match_distance <= m.max_match_distance < np.inf
     assert m.alpha_pt is None
-    again = rbms.mfmc(car, car_data, "true", episodes=4, on_exhausted="pessimistic", seed=2)
-    assert again.returns == m.returns
-    probed = rbms.mfmc(car, car_data, "true", episodes=4, on_exhausted="pessimistic", seed=2, sparsity_probes=5)
+    again = rbms.mfmc(car, car_data, "true", episodes_p=4, on_exhausted="pessimistic", seed=2)
+    np.testing.assert_array_equal(again.returns, m.returns)
+    probed = rbms.mfmc(car, car_data, "true", episodes_p=4, on_exhausted="pessimistic", seed=2, sparsity_probes=5)
     assert probed.alpha_pt is not None and probed.alpha_pt >= 0
 
 
 def test_mfmc_exhaustion_rules(car):
-    """When the data run out, on_exhausted="fail" is a ValueError saying so
+    """When the data run out, on_exhausted="fail" is a DataError saying so
     and "pessimistic" fills the episodes with the worst reward and counts
-    them; an unknown rule is a ValueError listing the known ones."""
+    them; an unknown rule is a SettingsError listing the known ones."""
     few = car.collect(3, seed=0)
-    with pytest.raises(ValueError, match="ran out of data"):
-        rbms.mfmc(car, few, "true", episodes=20, on_exhausted="fail")
-    m = rbms.mfmc(car, few, "true", episodes=20, on_exhausted="pessimistic")
+    with pytest.raises(rbms.DataError, match="ran out of data"):
+        rbms.mfmc(car, few, "true", episodes_p=20, on_exhausted="fail")
+    m = rbms.mfmc(car, few, "true", episodes_p=20, on_exhausted="pessimistic")
     assert m.exhausted_episodes > 0
     assert m.mean >= -car.horizon
-    with pytest.raises(ValueError, match="pessimistic"):
+    with pytest.raises(rbms.SettingsError, match="pessimistic"):
         rbms.mfmc(car, few, "true", on_exhausted="optimistic")

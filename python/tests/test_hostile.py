@@ -190,7 +190,7 @@ def test_fit_and_mfmc_on_tiny_datasets(point, n, method):
     if fit.theta is not None:
         assert all(math.isfinite(v) for v in fit.theta.values())
     try:
-        estimate = rbms.mfmc(point, data, fit, episodes=1)
+        estimate = rbms.mfmc(point, data, fit, episodes_p=1)
     except ValueError:
         return
     assert math.isfinite(estimate.mean)
@@ -294,7 +294,7 @@ def test_hostile_task_definitions_are_refused_at_construction_or_work(which, val
         domain = rbms.Domain.custom(task, PointMass(), grid=grid)
         columns = {
             "observations": np.zeros((3, 2)),
-            "actions": np.array([0, 1, 0]),
+            "actions": np.asarray(domain.action_values)[[0, 1, 0]],
             "rewards": -np.ones(3),
             "next_observations": np.full((3, 2), 0.1),
             "terminated": np.zeros(3, dtype=bool),
@@ -302,7 +302,7 @@ def test_hostile_task_definitions_are_refused_at_construction_or_work(which, val
         }
         data = rbms.Dataset.from_arrays(**columns, domain=domain)
         fit = rbms.fit(domain, data, method="ml")
-        estimate = rbms.mfmc(domain, data, fit, episodes=1)
+        estimate = rbms.mfmc(domain, data, fit, episodes_p=1)
     except CLEAR:
         return
     assert math.isfinite(estimate.mean)

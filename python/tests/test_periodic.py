@@ -102,7 +102,7 @@ def test_a_periodic_pendulum_swings_up_end_to_end(pendulum, pendulum_data):
     on_a_line = domain(task(periodic=()))
     clamped = on_a_line.evaluate(rbms.fit(on_a_line, pendulum_data, method="ml"), rollouts=6, seed=2)
     assert planned.mean > clamped.mean + 200.0
-    estimate = rbms.mfmc(pendulum, pendulum_data, ml, episodes=5, seed=3, on_exhausted="pessimistic")
+    estimate = rbms.mfmc(pendulum, pendulum_data, ml, episodes_p=5, seed=3, on_exhausted="pessimistic")
     assert np.isfinite(estimate.mean)
     fit = rbms.fit(pendulum, pendulum_data, method="rbms", budget=4, restarts=0, accept="always")
     assert set(fit.theta) == {"gravity", "gain"}
@@ -127,13 +127,12 @@ def test_logged_angles_need_not_be_wrapped(pendulum, pendulum_data):
         unwrapped["terminated"],
         unwrapped["truncated"],
         episode_ids=unwrapped["episode_ids"],
-        domain=pendulum,
     )
     ml = rbms.fit(pendulum, pendulum_data, method="ml")
-    args = dict(episodes=5, seed=3, on_exhausted="pessimistic")
+    args = dict(episodes_p=5, seed=3, on_exhausted="pessimistic")
     on_wrapped = rbms.mfmc(pendulum, pendulum_data, ml, **args)
     on_unwrapped = rbms.mfmc(pendulum, moved, ml, **args)
-    assert on_unwrapped.returns == on_wrapped.returns
+    np.testing.assert_array_equal(on_unwrapped.returns, on_wrapped.returns)
 
 
 @pytest.mark.parametrize(

@@ -48,7 +48,7 @@ def test_a_policy_fit_saves_loads_and_evaluates_the_same(car, car_data, tmp_path
     assert '"rbms-policy/2"' in path.read_text()
     back = rbms.load_fit(path, car)
     assert back.is_policy and back.theta == ps.theta and back.method == "rbms-ps"
-    assert car.evaluate(back, rollouts=5).returns == car.evaluate(ps, rollouts=5).returns
+    np.testing.assert_array_equal(car.evaluate(back, rollouts=5).returns, car.evaluate(ps, rollouts=5).returns)
 
 
 class Broken(rbms.PolicyClass):
@@ -75,10 +75,10 @@ def raise_oops(theta, states):
 @pytest.mark.parametrize(
     "returns, error, needle",
     [
-        (lambda t, s: np.full(len(s), 0.5), ValueError, "integer array"),
+        (lambda t, s: np.full(len(s), 0.5), rbms.CallbackError, "integer array"),
         # One action too many for the states asked about.
-        (lambda t, s: np.zeros(len(s) + 1, dtype=int), ValueError, "integer array of shape ("),
-        (lambda t, s: np.full(len(s), 7), ValueError, "outside 0..2"),
+        (lambda t, s: np.zeros(len(s) + 1, dtype=int), rbms.CallbackError, "integer array of shape ("),
+        (lambda t, s: np.full(len(s), 7), rbms.CallbackError, "outside 0..2"),
         (raise_oops, Oops, "from the user's act"),
     ],
 )
@@ -99,7 +99,7 @@ def test_policy_search_needs_a_policy_class():
     d = point_domain()
     assert d.policy_class is None and d.policy_params == []
     data = d.collect(10, seed=1)
-    with pytest.raises(ValueError, match="no policy class"):
+    with pytest.raises(rbms.MethodError, match="no policy class"):
         rbms.fit(d, data, method="rbms-ps", **QUICK)
-    with pytest.raises(ValueError, match="no `act` method"):
+    with pytest.raises(rbms.CallbackError, match="no `act` method"):
         rbms.Domain("mountain-car", policy_class=object())

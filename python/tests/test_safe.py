@@ -27,7 +27,7 @@ def test_mfmc_says_whether_the_data_can_hold_full_horizon_episodes(car, car_data
     e = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic")
     assert 0 < e.smallest_pool <= len(car_data)
     assert e.full_horizon_need == 10 * car.horizon
-    wide = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic", episodes=20)
+    wide = rbms.mfmc(car, car_data, ml, on_exhausted="pessimistic", episodes_p=20)
     assert wide.full_horizon_need == 2 * e.full_horizon_need
     assert wide.smallest_pool == e.smallest_pool
 

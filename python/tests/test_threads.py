@@ -77,7 +77,7 @@ def _exercise(domain):
     data = domain.collect(12, seed=0)
     fit = rbms.fit(domain, data, method="rbms", budget=8, restarts=1, accept="always")
     domain.evaluate(fit, rollouts=12)
-    rbms.mfmc(domain, data, fit, episodes=5)
+    rbms.mfmc(domain, data, fit, episodes_p=5)
     return data
 
 
@@ -121,7 +121,7 @@ STATEFUL = textwrap.dedent(
     data = d.collect(8, seed=0)
     fit = rbms.fit(d, data, method="ml")
     e = d.evaluate(fit, rollouts=8)
-    print(json.dumps({{"returns": list(e.returns), "x": data.to_arrays()["observations"].tolist()}}))
+    print(json.dumps({{"returns": e.returns.tolist(), "x": data.to_arrays()["observations"].tolist()}}))
     """
 )
 
@@ -183,7 +183,7 @@ MUJOCO = textwrap.dedent(
     data = d.collect(10, seed=0)
     fit = rbms.fit(d, data, method="ml")
     e = d.evaluate(fit, rollouts=16)
-    print(json.dumps({"returns": list(e.returns), "transitions": len(data)}))
+    print(json.dumps({"returns": e.returns.tolist(), "transitions": len(data)}))
     """
 )
 

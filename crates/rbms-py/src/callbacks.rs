@@ -20,7 +20,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use rbms_core::rng::SimRng;
 use rbms_core::task::{
@@ -28,6 +27,7 @@ use rbms_core::task::{
 };
 
 use crate::convert::check_flags;
+use crate::errors::CallbackError;
 use crate::guard::Guard;
 
 /// Calls into Python and rows passed, for the closing measurements and
@@ -46,7 +46,7 @@ impl CallCount {
 }
 
 /// `obj` as a C-contiguous float64 array of exactly `shape`, or a
-/// `ValueError` naming `who` and what came back.
+/// `CallbackError` naming `who` and what came back.
 fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
     // The common case, checked without building any string.
     if let Ok(typed) = obj.downcast::<numpy::PyArrayDyn<f64>>() {
@@ -57,7 +57,7 @@ fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyRe
         }
     }
     let array = obj.downcast::<PyUntypedArray>().map_err(|_| {
-        PyValueError::new_err(format!(
+        CallbackError::new_err(format!(
             "{who} must return a numpy array of shape {shape:?}, got {}",
             obj.get_type()
                 .name()
@@ -67,7 +67,7 @@ fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyRe
     })?;
     let dtype = array.dtype().to_string();
     if array.shape() != shape || dtype != "float64" {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "{who} returned an array of shape {:?} and dtype {dtype}, expected shape {shape:?} and dtype float64",
             array.shape()
         )));
@@ -84,12 +84,12 @@ fn checked_bool(obj: &Bound<'_, PyAny>, who: &str, n: usize) -> PyResult<Vec<boo
     let array = np.call_method1("asarray", (obj,))?;
     let shape: Vec<usize> = array.getattr("shape")?.extract()?;
     if shape != [n] {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "{who} returned shape {shape:?}, expected ({n},)"
         )));
     }
     if let Err(kind) = check_flags(&np, &array)? {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "{who} must return booleans (or 0/1), got dtype kind `{kind}` with other values"
         )));
     }
@@ -114,7 +114,7 @@ pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<Param
         let p = p?;
         let field = |name: &str| {
             p.getattr(name).map_err(|_| {
-                PyValueError::new_err(format!("{owner}.params[{i}] has no attribute `{name}`"))
+                CallbackError::new_err(format!("{owner}.params[{i}] has no attribute `{name}`"))
             })
         };
         let name: String = field("name")?.extract()?;
@@ -122,14 +122,14 @@ pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<Param
         let hi: f64 = field("hi")?.extract()?;
         let log: bool = field("log")?.extract()?;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) || (log && lo <= 0.0) {
-            return Err(PyValueError::new_err(format!(
+            return Err(CallbackError::new_err(format!(
                 "{owner}.params[{i}] `{name}`: need finite lo < hi (and lo > 0 for log), got lo={lo}, hi={hi}, log={log}"
             )));
         }
         specs.push(ParamSpec::new(&name, lo, hi, log));
     }
     if specs.is_empty() {
-        return Err(PyValueError::new_err(format!("{owner}.params is empty")));
+        return Err(CallbackError::new_err(format!("{owner}.params is empty")));
     }
     Ok(specs)
 }
@@ -142,13 +142,13 @@ fn class_header(
     method: &str,
 ) -> PyResult<(String, Vec<ParamSpec>)> {
     if !object.hasattr(method)? {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "the {kind} has no `{method}` method"
         )));
     }
     let name: String = object
         .getattr("name")
-        .map_err(|_| PyValueError::new_err(format!("the {kind} has no `name`")))?
+        .map_err(|_| CallbackError::new_err(format!("the {kind} has no `name`")))?
         .extract()?;
     let params = param_specs(&format!("{kind} `{name}`"), &object.getattr("params")?)?;
     Ok((name, params))
@@ -296,7 +296,7 @@ impl PyPolicyClass {
             let shape: Vec<usize> = array.getattr("shape")?.extract()?;
             let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
             if shape != [out.len()] || !matches!(kind.as_str(), "i" | "u") {
-                return Err(PyValueError::new_err(format!(
+                return Err(CallbackError::new_err(format!(
                     "{who} must return an integer array of shape ({},), got shape {shape:?} of dtype kind `{kind}`",
                     out.len()
                 )));
@@ -305,7 +305,7 @@ impl PyPolicyClass {
             let wide = wide.downcast::<numpy::PyArray1<i64>>()?.readonly();
             for (o, &a) in out.iter_mut().zip(wide.as_array().iter()) {
                 if a < 0 || a as usize >= self.actions {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(CallbackError::new_err(format!(
                         "{who} returned action index {a}, outside 0..{}",
                         self.actions
                     )));
@@ -462,7 +462,7 @@ impl Task for PyTask {
                 &[n],
             )?;
             match v.iter().find(|r| !r.is_finite()) {
-                Some(r) => Err(PyValueError::new_err(format!(
+                Some(r) => Err(CallbackError::new_err(format!(
                     "{who} returned a non-finite reward {r}"
                 ))),
                 None => Ok(v),
@@ -524,7 +524,7 @@ impl<T: Task> TrueSystem for PyTrueSystem<T> {
                     .call_method1("asarray", (out, "float64"))?;
                 let v = checked_f64(&out, "true_step", &[s.len()])?;
                 if v.iter().any(|x| !x.is_finite()) {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(CallbackError::new_err(format!(
                         "true_step returned a non-finite state {v:?}"
                     )));
                 }

@@ -1,10 +1,11 @@
-//! Python values ⇄ the core's JSON-like settings, and core errors as
-//! Python exceptions.
+//! Python values ⇄ the core's JSON-like settings.
 
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyStringMethods, PyTuple};
 use serde_json::Value;
+
+use crate::errors::SettingsError;
 
 /// A keyword argument's value as JSON (bool, int, float, str, and lists,
 /// tuples and dicts of those); `key` names it in errors.
@@ -55,9 +56,9 @@ pub fn to_json(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Value> {
     if let Ok(f) = v.extract::<f64>() {
         return serde_json::Number::from_f64(f)
             .map(Value::Number)
-            .ok_or_else(|| PyValueError::new_err(format!("`{key}`: {f} is not a finite number")));
+            .ok_or_else(|| SettingsError::new_err(format!("`{key}`: {f} is not a finite number")));
     }
-    Err(PyValueError::new_err(format!(
+    Err(SettingsError::new_err(format!(
         "`{key}`: unsupported value of type {}",
         v.get_type().name()?
     )))
@@ -118,21 +119,6 @@ fn decode_non_finite<'py>(
         }
     }
     Ok(value.clone())
-}
-
-/// A core error as the `ValueError` Python users expect for bad input or a
-/// model that cannot be used, with the full cause chain on one line.
-pub fn value_error(e: impl std::error::Error) -> PyErr {
-    let mut message = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        let more = s.to_string();
-        if !message.contains(&more) {
-            message = format!("{message}: {more}");
-        }
-        source = s.source();
-    }
-    PyValueError::new_err(message)
 }
 
 /// Whether a numpy `array` holds flags: booleans, or numbers that are all 0

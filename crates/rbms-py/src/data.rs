@@ -5,16 +5,16 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rbms_core::dataset::{Dataset, Transition};
 
-use crate::convert::{check_flags, value_error};
+use crate::convert::check_flags;
 use crate::domain::PyDomain;
+use crate::errors::{deprecated, DataError, RaiseAs};
 
-/// Logged transitions `(s, a, r, s', terminated, truncated)` grouped in
-/// episodes; `a` indexes the domain's action values.
+/// Logged transitions ``(s, a, r, s', terminated, truncated)`` grouped in
+/// episodes; ``a`` is an index into the domain's action values.
 #[pyclass(name = "Dataset", module = "rbms._native", frozen)]
 pub struct PyDataset {
     pub data: Arc<Dataset>,
@@ -41,7 +41,7 @@ impl PyDataset {
         let (d, actions) = (task.state_dim(), task.actions().len());
         let data = &self.data;
         if data.dim() != d {
-            return Err(PyValueError::new_err(format!(
+            return Err(DataError::new_err(format!(
                 "the dataset's states have {} dimensions, domain `{}` has {d}",
                 data.dim(),
                 domain.built.name
@@ -53,7 +53,7 @@ impl PyDataset {
         let mut out = Dataset::new(d, actions);
         for t in data.iter() {
             out.push(t).map_err(|e| {
-                PyValueError::new_err(format!(
+                DataError::new_err(format!(
                     "domain `{}` has {actions} actions: {e}",
                     domain.built.name
                 ))
@@ -69,13 +69,13 @@ fn column<'py, T: numpy::Element + Copy>(
     n: usize,
 ) -> PyResult<Vec<T>> {
     let a: PyReadonlyArray1<T> = a.extract().map_err(|_| {
-        PyValueError::new_err(format!(
+        DataError::new_err(format!(
             "`{name}` must be a 1-D numpy array of {}",
             std::any::type_name::<T>()
         ))
     })?;
     if a.len()? != n {
-        return Err(PyValueError::new_err(format!(
+        return Err(DataError::new_err(format!(
             "`{name}` has {} entries, observations have {n}",
             a.len()?
         )));
@@ -89,7 +89,7 @@ fn flags(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
     let np = x.py().import("numpy")?;
     let array = np.call_method1("asarray", (x,))?;
     if let Err(kind) = check_flags(&np, &array)? {
-        return Err(PyValueError::new_err(format!(
+        return Err(DataError::new_err(format!(
             "`{name}` must hold booleans (or 0/1), got dtype kind `{kind}` with other values"
         )));
     }
@@ -104,7 +104,7 @@ fn integers(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
         .iter()
         .position(|v| !v.is_finite() || v.fract() != 0.0)
     {
-        return Err(PyValueError::new_err(format!(
+        return Err(DataError::new_err(format!(
             "{name}[{i}] = {} is not an integer",
             values[i]
         )));
@@ -114,7 +114,7 @@ fn integers(name: &str, x: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
 
 fn matrix_rows(name: &str, a: &Bound<'_, PyAny>) -> PyResult<(usize, usize, Vec<f64>)> {
     let a: PyReadonlyArray2<f64> = a.extract().map_err(|_| {
-        PyValueError::new_err(format!("`{name}` must be a 2-D float64 numpy array [N, d]"))
+        DataError::new_err(format!("`{name}` must be a 2-D float64 numpy array [N, d]"))
     })?;
     let shape = a.as_array().shape().to_vec();
     Ok((shape[0], shape[1], a.as_array().iter().copied().collect()))
@@ -134,7 +134,7 @@ fn as_floats<'py>(name: &str, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAn
     let array = x.py().import("numpy")?.call_method1("asarray", (x,))?;
     let kind: String = array.getattr("dtype")?.getattr("kind")?.extract()?;
     if !matches!(kind.as_str(), "b" | "i" | "u" | "f") {
-        return Err(PyValueError::new_err(format!(
+        return Err(DataError::new_err(format!(
             "`{name}` must hold real numbers, got dtype `{}`",
             array.getattr("dtype")?.str()?
         )));
@@ -142,13 +142,102 @@ fn as_floats<'py>(name: &str, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAn
     as_array(&array, "float64")
 }
 
+/// How far a logged action may lie from an action value and still be it,
+/// relative to the largest action magnitude: float32 logs of the values
+/// (and six significant digits of text) match.
+const ACTION_TOLERANCE: f64 = 1e-6;
+
+/// The `actions` column read as indices into the action values: each a
+/// non-negative integer (a fractional index is an error, never truncated).
+fn action_indices(actions: &[f64]) -> PyResult<Vec<usize>> {
+    match actions
+        .iter()
+        .position(|a| !(a.is_finite() && a.fract() == 0.0 && *a >= 0.0))
+    {
+        Some(i) => Err(DataError::new_err(format!(
+            "actions[{i}] = {} is not an index into action_values (a non-negative integer); \
+             to pass the logged action values, give domain=",
+            actions[i]
+        ))),
+        None => Ok(actions.iter().map(|&a| a as usize).collect()),
+    }
+}
+
+/// The index of the action value `a` is (within [`ACTION_TOLERANCE`]).
+fn value_index(values: &[f64], a: f64) -> Option<usize> {
+    let scale = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tolerance = ACTION_TOLERANCE * scale.max(f64::MIN_POSITIVE);
+    values
+        .iter()
+        .enumerate()
+        .map(|(j, v)| (j, (a - v).abs()))
+        .filter(|&(_, gap)| gap <= tolerance)
+        .min_by(|x, y| x.1.total_cmp(&y.1))
+        .map(|(j, _)| j)
+}
+
+/// The `actions` column given with `domain=`: action values of the
+/// domain's action set, as indices. For one release, `domain=` with
+/// indices (what it meant before) still reads them, with a
+/// `DeprecationWarning`: where some action is no action value but all are
+/// indices, and where every action is both (then they are read as values,
+/// which the warning says).
+fn action_values_as_indices(
+    py: Python<'_>,
+    actions: &[f64],
+    domain: &PyDomain,
+) -> PyResult<Vec<usize>> {
+    let values = domain.domain().task().actions().values();
+    let name = &domain.built.name;
+    let indices = action_indices(actions)
+        .ok()
+        .filter(|i| i.iter().all(|&a| a < values.len()));
+    let matched: Vec<Option<usize>> = actions.iter().map(|&a| value_index(values, a)).collect();
+    let Some(i) = matched.iter().position(Option::is_none) else {
+        let matched: Vec<usize> = matched.into_iter().flatten().collect();
+        if indices.as_ref().is_some_and(|i| *i != matched) {
+            deprecated(
+                py,
+                &format!(
+                    "Dataset.from_arrays: every action is both one of domain `{name}`'s action values {values:?} \
+                     and an index into them; they are read as action values, as domain= means now \
+                     (pass indices without domain=)"
+                ),
+            )?;
+        }
+        return Ok(matched);
+    };
+    if let Some(indices) = indices {
+        deprecated(
+            py,
+            &format!(
+                "Dataset.from_arrays: actions[{i}] = {} is not one of domain `{name}`'s action values {values:?}; \
+                 with domain=, actions are action values: read as indices into action_values for now, \
+                 an error in the next release (pass indices without domain=)",
+                actions[i]
+            ),
+        )?;
+        return Ok(indices);
+    }
+    Err(DataError::new_err(format!(
+        "actions[{i}] = {} is not one of domain `{name}`'s action values {values:?} \
+         (with domain=, actions are action values; without it, indices into action_values)",
+        actions[i]
+    )))
+}
+
 #[pymethods]
 impl PyDataset {
-    /// From arrays: `observations[N, d]`, `actions[N]` (indices),
-    /// `rewards[N]`, `next_observations[N, d]`, `terminated[N]`,
-    /// `truncated[N]`, and `episode_ids[N]` (default: a new episode after
-    /// every terminated or truncated transition). With `domain`, actions
-    /// are checked against its action set.
+    /// From arrays: ``observations[N, d]``, ``actions[N]``, ``rewards[N]``,
+    /// ``next_observations[N, d]``, ``terminated[N]``, ``truncated[N]``, and
+    /// ``episode_ids[N]`` (default: a new episode after every terminated or
+    /// truncated transition).
+    ///
+    /// With ``domain``, ``actions`` are the logged action *values*, each one
+    /// of the domain's :attr:`Domain.action_values` (to within a millionth
+    /// of the largest action magnitude, so float32 logs match); without it,
+    /// they are indices into the action values. Bad columns are
+    /// :class:`rbms.DataError` naming the column and the row.
     #[staticmethod]
     #[pyo3(signature = (observations, actions, rewards, next_observations, terminated, truncated, episode_ids=None, domain=None))]
     #[allow(clippy::too_many_arguments)]
@@ -169,39 +258,28 @@ impl PyDataset {
             &as_floats("next_observations", next_observations)?,
         )?;
         if (n2, d2) != (n, d) {
-            return Err(PyValueError::new_err(format!(
+            return Err(DataError::new_err(format!(
                 "`next_observations` has shape ({n2}, {d2}), observations ({n}, {d})"
             )));
         }
-        // Read as numbers first: a fractional index is an error, never
-        // truncated.
         let actions: Vec<f64> = column("actions", &as_floats("actions", actions)?, n)?;
-        if let Some(i) = actions
-            .iter()
-            .position(|a| !a.is_finite() || a.fract() != 0.0)
-        {
-            return Err(PyValueError::new_err(format!(
-                "actions[{i}] = {} is not an action index (an integer)",
-                actions[i]
-            )));
-        }
-        let actions: Vec<i64> = actions.iter().map(|&a| a as i64).collect();
+        let (actions, count) = match &domain {
+            Some(dom) => (
+                action_values_as_indices(dom.py(), &actions, dom.get())?,
+                dom.get().domain().task().actions().len(),
+            ),
+            None => {
+                let indices = action_indices(&actions)?;
+                let count = (indices.iter().copied().max().unwrap_or(0) + 1).max(2);
+                (indices, count)
+            }
+        };
         let rewards: Vec<f64> = column("rewards", &as_floats("rewards", rewards)?, n)?;
         let terminated = flags("terminated", terminated, n)?;
         let truncated = flags("truncated", truncated, n)?;
         let episodes: Option<Vec<i64>> = episode_ids
             .map(|e| integers("episode_ids", e, n).map(|v| v.iter().map(|&x| x as i64).collect()))
             .transpose()?;
-        if let Some(i) = actions.iter().position(|&a| a < 0) {
-            return Err(PyValueError::new_err(format!(
-                "actions[{i}] = {} is negative",
-                actions[i]
-            )));
-        }
-        let count = match &domain {
-            Some(dom) => dom.get().domain().task().actions().len(),
-            None => (actions.iter().copied().max().unwrap_or(0) as usize + 1).max(2),
-        };
         let mut data = Dataset::new(d, count);
         let (mut episode, mut step) = (0i64, 0u32);
         for i in 0..n {
@@ -213,7 +291,7 @@ impl PyDataset {
                 step = 0;
             }
             if !(0..=u32::MAX as i64).contains(&id) {
-                return Err(PyValueError::new_err(format!(
+                return Err(DataError::new_err(format!(
                     "episode_ids[{i}] = {id} is out of range"
                 )));
             }
@@ -221,13 +299,13 @@ impl PyDataset {
                 episode: id as u32,
                 step,
                 state: &states[i * d..(i + 1) * d],
-                action: actions[i] as usize,
+                action: actions[i],
                 reward: rewards[i],
                 next_state: &next[i * d..(i + 1) * d],
                 terminated: terminated[i],
                 truncated: truncated[i],
             })
-            .map_err(value_error)?;
+            .raise_as::<DataError>()?;
             step += 1;
             if episodes.is_none() && (terminated[i] || truncated[i]) {
                 episode += 1;
@@ -238,9 +316,10 @@ impl PyDataset {
     }
 
     /// From Minari-style episodes: an iterable of mappings with
-    /// `observations[T+1, d]`, `actions[T]`, `rewards[T]`,
-    /// `terminations[T]` and `truncations[T]` (duck-typed: any object
-    /// indexable by those keys whose values numpy can read).
+    /// ``observations[T+1, d]``, ``actions[T]``, ``rewards[T]``,
+    /// ``terminations[T]`` and ``truncations[T]`` (duck-typed: any object
+    /// indexable by those keys whose values numpy can read). ``actions`` and
+    /// ``domain`` are as for :meth:`from_arrays`.
     #[staticmethod]
     #[pyo3(signature = (episodes, domain=None))]
     fn from_episodes(
@@ -264,7 +343,7 @@ impl PyDataset {
             let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
                 let v = ep
                     .get_item(key)
-                    .map_err(|_| PyValueError::new_err(format!("episode {i} has no `{key}`")))?;
+                    .map_err(|_| DataError::new_err(format!("episode {i} has no `{key}`")))?;
                 np.call_method1("asarray", (v,))
             };
             let obs = get("observations")?;
@@ -272,7 +351,7 @@ impl PyDataset {
             let t: usize = actions.len()?;
             let shape: Vec<usize> = obs.getattr("shape")?.extract()?;
             if shape.len() != 2 || shape[0] != t + 1 {
-                return Err(PyValueError::new_err(format!(
+                return Err(DataError::new_err(format!(
                     "episode {i}: observations have shape {shape:?}, expected ({}, d) for {t} actions",
                     t + 1
                 )));
@@ -291,7 +370,7 @@ impl PyDataset {
             for (k, key) in [(3, "rewards"), (4, "terminations"), (5, "truncations")] {
                 let v = get(key)?;
                 if v.len()? != t {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(DataError::new_err(format!(
                         "episode {i}: `{key}` has {} entries, actions have {t}",
                         v.len()?
                     )));
@@ -301,7 +380,7 @@ impl PyDataset {
             parts[6].push(np.call_method1("full", (t, i))?);
         }
         if parts[0].is_empty() {
-            return Err(PyValueError::new_err("no episodes"));
+            return Err(DataError::new_err("no episodes"));
         }
         let cat = |k: usize| np.call_method1("concatenate", (parts[k].clone(),));
         Self::from_arrays(
@@ -316,19 +395,20 @@ impl PyDataset {
         )
     }
 
-    /// Read the CLI's CSV format for `domain` (errors name the file, line
-    /// and field).
+    /// Read the command line's CSV format for ``domain`` (errors name the
+    /// file, the line and the field).
     #[staticmethod]
     fn from_csv(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<Self> {
         let task = domain.get().domain().task();
         let data = py
             .allow_threads(|| rbms_io::dataset_file::read(&path, task))
-            .map_err(value_error)?;
+            .raise_as::<DataError>()?;
         Ok(Self::new(data, Some(path), Some(domain.unbind())))
     }
 
-    /// Write the CLI's CSV format (column names from `domain`, by default
-    /// the domain the data were collected from or read for).
+    /// Write the command line's CSV format to ``path``, with the column
+    /// names of ``domain`` (by default the domain the data were collected
+    /// from or read for).
     #[pyo3(signature = (path, domain=None))]
     fn to_csv(
         &self,
@@ -340,7 +420,7 @@ impl PyDataset {
             match (domain, &self.domain) {
                 (Some(d), _) => d,
                 (None, Some(d)) => d.bind(py).clone(),
-                (None, None) => return Err(PyValueError::new_err(
+                (None, None) => return Err(DataError::new_err(
                     "to_csv needs domain=: these data were not collected from or read for a domain",
                 )),
             };
@@ -348,12 +428,12 @@ impl PyDataset {
         let data = self.for_domain(domain)?;
         let task = domain.domain().task();
         py.allow_threads(|| rbms_io::dataset_file::write(&path, task, &data))
-            .map_err(value_error)
+            .raise_as::<DataError>()
     }
 
-    /// The columns as numpy arrays: `observations`, `actions`, `rewards`,
-    /// `next_observations`, `terminated`, `truncated`, `episode_ids`,
-    /// `steps`.
+    /// The columns as numpy arrays: ``observations``, ``actions`` (indices),
+    /// ``rewards``, ``next_observations``, ``terminated``, ``truncated``,
+    /// ``episode_ids`` and ``steps``.
     fn to_arrays<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let data = &self.data;
         let (n, d) = (data.len(), data.dim());
@@ -395,7 +475,7 @@ impl PyDataset {
         self.data.len()
     }
 
-    /// Episodes (distinct episode ids).
+    /// The number of episodes (distinct episode ids).
     #[getter]
     fn episodes(&self) -> usize {
         self.data.episode_count()

@@ -5,19 +5,20 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
 use numpy::{PyArray1, PyArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
+use pyo3::PyTypeInfo;
 use rbms_core::distance::{ActionTerm, DistanceSpec};
 use rbms_core::domains::registry::{BuiltDomain, Registry};
 use rbms_core::domains::{Domain, DomainOptions, Simulator};
 use rbms_core::grid::{Axis, Grid, GridSpec};
 use rbms_core::rng::SimRng;
 use rbms_core::rollout::{StartDistribution, UniformRandom};
-use rbms_core::task::{ModelClass, PolicyClass, StateSpace, Task};
+use rbms_core::task::{ModelClass, ParamSpec, PolicyClass, StateSpace, Task};
 
 use crate::callbacks::{PyModelClass, PyPolicyClass, PyTask, PyTrueSystem, TaskParts};
-use crate::convert::{kwargs_to_map, to_py, value_error};
+use crate::convert::{kwargs_to_map, to_py};
+use crate::errors::{CallbackError, RaiseAs, SettingsError};
 use crate::guard::Guard;
 
 /// A built-in domain whose model class, policy class or both are the
@@ -130,6 +131,14 @@ impl Domain for CustomDomain {
 
 /// A decision problem, a model class and a planner grid: what every other
 /// call of the package takes.
+///
+/// ``Domain(name, **settings)`` is a built-in domain (:func:`domains` lists
+/// them) with the command line's ``--set`` settings; a bad key or value is
+/// a :class:`rbms.SettingsError` naming the key. ``model_class`` (an
+/// :class:`rbms.ModelClass`) and ``policy_class`` (an
+/// :class:`rbms.PolicyClass`) replace the built-in classes;
+/// ``thread_safe`` is as for :meth:`custom` (it concerns the user's classes
+/// only). :meth:`custom` builds a domain from a task written in Python.
 #[pyclass(name = "Domain", module = "rbms._native", frozen)]
 pub struct PyDomain {
     pub built: BuiltDomain,
@@ -145,7 +154,9 @@ impl PyDomain {
     }
 }
 
-fn floats(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
+/// `obj` as finite float64 numbers, flattened; an `X` naming `what`
+/// otherwise.
+fn floats<X: PyTypeInfo>(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
     let v: Vec<f64> = obj
         .py()
         .import("numpy")?
@@ -153,13 +164,22 @@ fn floats(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
         .call_method1("reshape", (-1,))?
         .call_method0("tolist")?
         .extract()
-        .map_err(|_| PyValueError::new_err(format!("{what} must be numbers")))?;
+        .map_err(|_| PyErr::new::<X, _>(format!("{what} must be numbers")))?;
     if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-        return Err(PyValueError::new_err(format!(
+        return Err(PyErr::new::<X, _>(format!(
             "{what} holds a non-finite value {x}"
         )));
     }
     Ok(v)
+}
+
+/// Parameter boxes as `rbms.Param` objects.
+fn py_params<'py>(py: Python<'py>, specs: &[ParamSpec]) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    let param = py.import("rbms")?.getattr("Param")?;
+    specs
+        .iter()
+        .map(|p| param.call1((p.name.as_str(), p.lo, p.hi, p.log_scale)))
+        .collect()
 }
 
 /// The state dimensions an `rbms.Task` declares periodic: `task.periodic`,
@@ -170,22 +190,22 @@ fn periodic_dims(task: &Bound<'_, PyAny>, names: &[String]) -> PyResult<Vec<usiz
         _ => return Ok(Vec::new()),
     };
     if declared.is_instance_of::<PyString>() {
-        return Err(PyValueError::new_err(
+        return Err(CallbackError::new_err(
             "task.periodic must be a sequence of state names, not one string",
         ));
     }
     let declared: Vec<String> = declared
         .extract()
-        .map_err(|_| PyValueError::new_err("task.periodic must be a sequence of state names"))?;
+        .map_err(|_| CallbackError::new_err("task.periodic must be a sequence of state names"))?;
     let mut dims = Vec::with_capacity(declared.len());
     for name in &declared {
         let d = names.iter().position(|n| n == name).ok_or_else(|| {
-            PyValueError::new_err(format!(
+            CallbackError::new_err(format!(
                 "task.periodic: `{name}` is not a state name (state_names are {names:?})"
             ))
         })?;
         if dims.contains(&d) {
-            return Err(PyValueError::new_err(format!(
+            return Err(CallbackError::new_err(format!(
                 "task.periodic: `{name}` appears twice"
             )));
         }
@@ -199,21 +219,21 @@ fn periodic_dims(task: &Bound<'_, PyAny>, names: &[String]) -> PyResult<Vec<usiz
 fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
     let get = |name: &str| {
         task.getattr(name)
-            .map_err(|_| PyValueError::new_err(format!("task has no attribute `{name}`")))
+            .map_err(|_| CallbackError::new_err(format!("task has no attribute `{name}`")))
     };
     let names: Vec<String> = get("state_names")?.extract()?;
-    let low = floats(&get("low")?, "task.low")?;
-    let high = floats(&get("high")?, "task.high")?;
+    let low = floats::<CallbackError>(&get("low")?, "task.low")?;
+    let high = floats::<CallbackError>(&get("high")?, "task.high")?;
     let d = names.len();
     if d == 0 || low.len() != d || high.len() != d {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "task: state_names, low and high need one entry per state dimension (got {d}, {}, {})",
             low.len(),
             high.len()
         )));
     }
     if let Some(i) = (0..d).find(|&i| low[i] >= high[i]) {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "task: low[{i}] = {} must be below high[{i}] = {}",
             low[i], high[i]
         )));
@@ -221,19 +241,19 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
     let space = StateSpace::new(&name_refs, &low, &high)
         .with_periodic(&periodic_dims(task, &names)?)
-        .map_err(|e| PyValueError::new_err(format!("task.{}: {}", e.field, e.reason)))?;
-    let grid =
-        Grid::new(spec.clone(), &space).map_err(|e| PyValueError::new_err(format!("grid: {e}")))?;
-    let action_values = floats(&get("action_values")?, "task.action_values")?;
+        .map_err(|e| CallbackError::new_err(format!("task.{}: {}", e.field, e.reason)))?;
+    let grid = Grid::new(spec.clone(), &space)
+        .map_err(|e| SettingsError::new_err(format!("grid: {e}")))?;
+    let action_values = floats::<CallbackError>(&get("action_values")?, "task.action_values")?;
     if !rbms_core::task::ACTION_COUNT_RANGE.contains(&action_values.len()) {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "task.action_values: need 2 to 21 actions, got {}",
             action_values.len()
         )));
     }
     let horizon: usize = get("horizon")?.extract()?;
     if horizon == 0 {
-        return Err(PyValueError::new_err("task.horizon must be >= 1"));
+        return Err(CallbackError::new_err("task.horizon must be >= 1"));
     }
     let start_states = get("start_states")?;
     let shape: Vec<usize> = task
@@ -242,11 +262,11 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
         .call_method1("shape", (&start_states,))?
         .extract()?;
     if shape.len() != 2 || shape[1] != d || shape[0] == 0 {
-        return Err(PyValueError::new_err(format!(
+        return Err(CallbackError::new_err(format!(
             "task.start_states must have shape (M, {d}) with M >= 1, got {shape:?}"
         )));
     }
-    let starts = floats(&start_states, "task.start_states")?;
+    let starts = floats::<CallbackError>(&start_states, "task.start_states")?;
     let reward = get("reward")?.unbind();
     let is_terminal = get("is_terminal")?.unbind();
     let range = get("reward_range")?;
@@ -258,7 +278,7 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
             grid.node_state(n, s);
         }
         let states = PyArray1::from_vec(py, nodes).reshape([grid.len(), d])?;
-        let r = floats(
+        let r = floats::<CallbackError>(
             &reward.bind(py).call1((states,))?,
             "task.reward(grid nodes)",
         )?;
@@ -269,7 +289,7 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
     } else {
         let r: (f64, f64) = range.extract()?;
         if !(r.0.is_finite() && r.1.is_finite() && r.0 <= r.1) {
-            return Err(PyValueError::new_err(
+            return Err(CallbackError::new_err(
                 "task.reward_range must be finite (lo, hi), lo <= hi",
             ));
         }
@@ -288,10 +308,8 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
 
 #[pymethods]
 impl PyDomain {
-    /// `Domain(name, model_class=None, policy_class=None, thread_safe=False,
-    /// **settings)`: a built-in domain with the CLI's `--set` settings,
-    /// optionally with the user's model class and policy class in place of
-    /// its own (`thread_safe`: as for `Domain.custom`).
+    /// A built-in domain, optionally with the user's classes (the class
+    /// docs say how).
     #[new]
     #[pyo3(signature = (name, model_class=None, policy_class=None, thread_safe=false, **settings))]
     fn new(
@@ -303,7 +321,7 @@ impl PyDomain {
     ) -> PyResult<Self> {
         let built = Registry::builtin()
             .build(name, kwargs_to_map(settings)?)
-            .map_err(value_error)?;
+            .raise_as::<SettingsError>()?;
         let guard = Arc::new(Guard::new(thread_safe));
         if model_class.is_none() && policy_class.is_none() {
             return Ok(Self {
@@ -349,9 +367,32 @@ impl PyDomain {
         })
     }
 
-    /// `Domain.custom(task, model_class, grid, distance_weights=None,
-    /// true_step=None, name="custom", policy_class=None, thread_safe=False)`:
-    /// a domain known by its logs.
+    /// A domain from an :class:`rbms.Task`, a model class and grid point
+    /// counts per state dimension (a periodic dimension of the task, see
+    /// :class:`rbms.Task`, wraps: its last grid point is its first).
+    /// ``distance_weights`` weigh the state dimensions in the MFMC distance
+    /// (default: each by the inverse of its range).
+    /// ``true_step(state, action_value, rng)`` makes :meth:`collect` and
+    /// :meth:`evaluate` available; ``policy_class`` makes
+    /// ``method="rbms-ps"`` available.
+    ///
+    /// Threading. By default rbms never runs two of the domain's callbacks
+    /// (``true_step``, the model class's ``predict``, the policy class's
+    /// ``act``, the task's ``reward`` and ``is_terminal``) at the same time,
+    /// even where a callback releases the GIL (numpy on large arrays, a
+    /// MuJoCo step), so a simulator with state of its own needs no lock.
+    /// ``true_step`` is moreover called in the order of a single thread
+    /// (every step of rollout 0, then of rollout 1, ...), so
+    /// :meth:`collect`, :meth:`evaluate` and :func:`rbms.sensitivity` give
+    /// the same numbers for any thread count (``RAYON_NUM_THREADS``) even if
+    /// it carries state between calls. The other callbacks are called in an
+    /// order that depends on the thread count, so they must be functions of
+    /// their arguments; they are (the core's work around them stays
+    /// parallel). ``thread_safe=True`` declares every callback safe to run
+    /// on several threads at once: the lock is dropped and rollouts run in
+    /// parallel; results stay the same only if ``true_step`` depends on its
+    /// arguments alone (its ``rng`` is seeded from the rollout's own
+    /// stream).
     #[staticmethod]
     #[pyo3(signature = (task, model_class, grid, distance_weights=None, true_step=None, name="custom", policy_class=None, thread_safe=false))]
     #[allow(clippy::too_many_arguments)]
@@ -365,10 +406,10 @@ impl PyDomain {
         policy_class: Option<&Bound<'_, PyAny>>,
         thread_safe: bool,
     ) -> PyResult<Self> {
-        let low = floats(&task.getattr("low")?, "task.low")?;
-        let high = floats(&task.getattr("high")?, "task.high")?;
+        let low = floats::<CallbackError>(&task.getattr("low")?, "task.low")?;
+        let high = floats::<CallbackError>(&task.getattr("high")?, "task.high")?;
         if grid.len() != low.len() || low.len() != high.len() {
-            return Err(PyValueError::new_err(format!(
+            return Err(SettingsError::new_err(format!(
                 "grid: one point count per state dimension ({}), got {}",
                 low.len(),
                 grid.len()
@@ -398,9 +439,9 @@ impl PyDomain {
         let distance = match distance_weights {
             None => DistanceSpec::range_normalised(task.state_space()),
             Some(w) => {
-                let weights = floats(w, "distance_weights")?;
+                let weights = floats::<SettingsError>(w, "distance_weights")?;
                 if weights.len() != task.state_dim() || weights.iter().any(|&x| x < 0.0) {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(SettingsError::new_err(format!(
                         "distance_weights: {} non-negative weights, one per state dimension",
                         task.state_dim()
                     )));
@@ -447,19 +488,20 @@ impl PyDomain {
         self.built.name.clone()
     }
 
-    /// Every setting's effective value (defaults included).
+    /// Every setting's effective value (defaults included); empty for a
+    /// custom domain.
     #[getter]
     fn settings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_py(py, &self.built.settings)
     }
 
-    /// Names of the observed state's dimensions.
+    /// The names of the observed state's dimensions.
     #[getter]
     fn state_names(&self) -> Vec<String> {
         self.domain().task().state_space().names.clone()
     }
 
-    /// Names of the periodic (angle) dimensions, in state order.
+    /// The names of the periodic (angle) state dimensions, in state order.
     #[getter]
     fn periodic(&self) -> Vec<String> {
         let space = self.domain().task().state_space();
@@ -490,7 +532,7 @@ impl PyDomain {
         self.domain().task().actions().values().to_vec()
     }
 
-    /// The episode length `T`.
+    /// The episode length ``T``.
     #[getter]
     fn horizon(&self) -> usize {
         self.domain().task().horizon()
@@ -502,47 +544,35 @@ impl PyDomain {
         self.domain().model_class().name().to_string()
     }
 
-    /// The model class's parameters as `(name, lo, hi, log)`.
+    /// The model class's parameters, each an :class:`rbms.Param`.
     #[getter]
-    fn params(&self) -> Vec<(String, f64, f64, bool)> {
-        self.domain()
-            .model_class()
-            .params()
-            .iter()
-            .map(|p| (p.name.clone(), p.lo, p.hi, p.log_scale))
-            .collect()
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyAny>>> {
+        py_params(py, self.domain().model_class().params())
     }
 
-    /// The policy class's name (`None` where the domain has none).
+    /// The policy class's name (``None`` where the domain has none).
     #[getter]
     fn policy_class(&self) -> Option<String> {
         self.domain().policy_class().map(|p| p.name().to_string())
     }
 
-    /// The policy class's parameters as `(name, lo, hi, log)` (empty where
-    /// the domain has none).
+    /// The policy class's parameters, each an :class:`rbms.Param` (empty
+    /// where the domain has none).
     #[getter]
-    fn policy_params(&self) -> Vec<(String, f64, f64, bool)> {
-        self.domain()
-            .policy_class()
-            .map(|c| {
-                c.params()
-                    .iter()
-                    .map(|p| (p.name.clone(), p.lo, p.hi, p.log_scale))
-                    .collect()
-            })
-            .unwrap_or_default()
+    fn policy_params<'py>(&self, py: Python<'py>) -> PyResult<Vec<Bound<'py, PyAny>>> {
+        py_params(py, self.domain().policy_class().map_or(&[], |c| c.params()))
     }
 
-    /// Whether the domain has a true system (to collect data and evaluate).
+    /// Whether the domain has a true system (to collect data from and
+    /// evaluate on).
     #[getter]
     fn has_true_system(&self) -> bool {
         self.domain().simulator().is_some()
     }
 
-    /// Calls into Python so far: `{"predict_calls", "predict_rows",
-    /// "task_calls", "task_rows", "act_calls"}` (zeros for built-in
-    /// callbacks).
+    /// The calls into Python so far: ``predict_calls``, ``predict_rows``,
+    /// ``task_calls``, ``task_rows`` and ``act_calls`` (zeros for built-in
+    /// classes).
     fn callback_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let get = |c: Option<&crate::callbacks::CallCount>| {

@@ -3,12 +3,12 @@
 //! `Simulation` behind the Gymnasium environments.
 
 use numpy::PyArray1;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{
-    self, Fit, FitReport, Method, MethodError, MethodSettings, MfmcReport, MfmcSettings, Model,
+    self, Fit, FitReport, Method, MethodSettings, MfmcReport, MfmcSettings, Model,
     DEFAULT_BOOTSTRAP, DEFAULT_ROLLOUTS,
 };
 use rbms_core::mfmc::Exhaustion;
@@ -16,20 +16,16 @@ use rbms_core::rng::{rng_for, SimRng, Stream};
 use rbms_io::model_file::{DataSource, ModelFile};
 use std::path::PathBuf;
 
-use crate::convert::{kwargs_to_map, to_py, value_error};
+use crate::convert::{kwargs_to_map, to_py};
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
+use crate::errors::{
+    deprecated, method_error, MethodError, ModelFileError, RaiseAs, SettingsError,
+};
 
-/// A method's error as a Python exception: bad settings and unusable
-/// models are `ValueError`s.
-pub fn method_error(e: MethodError) -> PyErr {
-    match e {
-        MethodError::Interrupted(_) => PyRuntimeError::new_err("interrupted"),
-        e => value_error(e),
-    }
-}
-
-/// A fitted model of one domain.
+/// A fitted model of one domain: the answer of :func:`fit` or
+/// :func:`load_fit`, which :meth:`Domain.evaluate`, :func:`mfmc` and
+/// :func:`compare` plan.
 #[pyclass(name = "Fit", module = "rbms._native", frozen)]
 pub struct PyFit {
     fit: Fit,
@@ -42,14 +38,14 @@ fn model_of(domain: &Bound<'_, PyDomain>, fit: &Bound<'_, PyAny>) -> PyResult<Mo
     if let Ok(s) = fit.extract::<String>() {
         return match s.as_str() {
             "true" => Ok(Model::TrueModel),
-            _ => Err(PyValueError::new_err(format!(
+            _ => Err(MethodError::new_err(format!(
                 "expected a Fit or \"true\", got {s:?}"
             ))),
         };
     }
     let fit = fit
         .downcast::<PyFit>()
-        .map_err(|_| PyValueError::new_err("expected a Fit or \"true\""))?
+        .map_err(|_| MethodError::new_err("expected a Fit or \"true\""))?
         .get();
     if !fit.domain.bind(domain.py()).is(domain) {
         let theirs = fit.domain.get();
@@ -60,7 +56,7 @@ fn model_of(domain: &Bound<'_, PyDomain>, fit: &Bound<'_, PyAny>) -> PyResult<Mo
             || (matches!(fit.fit.model, Model::Policy(_))
                 && policy_name(theirs) != policy_name(ours))
         {
-            return Err(PyValueError::new_err(format!(
+            return Err(MethodError::new_err(format!(
                 "the fit is for domain `{}` (class `{}`), not `{}` (class `{}`)",
                 theirs.built.name,
                 theirs.domain().model_class().name(),
@@ -72,7 +68,21 @@ fn model_of(domain: &Bound<'_, PyDomain>, fit: &Bound<'_, PyAny>) -> PyResult<Mo
     Ok(fit.fit.model.clone())
 }
 
-/// `rbms.fit(domain, data, method="ml", seed=0, **settings)`.
+/// Fit ``method`` on ``data``: a :class:`Fit`.
+///
+/// ``method`` is ``ml``, ``ml-trimmed``, ``rbms``, ``rbms-safe``,
+/// ``rbms-ps`` or ``ml-tabular`` (or an alias); ``seed`` drives ML's
+/// starts, RBMS's restarts and the MFMC start states. The keyword settings
+/// are the command line's (:func:`fit_settings` lists them; an unknown or
+/// bad one is a :class:`rbms.SettingsError` naming it). RBMS's ``accept``
+/// is ``"guarded"`` (ML's fit unless the class misses structure in the
+/// data, the bootstrap is confident of the gain, and model-corrected MFMC
+/// confirms it; ``fit.report["selection"]`` says why and
+/// ``fit.report["lack_of_fit"]`` how well the class fits) unless set to
+/// ``"confident"`` (the bootstrap alone), ``"always"`` (the paper's rule)
+/// or ``"margin"`` (needs ``lipschitz``). ``rbms-ps`` searches the domain's
+/// policy class; its answer is the policy (:attr:`Fit.is_policy`) or, when
+/// the rule rejects it, ML's model.
 #[pyfunction]
 #[pyo3(signature = (domain, data, method="ml", seed=0, **settings))]
 pub fn fit(
@@ -83,14 +93,14 @@ pub fn fit(
     seed: u64,
     settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyFit> {
-    let method = Method::parse(method).map_err(value_error)?;
+    let method = Method::parse(method).raise_as::<SettingsError>()?;
     if !method.learns() {
-        return Err(PyValueError::new_err(
+        return Err(SettingsError::new_err(
             "method true-model learns nothing; pass \"true\" to evaluate or mfmc instead",
         ));
     }
     let method_settings =
-        MethodSettings::from_named(kwargs_to_map(settings)?).map_err(value_error)?;
+        MethodSettings::from_named(kwargs_to_map(settings)?).raise_as::<SettingsError>()?;
     let d = domain.get();
     let set = data.for_domain(d)?;
     let fitted = d
@@ -120,16 +130,17 @@ pub fn fit(
     })
 }
 
-/// `rbms.load_fit(path, domain)`: a model file written by `Fit.save` or
-/// `rbms fit`, checked against the domain.
+/// The fit in the model (or policy) file at ``path``, written by
+/// :meth:`Fit.save` or ``rbms fit``, checked against ``domain`` (its name,
+/// class, action set and parameter box).
 #[pyfunction]
 pub fn load_fit(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<PyFit> {
     let d = domain.get();
-    let file = ModelFile::read(&path).map_err(value_error)?;
+    let file = ModelFile::read(&path).raise_as::<ModelFileError>()?;
     let model = d
         .guard
         .run(py, || file.model(&path, &Registry::builtin(), &d.built))?
-        .map_err(value_error)?;
+        .raise_as::<ModelFileError>()?;
     Ok(PyFit {
         fit: Fit {
             method: file.method,
@@ -150,7 +161,7 @@ impl PyFit {
     }
 
     /// Parameters by name: the model class's, or the policy class's for a
-    /// policy-search answer (`None` for a tabular model).
+    /// policy-search answer (``None`` for a tabular model).
     #[getter]
     fn theta(&self) -> Option<std::collections::BTreeMap<String, f64>> {
         // A fit always belongs to its domain, which has the class it names.
@@ -161,16 +172,16 @@ impl PyFit {
             .flatten()
     }
 
-    /// Whether the answer is a directly parameterised policy (`rbms-ps`
+    /// Whether the answer is a directly parameterised policy (``rbms-ps``
     /// whose policy was accepted) rather than a model.
     #[getter]
     fn is_policy(&self) -> bool {
         matches!(self.fit.model, Model::Policy(_))
     }
 
-    /// RBMS's search: one dict per evaluated point (`start`, `theta`, `J`:
-    /// the MFMC estimate, `None` where planning failed); empty for other
-    /// methods.
+    /// RBMS's search: one dict per evaluated point (``start``, ``theta``,
+    /// ``J``: the MFMC estimate, ``None`` where planning failed); empty for
+    /// other methods.
     #[getter]
     fn trace<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         match &self.fit.report {
@@ -181,18 +192,19 @@ impl PyFit {
         }
     }
 
-    /// The fit's report as a dict (the model file's `fit` section).
+    /// The fit's report as a dict (the model file's ``fit`` section).
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         to_py(py, &self.fit.report)
     }
 
-    /// Write the CLI's model-file JSON. A tabular model is rebuilt from
-    /// its dataset file when loaded, so it must come from `Dataset.from_csv`.
+    /// Write the command line's model file (JSON) to ``path``. A tabular
+    /// model is rebuilt from its dataset file when loaded, so its data must
+    /// come from :meth:`Dataset.from_csv`.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
         let d = self.domain.get();
         if matches!(self.fit.model, Model::Tabular(_)) && self.data.path == "<arrays>" {
-            return Err(PyValueError::new_err(
+            return Err(ModelFileError::new_err(
                 "a tabular model is saved against its dataset file: read the data with Dataset.from_csv",
             ));
         }
@@ -203,9 +215,9 @@ impl PyFit {
                 self.fit.report.clone(),
                 self.data.clone(),
             )
-            .map_err(value_error)?
+            .raise_as::<ModelFileError>()?
             .write(&path)
-            .map_err(value_error)
+            .raise_as::<ModelFileError>()
         })
     }
 
@@ -217,23 +229,32 @@ impl PyFit {
     }
 }
 
-/// A policy's mean return on the true system.
-#[pyclass(name = "Evaluation", module = "rbms._native", frozen, get_all)]
+/// A policy's mean return on the true system (:meth:`Domain.evaluate`).
+#[pyclass(name = "Evaluation", module = "rbms._native", frozen)]
 pub struct PyEvaluation {
-    /// Mean return over the rollouts.
+    /// The mean return over the rollouts.
+    #[pyo3(get)]
     mean: f64,
     /// Its standard error.
+    #[pyo3(get)]
     stderr: f64,
-    /// Number of rollouts.
+    /// The number of rollouts.
+    #[pyo3(get)]
     rollouts: usize,
-    /// Each rollout's return.
     returns: Vec<f64>,
-    /// Mean steps per rollout.
+    /// The mean number of steps per rollout.
+    #[pyo3(get)]
     mean_steps: f64,
 }
 
 #[pymethods]
 impl PyEvaluation {
+    /// Each rollout's return, in rollout order (float64).
+    #[getter]
+    fn returns<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.returns)
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Evaluation(mean={:.3}, stderr={:.3}, rollouts={})",
@@ -242,31 +263,43 @@ impl PyEvaluation {
     }
 }
 
-/// An MFMC estimate of a policy's return from logged data.
-#[pyclass(name = "MfmcEstimate", module = "rbms._native", frozen, get_all)]
+/// An MFMC estimate of a policy's return from logged data (:func:`mfmc`).
+#[pyclass(name = "MfmcEstimate", module = "rbms._native", frozen)]
 pub struct PyMfmc {
-    /// Mean of the artificial episodes' returns.
+    /// The mean of the artificial episodes' returns.
+    #[pyo3(get)]
     mean: f64,
-    /// Standard error over them.
+    /// Its standard error over the artificial episodes.
+    #[pyo3(get)]
     stderr: f64,
-    /// Each artificial episode's return.
     returns: Vec<f64>,
-    /// Mean and largest distance of a matched step.
+    /// The mean distance of a matched step.
+    #[pyo3(get)]
     mean_match_distance: f64,
+    /// The largest distance of a matched step.
+    #[pyo3(get)]
     max_match_distance: f64,
-    /// Transitions consumed.
+    /// The logged transitions the artificial episodes consumed.
+    #[pyo3(get)]
     transitions_used: usize,
-    /// Episodes filled pessimistically when the data ran out.
+    /// The artificial episodes filled pessimistically when the data ran out.
+    #[pyo3(get)]
     exhausted_episodes: usize,
-    /// The data's sparsity `alpha_pT(D)`, when `sparsity_probes > 0`.
+    /// The data's sparsity ``alpha_pT`` (with ``sparsity_probes > 0``).
+    #[pyo3(get)]
     alpha_pt: Option<f64>,
-    /// `(lo, hi)`: the bootstrap interval, when `bootstrap > 0`.
+    /// ``(lo, hi)``, the bootstrap interval (with ``bootstrap > 0``).
+    #[pyo3(get)]
     interval: Option<(f64, f64)>,
-    /// `C alpha_pT`, when `lipschitz` and `alpha_pT` are known.
+    /// ``C * alpha_pT`` (with ``lipschitz``).
+    #[pyo3(get)]
     bias_bound: Option<f64>,
     /// The fewest logged transitions any action can be matched to.
+    #[pyo3(get)]
     smallest_pool: usize,
-    /// `p T`, what `p` full-horizon episodes need in every pool.
+    /// ``p * T``: what ``p`` full-horizon episodes need in every pool; with
+    /// fewer the estimate cannot show whether a policy lasts the horizon.
+    #[pyo3(get)]
     full_horizon_need: usize,
 }
 
@@ -292,6 +325,12 @@ impl From<MfmcReport> for PyMfmc {
 
 #[pymethods]
 impl PyMfmc {
+    /// Each artificial episode's return, in episode order (float64).
+    #[getter]
+    fn returns<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.returns)
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "MfmcEstimate(mean={:.3}, stderr={:.3}, interval={:?})",
@@ -300,16 +339,17 @@ impl PyMfmc {
     }
 }
 
-/// Two policies estimated on the same data, start states and resamples.
+/// Two policies estimated on the same data, start states and resamples
+/// (:func:`compare`).
 #[pyclass(name = "Comparison", module = "rbms._native", frozen, get_all)]
 pub struct PyComparison {
     /// The first policy's estimate.
     first: Py<PyMfmc>,
-    /// The second's.
+    /// The second policy's estimate.
     second: Py<PyMfmc>,
-    /// `J(first) - J(second)`.
+    /// ``J(first) - J(second)`` on the same start states.
     difference: f64,
-    /// `(lo, hi)`: its paired bootstrap interval, when `bootstrap > 0`.
+    /// ``(lo, hi)``, its paired bootstrap interval (with ``bootstrap > 0``).
     difference_interval: Option<(f64, f64)>,
 }
 
@@ -323,9 +363,31 @@ impl PyComparison {
     }
 }
 
+/// The number of MFMC episodes ``p``, given as ``episodes_p`` or by its
+/// deprecated name ``episodes`` (with a `DeprecationWarning`).
+fn episodes_p(
+    py: Python<'_>,
+    episodes_p: Option<usize>,
+    episodes: Option<usize>,
+) -> PyResult<Option<usize>> {
+    match (episodes_p, episodes) {
+        (Some(_), Some(_)) => Err(SettingsError::new_err(
+            "give episodes_p only: episodes is its deprecated name",
+        )),
+        (None, Some(p)) => {
+            deprecated(
+                py,
+                "episodes= is deprecated: the number of MFMC episodes is episodes_p=, as in fit and sensitivity",
+            )?;
+            Ok(Some(p))
+        }
+        (p, None) => Ok(p),
+    }
+}
+
 /// MFMC settings from keyword arguments over the core's defaults.
 fn mfmc_settings(
-    episodes: Option<usize>,
+    episodes_p: Option<usize>,
     on_exhausted: Option<&str>,
     seed: Option<u64>,
     sparsity_probes: Option<usize>,
@@ -341,14 +403,14 @@ fn mfmc_settings(
             .find(|e| e.name() == name)
             .ok_or_else(|| {
                 let known: Vec<&str> = Exhaustion::ALL.iter().map(|e| e.name()).collect();
-                PyValueError::new_err(format!(
+                SettingsError::new_err(format!(
                     "on_exhausted: unknown `{name}` (known: {})",
                     known.join(", ")
                 ))
             })?,
     };
     let settings = MfmcSettings {
-        episodes_p: episodes.unwrap_or(defaults.episodes_p),
+        episodes_p: episodes_p.unwrap_or(defaults.episodes_p),
         on_exhausted,
         seed: seed.unwrap_or(defaults.seed),
         sparsity_probes: sparsity_probes.unwrap_or(defaults.sparsity_probes),
@@ -357,30 +419,38 @@ fn mfmc_settings(
         confidence: confidence.unwrap_or(defaults.confidence),
         lipschitz,
     };
-    settings.validate().map_err(value_error)?;
+    settings.validate().raise_as::<SettingsError>()?;
     Ok(settings)
 }
 
-/// `rbms.mfmc(domain, data, fit, episodes=10, on_exhausted="fail", seed=0,
-/// sparsity_probes=0, bootstrap=0, confidence=0.95, lipschitz=None)`.
+/// The MFMC estimate, from ``data``, of the return of the policy planned
+/// from ``fit`` (a :class:`Fit`, or ``"true"`` for the true-model
+/// planner): ``episodes_p`` artificial episodes from start states drawn
+/// with ``seed``, and ``on_exhausted`` for when the data run out. With
+/// ``sparsity_probes`` it reports the data's sparsity ``alpha_pT``, with
+/// ``bootstrap`` resamples of the logged episodes the interval at
+/// ``confidence``, and with ``lipschitz`` the bias bound. An option left
+/// ``None`` takes the core's default (``rbms mfmc --help`` shows them);
+/// ``episodes`` is the deprecated name of ``episodes_p``.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)] // the Python signature
-#[pyo3(signature = (domain, data, fit, episodes=None, on_exhausted=None, seed=None, sparsity_probes=None, bootstrap=0, confidence=None, lipschitz=None))]
+#[pyo3(signature = (domain, data, fit, episodes_p=None, on_exhausted=None, seed=None, sparsity_probes=None, bootstrap=0, confidence=None, lipschitz=None, *, episodes=None))]
 pub fn mfmc(
     py: Python<'_>,
     domain: Bound<'_, PyDomain>,
     data: PyRef<'_, PyDataset>,
     fit: &Bound<'_, PyAny>,
-    episodes: Option<usize>,
+    episodes_p: Option<usize>,
     on_exhausted: Option<&str>,
     seed: Option<u64>,
     sparsity_probes: Option<usize>,
     bootstrap: usize,
     confidence: Option<f64>,
     lipschitz: Option<f64>,
+    episodes: Option<usize>,
 ) -> PyResult<PyMfmc> {
     let settings = mfmc_settings(
-        episodes,
+        self::episodes_p(py, episodes_p, episodes)?,
         on_exhausted,
         seed,
         sparsity_probes,
@@ -401,12 +471,14 @@ pub fn mfmc(
     Ok(report.into())
 }
 
-/// `rbms.compare(domain, data, first, second, bootstrap=200, ...)`: both
-/// policies on the same start states and resamples, with the paired
-/// interval of `J(first) - J(second)`.
+/// Both policies (each a :class:`Fit` or ``"true"``) estimated by MFMC on
+/// the same start states and ``bootstrap`` resamples, with the paired
+/// interval of ``J(first) - J(second)`` at ``confidence``. ``episodes_p``,
+/// ``on_exhausted`` and ``seed`` are as for :func:`mfmc`; ``episodes`` is
+/// the deprecated name of ``episodes_p``.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)] // the Python signature
-#[pyo3(signature = (domain, data, first, second, bootstrap=DEFAULT_BOOTSTRAP, confidence=None, episodes=None, on_exhausted=None, seed=None))]
+#[pyo3(signature = (domain, data, first, second, bootstrap=DEFAULT_BOOTSTRAP, confidence=None, episodes_p=None, on_exhausted=None, seed=None, *, episodes=None))]
 pub fn compare(
     py: Python<'_>,
     domain: Bound<'_, PyDomain>,
@@ -415,12 +487,13 @@ pub fn compare(
     second: &Bound<'_, PyAny>,
     bootstrap: usize,
     confidence: Option<f64>,
-    episodes: Option<usize>,
+    episodes_p: Option<usize>,
     on_exhausted: Option<&str>,
     seed: Option<u64>,
+    episodes: Option<usize>,
 ) -> PyResult<PyComparison> {
     let settings = mfmc_settings(
-        episodes,
+        self::episodes_p(py, episodes_p, episodes)?,
         on_exhausted,
         seed,
         Some(0),
@@ -446,8 +519,9 @@ pub fn compare(
     })
 }
 
-/// A true system stepped one action at a time (what a Gymnasium
-/// environment wraps).
+/// A true system stepped one action at a time (what the Gymnasium
+/// environments of :func:`rbms.make_env` wrap); from
+/// :meth:`Domain.simulation`.
 #[pyclass(name = "Simulation", module = "rbms._native")]
 pub struct Simulation {
     domain: Py<PyDomain>,
@@ -460,7 +534,7 @@ pub struct Simulation {
 #[pymethods]
 impl Simulation {
     /// Start an episode from the task's evaluation start distribution
-    /// (stream `seed`); returns the observation.
+    /// (stream ``seed``); the first observation.
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let d = self.domain.get();
         let sim = d.domain().simulator().expect("checked when created");
@@ -475,9 +549,9 @@ impl Simulation {
         Ok(PyArray1::from_slice(py, &self.state))
     }
 
-    /// Take action index `action`: `(observation, reward, terminated,
-    /// truncated)`; the reward is `R(s)` of the state left, and the episode
-    /// is truncated at the horizon.
+    /// Take the action of index ``action``: ``(observation, reward,
+    /// terminated, truncated)``. The reward is ``R(s)`` of the state left,
+    /// and the episode is truncated at the horizon.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -489,7 +563,7 @@ impl Simulation {
             return Err(PyRuntimeError::new_err("call reset() before step()"));
         }
         if action >= task.actions().len() {
-            return Err(PyValueError::new_err(format!(
+            return Err(SettingsError::new_err(format!(
                 "action {action} is not in 0..{}",
                 task.actions().len()
             )));
@@ -519,8 +593,8 @@ impl Simulation {
 
 #[pymethods]
 impl PyDomain {
-    /// `episodes` episodes of the domain's behaviour policy on its true
-    /// system; episode `i` draws from stream `(seed, i)`.
+    /// ``episodes`` episodes of the domain's behaviour policy on its true
+    /// system; episode ``i`` draws from stream ``(seed, i)``.
     #[pyo3(signature = (episodes, seed=0))]
     fn collect(
         slf: Bound<'_, Self>,
@@ -530,7 +604,7 @@ impl PyDomain {
     ) -> PyResult<PyDataset> {
         let d = slf.get();
         let sim = d.domain().simulator().ok_or_else(|| {
-            PyValueError::new_err(format!(
+            MethodError::new_err(format!(
                 "domain `{}` has no true system to collect data from",
                 d.built.name
             ))
@@ -539,8 +613,9 @@ impl PyDomain {
         Ok(PyDataset::new(data, None, Some(slf.clone().unbind())))
     }
 
-    /// Mean return of `rollouts` true-system episodes of the policy planned
-    /// from `fit` (a `Fit`, or `"true"` for the true-model planner).
+    /// The mean return of ``rollouts`` true-system episodes of the policy
+    /// planned from ``fit`` (a :class:`Fit`, or ``"true"`` for the
+    /// true-model planner), seeded by ``seed`` alone.
     #[pyo3(signature = (fit, rollouts=DEFAULT_ROLLOUTS, seed=1))]
     fn evaluate(
         slf: Bound<'_, Self>,
@@ -567,11 +642,12 @@ impl PyDomain {
         })
     }
 
-    /// A stepwise true system (for `rbms.make_env`).
+    /// The true system stepped one action at a time (what
+    /// :func:`rbms.make_env` wraps).
     fn simulation(slf: Bound<'_, Self>) -> PyResult<Simulation> {
         let d = slf.get();
         if d.domain().simulator().is_none() {
-            return Err(PyValueError::new_err(format!(
+            return Err(MethodError::new_err(format!(
                 "domain `{}` has no true system to simulate",
                 d.built.name
             )));

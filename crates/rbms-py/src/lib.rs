@@ -5,13 +5,20 @@
 //! errors), `callbacks` (a user's Python model class, task and true step
 //! as the core's traits), `domain` (`Domain`), `data` (`Dataset`), `learn`
 //! (`fit`, `mfmc`, `load_fit`, `Fit`, evaluation, `Simulation`),
-//! `sensitivity` (the diagnostic, `Sensitivity`), `convert`
-//! (Python values as settings, core errors as exceptions).
+//! `sensitivity` (the diagnostic, `Sensitivity`), `convert` (Python values
+//! as settings), `errors` (core errors as `rbms.Error`'s subclasses, and
+//! deprecation warnings).
+//!
+//! The `///` docs of every Python-facing item are its docstring (what
+//! `help()` shows), written in reStructuredText; the stub
+//! `python/rbms/_native.pyi` repeats them, and `python/tests/test_stub.py`
+//! fails when the two differ.
 
 mod callbacks;
 mod convert;
 mod data;
 mod domain;
+mod errors;
 mod guard;
 mod learn;
 mod sensitivity;
@@ -34,7 +41,7 @@ fn methods() -> Vec<&'static str> {
     rbms_core::Method::names()
 }
 
-/// The keyword settings `fit` accepts.
+/// The keyword settings :func:`fit` accepts, by the core's names.
 #[pyfunction]
 fn fit_settings() -> Vec<String> {
     learn::fit_keys()

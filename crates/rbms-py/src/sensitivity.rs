@@ -2,17 +2,19 @@
 //! numpy arrays for plotting and its summaries as dicts.
 
 use numpy::{PyArray1, PyArray2};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use rbms_core::method::DEFAULT_ROLLOUTS;
 use rbms_core::sensitivity::{Judge, SensitivityReport, SensitivitySettings, DEFAULT_DRAWS};
 
-use crate::convert::{to_py, value_error};
+use crate::convert::to_py;
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
-use crate::learn::method_error;
+use crate::errors::{method_error, RaiseAs, SettingsError};
 
-/// The diagnostic's result (see `rbms.sensitivity`).
+/// Random parameter draws over a class's box, scored by MFMC and by
+/// model-corrected MFMC on data and on the true system (see
+/// :func:`sensitivity`).
 #[pyclass(name = "Sensitivity", module = "rbms._native", frozen)]
 pub struct PySensitivity {
     report: SensitivityReport,
@@ -24,7 +26,7 @@ fn judge(name: &str) -> PyResult<Judge> {
         "true" => Ok(Judge::TrueSystem),
         "mfmc" => Ok(Judge::Mfmc),
         "corrected" => Ok(Judge::CorrectedMfmc),
-        _ => Err(PyValueError::new_err(format!(
+        _ => Err(SettingsError::new_err(format!(
             "judge: unknown `{name}` (known: true, mfmc, corrected)"
         ))),
     }
@@ -38,13 +40,13 @@ impl PySensitivity {
         &self.report.class
     }
 
-    /// Its parameter names, in column order of `thetas`.
+    /// Its parameter names, in the column order of :attr:`thetas`.
     #[getter]
     fn params(&self) -> Vec<String> {
         self.report.params.iter().map(|p| p.name.clone()).collect()
     }
 
-    /// The drawn parameters, one row per draw.
+    /// The drawn parameters, one row per draw, columns as :attr:`params`.
     #[getter]
     fn thetas<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let rows: Vec<Vec<f64>> = self
@@ -53,11 +55,12 @@ impl PySensitivity {
             .iter()
             .map(|d| d.model.theta().expect("draws have parameters").to_vec())
             .collect();
-        PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
+        PyArray2::from_vec2(py, &rows).map_err(|e| PyRuntimeError::new_err(e.to_string()))
     }
 
-    /// Each draw's score by `judge` (`"true"`, `"mfmc"` or `"corrected"`:
-    /// model-corrected MFMC, ML's model correcting), NaN where it has none.
+    /// Each draw's score by ``judge``: ``"true"``, ``"mfmc"`` or
+    /// ``"corrected"`` (model-corrected MFMC, ML's model correcting); NaN
+    /// where a draw has none.
     fn returns<'py>(&self, py: Python<'py>, judge: &str) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let judge = self::judge(judge)?;
         let v: Vec<f64> = self
@@ -69,8 +72,8 @@ impl PySensitivity {
         Ok(PyArray1::from_vec(py, v))
     }
 
-    /// ML's fit: `{"parameters", "mfmc", "corrected", "true_return",
-    /// "error"}`, or None without data.
+    /// ML's fit: ``parameters``, ``mfmc``, ``corrected``, ``true_return``
+    /// and ``error``; ``None`` without data.
     #[getter]
     fn ml<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
         let Some(ml) = &self.report.ml else {
@@ -88,14 +91,15 @@ impl PySensitivity {
         Ok(Some(to_py(py, &row)?))
     }
 
-    /// Why each draw failed (None where it did not).
+    /// Why each draw failed (``None`` where it did not).
     #[getter]
     fn errors(&self) -> Vec<Option<String>> {
         self.report.draws.iter().map(|d| d.error.clone()).collect()
     }
 
-    /// The lack-of-fit test of ML's fit (`verdict`, per-dimension `ratio`
-    /// and `lower_bound`, ...), or None without data or where they cannot
+    /// The lack-of-fit test of ML's fit (``verdict``: ``"exact"``,
+    /// ``"noise-floor"`` or ``"misspecified"``; per-dimension ``ratio`` and
+    /// ``lower_bound``), or ``None`` without data or where the data cannot
     /// tell.
     #[getter]
     fn lack_of_fit<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
@@ -106,15 +110,16 @@ impl PySensitivity {
             .transpose()
     }
 
-    /// `(lowest, highest)` possible return of the task.
+    /// ``(lowest, highest)``, the task's possible returns.
     #[getter]
     fn return_range(&self) -> (f64, f64) {
         self.report.return_range
     }
 
-    /// The distribution of one judge's scores as a dict (quantiles, mean,
-    /// `poor_share`, ML's score, draws above ML, and with `threshold` the
-    /// fraction of draws at or above it), or None if no draw has that score.
+    /// The distribution of ``judge``'s scores as a dict: quantiles, mean,
+    /// ``poor_share``, ML's score, the draws above ML and (with
+    /// ``threshold``) the fraction of draws at or above it; ``None`` if no
+    /// draw has that score.
     #[pyo3(signature = (judge, threshold=None))]
     fn column<'py>(
         &self,
@@ -148,8 +153,11 @@ impl PySensitivity {
     }
 }
 
-/// `rbms.sensitivity(domain, data=None, draws=100, policies=False,
-/// rollouts=100, episodes_p=None, seed=1)`.
+/// Does the choice of parameters matter, and can MFMC judge it? Plans (or,
+/// with ``policies``, binds) ``draws`` parameter vectors drawn over the
+/// class's box, plus ML's fit when ``data`` is given, and scores each by
+/// MFMC (``episodes_p`` episodes) on ``data`` and on the true system
+/// (``rollouts`` per draw; 0 for a rig without a simulator).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)] // the Python signature
 #[pyo3(signature = (domain, data=None, draws=DEFAULT_DRAWS, policies=false, rollouts=DEFAULT_ROLLOUTS, episodes_p=None, seed=1))]
@@ -171,7 +179,7 @@ pub fn sensitivity(
         episodes_p: episodes_p.unwrap_or(defaults.episodes_p),
         ..defaults
     };
-    settings.validate().map_err(value_error)?;
+    settings.validate().raise_as::<SettingsError>()?;
     let d = domain.get();
     let set = data.map(|data| data.for_domain(d)).transpose()?;
     let report = d
