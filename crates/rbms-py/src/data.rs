@@ -8,6 +8,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rbms_core::dataset::{Dataset, Transition};
+use rbms_core::task::ACTION_COUNT_RANGE;
 
 use crate::convert::check_flags;
 use crate::domain::PyDomain;
@@ -147,26 +148,27 @@ fn as_floats<'py>(name: &str, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAn
 /// (and six significant digits of text) match.
 const ACTION_TOLERANCE: f64 = 1e-6;
 
-/// The `actions` column read as indices into the action values: each a
-/// non-negative integer (a fractional index is an error, never truncated).
+/// The `actions` column read as indices into the action values: each an
+/// integer below the most actions a task may have (a fractional index is
+/// an error, never truncated).
 fn action_indices(actions: &[f64]) -> PyResult<Vec<usize>> {
+    let most = *ACTION_COUNT_RANGE.end();
     match actions
         .iter()
-        .position(|a| !(a.is_finite() && a.fract() == 0.0 && *a >= 0.0))
+        .position(|&a| !(a.fract() == 0.0 && (0.0..most as f64).contains(&a)))
     {
         Some(i) => Err(DataError::new_err(format!(
-            "actions[{i}] = {} is not an index into action_values (a non-negative integer); \
+            "actions[{i}] = {} is not an index into action_values (an integer from 0 to {}); \
              to pass the logged action values, give domain=",
-            actions[i]
+            actions[i],
+            most - 1
         ))),
         None => Ok(actions.iter().map(|&a| a as usize).collect()),
     }
 }
 
-/// The index of the action value `a` is (within [`ACTION_TOLERANCE`]).
-fn value_index(values: &[f64], a: f64) -> Option<usize> {
-    let scale = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let tolerance = ACTION_TOLERANCE * scale.max(f64::MIN_POSITIVE);
+/// The index of the action value within `tolerance` of `a`, the nearest.
+fn value_index(values: &[f64], tolerance: f64, a: f64) -> Option<usize> {
     values
         .iter()
         .enumerate()
@@ -192,7 +194,12 @@ fn action_values_as_indices(
     let indices = action_indices(actions)
         .ok()
         .filter(|i| i.iter().all(|&a| a < values.len()));
-    let matched: Vec<Option<usize>> = actions.iter().map(|&a| value_index(values, a)).collect();
+    let scale = values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let tolerance = ACTION_TOLERANCE * scale.max(f64::MIN_POSITIVE);
+    let matched: Vec<Option<usize>> = actions
+        .iter()
+        .map(|&a| value_index(values, tolerance, a))
+        .collect();
     let Some(i) = matched.iter().position(Option::is_none) else {
         let matched: Vec<usize> = matched.into_iter().flatten().collect();
         if indices.as_ref().is_some_and(|i| *i != matched) {
