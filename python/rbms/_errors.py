@@ -47,3 +47,5 @@ class MethodError(Error, ValueError):
 
 for _error in (Error, SettingsError, DataError, ModelFileError, CallbackError, MethodError):
     _error.__module__ = "rbms"
+
+del _error
