@@ -54,14 +54,28 @@ pub fn to_json(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Value> {
         return Ok(Value::Object(map));
     }
     if let Ok(f) = v.extract::<f64>() {
-        return serde_json::Number::from_f64(f)
-            .map(Value::Number)
-            .ok_or_else(|| SettingsError::new_err(format!("`{key}`: {f} is not a finite number")));
+        return finite(key, f);
     }
     Err(SettingsError::new_err(format!(
         "`{key}`: unsupported value of type {}",
         v.get_type().name()?
     )))
+}
+
+/// A finite number as JSON; NaN and the infinities (which JSON cannot hold)
+/// are a `SettingsError` naming `key`.
+pub fn finite(key: &str, f: f64) -> PyResult<Value> {
+    serde_json::Number::from_f64(f)
+        .map(Value::Number)
+        .ok_or_else(|| SettingsError::new_err(format!("`{key}`: {f} is not a finite number")))
+}
+
+/// The options given (those not `None`), by name, as settings values.
+pub fn given(options: Vec<(&str, Option<Value>)>) -> Vec<(String, Value)> {
+    options
+        .into_iter()
+        .filter_map(|(key, value)| Some((key.to_string(), value?)))
+        .collect()
 }
 
 /// Keyword arguments as a settings map.

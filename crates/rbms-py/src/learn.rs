@@ -8,15 +8,15 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{
-    self, Fit, FitReport, Method, MethodSettings, MfmcReport, MfmcSettings, Model,
+    self, Fit, FitReport, Method, MethodSettings, MfmcReport, MfmcSettings, Model, NamedSettings,
     DEFAULT_BOOTSTRAP, DEFAULT_ROLLOUTS,
 };
-use rbms_core::mfmc::Exhaustion;
 use rbms_core::rng::{rng_for, SimRng, Stream};
 use rbms_io::model_file::{DataSource, ModelFile};
+use serde_json::Value;
 use std::path::PathBuf;
 
-use crate::convert::{kwargs_to_map, to_py};
+use crate::convert::{finite, given, kwargs_to_map, to_py};
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
 use crate::errors::{
@@ -385,42 +385,10 @@ fn episodes_p(
     }
 }
 
-/// MFMC settings from keyword arguments over the core's defaults.
-fn mfmc_settings(
-    episodes_p: Option<usize>,
-    on_exhausted: Option<&str>,
-    seed: Option<u64>,
-    sparsity_probes: Option<usize>,
-    bootstrap: usize,
-    confidence: Option<f64>,
-    lipschitz: Option<f64>,
-) -> PyResult<MfmcSettings> {
-    let defaults = MfmcSettings::default();
-    let on_exhausted = match on_exhausted {
-        None => defaults.on_exhausted,
-        Some(name) => *Exhaustion::ALL
-            .iter()
-            .find(|e| e.name() == name)
-            .ok_or_else(|| {
-                let known: Vec<&str> = Exhaustion::ALL.iter().map(|e| e.name()).collect();
-                SettingsError::new_err(format!(
-                    "on_exhausted: unknown `{name}` (known: {})",
-                    known.join(", ")
-                ))
-            })?,
-    };
-    let settings = MfmcSettings {
-        episodes_p: episodes_p.unwrap_or(defaults.episodes_p),
-        on_exhausted,
-        seed: seed.unwrap_or(defaults.seed),
-        sparsity_probes: sparsity_probes.unwrap_or(defaults.sparsity_probes),
-        trace: false,
-        bootstrap,
-        confidence: confidence.unwrap_or(defaults.confidence),
-        lipschitz,
-    };
-    settings.validate().raise_as::<SettingsError>()?;
-    Ok(settings)
+/// MFMC settings: the core's defaults under the options given, by the
+/// core's names (`MfmcSettings`'s fields), checked.
+fn mfmc_settings(options: Vec<(&str, Option<Value>)>) -> PyResult<MfmcSettings> {
+    MfmcSettings::from_named(given(options)).raise_as::<SettingsError>()
 }
 
 /// The MFMC estimate, from ``data``, of the return of the policy planned
@@ -449,15 +417,24 @@ pub fn mfmc(
     lipschitz: Option<f64>,
     episodes: Option<usize>,
 ) -> PyResult<PyMfmc> {
-    let settings = mfmc_settings(
-        self::episodes_p(py, episodes_p, episodes)?,
-        on_exhausted,
-        seed,
-        sparsity_probes,
-        bootstrap,
-        confidence,
-        lipschitz,
-    )?;
+    let settings = mfmc_settings(vec![
+        (
+            "episodes_p",
+            self::episodes_p(py, episodes_p, episodes)?.map(Value::from),
+        ),
+        ("on_exhausted", on_exhausted.map(Value::from)),
+        ("seed", seed.map(Value::from)),
+        ("sparsity_probes", sparsity_probes.map(Value::from)),
+        ("bootstrap", Some(bootstrap.into())),
+        (
+            "confidence",
+            confidence.map(|c| finite("confidence", c)).transpose()?,
+        ),
+        (
+            "lipschitz",
+            lipschitz.map(|c| finite("lipschitz", c)).transpose()?,
+        ),
+    ])?;
     let model = model_of(&domain, fit)?;
     let d = domain.get();
     let set = data.for_domain(d)?;
@@ -492,15 +469,19 @@ pub fn compare(
     seed: Option<u64>,
     episodes: Option<usize>,
 ) -> PyResult<PyComparison> {
-    let settings = mfmc_settings(
-        self::episodes_p(py, episodes_p, episodes)?,
-        on_exhausted,
-        seed,
-        Some(0),
-        bootstrap,
-        confidence,
-        None,
-    )?;
+    let settings = mfmc_settings(vec![
+        (
+            "episodes_p",
+            self::episodes_p(py, episodes_p, episodes)?.map(Value::from),
+        ),
+        ("on_exhausted", on_exhausted.map(Value::from)),
+        ("seed", seed.map(Value::from)),
+        ("bootstrap", Some(bootstrap.into())),
+        (
+            "confidence",
+            confidence.map(|c| finite("confidence", c)).transpose()?,
+        ),
+    ])?;
     let (a, b) = (model_of(&domain, first)?, model_of(&domain, second)?);
     let d = domain.get();
     let set = data.for_domain(d)?;

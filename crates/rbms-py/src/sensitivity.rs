@@ -4,10 +4,10 @@
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
-use rbms_core::method::DEFAULT_ROLLOUTS;
+use rbms_core::method::{NamedSettings, DEFAULT_ROLLOUTS};
 use rbms_core::sensitivity::{Judge, SensitivityReport, SensitivitySettings, DEFAULT_DRAWS};
 
-use crate::convert::to_py;
+use crate::convert::{given, to_py};
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
 use crate::errors::{method_error, RaiseAs, SettingsError};
@@ -171,15 +171,13 @@ pub fn sensitivity(
     episodes_p: Option<usize>,
     seed: u64,
 ) -> PyResult<PySensitivity> {
-    let defaults = SensitivitySettings::default();
-    let settings = SensitivitySettings {
-        draws,
-        policies,
-        rollouts,
-        episodes_p: episodes_p.unwrap_or(defaults.episodes_p),
-        ..defaults
-    };
-    settings.validate().raise_as::<SettingsError>()?;
+    let settings = SensitivitySettings::from_named(given(vec![
+        ("draws", Some(draws.into())),
+        ("policies", Some(policies.into())),
+        ("rollouts", Some(rollouts.into())),
+        ("episodes_p", episodes_p.map(Into::into)),
+    ]))
+    .raise_as::<SettingsError>()?;
     let d = domain.get();
     let set = data.map(|data| data.for_domain(d)).transpose()?;
     let report = d
