@@ -157,7 +157,7 @@ def domain_of(system: System, class_name: str, profile: Profile, true_step: True
     task = rbms.Task(
         state_names=list(system.state_names), low=list(system.low), high=list(system.high),
         action_values=list(system.action_values), horizon=system.horizon, reward=system.reward,
-        is_terminal=system.is_terminal, start_states=system.task_starts(),
+        is_terminal=system.is_terminal, start_states=system.task_starts(), periodic=list(system.periodic),
     )
     return rbms.Domain.custom(task, system.classes[class_name].model, grid=list(system.grids[profile.grid]),
                               true_step=true_step, name=f"{system.name}-{class_name}")

@@ -77,6 +77,8 @@ class System:
     classes: Dict[str, ModelSpec]
     rollouts: int = 64
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
+    #: State dimensions that are angles (a circle to MFMC and the planner).
+    periodic: Tuple[str, ...] = ()
 
     def gym_action(self, index: int):
         if self.discrete:
@@ -168,6 +170,7 @@ PENDULUM = System(
         "gym-form": ModelSpec(PendulumGymForm(), truth=_pendulum_truth),
         "small-angle": ModelSpec(PendulumSmallAngle(), mistake="sin(theta) ~ theta, no speed limit, a damping term"),
     },
+    periodic=("theta",),
 )
 
 
@@ -386,6 +389,7 @@ ACROBOT = System(
         "book": ModelSpec(AcrobotGymForm(), truth=_acrobot_truth),
         "nips": ModelSpec(AcrobotGymForm(book=False), mistake="the NIPS paper's equations: a Coriolis term missing"),
     },
+    periodic=("theta1", "theta2"),
 )
 
 
