@@ -185,8 +185,12 @@ pub enum Command {
 pub enum ExperimentCommand {
     /// Run an experiment's jobs that are not in the store yet.
     Run(ExperimentRunArgs),
-    /// Aggregate stored results into CSV and plots.
+    /// Aggregate stored results into CSV and plots (and an HTML page).
     Report(ExperimentReportArgs),
+    /// Rewrite a results page's generated blocks: the paper's claims
+    /// checked against report CSVs, with each figure's points and
+    /// provenance.
+    Results(ExperimentResultsArgs),
     /// Merge shard stores into one.
     Merge(ExperimentMergeArgs),
     /// List the built-in experiments.
@@ -217,6 +221,9 @@ pub struct ExperimentRunArgs {
     /// After the run, write the report (CSV and plots) to this directory.
     #[arg(long, value_name = "DIR")]
     pub report: Option<PathBuf>,
+    /// With `--report`: write the report's HTML page too.
+    #[arg(long, requires = "report")]
+    pub html: bool,
 }
 
 #[derive(Args, Debug)]
@@ -236,6 +243,26 @@ pub struct ExperimentReportArgs {
     /// agree.
     #[arg(long = "from-csv", value_name = "CSV", conflicts_with_all = ["store", "profile"])]
     pub from_csv: Vec<PathBuf>,
+    /// Also write `<name>.html`: one self-contained page with the figure,
+    /// the tables, the provenance and (from a store) the selection
+    /// decisions of the acceptance rule.
+    #[arg(long)]
+    pub html: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ExperimentResultsArgs {
+    /// The claims file: per figure, its CSVs and the paper's claims with
+    /// their checks.
+    #[arg(long, default_value = "docs/results/claims.toml")]
+    pub claims: PathBuf,
+    /// The page whose `<!-- generated:ID -->` ... `<!-- /generated -->`
+    /// blocks are rewritten.
+    #[arg(long, default_value = "docs/results.md")]
+    pub page: PathBuf,
+    /// Write nothing: fail when the page differs from its regeneration.
+    #[arg(long)]
+    pub check: bool,
 }
 
 #[derive(Args, Debug)]

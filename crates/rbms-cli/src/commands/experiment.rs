@@ -1,10 +1,11 @@
-//! `rbms experiment`: run, report, merge, list and show experiments.
+//! `rbms experiment`: run, report, merge, list and show experiments, and
+//! render the results page.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use rbms_core::domains::registry::Registry;
 
 use crate::args::ExperimentCommand;
-use crate::experiment::{report, runner, spec, store::Store};
+use crate::experiment::{html, provenance, report, results, runner, spec, store::Store};
 
 pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
     match c {
@@ -29,6 +30,9 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                 for path in report::write_report(&spec, &records, out)? {
                     println!("wrote {}", path.display());
                 }
+                if a.html {
+                    println!("wrote {}", html::write_page(&spec, out, Some(&records))?.display());
+                }
             }
             Ok(())
         }
@@ -36,8 +40,12 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
             let spec = spec::ExperimentSpec::load(&a.experiment)?;
             if !a.from_csv.is_empty() {
                 let points = report::merge_csv_reports(&spec, &a.from_csv)?;
-                for path in report::write_merged_report(&spec, &points, &a.out)? {
+                let runs = provenance::runs_of(&spec.name, &a.from_csv)?;
+                for path in report::write_merged_report(&spec, &points, runs, &a.out)? {
                     println!("wrote {}", path.display());
+                }
+                if a.html {
+                    println!("wrote {}", html::write_page(&spec, &a.out, None)?.display());
                 }
                 return Ok(());
             }
@@ -51,6 +59,33 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
             let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
             for path in report::write_report(&spec, &records, &a.out)? {
                 println!("wrote {}", path.display());
+            }
+            if a.html {
+                println!("wrote {}", html::write_page(&spec, &a.out, Some(&records))?.display());
+            }
+            Ok(())
+        }
+        ExperimentCommand::Results(a) => {
+            let current = std::fs::read_to_string(&a.page)
+                .with_context(|| format!("the results page {}", a.page.display()))?;
+            let (page, warnings) = results::render_page(&a.claims, &a.page, &current)?;
+            for w in &warnings {
+                eprintln!("warning: {w}");
+            }
+            if a.check {
+                if page != current {
+                    bail!(
+                        "{} is stale: `rbms experiment results` rewrites it from {}",
+                        a.page.display(),
+                        a.claims.display()
+                    );
+                }
+                println!("{} is current", a.page.display());
+            } else if page == current {
+                println!("{} is current", a.page.display());
+            } else {
+                rbms_io::write_atomically(&a.page, |w| w.write_all(page.as_bytes()))?;
+                println!("wrote {}", a.page.display());
             }
             Ok(())
         }

@@ -8,6 +8,7 @@ use anyhow::{anyhow, bail, Result};
 use rbms_core::stats::mean_and_standard_error;
 use rbms_io::write_atomically;
 
+use super::provenance::{self, Run};
 use super::spec::{ExperimentSpec, Kind, Metric};
 use super::store::{Record, Status};
 use crate::plot::{
@@ -265,6 +266,94 @@ fn read_points(spec: &ExperimentSpec, path: &Path) -> Result<Vec<(Point, u64)>> 
     Ok(points)
 }
 
+/// The header of an MFMC trace's CSV: one row per matched transition.
+const TRACE_HEADER: &str =
+    "data_episodes,seed,artificial_episode,step,x,v,next_x,next_v,match_distance";
+
+/// The statistics of an MFMC trace, per data size, as the "methods" of its
+/// points: how many transitions the episodes matched, and the mean and
+/// largest distance of a match (a jump in the phase plot).
+pub const TRACE_STATISTICS: [&str; 3] = [
+    "matched transitions",
+    "mean match distance",
+    "largest match distance",
+];
+
+/// A trace's statistics per data size (x), read from its CSV; each problem
+/// names the file and the line.
+fn read_trace_points(path: &Path) -> Result<Vec<Point>> {
+    let context = |line: u64, what: String| anyhow!("{}: line {line}: {what}", path.display());
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_path(path)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    let found = reader.headers().map_err(|e| context(1, e.to_string()))?;
+    if found.iter().ne(TRACE_HEADER.split(',')) {
+        bail!(
+            "{}: line 1: expected an MFMC trace's header `{TRACE_HEADER}`, found `{}`",
+            path.display(),
+            found.iter().collect::<Vec<_>>().join(",")
+        );
+    }
+    // Per data size: the seeds, and the match distances.
+    let mut sizes: BTreeMap<u64, (std::collections::BTreeSet<String>, Vec<f64>)> = BTreeMap::new();
+    for row in reader.records() {
+        let row = row.map_err(|e| context(e.position().map_or(0, |p| p.line()), e.to_string()))?;
+        let line = row.position().map_or(0, |p| p.line());
+        let number = |i: usize| -> Result<f64> {
+            let v = row.get(i).unwrap_or("");
+            v.parse::<f64>().map_err(|_| {
+                context(
+                    line,
+                    format!("`{}` is not a number: `{v}`", TRACE_HEADER.split(',').nth(i).unwrap_or("")),
+                )
+            })
+        };
+        let x = number(0)?;
+        let entry = sizes.entry(x.to_bits()).or_default();
+        entry.0.insert(row.get(1).unwrap_or("").to_string());
+        // An empty distance: a record from before distances were stored.
+        entry.1.push(match row.get(8) {
+            Some("") | None => f64::NAN,
+            Some(_) => number(8)?,
+        });
+    }
+    let mut points = Vec::new();
+    for (name, i) in TRACE_STATISTICS.iter().zip(0..) {
+        for (xb, (seeds, distances)) in &sizes {
+            let known: Vec<f64> = distances.iter().copied().filter(|d| d.is_finite()).collect();
+            let value = match i {
+                0 => distances.len() as f64,
+                1 if !known.is_empty() => known.iter().sum::<f64>() / known.len() as f64,
+                2 => known.iter().copied().fold(f64::NAN, f64::max),
+                _ => f64::NAN,
+            };
+            points.push(Point {
+                x: f64::from_bits(*xb),
+                method: name.to_string(),
+                mean: value,
+                standard_error: f64::NAN,
+                seeds: seeds.len(),
+                failed: 0,
+                mfmc_mean: None,
+                mean_wall_seconds: f64::NAN,
+                true_return: (f64::NAN, f64::NAN),
+            });
+        }
+    }
+    // Statistic by statistic, each by x (the map's order of positive bits).
+    Ok(points)
+}
+
+/// A report's points read back from its CSV: a sweep's points, or an
+/// MFMC trace's statistics per data size ([`TRACE_STATISTICS`]).
+pub fn read_report(spec: &ExperimentSpec, path: &Path) -> Result<Vec<Point>> {
+    match spec.kind {
+        Kind::Sweep => Ok(read_points(spec, path)?.into_iter().map(|(p, _)| p).collect()),
+        Kind::MfmcTrace => read_trace_points(path),
+    }
+}
+
 /// Whether two points agree on everything their records determine (not
 /// on wall time). NaN, an empty cell, agrees with anything.
 fn same_results(a: &Point, b: &Point) -> bool {
@@ -336,18 +425,23 @@ pub fn merge_csv_reports(spec: &ExperimentSpec, files: &[PathBuf]) -> Result<Vec
     Ok(points)
 }
 
-/// Write `<out>/<name>.csv` and the figure of points merged from earlier
-/// reports (`merge_csv_reports`); returns the written paths.
+/// Write `<out>/<name>.csv`, the figure and the provenance (`runs`, those
+/// of the input CSVs: [`provenance::runs_of`]) of points merged from
+/// earlier reports (`merge_csv_reports`); returns the written paths.
 pub fn write_merged_report(
     spec: &ExperimentSpec,
     points: &[Point],
+    runs: Vec<Run>,
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(out).map_err(|e| anyhow!("cannot create {}: {e}", out.display()))?;
-    write_points(spec, points, &out.join(&spec.name))
+    let mut written = write_points(spec, points, &out.join(&spec.name))?;
+    written.push(provenance::write(&written[0], runs)?);
+    Ok(written)
 }
 
-/// Write `<out>/<name>.csv` and the figure; returns the written paths.
+/// Write `<out>/<name>.csv`, the figure and the provenance of the records
+/// (one experiment's profile); returns the written paths, the CSV first.
 pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Result<Vec<PathBuf>> {
     if records.is_empty() {
         bail!(
@@ -364,9 +458,7 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
             let mut panels = Vec::new();
             // One CSV row per matched transition: the figure's segments,
             // with the distance at which each was matched.
-            let mut rows = String::from(
-                "data_episodes,seed,artificial_episode,step,x,v,next_x,next_v,match_distance\n",
-            );
+            let mut rows = format!("{TRACE_HEADER}\n");
             for r in records.iter().filter(|r| r.status == Status::Ok) {
                 let extra: serde_json::Value =
                     serde_json::from_str(r.extra.as_deref().unwrap_or("null"))?;
@@ -416,6 +508,8 @@ pub fn write_report(spec: &ExperimentSpec, records: &[Record], out: &Path) -> Re
             });
         }
     }
+    let run = Run::of_records(&spec.name, &records[0].profile, records);
+    written.push(provenance::write(&written[0], vec![run])?);
     Ok(written)
 }
 

@@ -18,7 +18,7 @@ use rbms_core::method::{mfmc_trace, Learner, MethodSettings};
 use rbms_core::{Domain, Method};
 
 use super::spec::{ExperimentSpec, Kind, Profile};
-use super::store::{Record, Status, Store};
+use super::store::{host_name, utc_timestamp, Record, Status, Store};
 use crate::settings::from_toml;
 
 /// `K/N`: shard `K` (0-based) of `N`.
@@ -310,6 +310,9 @@ impl RunContext<'_> {
                 status: Status::Ok,
                 error: None,
                 extra: None,
+                host: Some(host_name()),
+                threads: Some(rayon::current_num_threads() as i64),
+                finished: None,
             };
             let outcome = match spec.kind {
                 Kind::Sweep => {
@@ -332,6 +335,7 @@ impl RunContext<'_> {
                 record.error = Some(format!("{e:#}"));
             }
             record.wall_seconds = started.elapsed().as_secs_f64();
+            record.finished = Some(utc_timestamp(std::time::SystemTime::now()));
             if records.send(Ok(record)).is_err() {
                 break; // the writer has stopped
             }
