@@ -134,9 +134,9 @@ fn decisions(spec: &ExperimentSpec, records: &[Record]) -> Option<(Table, Table)
 const STYLE: &str = "body{font-family:'DejaVu Sans',Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
 h1{font-size:1.6em}h2{font-size:1.25em;margin-top:1.8em;border-bottom:1px solid #ccc}
 table{border-collapse:collapse;margin:0.8em 0;font-size:0.9em}
-th,td{border:1px solid #bbb;padding:0.25em 0.6em;text-align:right;vertical-align:top}
-th{background:#eef2f7}td:first-child,th:first-child{text-align:left}
-td:last-child{text-align:left}tbody tr:nth-child(even){background:#f7f7f7}
+th,td{border:1px solid #bbb;padding:0.25em 0.6em;text-align:left;vertical-align:top;white-space:nowrap}
+td:last-child{white-space:normal}
+th{background:#eef2f7}tbody tr:nth-child(even){background:#f7f7f7}
 figure{margin:1em 0}figure svg{max-width:100%;height:auto;border:1px solid #ddd}
 .meta{color:#555}";
 
@@ -162,14 +162,19 @@ pub fn write_page(
     };
     body.push_str(&format!("<h1>{}</h1>\n", escape(title)));
     body.push_str(&format!(
-        "<p class=\"meta\">Experiment <code>{}</code> on the <code>{}</code> domain: {} against {}. Each point is the mean over seeds with one standard error.</p>\n",
+        "<p class=\"meta\">Experiment <code>{}</code> on the <code>{}</code> domain: {}.</p>\n",
         escape(&spec.name),
         escape(&spec.domain),
-        escape(match spec.kind {
-            Kind::Sweep => &spec.y_label,
-            Kind::MfmcTrace => "MFMC episodes",
+        escape(&match spec.kind {
+            Kind::Sweep => format!(
+                "{} against {}, each point the mean over seeds with one standard error",
+                spec.y_label, spec.x_label
+            ),
+            Kind::MfmcTrace => format!(
+                "MFMC episodes of the true-model policy in phase space ({} against {}), by episodes of data",
+                spec.y_label, spec.x_label
+            ),
         }),
-        escape(&spec.x_label),
     ));
     body.push_str("<h2>Provenance</h2>\n");
     let runs = match provenance::read(&csv)? {
@@ -192,7 +197,7 @@ pub fn write_page(
             Kind::Sweep => "Mean ± one standard error over seeds",
             Kind::MfmcTrace => "Statistics of the MFMC episodes",
         }),
-        escape(&spec.x_label),
+        escape(table::x_label(spec)),
         table_html(&points_table(spec, &points, &all_rows(spec, &points)))
     ));
     if spec.kind == Kind::Sweep {
@@ -208,13 +213,13 @@ pub fn write_page(
                     vec![
                         x_value(p.x),
                         p.method.clone(),
-                        table::value(p.mean, f64::NAN, d),
-                        table::value(p.standard_error, f64::NAN, d),
+                        table::number(p.mean, d),
+                        table::number(p.standard_error, d),
                         p.seeds.to_string(),
                         p.failed.to_string(),
                         p.mfmc_mean
-                            .map_or("-".to_string(), |m| table::value(m, f64::NAN, d)),
-                        table::value(p.mean_wall_seconds, f64::NAN, 1),
+                            .map_or("-".to_string(), |m| table::number(m, d)),
+                        table::number(p.mean_wall_seconds, 1),
                     ]
                 })
                 .collect(),

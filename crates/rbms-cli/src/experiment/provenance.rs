@@ -98,7 +98,7 @@ impl Run {
         let spans: Vec<(f64, f64)> = records
             .iter()
             .filter_map(|r| {
-                let end = parse_utc_timestamp(r.finished.as_deref()?)? as f64;
+                let end = parse_utc_timestamp(r.finished.as_deref()?)?;
                 Some((end - r.wall_seconds, end))
             })
             .collect();
@@ -106,9 +106,11 @@ impl Run {
         let last = spans.iter().map(|s| s.1).reduce(f64::max);
         let stamp = |t: f64| {
             super::store::utc_timestamp(
-                std::time::UNIX_EPOCH + std::time::Duration::from_secs(t.max(0.0) as u64),
+                std::time::UNIX_EPOCH + std::time::Duration::from_secs_f64(t.max(0.0)),
             )
         };
+        // To the millisecond, as the timestamps.
+        let ms = |s: f64| (s * 1000.0).round() / 1000.0;
         Run {
             experiment: experiment.to_string(),
             profile: Some(profile.to_string()),
@@ -123,10 +125,10 @@ impl Run {
             finished: last.map(stamp),
             jobs: Some(records.len()),
             failed: Some(records.iter().filter(|r| r.status != Status::Ok).count()),
-            job_seconds: Some(records.iter().map(|r| r.wall_seconds).sum()),
+            job_seconds: Some(ms(records.iter().map(|r| r.wall_seconds).sum())),
             // Elapsed only when every job's end is known.
             wall_seconds: (spans.len() == records.len())
-                .then(|| first.zip(last).map(|(a, b)| b - a))
+                .then(|| first.zip(last).map(|(a, b)| ms(b - a)))
                 .flatten(),
             derived: None,
         }
@@ -136,7 +138,7 @@ impl Run {
     /// recorded" where it is not.
     pub fn line(&self) -> String {
         let mut parts = vec![match &self.profile {
-            Some(p) => format!("{} `{p}` profile", self.experiment),
+            Some(p) => format!("{}, {p} profile", self.experiment),
             None => format!("{}, profile not recorded", self.experiment),
         }];
         parts.push(if self.code.is_empty() {
@@ -287,11 +289,11 @@ mod tests {
             record(2, 20.0, Some("2026-01-31T12:10:00Z"), Some("lab")),
         ];
         let run = Run::of_records("e", "quick", &timed);
-        assert_eq!(run.started.as_deref(), Some("2026-01-31T12:00:00Z"));
+        assert_eq!(run.started.as_deref(), Some("2026-01-31T12:00:00.000Z"));
         assert_eq!(run.wall_seconds, Some(600.0));
         assert_eq!(
             run.line(),
-            "e `quick` profile; code 0.1.0+abc; 2026-01-31; lab (2 threads); \
+            "e, quick profile; code 0.1.0+abc; 2026-01-31; lab (2 threads); \
              wall time 10.0 min (2 jobs, 80 s of job time)"
         );
         let old = [timed[0].clone(), record(3, 20.0, None, None)];

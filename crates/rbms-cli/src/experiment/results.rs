@@ -224,13 +224,7 @@ impl Figure {
     fn outcome(&self, check: &Check, x: f64) -> Result<Outcome> {
         let d = table::decimals(&self.spec);
         let a = self.point(&check.method, x)?;
-        let shown = |p: &Point| {
-            format!(
-                "`{}` {}",
-                p.method,
-                table::value(p.mean, p.standard_error, d)
-            )
-        };
+        let shown = |p: &Point| table::value(p.mean, p.standard_error, d);
         let se = |p: &Point| {
             if p.standard_error.is_finite() {
                 p.standard_error
@@ -306,16 +300,14 @@ impl Figure {
             .min_by(|a, b| a.margin.total_cmp(&b.margin))
             .expect("at least one x");
         let failed: Vec<&Outcome> = outcomes.iter().filter(|o| !o.holds).collect();
-        let found = if failed.is_empty() {
-            if outcomes.len() == 1 {
-                worst.detail.clone()
-            } else {
-                format!("closest at {}: {}", x(worst.x), worst.detail)
-            }
+        let found = if outcomes.len() == 1 {
+            worst.detail.clone()
+        } else if failed.is_empty() {
+            format!("closest at {}: {}", x(worst.x), worst.detail)
         } else {
             let listed: Vec<String> = failed.iter().map(|o| x_value(o.x)).collect();
             format!(
-                "not at {} = {} ({} of {}); at {}: {}",
+                "fails at {} = {} ({} of {}); at {}: {}",
                 self.x_name,
                 listed.join(", "),
                 failed.len(),
@@ -365,10 +357,7 @@ impl Figure {
                 self.spec.y_label
             ),
         };
-        s.push_str(&format!(
-            "\n{metric}, against {} ({}):\n\n",
-            self.spec.x_label, self.x_name
-        ));
+        s.push_str(&format!("\n{metric}, against {}:\n\n", table::x_label(&self.spec)));
         s.push_str(&points_table(&self.spec, &self.points, &all_rows(&self.spec, &self.points)).markdown());
         if !self.claims.is_empty() {
             let mut claims = Table {
@@ -444,24 +433,32 @@ fn load_figure(entry: FigureEntry, dir: &Path) -> Result<Figure> {
     } else {
         ExperimentSpec::load(&entry.experiment)?
     };
+    let x_name = entry.x_name.unwrap_or_else(|| spec.x.clone());
     let mut points: Vec<Point> = Vec::new();
     let mut sources = Vec::new();
     for source in entry.sources {
         let csv = dir.join(&source.csv);
         let read = read_report(&spec, &csv)?;
         for method in &source.methods {
-            if points.iter().any(|p| &p.method == method) {
-                bail!("`{method}` comes from two sources");
-            }
             let of: Vec<Point> = read.iter().filter(|p| &p.method == method).cloned().collect();
             if of.is_empty() {
                 bail!("{}: no points of `{method}`", csv.display());
+            }
+            if let Some(p) = of.iter().find(|p| points.iter().any(|q| q.method == p.method && q.x == p.x)) {
+                bail!(
+                    "{}: `{method}` at {x_name} = {} comes from an earlier source too",
+                    csv.display(),
+                    x_value(p.x)
+                );
             }
             points.extend(of);
         }
         let known = provenance::read(&csv)?;
         sources.push((csv, source.methods, known));
     }
+    // Rows in the experiment's method order (a trace's in the sources').
+    let order = |m: &str| spec.methods.iter().position(|n| n == m);
+    points.sort_by(|a, b| order(&a.method).cmp(&order(&b.method)).then(a.x.total_cmp(&b.x)));
     let claims = entry
         .claims
         .into_iter()
@@ -479,7 +476,6 @@ fn load_figure(entry: FigureEntry, dir: &Path) -> Result<Figure> {
             Ok((c.paper, checks))
         })
         .collect::<Result<Vec<_>>>()?;
-    let x_name = entry.x_name.unwrap_or_else(|| spec.x.clone());
     Ok(Figure {
         id: entry.id,
         spec,
@@ -659,15 +655,15 @@ checks = [{{ method = "rbms", above = "rbms", at = [0.0], against_x = 0.01 }}]
         // The points table: the methods by x, to a tenth.
         assert!(page.contains("| method | 0 | 0.01 | 0.03 |\n|---|---|---|---|\n"), "{page}");
         assert!(page.contains("| rbms | -101.0 ± 1.0 | -110.0 ± 1.0 | -300.0 ± 50.0 |"), "{page}");
-        assert!(page.contains("| “ML never performs well.” | `ml` at most -450 at c = 0 to 0.03 (3 values): closest at c = 0: `ml` -500.0 ± 0.0 | **agreed** |"), "{page}");
+        assert!(page.contains("| “ML never performs well.” | `ml` at most -450 at c = 0 to 0.03 (3 values): closest at c = 0: -500.0 ± 0.0 | **agreed** |"), "{page}");
         // -110 against -107 is 3 apart, beyond 2 and two standard errors
         // (2.2); -300 ± 50 is 173 from -127, beyond two standard errors
         // (100), the worst.
-        assert!(page.contains("| “RBMS matches the true model.” | `rbms` level with `true-model` (within 2) at c = 0 to 0.03 (3 values): not at c = 0.01, 0.03 (2 of 3); at c = 0.03: `rbms` -300.0 ± 50.0 against `true-model` -127.0 ± 0.5 | **not reproduced** |"), "{page}");
+        assert!(page.contains("| “RBMS matches the true model.” | `rbms` level with `true-model` (within 2) at c = 0 to 0.03 (3 values): fails at c = 0.01, 0.03 (2 of 3); at c = 0.03: -300.0 ± 50.0 against -127.0 ± 0.5 | **not reproduced** |"), "{page}");
         // Both checks hold: -300 ± 50 is 4 standard errors above -500 and
         // 3.5 below -127.
-        assert!(page.contains("`rbms` above `ml` at c = 0.01 to 0.03 (2 values): closest at c = 0.03: `rbms` -300.0 ± 50.0 against `ml` -500.0 ± 0.0; `rbms` below `true-model` at c = 0.03: `rbms` -300.0 ± 50.0 against `true-model` -127.0 ± 0.5 | **agreed** |"), "{page}");
-        assert!(page.contains("`rbms` -101.0 ± 1.0 against `rbms` -110.0 ± 1.0 at c = 0.01 | **agreed** |"), "{page}");
+        assert!(page.contains("`rbms` above `ml` at c = 0.01 to 0.03 (2 values): closest at c = 0.03: -300.0 ± 50.0 against -500.0 ± 0.0; `rbms` below `true-model` at c = 0.03: -300.0 ± 50.0 against -127.0 ± 0.5 | **agreed** |"), "{page}");
+        assert!(page.contains("`rbms` above `rbms` at c = 0: -101.0 ± 1.0 against -110.0 ± 1.0 at c = 0.01 | **agreed** |"), "{page}");
         assert!(page.contains("Provenance:\n\n- [tiny.csv](results/tiny.csv) (true-model, ml, rbms): not recorded.\n"), "{page}");
     }
 
@@ -700,6 +696,8 @@ checks = [{{ method = "rbms", above = "rbms", at = [0.0], against_x = 0.01 }}]
         fails(&with(r#"{ method = "ml", level = "nobody" }"#), PAGE, &["`nobody` has no point"]);
         fails(&with(r#"{ method = "ml", at_most = 1, colour = "red" }"#), PAGE, &["claims.toml", "colour"]);
         fails(&FIGURE.replace("\"rbms\"]", "\"rbms\", \"ml-tabular\"]"), PAGE, &["tiny.csv", "no points of `ml-tabular`"]);
+        let twice = FIGURE.replace("\"rbms\"] }]", "\"rbms\"] }, { csv = \"tiny.csv\", methods = [\"ml\"] }]");
+        fails(&twice, PAGE, &["tiny.csv", "`ml` at c = 0 comes from an earlier source"]);
         fails(FIGURE, "<!-- generated:tiny -->\nnever closed\n", &["page.md: line 1", "not closed"]);
         fails(FIGURE, "<!-- generated:other -->\n<!-- /generated -->\n", &["page.md: line 1", "no figure `other`"]);
         fails(FIGURE, "no blocks\n", &["no block for figure(s) tiny"]);

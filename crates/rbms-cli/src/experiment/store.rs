@@ -64,7 +64,7 @@ pub struct Record {
     pub host: Option<String>,
     /// The threads of the run that computed it.
     pub threads: Option<i64>,
-    /// When the job finished, RFC 3339 in UTC (`2026-01-31T12:00:00Z`).
+    /// When the job finished, RFC 3339 in UTC (`2026-01-31T12:00:00.250Z`).
     pub finished: Option<String>,
 }
 
@@ -530,12 +530,13 @@ pub fn same_result(a: &Record, b: &Record) -> bool {
     strip(a) == strip(b)
 }
 
-/// `t` as RFC 3339 in UTC to the second, e.g. `2026-01-31T12:00:00Z` (a
-/// time before 1970 reads as 1970-01-01T00:00:00Z).
+/// `t` as RFC 3339 in UTC to the millisecond, e.g.
+/// `2026-01-31T12:00:00.250Z` (a time before 1970 reads as 1970-01-01).
 pub fn utc_timestamp(t: std::time::SystemTime) -> String {
-    let secs = t
+    let since = t
         .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+        .unwrap_or_default();
+    let secs = since.as_secs();
     let (days, rest) = (secs / 86_400, secs % 86_400);
     // Days since 1970-01-01 to a civil date (Howard Hinnant's algorithm).
     let z = days as i64 + 719_468;
@@ -548,24 +549,31 @@ pub fn utc_timestamp(t: std::time::SystemTime) -> String {
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
     format!(
-        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{:03}Z",
         rest / 3600,
         rest % 3600 / 60,
-        rest % 60
+        rest % 60,
+        since.subsec_millis()
     )
 }
 
-/// The seconds since 1970 of a timestamp [`utc_timestamp`] wrote; `None`
-/// for anything else.
-pub fn parse_utc_timestamp(s: &str) -> Option<u64> {
-    let b = s.as_bytes();
-    if b.len() != 20 || s.get(4..5)? != "-" || s.get(7..8)? != "-" || s.get(10..11)? != "T"
-        || s.get(13..14)? != ":" || s.get(16..17)? != ":" || s.get(19..20)? != "Z"
-    {
+/// The seconds since 1970 of an RFC 3339 UTC timestamp as
+/// [`utc_timestamp`] writes it (fractional seconds optional); `None` for
+/// anything else.
+pub fn parse_utc_timestamp(s: &str) -> Option<f64> {
+    let (whole, fraction) = match s.strip_suffix('Z')?.split_once('.') {
+        Some((w, f)) if !f.is_empty() && f.bytes().all(|c| c.is_ascii_digit()) => {
+            (w, format!("0.{f}").parse::<f64>().ok()?)
+        }
+        Some(_) => return None,
+        None => (s.strip_suffix('Z')?, 0.0),
+    };
+    let b = whole.as_bytes();
+    if b.len() != 19 || b[4] != b'-' || b[7] != b'-' || b[10] != b'T' || b[13] != b':' || b[16] != b':' {
         return None;
     }
     let field = |r: std::ops::Range<usize>| -> Option<i64> {
-        let t = s.get(r)?;
+        let t = whole.get(r)?;
         t.bytes().all(|c| c.is_ascii_digit()).then(|| t.parse().ok())?
     };
     let (year, month, day) = (field(0..4)?, field(5..7)?, field(8..10)?);
@@ -581,25 +589,27 @@ pub fn parse_utc_timestamp(s: &str) -> Option<u64> {
     let doy = (153 * mp + 2) / 5 + day - 1;
     let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
     let days = era * 146_097 + doe - 719_468;
-    u64::try_from(days * 86_400 + h * 3600 + m * 60 + sec).ok()
+    Some((days * 86_400 + h * 3600 + m * 60 + sec) as f64 + fraction)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Timestamps are the civil UTC date and time of the instant.
+    /// Timestamps are the civil UTC date and time of the instant, and read
+    /// back to it (to the millisecond).
     #[test]
     fn utc_timestamps_are_civil_dates() {
-        let at = |s: u64| utc_timestamp(std::time::UNIX_EPOCH + std::time::Duration::from_secs(s));
-        assert_eq!(at(0), "1970-01-01T00:00:00Z");
-        assert_eq!(at(951_782_400), "2000-02-29T00:00:00Z");
-        assert_eq!(at(1_709_210_096), "2024-02-29T12:34:56Z");
-        assert_eq!(at(4_102_444_799), "2099-12-31T23:59:59Z");
-        for secs in [0, 951_782_400, 1_709_210_096, 4_102_444_799] {
-            assert_eq!(parse_utc_timestamp(&at(secs)), Some(secs));
+        let at = |ms: u64| utc_timestamp(std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms));
+        assert_eq!(at(0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(at(951_782_400_000), "2000-02-29T00:00:00.000Z");
+        assert_eq!(at(1_709_210_096_250), "2024-02-29T12:34:56.250Z");
+        assert_eq!(at(4_102_444_799_999), "2099-12-31T23:59:59.999Z");
+        for ms in [0, 951_782_400_000, 1_709_210_096_250, 4_102_444_799_999] {
+            assert_eq!(parse_utc_timestamp(&at(ms)), Some(ms as f64 / 1000.0));
         }
-        for bad in ["2026-01-31", "2026-13-01T00:00:00Z", "2026-01-31T12:00:00+01", "x"] {
+        assert_eq!(parse_utc_timestamp("2026-01-31T12:00:00Z"), Some(1_769_860_800.0));
+        for bad in ["2026-01-31", "2026-13-01T00:00:00Z", "2026-01-31T12:00:00+01", "2026-01-31T12:00:00.Z", "x"] {
             assert_eq!(parse_utc_timestamp(bad), None, "{bad}");
         }
     }

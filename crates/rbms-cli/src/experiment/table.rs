@@ -47,19 +47,32 @@ pub fn decimals(spec: &ExperimentSpec) -> usize {
     }
 }
 
+/// `v` to `decimals`, or `-` if it is not finite.
+pub fn number(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        "-".to_string()
+    }
+}
+
 /// `mean ± se` to `decimals`; a value without a standard error alone (as
 /// an integer if it is one, e.g. a count).
 pub fn value(mean: f64, standard_error: f64, decimals: usize) -> String {
     if !mean.is_finite() {
         "-".to_string()
     } else if !standard_error.is_finite() {
-        if mean.fract() == 0.0 {
-            format!("{mean:.0}")
-        } else {
-            format!("{mean:.decimals$}")
-        }
+        number(mean, if mean.fract() == 0.0 { 0 } else { decimals })
     } else {
         format!("{mean:.decimals$} ± {standard_error:.decimals$}")
+    }
+}
+
+/// What x is: the swept quantity's label, or a trace's data sizes.
+pub fn x_label(spec: &ExperimentSpec) -> &str {
+    match spec.kind {
+        Kind::Sweep => &spec.x_label,
+        Kind::MfmcTrace => "episodes of data",
     }
 }
 
@@ -74,7 +87,11 @@ pub fn points_table(spec: &ExperimentSpec, points: &[Point], rows: &[RowOf]) -> 
     let mut xs: Vec<f64> = points.iter().map(|p| p.x).collect();
     xs.sort_by(f64::total_cmp);
     xs.dedup();
-    let mut header = vec!["method".to_string()];
+    let mut header = vec![match spec.kind {
+        Kind::Sweep => "method",
+        Kind::MfmcTrace => "statistic",
+    }
+    .to_string()];
     header.extend(xs.iter().map(|&x| x_value(x)));
     let d = decimals(spec);
     let rows = rows
