@@ -606,6 +606,7 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
             assert!(csv.lines().count() > 4, "{name}: {csv}");
             if name == "fig3a" {
                 readme_main_job_tells_the_papers_story(&d.join("q.db"));
+                the_html_report_opens_in_a_browser(d);
             }
             // Fig. 5's y is the time stabilised: its returns come too.
             let header = csv.lines().next().unwrap();
@@ -622,6 +623,103 @@ fn quick_profiles_of_every_built_in_figure_run_and_plot() {
             );
         }
     }
+}
+
+/// The first of `names` on the PATH.
+fn on_path(names: &[&str]) -> Option<std::path::PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    names.iter().find_map(|n| {
+        std::env::split_paths(&path)
+            .map(|dir| dir.join(n))
+            .find(|p| p.is_file())
+    })
+}
+
+/// The red, green and blue of every pixel of an 8-bit RGB or RGBA PNG.
+fn pixels(png_file: &Path) -> Vec<[u8; 3]> {
+    let decoder = png::Decoder::new(std::fs::File::open(png_file).unwrap());
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let step = match info.color_type {
+        png::ColorType::Rgb => 3,
+        png::ColorType::Rgba => 4,
+        other => panic!("a screenshot in {other:?}"),
+    };
+    assert_eq!(info.bit_depth, png::BitDepth::Eight);
+    buf[..info.buffer_size()]
+        .chunks(step)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect()
+}
+
+/// The HTML report of fig3a's quick profile (from the store the test ran
+/// into) is a page a real browser draws: headless Chromium's screenshot of
+/// it is not blank (over 5 % of it not background, many colours)
+/// and shows the inline SVG figure (ML's blue line). It is self-contained:
+/// no `src=` or `href=` reaches for another file or the network. Without
+/// a browser the check is skipped with the reason, except under CI
+/// (`CI=true`), where it fails.
+fn the_html_report_opens_in_a_browser(d: &Path) {
+    let out = run_ok(
+        d,
+        &["experiment", "report", "fig3a", "--profile", "quick", "--store", "q.db", "--out", "html", "--html"],
+        "2",
+    );
+    assert!(out.contains("wrote html/fig3a.html"), "{out}");
+    let page = std::fs::read_to_string(d.join("html/fig3a.html")).unwrap();
+    for needed in ["<svg", "Selection decisions", "guarded", "Provenance", "rbms-safe"] {
+        assert!(page.contains(needed), "the page lacks {needed:?}");
+    }
+    assert!(
+        !page.contains("src=") && !page.contains("href=") && !page.contains("<script"),
+        "the page reaches outside itself"
+    );
+    let Some(browser) = on_path(&["chromium", "chromium-browser", "google-chrome"]) else {
+        let reason = "no chromium on the PATH (Debian: apt-get install chromium)";
+        if std::env::var("CI").is_ok_and(|v| v == "true") {
+            panic!("under CI the HTML report must be opened in a browser: {reason}");
+        }
+        eprintln!("skipped: opening the HTML report in a browser: {reason}");
+        return;
+    };
+    let shot = d.join("html/screenshot.png");
+    let profile = tempfile::tempdir().unwrap();
+    let mut child = Command::new(&browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--window-size=1200,1600",
+        ])
+        .arg(format!("--user-data-dir={}", profile.path().display()))
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!("file://{}", d.join("html/fig3a.html").display()))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start {}: {e}", browser.display()));
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > Duration::from_secs(180) {
+            let _ = child.kill();
+            panic!("{} took over 3 minutes for a screenshot", browser.display());
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let pixels = pixels(&shot);
+    assert_eq!(pixels.len(), 1200 * 1600, "the screenshot's size");
+    let mut counts = std::collections::HashMap::new();
+    for p in &pixels {
+        *counts.entry(*p).or_insert(0usize) += 1;
+    }
+    let background = counts.values().max().copied().unwrap_or(0);
+    let drawn = 1.0 - background as f64 / pixels.len() as f64;
+    assert!(drawn > 0.05, "the screenshot is blank: {:.1} % drawn", 100.0 * drawn);
+    assert!(counts.len() > 100, "only {} colours in the screenshot", counts.len());
+    let ml_blue = counts.get(&[0, 0, 255]).copied().unwrap_or(0);
+    assert!(ml_blue > 200, "the figure's ML line is missing ({ml_blue} blue pixels)");
 }
 
 /// The README's main job (fig3a's quick profile; this test runs seed 1 of
