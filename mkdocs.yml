@@ -15,6 +15,8 @@ theme:
   hljs_languages:
     - rust
     - toml
+extra_css:
+  - extra.css
 markdown_extensions:
   - toc:
       permalink: true

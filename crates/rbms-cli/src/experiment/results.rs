@@ -392,6 +392,13 @@ impl Figure {
     }
 }
 
+/// The directory of a file (`.` for a bare file name).
+fn parent(file: &Path) -> &Path {
+    file.parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+}
+
 /// `path` relative to `dir` when it lies under it (`/` separated).
 fn relative_to(path: &Path, dir: &Path) -> Option<String> {
     let path = std::fs::canonicalize(path).ok()?;
@@ -411,7 +418,7 @@ fn load(claims_path: &Path) -> Result<Vec<Figure>> {
         .with_context(|| format!("claims file {}", claims_path.display()))?;
     let file: ClaimsFile = toml::from_str(&text)
         .with_context(|| format!("{}: invalid claims file", claims_path.display()))?;
-    let dir = claims_path.parent().unwrap_or(Path::new("."));
+    let dir = parent(claims_path);
     let mut figures: Vec<Figure> = Vec::new();
     for entry in file.figures {
         let id = entry.id.clone();
@@ -496,8 +503,8 @@ pub fn render_page(
     page_text: &str,
 ) -> Result<(String, Vec<String>)> {
     let figures = load(claims_path)?;
-    let page_dir = page_path.parent().unwrap_or(Path::new("."));
-    let claims_dir = claims_path.parent().unwrap_or(Path::new("."));
+    let page_dir = parent(page_path);
+    let claims_dir = parent(claims_path);
     let mut warnings = Vec::new();
     for f in &figures {
         for (csv, _, known) in &f.sources {
@@ -610,9 +617,10 @@ seeds = [1, 2]
         (dir, c, p)
     }
 
+    /// The rendered page, its values' no-break spaces as spaces.
     fn render(claims: &str, page: &str) -> Result<String> {
         let (_dir, c, p) = setup(claims, page);
-        render_page(&c, &p, page).map(|(text, _)| text)
+        render_page(&c, &p, page).map(|(text, _)| text.replace('\u{a0}', " "))
     }
 
     const FIGURE: &str = r#"

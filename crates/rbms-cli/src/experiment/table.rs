@@ -56,15 +56,16 @@ pub fn number(v: f64, decimals: usize) -> String {
     }
 }
 
-/// `mean ± se` to `decimals`; a value without a standard error alone (as
-/// an integer if it is one, e.g. a count).
+/// `mean ± se` to `decimals` (no-break spaces around `±`, so a narrow
+/// column never splits a value); a value without a standard error alone
+/// (as an integer if it is one, e.g. a count).
 pub fn value(mean: f64, standard_error: f64, decimals: usize) -> String {
     if !mean.is_finite() {
         "-".to_string()
     } else if !standard_error.is_finite() {
         number(mean, if mean.fract() == 0.0 { 0 } else { decimals })
     } else {
-        format!("{mean:.decimals$} ± {standard_error:.decimals$}")
+        format!("{mean:.decimals$}\u{a0}±\u{a0}{standard_error:.decimals$}")
     }
 }
 
