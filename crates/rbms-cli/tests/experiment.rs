@@ -663,12 +663,29 @@ fn pixels(png_file: &Path) -> Vec<[u8; 3]> {
 fn the_html_report_opens_in_a_browser(d: &Path) {
     let out = run_ok(
         d,
-        &["experiment", "report", "fig3a", "--profile", "quick", "--store", "q.db", "--out", "html", "--html"],
+        &[
+            "experiment",
+            "report",
+            "fig3a",
+            "--profile",
+            "quick",
+            "--store",
+            "q.db",
+            "--out",
+            "html",
+            "--html",
+        ],
         "2",
     );
     assert!(out.contains("wrote html/fig3a.html"), "{out}");
     let page = std::fs::read_to_string(d.join("html/fig3a.html")).unwrap();
-    for needed in ["<svg", "Selection decisions", "guarded", "Provenance", "rbms-safe"] {
+    for needed in [
+        "<svg",
+        "Selection decisions",
+        "guarded",
+        "Provenance",
+        "rbms-safe",
+    ] {
         assert!(page.contains(needed), "the page lacks {needed:?}");
     }
     assert!(
@@ -716,10 +733,21 @@ fn the_html_report_opens_in_a_browser(d: &Path) {
     }
     let background = counts.values().max().copied().unwrap_or(0);
     let drawn = 1.0 - background as f64 / pixels.len() as f64;
-    assert!(drawn > 0.05, "the screenshot is blank: {:.1} % drawn", 100.0 * drawn);
-    assert!(counts.len() > 100, "only {} colours in the screenshot", counts.len());
+    assert!(
+        drawn > 0.05,
+        "the screenshot is blank: {:.1} % drawn",
+        100.0 * drawn
+    );
+    assert!(
+        counts.len() > 100,
+        "only {} colours in the screenshot",
+        counts.len()
+    );
     let ml_blue = counts.get(&[0, 0, 255]).copied().unwrap_or(0);
-    assert!(ml_blue > 200, "the figure's ML line is missing ({ml_blue} blue pixels)");
+    assert!(
+        ml_blue > 200,
+        "the figure's ML line is missing ({ml_blue} blue pixels)"
+    );
 }
 
 /// The README's main job (fig3a's quick profile; this test runs seed 1 of

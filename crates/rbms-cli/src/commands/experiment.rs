@@ -31,7 +31,10 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                     println!("wrote {}", path.display());
                 }
                 if a.html {
-                    println!("wrote {}", html::write_page(&spec, out, Some(&records))?.display());
+                    println!(
+                        "wrote {}",
+                        html::write_page(&spec, out, Some(&records))?.display()
+                    );
                 }
             }
             Ok(())
@@ -61,7 +64,10 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                 println!("wrote {}", path.display());
             }
             if a.html {
-                println!("wrote {}", html::write_page(&spec, &a.out, Some(&records))?.display());
+                println!(
+                    "wrote {}",
+                    html::write_page(&spec, &a.out, Some(&records))?.display()
+                );
             }
             Ok(())
         }

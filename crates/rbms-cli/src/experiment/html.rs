@@ -93,10 +93,15 @@ fn decisions(spec: &ExperimentSpec, records: &[Record]) -> Option<(Table, Table)
         }
     }
     let summary = Table {
-        header: [&*spec.x, "method", "RBMS's answer accepted", "ML's fit kept"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
+        header: [
+            &*spec.x,
+            "method",
+            "RBMS's answer accepted",
+            "ML's fit kept",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect(),
         rows: counts
             .into_iter()
             .map(|(method, x, accepted, n)| {
@@ -122,7 +127,12 @@ fn decisions(spec: &ExperimentSpec, records: &[Record]) -> Option<(Table, Table)
                     r.method.clone(),
                     r.seed.to_string(),
                     d.rule,
-                    if d.accepted { "RBMS's answer" } else { "ML's fit" }.to_string(),
+                    if d.accepted {
+                        "RBMS's answer"
+                    } else {
+                        "ML's fit"
+                    }
+                    .to_string(),
                     d.reason,
                 ]
             })
@@ -180,7 +190,9 @@ pub fn write_page(
     let runs = match provenance::read(&csv)? {
         Known::Recorded(p) => p.runs.iter().map(|r| r.line()).collect(),
         Known::Missing => vec!["not recorded".to_string()],
-        Known::Stale => vec!["not recorded (the provenance file describes another version of the CSV)".to_string()],
+        Known::Stale => vec![
+            "not recorded (the provenance file describes another version of the CSV)".to_string(),
+        ],
     };
     body.push_str("<ul>\n");
     for line in runs {
@@ -203,10 +215,19 @@ pub fn write_page(
     if spec.kind == Kind::Sweep {
         let d = table::decimals(spec);
         let every = Table {
-            header: [&*spec.x, "method", "mean", "standard error", "seeds", "failed", "mean MFMC estimate", "mean wall time (s)"]
-                .iter()
-                .map(|s| s.to_string())
-                .collect(),
+            header: [
+                &*spec.x,
+                "method",
+                "mean",
+                "standard error",
+                "seeds",
+                "failed",
+                "mean MFMC estimate",
+                "mean wall time (s)",
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
             rows: points
                 .iter()
                 .map(|p| {
@@ -217,8 +238,7 @@ pub fn write_page(
                         table::number(p.standard_error, d),
                         p.seeds.to_string(),
                         p.failed.to_string(),
-                        p.mfmc_mean
-                            .map_or("-".to_string(), |m| table::number(m, d)),
+                        p.mfmc_mean.map_or("-".to_string(), |m| table::number(m, d)),
                         table::number(p.mean_wall_seconds, 1),
                     ]
                 })
@@ -258,6 +278,9 @@ mod tests {
             rows: vec![vec!["</td>".into()]],
         };
         let html = table_html(&t);
-        assert!(html.contains("<th>a&lt;b</th>") && html.contains("<td>&lt;/td&gt;</td>"), "{html}");
+        assert!(
+            html.contains("<th>a&lt;b</th>") && html.contains("<td>&lt;/td&gt;</td>"),
+            "{html}"
+        );
     }
 }

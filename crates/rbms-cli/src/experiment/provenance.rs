@@ -236,7 +236,10 @@ pub fn runs_of(experiment: &str, csvs: &[PathBuf]) -> Result<Vec<Run>> {
             Known::Recorded(p) => p.runs,
             Known::Missing | Known::Stale => vec![Run {
                 experiment: experiment.to_string(),
-                derived: Some(format!("{}, whose provenance is not recorded", csv.display())),
+                derived: Some(format!(
+                    "{}, whose provenance is not recorded",
+                    csv.display()
+                )),
                 ..Run::default()
             }],
         };

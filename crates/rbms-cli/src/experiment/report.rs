@@ -305,7 +305,10 @@ fn read_trace_points(path: &Path) -> Result<Vec<Point>> {
             v.parse::<f64>().map_err(|_| {
                 context(
                     line,
-                    format!("`{}` is not a number: `{v}`", TRACE_HEADER.split(',').nth(i).unwrap_or("")),
+                    format!(
+                        "`{}` is not a number: `{v}`",
+                        TRACE_HEADER.split(',').nth(i).unwrap_or("")
+                    ),
                 )
             })
         };
@@ -321,7 +324,11 @@ fn read_trace_points(path: &Path) -> Result<Vec<Point>> {
     let mut points = Vec::new();
     for (name, i) in TRACE_STATISTICS.iter().zip(0..) {
         for (xb, (seeds, distances)) in &sizes {
-            let known: Vec<f64> = distances.iter().copied().filter(|d| d.is_finite()).collect();
+            let known: Vec<f64> = distances
+                .iter()
+                .copied()
+                .filter(|d| d.is_finite())
+                .collect();
             let value = match i {
                 0 => distances.len() as f64,
                 1 if !known.is_empty() => known.iter().sum::<f64>() / known.len() as f64,
@@ -349,7 +356,10 @@ fn read_trace_points(path: &Path) -> Result<Vec<Point>> {
 /// MFMC trace's statistics per data size ([`TRACE_STATISTICS`]).
 pub fn read_report(spec: &ExperimentSpec, path: &Path) -> Result<Vec<Point>> {
     match spec.kind {
-        Kind::Sweep => Ok(read_points(spec, path)?.into_iter().map(|(p, _)| p).collect()),
+        Kind::Sweep => Ok(read_points(spec, path)?
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect()),
         Kind::MfmcTrace => read_trace_points(path),
     }
 }

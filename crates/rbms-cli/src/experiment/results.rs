@@ -135,7 +135,8 @@ impl CheckEntry {
             self.at_most.map(Test::AtMost),
             self.above.map(Test::Above),
             self.below.map(Test::Below),
-            self.level.map(|m| Test::Level(m, self.within.unwrap_or(0.0))),
+            self.level
+                .map(|m| Test::Level(m, self.within.unwrap_or(0.0))),
         ];
         let mut tests = tests.into_iter().flatten();
         let (Some(test), None) = (tests.next(), tests.next()) else {
@@ -263,7 +264,11 @@ impl Figure {
         };
         Ok(Outcome {
             x,
-            margin: if margin.is_nan() { f64::NEG_INFINITY } else { margin },
+            margin: if margin.is_nan() {
+                f64::NEG_INFINITY
+            } else {
+                margin
+            },
             holds: holds && !margin.is_nan(),
             detail,
         })
@@ -346,19 +351,31 @@ impl Figure {
                     .collect::<Vec<_>>()
                     .join(". "),
                 Known::Recorded(_) | Known::Missing => "not recorded".to_string(),
-                Known::Stale => "not recorded (its provenance file describes an earlier version of the CSV)".to_string(),
+                Known::Stale => {
+                    "not recorded (its provenance file describes an earlier version of the CSV)"
+                        .to_string()
+                }
             };
             s.push_str(&format!("- {link} ({}): {runs}.\n", methods.join(", ")));
         }
         let metric = match self.spec.kind {
             super::spec::Kind::MfmcTrace => "Statistics of the MFMC episodes".to_string(),
-            super::spec::Kind::Sweep => format!(
-                "Mean {} ± one standard error over seeds",
-                self.spec.y_label
-            ),
+            super::spec::Kind::Sweep => {
+                format!("Mean {} ± one standard error over seeds", self.spec.y_label)
+            }
         };
-        s.push_str(&format!("\n{metric}, against {}:\n\n", table::x_label(&self.spec)));
-        s.push_str(&points_table(&self.spec, &self.points, &all_rows(&self.spec, &self.points)).markdown());
+        s.push_str(&format!(
+            "\n{metric}, against {}:\n\n",
+            table::x_label(&self.spec)
+        ));
+        s.push_str(
+            &points_table(
+                &self.spec,
+                &self.points,
+                &all_rows(&self.spec, &self.points),
+            )
+            .markdown(),
+        );
         if !self.claims.is_empty() {
             let mut claims = Table {
                 header: vec![
@@ -382,7 +399,12 @@ impl Figure {
                         .map(|(text, _)| text)
                         .collect::<Vec<_>>()
                         .join("; "),
-                    if agreed { "**agreed**" } else { "**not reproduced**" }.to_string(),
+                    if agreed {
+                        "**agreed**"
+                    } else {
+                        "**not reproduced**"
+                    }
+                    .to_string(),
                 ]);
             }
             s.push('\n');
@@ -422,9 +444,8 @@ fn load(claims_path: &Path) -> Result<Vec<Figure>> {
     let mut figures: Vec<Figure> = Vec::new();
     for entry in file.figures {
         let id = entry.id.clone();
-        let figure = load_figure(entry, dir).with_context(|| {
-            format!("{}: figure `{id}`", claims_path.display())
-        })?;
+        let figure = load_figure(entry, dir)
+            .with_context(|| format!("{}: figure `{id}`", claims_path.display()))?;
         if figures.iter().any(|f| f.id == figure.id) {
             bail!("{}: figure `{id}` appears twice", claims_path.display());
         }
@@ -447,11 +468,18 @@ fn load_figure(entry: FigureEntry, dir: &Path) -> Result<Figure> {
         let csv = dir.join(&source.csv);
         let read = read_report(&spec, &csv)?;
         for method in &source.methods {
-            let of: Vec<Point> = read.iter().filter(|p| &p.method == method).cloned().collect();
+            let of: Vec<Point> = read
+                .iter()
+                .filter(|p| &p.method == method)
+                .cloned()
+                .collect();
             if of.is_empty() {
                 bail!("{}: no points of `{method}`", csv.display());
             }
-            if let Some(p) = of.iter().find(|p| points.iter().any(|q| q.method == p.method && q.x == p.x)) {
+            if let Some(p) = of
+                .iter()
+                .find(|p| points.iter().any(|q| q.method == p.method && q.x == p.x))
+            {
                 bail!(
                     "{}: `{method}` at {x_name} = {} comes from an earlier source too",
                     csv.display(),
@@ -465,7 +493,11 @@ fn load_figure(entry: FigureEntry, dir: &Path) -> Result<Figure> {
     }
     // Rows in the experiment's method order (a trace's in the sources').
     let order = |m: &str| spec.methods.iter().position(|n| n == m);
-    points.sort_by(|a, b| order(&a.method).cmp(&order(&b.method)).then(a.x.total_cmp(&b.x)));
+    points.sort_by(|a, b| {
+        order(&a.method)
+            .cmp(&order(&b.method))
+            .then(a.x.total_cmp(&b.x))
+    });
     let claims = entry
         .claims
         .into_iter()
@@ -631,7 +663,8 @@ x_name = "c"
 sources = [{ csv = "tiny.csv", methods = ["true-model", "ml", "rbms"] }]
 "#;
 
-    const PAGE: &str = "# Results\n\nBefore.\n\n<!-- generated:tiny -->\nstale\n<!-- /generated -->\n\nAfter.\n";
+    const PAGE: &str =
+        "# Results\n\nBefore.\n\n<!-- generated:tiny -->\nstale\n<!-- /generated -->\n\nAfter.\n";
 
     /// A claim is agreed when every check holds at every x it looks at;
     /// otherwise the cell says where it failed, with the numbers.
@@ -657,12 +690,21 @@ checks = [{{ method = "rbms", above = "rbms", at = [0.0], against_x = 0.01 }}]
 "#
         );
         let page = render(&claims, PAGE).unwrap();
-        assert!(page.starts_with("# Results\n\nBefore.\n\n<!-- generated:tiny -->\n"), "{page}");
+        assert!(
+            page.starts_with("# Results\n\nBefore.\n\n<!-- generated:tiny -->\n"),
+            "{page}"
+        );
         assert!(page.ends_with("<!-- /generated -->\n\nAfter.\n"), "{page}");
         assert!(!page.contains("stale"));
         // The points table: the methods by x, to a tenth.
-        assert!(page.contains("| method | 0 | 0.01 | 0.03 |\n|---|---|---|---|\n"), "{page}");
-        assert!(page.contains("| rbms | -101.0 ± 1.0 | -110.0 ± 1.0 | -300.0 ± 50.0 |"), "{page}");
+        assert!(
+            page.contains("| method | 0 | 0.01 | 0.03 |\n|---|---|---|---|\n"),
+            "{page}"
+        );
+        assert!(
+            page.contains("| rbms | -101.0 ± 1.0 | -110.0 ± 1.0 | -300.0 ± 50.0 |"),
+            "{page}"
+        );
         assert!(page.contains("| “ML never performs well.” | `ml` at most -450 at c = 0 to 0.03 (3 values): closest at c = 0: -500.0 ± 0.0 | **agreed** |"), "{page}");
         // -110 against -107 is 3 apart, beyond 2 and two standard errors
         // (2.2); -300 ± 50 is 173 from -127, beyond two standard errors
@@ -696,20 +738,69 @@ checks = [{{ method = "rbms", above = "rbms", at = [0.0], against_x = 0.01 }}]
                 assert!(message.contains(e), "{expected:?} not in: {message}");
             }
         };
-        let with = |check: &str| format!("{FIGURE}\n[[figure.claim]]\npaper = \"p\"\nchecks = [{check}]\n");
-        fails(&with(r#"{ method = "ml" }"#), PAGE, &["claims.toml", "`tiny`", "claim 1", "exactly one"]);
-        fails(&with(r#"{ method = "ml", at_most = 1, above = "rbms" }"#), PAGE, &["exactly one"]);
-        fails(&with(r#"{ method = "ml", at_most = 1, within = 2 }"#), PAGE, &["`within`"]);
-        fails(&with(r#"{ method = "ml", at_most = 1, at = [0.02] }"#), PAGE, &["`ml` has no point at c = 0.02"]);
-        fails(&with(r#"{ method = "ml", level = "nobody" }"#), PAGE, &["`nobody` has no point"]);
-        fails(&with(r#"{ method = "ml", at_most = 1, colour = "red" }"#), PAGE, &["claims.toml", "colour"]);
-        fails(&FIGURE.replace("\"rbms\"]", "\"rbms\", \"ml-tabular\"]"), PAGE, &["tiny.csv", "no points of `ml-tabular`"]);
-        let twice = FIGURE.replace("\"rbms\"] }]", "\"rbms\"] }, { csv = \"tiny.csv\", methods = [\"ml\"] }]");
-        fails(&twice, PAGE, &["tiny.csv", "`ml` at c = 0 comes from an earlier source"]);
-        fails(FIGURE, "<!-- generated:tiny -->\nnever closed\n", &["page.md: line 1", "not closed"]);
-        fails(FIGURE, "<!-- generated:other -->\n<!-- /generated -->\n", &["page.md: line 1", "no figure `other`"]);
+        let with = |check: &str| {
+            format!("{FIGURE}\n[[figure.claim]]\npaper = \"p\"\nchecks = [{check}]\n")
+        };
+        fails(
+            &with(r#"{ method = "ml" }"#),
+            PAGE,
+            &["claims.toml", "`tiny`", "claim 1", "exactly one"],
+        );
+        fails(
+            &with(r#"{ method = "ml", at_most = 1, above = "rbms" }"#),
+            PAGE,
+            &["exactly one"],
+        );
+        fails(
+            &with(r#"{ method = "ml", at_most = 1, within = 2 }"#),
+            PAGE,
+            &["`within`"],
+        );
+        fails(
+            &with(r#"{ method = "ml", at_most = 1, at = [0.02] }"#),
+            PAGE,
+            &["`ml` has no point at c = 0.02"],
+        );
+        fails(
+            &with(r#"{ method = "ml", level = "nobody" }"#),
+            PAGE,
+            &["`nobody` has no point"],
+        );
+        fails(
+            &with(r#"{ method = "ml", at_most = 1, colour = "red" }"#),
+            PAGE,
+            &["claims.toml", "colour"],
+        );
+        fails(
+            &FIGURE.replace("\"rbms\"]", "\"rbms\", \"ml-tabular\"]"),
+            PAGE,
+            &["tiny.csv", "no points of `ml-tabular`"],
+        );
+        let twice = FIGURE.replace(
+            "\"rbms\"] }]",
+            "\"rbms\"] }, { csv = \"tiny.csv\", methods = [\"ml\"] }]",
+        );
+        fails(
+            &twice,
+            PAGE,
+            &["tiny.csv", "`ml` at c = 0 comes from an earlier source"],
+        );
+        fails(
+            FIGURE,
+            "<!-- generated:tiny -->\nnever closed\n",
+            &["page.md: line 1", "not closed"],
+        );
+        fails(
+            FIGURE,
+            "<!-- generated:other -->\n<!-- /generated -->\n",
+            &["page.md: line 1", "no figure `other`"],
+        );
         fails(FIGURE, "no blocks\n", &["no block for figure(s) tiny"]);
-        fails(FIGURE, "<!-- /generated -->\n", &["line 1", "without a block"]);
+        fails(
+            FIGURE,
+            "<!-- /generated -->\n",
+            &["line 1", "without a block"],
+        );
     }
 
     /// The results page of this guide is the claims file's and the CSVs'

@@ -533,9 +533,7 @@ pub fn same_result(a: &Record, b: &Record) -> bool {
 /// `t` as RFC 3339 in UTC to the millisecond, e.g.
 /// `2026-01-31T12:00:00.250Z` (a time before 1970 reads as 1970-01-01).
 pub fn utc_timestamp(t: std::time::SystemTime) -> String {
-    let since = t
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or_default();
+    let since = t.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
     let secs = since.as_secs();
     let (days, rest) = (secs / 86_400, secs % 86_400);
     // Days since 1970-01-01 to a civil date (Howard Hinnant's algorithm).
@@ -569,12 +567,20 @@ pub fn parse_utc_timestamp(s: &str) -> Option<f64> {
         None => (s.strip_suffix('Z')?, 0.0),
     };
     let b = whole.as_bytes();
-    if b.len() != 19 || b[4] != b'-' || b[7] != b'-' || b[10] != b'T' || b[13] != b':' || b[16] != b':' {
+    if b.len() != 19
+        || b[4] != b'-'
+        || b[7] != b'-'
+        || b[10] != b'T'
+        || b[13] != b':'
+        || b[16] != b':'
+    {
         return None;
     }
     let field = |r: std::ops::Range<usize>| -> Option<i64> {
         let t = whole.get(r)?;
-        t.bytes().all(|c| c.is_ascii_digit()).then(|| t.parse().ok())?
+        t.bytes()
+            .all(|c| c.is_ascii_digit())
+            .then(|| t.parse().ok())?
     };
     let (year, month, day) = (field(0..4)?, field(5..7)?, field(8..10)?);
     let (h, m, sec) = (field(11..13)?, field(14..16)?, field(17..19)?);
@@ -600,7 +606,8 @@ mod tests {
     /// back to it (to the millisecond).
     #[test]
     fn utc_timestamps_are_civil_dates() {
-        let at = |ms: u64| utc_timestamp(std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms));
+        let at =
+            |ms: u64| utc_timestamp(std::time::UNIX_EPOCH + std::time::Duration::from_millis(ms));
         assert_eq!(at(0), "1970-01-01T00:00:00.000Z");
         assert_eq!(at(951_782_400_000), "2000-02-29T00:00:00.000Z");
         assert_eq!(at(1_709_210_096_250), "2024-02-29T12:34:56.250Z");
@@ -608,8 +615,17 @@ mod tests {
         for ms in [0, 951_782_400_000, 1_709_210_096_250, 4_102_444_799_999] {
             assert_eq!(parse_utc_timestamp(&at(ms)), Some(ms as f64 / 1000.0));
         }
-        assert_eq!(parse_utc_timestamp("2026-01-31T12:00:00Z"), Some(1_769_860_800.0));
-        for bad in ["2026-01-31", "2026-13-01T00:00:00Z", "2026-01-31T12:00:00+01", "2026-01-31T12:00:00.Z", "x"] {
+        assert_eq!(
+            parse_utc_timestamp("2026-01-31T12:00:00Z"),
+            Some(1_769_860_800.0)
+        );
+        for bad in [
+            "2026-01-31",
+            "2026-13-01T00:00:00Z",
+            "2026-01-31T12:00:00+01",
+            "2026-01-31T12:00:00.Z",
+            "x",
+        ] {
             assert_eq!(parse_utc_timestamp(bad), None, "{bad}");
         }
     }
@@ -642,7 +658,10 @@ mod tests {
         let old = store.records(None, None).unwrap();
         assert_eq!(old.len(), 1);
         assert_eq!(old[0].true_return, Some(-500.0));
-        assert_eq!((&old[0].host, old[0].threads, &old[0].finished), (&None, None, &None));
+        assert_eq!(
+            (&old[0].host, old[0].threads, &old[0].finished),
+            (&None, None, &None)
+        );
         let new = Record {
             key: "e/quick/0/ml/2".into(),
             seed: 2,
@@ -657,7 +676,9 @@ mod tests {
         assert_eq!(again, vec![old[0].clone(), new]);
         let version: String = Connection::open(&path)
             .unwrap()
-            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| r.get(0))
+            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| {
+                r.get(0)
+            })
             .unwrap();
         assert_eq!(version, SCHEMA_VERSION);
     }
