@@ -12,7 +12,7 @@ use anyhow::{Context, Result};
 use rbms_io::write_atomically;
 use serde::Deserialize;
 
-use super::provenance::{self, Known};
+use super::provenance;
 use super::report::read_report;
 use super::spec::{ExperimentSpec, Kind};
 use super::store::{Record, Status};
@@ -187,13 +187,7 @@ pub fn write_page(
         }),
     ));
     body.push_str("<h2>Provenance</h2>\n");
-    let runs = match provenance::read(&csv)? {
-        Known::Recorded(p) => p.runs.iter().map(|r| r.line()).collect(),
-        Known::Missing => vec!["not recorded".to_string()],
-        Known::Stale => vec![
-            "not recorded (the provenance file describes another version of the CSV)".to_string(),
-        ],
-    };
+    let runs = provenance::read(&csv)?.lines();
     body.push_str("<ul>\n");
     for line in runs {
         body.push_str(&format!("<li>{}</li>\n", escape(&line)));

@@ -74,6 +74,20 @@ pub enum Known {
     Stale,
 }
 
+impl Known {
+    /// A line per run, or one saying the provenance is not recorded.
+    pub fn lines(&self) -> Vec<String> {
+        match self {
+            Known::Recorded(p) if !p.runs.is_empty() => p.runs.iter().map(Run::line).collect(),
+            Known::Recorded(_) | Known::Missing => vec!["not recorded".to_string()],
+            Known::Stale => vec![
+                "not recorded (its provenance file describes another version of the CSV)"
+                    .to_string(),
+            ],
+        }
+    }
+}
+
 /// `<stem>.provenance.toml` for `<stem>.csv`.
 pub fn path_for(csv: &Path) -> PathBuf {
     let s = csv.to_string_lossy();

@@ -16,7 +16,7 @@ use serde::Deserialize;
 
 use super::provenance::{self, Known};
 use super::report::{read_report, Point};
-use super::spec::ExperimentSpec;
+use super::spec::{ExperimentSpec, Kind};
 use super::table::{self, all_rows, points_table, x_value, Table};
 
 /// The end of a generated block.
@@ -343,24 +343,12 @@ impl Figure {
                 Some(rel) => format!("[{name}]({rel})"),
                 None => format!("`{name}`"),
             };
-            let runs = match known {
-                Known::Recorded(p) if !p.runs.is_empty() => p
-                    .runs
-                    .iter()
-                    .map(provenance::Run::line)
-                    .collect::<Vec<_>>()
-                    .join(". "),
-                Known::Recorded(_) | Known::Missing => "not recorded".to_string(),
-                Known::Stale => {
-                    "not recorded (its provenance file describes an earlier version of the CSV)"
-                        .to_string()
-                }
-            };
+            let runs = known.lines().join(". ");
             s.push_str(&format!("- {link} ({}): {runs}.\n", methods.join(", ")));
         }
         let metric = match self.spec.kind {
-            super::spec::Kind::MfmcTrace => "Statistics of the MFMC episodes".to_string(),
-            super::spec::Kind::Sweep => {
+            Kind::MfmcTrace => "Statistics of the MFMC episodes".to_string(),
+            Kind::Sweep => {
                 format!("Mean {} ± one standard error over seeds", self.spec.y_label)
             }
         };
