@@ -356,6 +356,7 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
         "b/tiny.csv",
         "--out",
         "merged",
+        "--html",
     ]);
     assert!(
         out.status.success(),
@@ -365,6 +366,32 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
     let merged = String::from_utf8_lossy(&out.stdout);
     assert!(merged.contains("merged/tiny.png"), "{merged}");
     let read = |p: &str| std::fs::read_to_string(d.join(p)).unwrap();
+    // Each report says where its numbers come from; the merged one carries
+    // both inputs' runs, and so does its HTML page.
+    let runs = |p: &str| read(p).matches("[[run]]").count();
+    for input in ["a", "b"] {
+        let provenance = read(&format!("{input}/tiny.provenance.toml"));
+        for field in [
+            "profile = \"quick\"",
+            "code = [\"0.1.0+",
+            "machines = [",
+            "finished = \"",
+            "jobs = ",
+            "wall_seconds = ",
+        ] {
+            assert!(
+                provenance.contains(field),
+                "{input}: no `{field}` in\n{provenance}"
+            );
+        }
+        assert_eq!(runs(&format!("{input}/tiny.provenance.toml")), 1);
+    }
+    assert_eq!(runs("merged/tiny.provenance.toml"), 2);
+    let page = read("merged/tiny.html");
+    assert!(
+        page.contains("<svg") && page.matches("tiny, quick profile; code").count() == 2,
+        "{page}"
+    );
     let (whole, joined) = (read("all/tiny.csv"), read("merged/tiny.csv"));
     assert_eq!(report_points(&joined), report_points(&whole));
     assert_eq!(report_points(&joined).len(), 5 * 3);
