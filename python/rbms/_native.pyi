@@ -69,6 +69,10 @@ class FitSettings(TypedDict, total=False):
     finalists: int
     #: Independent estimates per finalist.
     finalist_replicates: int
+    #: Search on a grid with this many times fewer cells per axis (1: off).
+    coarsen: int
+    #: Evaluations on the domain's grid after a coarsened search.
+    refine_budget: int
 
 class DomainSettings(TypedDict, total=False):
     """The settings of the built-in domains, each tagged with the domains

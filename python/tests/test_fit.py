@@ -32,7 +32,7 @@ def test_methods_and_settings_are_listed():
     assert rbms.fit_settings() == [
         "starts", "search", "restarts", "budget", "episodes_p", "on_exhausted", "mfmc_seed",
         "accept", "bootstrap", "confidence", "lipschitz", "sparsity_probes", "finalists",
-        "finalist_replicates",
+        "finalist_replicates", "coarsen", "refine_budget",
     ]
 
 

@@ -350,6 +350,15 @@ pub struct SearchArgs {
     /// start states, pooled.
     #[arg(long = "finalist-replicates")]
     pub finalist_replicates: Option<usize>,
+    /// Search on a planning grid with this many times fewer cells per axis
+    /// (1: the domain's grid), then refine the answer on the domain's grid
+    /// (model search only).
+    #[arg(long)]
+    pub coarsen: Option<usize>,
+    /// Evaluations on the domain's grid after a coarsened search: ML's fit,
+    /// then a climb from the coarse answer.
+    #[arg(long = "refine-budget")]
+    pub refine_budget: Option<usize>,
     #[command(flatten)]
     #[serde(flatten)]
     pub mfmc: MfmcArgs,

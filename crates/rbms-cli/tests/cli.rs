@@ -1122,6 +1122,8 @@ fn help_shows_the_cores_defaults() {
             "finalist-replicates",
             m.rbms.finalist_replicates.to_string(),
         ),
+        ("coarsen", m.rbms.coarsen.to_string()),
+        ("refine-budget", m.rbms.refine_budget.to_string()),
     ] {
         let p = paragraph(&fit, flag);
         assert!(

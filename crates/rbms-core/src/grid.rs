@@ -51,6 +51,24 @@ impl GridSpec {
         Self { axes, fill }
     }
 
+    /// The same box with `factor` times fewer cells along each axis
+    /// (rounded up, so an axis keeps its end nodes and at least one cell);
+    /// `factor` 1 is the spec itself.
+    pub fn coarsened(&self, factor: usize) -> Self {
+        let factor = factor.max(1);
+        Self {
+            axes: self
+                .axes
+                .iter()
+                .map(|a| Axis {
+                    points: a.points.saturating_sub(1).div_ceil(factor).max(1) + 1,
+                    ..a.clone()
+                })
+                .collect(),
+            fill: self.fill.clone(),
+        }
+    }
+
     /// Check the spec against a state of `state_dim` dimensions: 2 to 4
     /// axes on distinct existing dimensions, finite bounds with `lo < hi`,
     /// at least 2 points per axis, at most [`MAX_NODES`] nodes, and `fill`
@@ -349,6 +367,33 @@ mod tests {
             &StateSpace::new(&["a", "b", "c", "d"], &[0.0; 4], &[1.0; 4]),
         )
         .unwrap()
+    }
+
+    /// A coarsened grid spans the same box with its end nodes kept; where
+    /// the factor divides an axis's cells, its nodes are every factor-th
+    /// node of the original, so a coarse plan samples the same states.
+    #[test]
+    fn a_coarsened_grid_keeps_its_box_and_every_factorth_node() {
+        let fine = grid3().spec().clone();
+        assert_eq!(fine.coarsened(1), fine);
+        let axis = |points| Axis {
+            dim: 0,
+            lo: -1.2,
+            hi: 0.6,
+            points,
+        };
+        let spec = GridSpec::new(vec![axis(501), axis(250), axis(2), axis(3)], vec![0.0; 4]);
+        let coarse = spec.coarsened(4);
+        let points: Vec<usize> = coarse.axes.iter().map(|a| a.points).collect();
+        assert_eq!(points, [126, 64, 2, 2]);
+        for (c, f) in coarse.axes.iter().zip(&spec.axes) {
+            assert_eq!((c.lo, c.hi, c.dim), (f.lo, f.hi, f.dim));
+        }
+        let node = |a: &Axis, i: usize| a.lo + (a.hi - a.lo) * i as f64 / (a.points - 1) as f64;
+        for i in 0..126 {
+            let (c, f) = (node(&coarse.axes[0], i), node(&spec.axes[0], 4 * i));
+            assert!((c - f).abs() < 1e-12, "node {i}: {c} against {f}");
+        }
     }
 
     #[test]

@@ -237,3 +237,80 @@ fn points_computed_ahead_are_charged_as_if_computed_when_asked() {
         assert_eq!(search(&warm), alone, "budget {budget}");
     }
 }
+
+/// A coarsened search climbs on a grid with 4 times fewer cells per axis,
+/// then judges ML's fit and its answer on the domain's grid, so every
+/// number it compares and reports is the domain's grid's: the answer's `J`
+/// is the MFMC estimate of its plan on the domain's grid, and ML's is
+/// ML's there. It keeps the paper's claim (RBMS's policy reaches the goal
+/// where ML's never does) and gives the same result on 1 and 2 threads.
+#[test]
+fn a_coarsened_search_is_judged_on_the_domains_grid_and_still_beats_ml() {
+    use rbms_core::method::Model;
+    use rbms_core::mfmc::{MfmcEstimator, MfmcIndex};
+
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        grid_x: 240,
+        grid_v: 120,
+        ..Default::default()
+    })
+    .unwrap();
+    let s = MethodSettings {
+        rbms: RbmsSettings {
+            budget: 16,
+            restarts: 1,
+            coarsen: 4,
+            refine_budget: 8,
+            ..RbmsSettings::default()
+        },
+        ..MethodSettings::default()
+    };
+    let seed = 2;
+    let data = d.simulator().unwrap().collect(300, seed);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| fit(&d, Method::Rbms, &data, &s, seed, &|_| {}).unwrap())
+    };
+    let (coarsened, two) = (run(1), run(2));
+    assert_eq!(coarsened.model, two.model, "1 and 2 threads differ");
+    let FitReport::Rbms(r) = &coarsened.report else {
+        panic!("an RBMS report")
+    };
+    let refine_start = s.rbms.restarts + 1;
+    let ml_fit = fit(&d, Method::Ml, &data, &s, seed, &|_| {}).unwrap();
+    let ml_model = ml_fit.model;
+    let ml_theta = named(d.model_class(), ml_model.theta().unwrap());
+    let refined: Vec<_> = r.trace.iter().filter(|t| t.start == refine_start).collect();
+    assert!(
+        r.trace.iter().any(|t| t.start < refine_start),
+        "a coarse stage ran"
+    );
+    assert!(refined.len() >= 2, "ML and the coarse answer refined");
+    assert_eq!(refined[0].theta, ml_theta, "ML is judged first");
+
+    // Judge the answer and ML on the domain's grid as the search's
+    // objective does.
+    let task = d.task();
+    let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
+    let mfmc = MfmcEstimator::new(task, &data, &index, s.rbms.mfmc_config(seed)).unwrap();
+    let on_domain_grid =
+        |model: &Model| mfmc.estimate(&model.plan(&d).unwrap()).unwrap().mean_return;
+    assert_eq!(r.value_ml, Some(on_domain_grid(&ml_model)));
+    assert_eq!(r.value, Some(on_domain_grid(&coarsened.model)));
+    assert!(r.value >= r.value_ml);
+
+    let ml = evaluate(&d, &ml_model.plan(&d).unwrap(), 20, seed).unwrap();
+    let rbms = evaluate(&d, &coarsened.model.plan(&d).unwrap(), 20, seed).unwrap();
+    assert_eq!(ml.mean_return, -500.0, "ML's policy never reaches the goal");
+    assert!(
+        rbms.mean_return > ml.mean_return + 250.0,
+        "coarsened RBMS {} +- {} against ML {}",
+        rbms.mean_return,
+        rbms.standard_error,
+        ml.mean_return
+    );
+}

@@ -15,6 +15,7 @@ use crate::planner::ValueIteration;
 use crate::rng::{derive_seed, Stream};
 use crate::search::{
     Evaluated, EvaluationError, Rbms, RbmsConfig, RbmsObjective, RbmsResult, SearchSpace,
+    TraceEntry,
 };
 use crate::task::{named, named_in, Bound, ParamSpec, Policy, PolicyClass};
 
@@ -58,21 +59,29 @@ pub(super) fn run(
     )?;
     let (margin, alpha_pt) = bias_bound(req, &mfmc, mfmc_seed)?;
     // Policy search plans nothing (ML's baseline plans with its own planner).
-    let planner;
-    let space = match req.policies {
+    let (planner, coarse_planner);
+    let (space, coarse) = match req.policies {
         None => {
-            planner = ValueIteration::new(domain.grid(), task)?;
-            SearchSpace::Models {
+            let models = |planner| SearchSpace::Models {
                 task,
                 class: domain.model_class(),
-                planner: &planner,
-            }
+                planner,
+            };
+            planner = ValueIteration::new(domain.grid(), task)?;
+            let coarse = if rbms.coarsen > 1 {
+                coarse_planner = ValueIteration::new(domain.grid().coarsened(rbms.coarsen), task)?;
+                Some(models(&coarse_planner))
+            } else {
+                None
+            };
+            (models(&planner), coarse)
         }
-        Some(policies) => SearchSpace::Policies(policies),
+        Some(policies) => (SearchSpace::Policies(policies), None),
     };
     let cx = Context {
         req,
         space,
+        coarse,
         index: &index,
         mfmc: &mfmc,
         mfmc_seed,
@@ -89,7 +98,13 @@ pub(super) fn run(
         (search.best.clone(), Vec::new())
     } else {
         let wanted = rbms.finalists_for(req.policies.is_some());
-        judge_finalists(&search, wanted, &objectives, space.params())
+        // A coarsened search's coarse estimates are of other policies.
+        let refined_from = if cx.coarse.is_some() {
+            rbms.restarts + 1
+        } else {
+            0
+        };
+        judge_finalists(&search, wanted, &objectives, space.params(), refined_from)
     };
     let ml = baseline(&cx, &search, &objectives, &judges, &start)?;
     let choice = choose(&cx, &best, &ml, &start)?;
@@ -172,6 +187,9 @@ fn report(
 struct Context<'a> {
     req: &'a RbmsRequest<'a>,
     space: SearchSpace<'a>,
+    /// The space on the coarsened grid the search climbs first, if the
+    /// settings coarsen it.
+    coarse: Option<SearchSpace<'a>>,
     index: &'a MfmcIndex,
     mfmc: &'a MfmcEstimator<'a>,
     mfmc_seed: u64,
@@ -315,7 +333,6 @@ fn search<'s>(
         SearchSpace::Models { class, .. } => format!("models {}", class.name()),
         SearchSpace::Policies(policies) => format!("policies {}", policies.name()),
     };
-    let objective = RbmsObjective::over(space, cx.mfmc);
     let strategy = rbms
         .search_for(req.policies.is_some())
         .strategy_with_margin(step_margin);
@@ -326,18 +343,67 @@ fn search<'s>(
         first.clone(),
         req.seed,
     );
-    Ok(req.learner.search.get_or_compute(key, || {
+    let climb = |objective: &RbmsObjective<'_>, from: &[f64], restarts, budget| {
         Rbms {
-            objective: &objective,
+            objective,
             strategy: strategy.as_ref(),
             config: RbmsConfig {
-                restarts: rbms.restarts,
-                budget: rbms.budget,
+                restarts,
+                budget,
                 seed: req.seed,
             },
         }
-        .run(&first, monitor)
+        .run(from, monitor)
+    };
+    Ok(req.learner.search.get_or_compute(key, || {
+        let objective = RbmsObjective::over(space, cx.mfmc);
+        let Some(coarse_space) = cx.coarse else {
+            return climb(&objective, &first, rbms.restarts, rbms.budget);
+        };
+        let coarse = climb(
+            &RbmsObjective::over(coarse_space, cx.mfmc),
+            &first,
+            rbms.restarts,
+            rbms.budget,
+        )?;
+        // On the domain's grid: ML's fit first (charged, so the climb
+        // reuses it when the coarse answer is ML's), then a climb from the
+        // coarse answer.
+        let (mut at_ml, _) = objective.evaluate_batch(std::slice::from_ref(&first));
+        let ml = at_ml.remove(0);
+        let fine = climb(&objective, &coarse.best.theta, 0, rbms.refine_budget - 1)?;
+        Ok(refined(coarse, ml, fine, rbms.restarts + 1))
     })?)
+}
+
+/// A coarsened search's result: the coarse climbs' trace, then (as start
+/// `refine_start`) ML's fit and the climb from the coarse answer on the
+/// domain's grid, whose best point (ML's on ties) is the answer. Only the
+/// domain's grid's numbers are compared with one another.
+fn refined(coarse: RbmsResult, ml: Evaluated, fine: RbmsResult, refine_start: usize) -> RbmsResult {
+    let ml_fresh = usize::from(ml.theta != fine.first_start.theta);
+    let best = if fine.best.score() > ml.score() {
+        fine.best
+    } else {
+        ml.clone()
+    };
+    let mut trace = coarse.trace;
+    trace.push(TraceEntry {
+        start: refine_start,
+        theta: ml.theta.clone(),
+        value: ml.value(),
+    });
+    trace.extend(fine.trace.into_iter().map(|t| TraceEntry {
+        start: refine_start,
+        ..t
+    }));
+    RbmsResult {
+        best,
+        first_start: ml,
+        trace,
+        evaluations: coarse.evaluations + ml_fresh + fine.evaluations,
+        failed_evaluations: coarse.failed_evaluations + fine.failed_evaluations,
+    }
 }
 
 /// The judges of the finalists' second look when more than one is wanted:
@@ -449,15 +515,17 @@ fn pooled(theta: &[f64], replicates: Vec<Evaluated>) -> Evaluated {
 /// again by the replicate `objectives` (fresh start states, pooled): the
 /// best of them (the first on ties, so the search's order decides) and
 /// every finalist's numbers. If every finalist's new estimate fails, the
-/// search's best point stays.
+/// search's best point stays. Only trace entries of starts from
+/// `refined_from` on are candidates.
 fn judge_finalists(
     search: &RbmsResult,
     k: usize,
     objectives: &[RbmsObjective<'_>],
     specs: &[ParamSpec],
+    refined_from: usize,
 ) -> (Evaluated, Vec<Finalist>) {
     let mut points: Vec<(&[f64], f64)> = Vec::new();
-    for t in &search.trace {
+    for t in search.trace.iter().filter(|t| t.start >= refined_from) {
         if let Some(v) = t.value {
             if !points.iter().any(|(theta, _)| *theta == t.theta.as_slice()) {
                 points.push((&t.theta, v));

@@ -75,6 +75,13 @@ pub struct RbmsSettings {
     /// like the search's (`episodes_p` episodes, its own removal state) on
     /// fresh start states; their episodes are pooled.
     pub finalist_replicates: usize,
+    /// Plan the search's models on a grid with this many times fewer cells
+    /// along each planning axis (1: the domain's own grid, the paper's);
+    /// the search's answer is then refined on the domain's grid.
+    pub coarsen: usize,
+    /// Objective evaluations on the domain's grid after a coarsened
+    /// search: ML's fit judged there, then a climb from the coarse answer.
+    pub refine_budget: usize,
 }
 
 impl Default for RbmsSettings {
@@ -94,6 +101,8 @@ impl Default for RbmsSettings {
             sparsity_probes: DEFAULT_SPARSITY_PROBES,
             finalists: None,
             finalist_replicates: DEFAULT_FINALIST_REPLICATES,
+            coarsen: 1,
+            refine_budget: DEFAULT_REFINE_BUDGET,
         }
     }
 }
@@ -108,6 +117,11 @@ pub const SEARCH_EXHAUSTION: Exhaustion = Exhaustion::Pessimistic;
 pub const DEFAULT_POLICY_FINALISTS: usize = 10;
 /// Replicate estimates per finalist when a caller does not say.
 pub const DEFAULT_FINALIST_REPLICATES: usize = 5;
+
+/// Evaluations on the domain's grid after a coarsened search when a
+/// caller does not say: ML's fit and a climb of a few steps (a 2-parameter
+/// gradient step costs 4 probes and a line search of about 3).
+pub const DEFAULT_REFINE_BUDGET: usize = 12;
 
 /// Bootstrap resamples when a caller does not say: enough for a 95 %
 /// one-sided bound to rest on 10 replicates in its tail.
@@ -226,6 +240,12 @@ impl RbmsSettings {
             "must be >= 1",
         )?;
         check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
+        check(self.coarsen >= 1, "coarsen", "must be >= 1")?;
+        check(
+            self.coarsen == 1 || self.refine_budget >= 2,
+            "refine_budget",
+            "must be >= 2 when coarsen > 1 (ML's fit and the coarse answer are judged on the domain's grid)",
+        )?;
         check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
         check(
             !self.accept.rule().needs_lipschitz() || self.lipschitz.is_some(),
@@ -497,8 +517,8 @@ mod tests {
         let listed = MethodSettings::defaults();
         let names: Vec<&str> = listed.iter().map(|(_, k, _)| k.as_str()).collect();
         assert_eq!(names[..2], ["starts", "search"]);
-        assert_eq!(names.last(), Some(&"finalist_replicates"));
-        assert_eq!(listed.len(), 1 + 13);
+        assert_eq!(names.last(), Some(&"refine_budget"));
+        assert_eq!(listed.len(), 1 + 15);
         let mut sections = serde_json::json!({"ml": {}, "rbms": {}});
         for (section, key, value) in &listed {
             sections[section][key] = value.clone();
@@ -507,5 +527,20 @@ mod tests {
         assert_eq!(read, MethodSettings::default());
         let budget = listed.iter().find(|(_, k, _)| k == "budget").unwrap();
         assert_eq!(budget.2, serde_json::json!(RbmsSettings::default().budget));
+    }
+
+    /// A coarsened search needs room on the domain's grid for ML's fit and
+    /// its answer; the error names the setting.
+    #[test]
+    fn a_coarsened_search_needs_a_refine_budget_of_two() {
+        let named = |pairs: &[(&str, u64)]| {
+            MethodSettings::from_named(pairs.iter().map(|(k, v)| (k.to_string(), (*v).into())))
+        };
+        assert!(named(&[("coarsen", 4), ("refine_budget", 2)]).is_ok());
+        assert!(named(&[("coarsen", 1), ("refine_budget", 0)]).is_ok());
+        let err = named(&[("coarsen", 4), ("refine_budget", 1)]).unwrap_err();
+        assert!(err.to_string().contains("refine_budget"), "{err}");
+        let err = named(&[("coarsen", 0)]).unwrap_err();
+        assert!(err.to_string().contains("coarsen"), "{err}");
     }
 }
