@@ -632,6 +632,23 @@ def fit(domain: Domain, data: Dataset, method: MethodName = "ml", seed: int = 0,
     policy class; its answer is the policy (:attr:`Fit.is_policy`) or, when
     the rule rejects it, ML's model.
     """
+def fit_methods(
+    domain: Domain,
+    data: Dataset,
+    methods: Sequence[MethodName],
+    seed: int = 0,
+    **settings: Unpack[FitSettings],
+) -> Dict[str, Fit]:
+    """Fit each of ``methods`` on ``data`` with one ``seed`` and one set of
+    keyword settings: a dict from each method's canonical name to its
+    :class:`Fit`, each the one :func:`fit` gives. The work the methods share
+    is done once: ML's fit (ML itself, RBMS's start and baseline, policy
+    search's baseline), MFMC's index of the data, and RBMS's search
+    (``rbms`` and ``rbms-safe`` judge the same one), so
+    ``fit_methods(d, data, ["ml", "rbms", "rbms-safe"])`` costs about one
+    RBMS fit. A method named twice (or by an alias) is a
+    :class:`rbms.SettingsError`.
+    """
 def load_fit(path: _Path, domain: Domain) -> Fit:
     """The fit in the model (or policy) file at ``path``, written by
     :meth:`Fit.save` or ``rbms fit``, checked against ``domain`` (its name,

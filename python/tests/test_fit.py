@@ -282,3 +282,36 @@ def test_mfmc_exhaustion_rules(car):
     assert m.mean >= -car.horizon
     with pytest.raises(rbms.SettingsError, match="pessimistic"):
         rbms.mfmc(car, few, "true", on_exhausted="optimistic")
+
+
+def test_fit_methods_gives_each_fit_and_shares_the_ml_fit(car_data):
+    """fit_methods returns, by canonical name, the same fits as separate
+    fit calls (parameters and reports), and does the shared work once: with
+    a numpy class, ML and RBMS together ask predict for fewer rows than the
+    two fits alone, by exactly one ML fit (RBMS starts from ML's fit)."""
+    settings = dict(budget=4, restarts=0, accept="always")
+
+    def fresh():
+        return rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR)
+
+    alone_domain = fresh()
+    ml = rbms.fit(alone_domain, car_data, method="ml", seed=3, **settings)
+    ml_rows = alone_domain.callback_stats()["predict_rows"]
+    rb = rbms.fit(alone_domain, car_data, method="rbms", seed=3, **settings)
+    alone_rows = alone_domain.callback_stats()["predict_rows"]
+
+    shared_domain = fresh()
+    fits = rbms.fit_methods(shared_domain, car_data, ["ml", "rbms"], seed=3, **settings)
+    shared_rows = shared_domain.callback_stats()["predict_rows"]
+    assert list(fits) == ["ml", "rbms"]
+    assert fits["ml"].theta == ml.theta and fits["rbms"].theta == rb.theta
+    for got, want in [(fits["ml"], ml), (fits["rbms"], rb)]:
+        g, w = dict(got.report), dict(want.report)
+        g.pop("wall_seconds", None), w.pop("wall_seconds", None)
+        assert g == w
+    assert alone_rows - shared_rows == ml_rows
+
+    with pytest.raises(rbms.SettingsError, match="named twice"):
+        rbms.fit_methods(shared_domain, car_data, ["rbms-ps", "policy-search"])
+    with pytest.raises(rbms.SettingsError, match="learns nothing"):
+        rbms.fit_methods(shared_domain, car_data, ["ml", "true-model"])

@@ -6,15 +6,22 @@
 //! no planning) is measured beside it on the same estimator, so the ratio
 //! of the two is the saving per evaluation. Last, a whole default search
 //! from the ML fit, in evaluations per second.
+//!
+//! The `rbms_fit` group times whole default fits (`rbms-safe`: ML's fit,
+//! the search and the guarded rule's tests), uncoarsened and with
+//! `coarsen = 4`, beside one plan of the reference kernel on one thread
+//! in the same run: the ratio of their times is "x one plan".
 
 mod common;
+mod reference;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use rbms_core::method::{fit, Method, MethodSettings};
+use rbms_core::method::{fit, Method, MethodSettings, RbmsSettings};
 use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
 use rbms_core::monitor::SILENT;
 use rbms_core::planner::ValueIteration;
 use rbms_core::search::{Rbms, RbmsConfig, RbmsObjective, SearchKind, SearchSpace};
+use rbms_core::task::Bound;
 use rbms_core::Domain;
 
 fn rbms(c: &mut Criterion) {
@@ -84,6 +91,31 @@ fn rbms(c: &mut Criterion) {
     };
     g.throughput(Throughput::Elements(search() as u64));
     g.bench_function("default_search_mountain_car", |b| b.iter(search));
+    g.finish();
+
+    let mut g = c.benchmark_group("rbms_fit");
+    g.sample_size(10);
+    let model = Bound {
+        class: d.model_class(),
+        theta: &first,
+    };
+    let reference = reference::Reference::new(vi.grid(), task, &model);
+    g.bench_function("reference_plan_mountain_car_500x250_T500/1_threads", |b| {
+        b.iter(|| reference.solve())
+    });
+    for coarsen in [1, 4] {
+        let settings = MethodSettings {
+            rbms: RbmsSettings {
+                coarsen,
+                ..RbmsSettings::default()
+            },
+            ..MethodSettings::default()
+        };
+        g.bench_function(
+            format!("default_fit_mountain_car_2500_episodes/coarsen_{coarsen}"),
+            |b| b.iter(|| fit(&d, Method::RbmsSafe, &data, &settings, 1, &|_| {}).unwrap()),
+        );
+    }
     g.finish();
 }
 

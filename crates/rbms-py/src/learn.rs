@@ -93,41 +93,95 @@ pub fn fit(
     seed: u64,
     settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyFit> {
-    let method = Method::parse(method).raise_as::<SettingsError>()?;
-    if !method.learns() {
-        return Err(SettingsError::new_err(
-            "method true-model learns nothing; pass \"true\" to evaluate or mfmc instead",
-        ));
+    let mut fits = fit_each(py, domain, data, &[method], seed, settings)?;
+    Ok(fits.remove(0).1)
+}
+
+/// Fit each of ``methods`` on ``data`` with one ``seed`` and one set of
+/// keyword settings: a dict from each method's canonical name to its
+/// :class:`Fit`, each the one :func:`fit` gives. The work the methods share
+/// is done once: ML's fit (ML itself, RBMS's start and baseline, policy
+/// search's baseline), MFMC's index of the data, and RBMS's search
+/// (``rbms`` and ``rbms-safe`` judge the same one), so
+/// ``fit_methods(d, data, ["ml", "rbms", "rbms-safe"])`` costs about one
+/// RBMS fit. A method named twice (or by an alias) is a
+/// :class:`rbms.SettingsError`.
+#[pyfunction]
+#[pyo3(signature = (domain, data, methods, seed=0, **settings))]
+pub fn fit_methods<'py>(
+    py: Python<'py>,
+    domain: Bound<'py, PyDomain>,
+    data: PyRef<'_, PyDataset>,
+    methods: Vec<String>,
+    seed: u64,
+    settings: Option<&Bound<'py, PyDict>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let names: Vec<&str> = methods.iter().map(String::as_str).collect();
+    let out = PyDict::new(py);
+    for (name, fit) in fit_each(py, domain, data, &names, seed, settings)? {
+        out.set_item(name, fit)?;
+    }
+    Ok(out)
+}
+
+/// The methods named, fitted over one core `Learner` (so their shared
+/// work is done once), by canonical name, in order.
+fn fit_each(
+    py: Python<'_>,
+    domain: Bound<'_, PyDomain>,
+    data: PyRef<'_, PyDataset>,
+    methods: &[&str],
+    seed: u64,
+    settings: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Vec<(&'static str, PyFit)>> {
+    let mut parsed: Vec<Method> = Vec::with_capacity(methods.len());
+    for name in methods {
+        let method = Method::parse(name).raise_as::<SettingsError>()?;
+        if !method.learns() {
+            return Err(SettingsError::new_err(
+                "method true-model learns nothing; pass \"true\" to evaluate or mfmc instead",
+            ));
+        }
+        if parsed.contains(&method) {
+            return Err(SettingsError::new_err(format!(
+                "method {} is named twice (as `{name}`)",
+                method.name()
+            )));
+        }
+        parsed.push(method);
     }
     let method_settings =
         MethodSettings::from_named(kwargs_to_map(settings)?).raise_as::<SettingsError>()?;
     let d = domain.get();
     let set = data.for_domain(d)?;
-    let fitted = d
-        .guard
-        .run(py, || {
-            method::fit(
-                d.domain(),
-                method,
-                &set,
-                &method_settings,
-                seed,
-                d.guard.as_ref(),
-            )
-        })?
-        .map_err(method_error)?;
-    Ok(PyFit {
-        data: DataSource {
-            path: data
-                .source
-                .as_ref()
-                .map_or_else(|| "<arrays>".into(), |p| p.display().to_string()),
-            transitions: set.len(),
-            episodes: set.episode_count(),
-        },
-        fit: fitted,
-        domain: domain.unbind(),
-    })
+    let fitted = d.guard.run(py, || {
+        let learner = method::Learner::new(d.domain(), &set);
+        parsed
+            .iter()
+            .map(|&m| learner.fit(m, &method_settings, seed, d.guard.as_ref()))
+            .collect::<Result<Vec<Fit>, _>>()
+    })?;
+    let fitted = fitted.map_err(method_error)?;
+    let source = DataSource {
+        path: data
+            .source
+            .as_ref()
+            .map_or_else(|| "<arrays>".into(), |p| p.display().to_string()),
+        transitions: set.len(),
+        episodes: set.episode_count(),
+    };
+    Ok(parsed
+        .iter()
+        .zip(fitted)
+        .map(|(m, fit)| {
+            let py_fit = PyFit {
+                data: source.clone(),
+                fit,
+                domain: domain.clone().unbind(),
+            };
+            (m.name(), py_fit)
+        })
+        .collect())
 }
 
 /// The fit in the model (or policy) file at ``path``, written by

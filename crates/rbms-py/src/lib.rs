@@ -61,6 +61,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(methods, m)?)?;
     m.add_function(wrap_pyfunction!(fit_settings, m)?)?;
     m.add_function(wrap_pyfunction!(learn::fit, m)?)?;
+    m.add_function(wrap_pyfunction!(learn::fit_methods, m)?)?;
     m.add_function(wrap_pyfunction!(learn::load_fit, m)?)?;
     m.add_function(wrap_pyfunction!(learn::mfmc, m)?)?;
     m.add_function(wrap_pyfunction!(learn::compare, m)?)?;
