@@ -43,8 +43,8 @@ data = rbms.Dataset.from_arrays(
 )
 
 domain = rbms.Domain("mountain-car", model_class=MountainCar(), rock=0.005)
-for method in ["ml", "rbms"]:
-    fit = rbms.fit(domain, data, method=method, seed=1)
+# ML and RBMS over one ML fit (RBMS starts from it and compares with it).
+for method, fit in rbms.fit_methods(domain, data, ["ml", "rbms"], seed=1).items():
     estimate = rbms.mfmc(domain, data, fit)
     true = domain.evaluate(fit)  # possible here: the simulator is the true system
     print(

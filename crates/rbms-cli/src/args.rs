@@ -393,9 +393,11 @@ pub struct FitArgs {
     /// Dataset file (CSV, as written by `rbms collect`).
     #[arg(long)]
     pub data: PathBuf,
-    /// The learner.
-    #[arg(long, default_value = "ml", value_parser = method_choice())]
-    pub method: Method,
+    /// The learner; several (comma-separated or repeated) are fitted over
+    /// one read of the data, sharing ML's fit and RBMS's search, and `--out`
+    /// is then a directory that gets a `<method>.json` each.
+    #[arg(long = "method", default_value = "ml", value_parser = method_choice(), value_delimiter = ',')]
+    pub methods: Vec<Method>,
     /// Number of least-squares starts.
     #[arg(long)]
     pub starts: Option<usize>,
@@ -408,7 +410,8 @@ pub struct FitArgs {
     /// Do not show a progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Output model file (JSON).
+    /// Output model file (JSON); with several methods, the directory for
+    /// their files (created if missing).
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]

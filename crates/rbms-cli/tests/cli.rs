@@ -408,6 +408,58 @@ fn same_seed_gives_identical_files_and_reports() {
     );
 }
 
+/// Several methods in one `fit` write one model file each into the `--out`
+/// directory, byte for byte the files the methods write alone (they share
+/// the read and ML's fit, which changes no number), and `--json` lists
+/// them. A method given twice, or a file as the directory, is refused.
+#[test]
+fn fit_of_several_methods_writes_each_methods_own_file() {
+    let dir = tempdir();
+    let d = dir.path();
+    collect_small(d, "data.csv");
+    let small = [
+        "--set",
+        ROCK,
+        "--set",
+        "grid_x=60",
+        "--set",
+        "grid_v=30",
+        "--budget",
+        "6",
+        "--restarts",
+        "0",
+        "--data",
+        "data.csv",
+        "--json",
+    ];
+    let fit = |methods: &str, out: &str| {
+        let mut args = vec!["fit", "--method", methods, "--out", out];
+        args.extend(small);
+        json(&ok(d, &args))
+    };
+    let listed = fit("ml,rbms", "models");
+    let listed = listed.as_array().expect("a JSON list for several methods");
+    let names: Vec<&str> = listed
+        .iter()
+        .map(|f| f["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["ml", "rbms"]);
+    for method in ["ml", "rbms"] {
+        let alone = fit(method, &format!("{method}-alone.json"));
+        assert_eq!(alone["method"], method, "one method prints one object");
+        assert!(
+            read(d, &format!("models/{method}.json")) == read(d, &format!("{method}-alone.json")),
+            "{method}'s model file differs when fitted beside another method"
+        );
+    }
+    let mut twice = vec!["fit", "--method", "rbms", "--method", "rbms", "--out", "m"];
+    twice.extend(small);
+    fails(d, &twice, &["--method rbms is given twice"]);
+    let mut onto_file = vec!["fit", "--method", "ml,rbms", "--out", "data.csv"];
+    onto_file.extend(small);
+    fails(d, &onto_file, &["--out data.csv is a file", "2 methods"]);
+}
+
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
     let run = |threads: &str| {

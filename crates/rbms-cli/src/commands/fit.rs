@@ -1,11 +1,12 @@
-//! `rbms fit`: a method on a dataset file, to a model file.
+//! `rbms fit`: methods on a dataset file, each to a model file.
 
 use std::collections::HashSet;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use rbms_core::domains::registry::Registry;
-use rbms_core::method::{self, FitReport};
+use rbms_core::method::{self, Fit, FitReport, Learner};
 use rbms_core::task::Named;
 use rbms_core::Method;
 use rbms_io::dataset_file;
@@ -26,14 +27,13 @@ struct FitOutput<'a> {
 }
 
 pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
-    if !a.method.learns() {
-        bail!("--method true-model learns nothing; use `rbms evaluate --model true`");
-    }
+    let methods = distinct_learners(&a.methods)?;
+    let outs = out_paths(&a.out, &methods)?;
     let method_settings = a.method_settings()?;
     let built = settings::build_for_data(registry, &a.domain, &a.data)?;
     let d = built.domain.as_ref();
     let path = a.data.display().to_string();
-    let (fit, source) = if a.method == Method::MlTabular {
+    let fits: Vec<(Fit, DataSource)> = if methods == [Method::MlTabular] {
         // The tabular model needs only counts: it is fitted while the file
         // is read, without the dataset in memory.
         let started = Instant::now();
@@ -50,61 +50,119 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
             transitions,
             episodes: episodes.len(),
         };
-        (method::tabular_fit(model, started), source)
+        vec![(method::tabular_fit(model, started), source)]
     } else {
         let data = dataset_file::read(&a.data, d.task())?;
-        let bar = progress_bar(
-            method_settings.rbms.budget,
-            a.quiet || a.output.json || !a.method.searches(),
-            "evaluations",
-            "RBMS search",
-        );
-        let fit = method::fit(d, a.method, &data, &method_settings, a.seed, &|used| {
-            bar.set_position(used as u64)
-        })?;
-        bar.finish_and_clear();
         let source = DataSource {
             path,
             transitions: data.len(),
             episodes: data.episode_count(),
         };
-        (fit, source)
+        // One learner: the methods share ML's fit, the index and the search.
+        let learner = Learner::new(d, &data);
+        let mut fits = Vec::with_capacity(methods.len());
+        for &m in &methods {
+            let bar = progress_bar(
+                method_settings.rbms.budget,
+                a.quiet || a.output.json || !m.searches(),
+                "evaluations",
+                &format!("{} search", m.name()),
+            );
+            let fit = learner.fit(m, &method_settings, a.seed, &|used| {
+                bar.set_position(used as u64)
+            })?;
+            bar.finish_and_clear();
+            fits.push((fit, source.clone()));
+        }
+        fits
     };
-    // `--json` output is the same on every run: no wall times.
-    let report = if a.output.json {
-        fit.report.clone().without_timings()
-    } else {
-        fit.report.clone()
-    };
-    let model = ModelFile::of_fit(&built, &fit, report, source)?;
-    model.write(&a.out)?;
-    let out = FitOutput {
-        method: a.method.name(),
-        parameters: &model.parameters,
-        fit: &model.fit,
-        out: a.out.display().to_string(),
-    };
-    if a.output.json {
-        return print_json(&out);
+    let mut outputs = Vec::with_capacity(fits.len());
+    for ((fit, source), out) in fits.into_iter().zip(&outs) {
+        // `--json` output is the same on every run: no wall times.
+        let report = if a.output.json {
+            fit.report.clone().without_timings()
+        } else {
+            fit.report.clone()
+        };
+        let model = ModelFile::of_fit(&built, &fit, report, source)?;
+        model.write(out)?;
+        if !a.output.json {
+            print_fit(fit.method.name(), &model, out);
+        }
+        outputs.push((fit.method.name(), model, out.display().to_string()));
     }
+    if a.output.json {
+        let json: Vec<FitOutput<'_>> = outputs
+            .iter()
+            .map(|(method, model, out)| FitOutput {
+                method,
+                parameters: &model.parameters,
+                fit: &model.fit,
+                out: out.clone(),
+            })
+            .collect();
+        return match json.as_slice() {
+            [one] => print_json(one),
+            several => print_json(&several),
+        };
+    }
+    Ok(())
+}
+
+/// The methods asked for, each a learner and named once.
+fn distinct_learners(methods: &[Method]) -> Result<Vec<Method>> {
+    let mut seen: Vec<Method> = Vec::with_capacity(methods.len());
+    for &m in methods {
+        if !m.learns() {
+            bail!("--method true-model learns nothing; use `rbms evaluate --model true`");
+        }
+        if seen.contains(&m) {
+            bail!("--method {} is given twice", m.name());
+        }
+        seen.push(m);
+    }
+    Ok(seen)
+}
+
+/// Where each method's model file goes: `out` itself for one method, else
+/// `out/<method>.json` (the directory created if missing).
+fn out_paths(out: &Path, methods: &[Method]) -> Result<Vec<PathBuf>> {
+    if let [_] = methods {
+        return Ok(vec![out.to_path_buf()]);
+    }
+    if out.exists() && !out.is_dir() {
+        bail!(
+            "--out {} is a file, but {} methods need a directory for their model files",
+            out.display(),
+            methods.len()
+        );
+    }
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("creating the output directory {}", out.display()))?;
+    Ok(methods
+        .iter()
+        .map(|m| out.join(format!("{}.json", m.name())))
+        .collect())
+}
+
+/// The one-paragraph text summary of a written model file.
+fn print_fit(method: &str, model: &ModelFile, out: &Path) {
+    let out = out.display();
     let params = render::parameters(&model.parameters, " = ", 6);
     match &model.fit.report {
         FitReport::Tabular(t) => println!(
-            "tabular: {} visited (node, action) pairs, {} successor entries, {:.1} MiB -> {}",
+            "tabular: {} visited (node, action) pairs, {} successor entries, {:.1} MiB -> {out}",
             t.visited_pairs,
             t.entries,
             t.memory_bytes as f64 / (1024.0 * 1024.0),
-            out.out
         ),
         FitReport::Rbms(r) => {
             println!(
-                "{}: {params}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {}",
-                out.method,
+                "{method}: {params}  (J = {}, J at the ML start = {}, {} evaluations, {} failed) -> {out}",
                 value_or_failed(r.value),
                 value_or_failed(r.value_ml),
                 r.evaluations,
                 r.failed_evaluations,
-                out.out
             );
             if let Some(s) = &r.selection {
                 println!("  {}", s.reason);
@@ -112,10 +170,9 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
             println!("  {}", r.trust_summary());
         }
         FitReport::Ml(m) => println!(
-            "{}: {params}  (mean squared scaled residual {:.4e} over {} transitions) -> {}",
-            out.method, m.mse, m.transitions, out.out
+            "{method}: {params}  (mean squared scaled residual {:.4e} over {} transitions) -> {out}",
+            m.mse, m.transitions
         ),
-        FitReport::TrueModel => unreachable!("rejected above"),
+        FitReport::TrueModel => unreachable!("true-model learns nothing: refused above"),
     }
-    Ok(())
 }
