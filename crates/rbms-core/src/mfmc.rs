@@ -389,9 +389,11 @@ pub struct Correction<'a> {
 }
 
 /// Resamples run side by side in one model-corrected pass: a class that
-/// pays per call is asked once per step for this many resamples' episodes,
-/// while the removal states in flight stay few.
-const CORRECTED_LANES: usize = 16;
+/// pays per call is asked once per step for this many resamples' episodes
+/// (a removal state in flight is an undo log, small). With 16, the numpy
+/// mountain-car class's ML + RBMS fits made 69,490 `predict` calls; with
+/// 64, 58,265, with the same numbers.
+const CORRECTED_LANES: usize = 64;
 
 /// Evaluates policies on one dataset from a fixed set of start states.
 pub struct MfmcEstimator<'a> {
