@@ -293,8 +293,10 @@ impl MfmcIndex {
             ids[g].push(i as u32);
         }
         let periods = index.periods();
+        // One tree per action, each a pure function of its points: built
+        // side by side.
         index.trees = points
-            .iter()
+            .par_iter()
             .zip(&ids)
             .map(|(p, id)| KdTree::build_periodic(k, p, id, &periods))
             .collect();
@@ -650,27 +652,37 @@ impl<'a> MfmcEstimator<'a> {
         let draws: Vec<(Vec<u32>, Vec<Vec<f64>>)> = (0..resamples)
             .map(|b| self.resample(seed, b, runs.len()))
             .collect();
-        policies
-            .iter()
-            .map(|policy| {
-                let mut means = Vec::with_capacity(resamples);
-                for chunk in draws.chunks(CORRECTED_LANES) {
-                    let mut lanes: Vec<Lane<'_, '_>> = chunk
-                        .iter()
-                        .map(|(draws, starts)| Lane {
-                            matcher: self.matcher(Some(Drawn::new(draws, &run_of))),
-                            starts,
-                        })
-                        .collect();
-                    let estimates = self.corrected_lanes(*policy, correction, &mut lanes);
-                    for lane in lanes {
-                        self.give_back(lane.matcher.removals);
-                    }
-                    means.extend(estimates?.iter().map(|e| e.mean_return));
+        // Every (policy, chunk of resamples) pass is independent: they run
+        // side by side (a pass's steps are serial around its batched calls,
+        // so one pass alone keeps one core busy), collected in order.
+        let passes: Vec<(usize, &[(Vec<u32>, Vec<Vec<f64>>)])> = (0..policies.len())
+            .flat_map(|p| draws.chunks(CORRECTED_LANES).map(move |chunk| (p, chunk)))
+            .collect();
+        let chunk_means = passes
+            .into_par_iter()
+            .map(|(p, chunk)| {
+                let mut lanes: Vec<Lane<'_, '_>> = chunk
+                    .iter()
+                    .map(|(draws, starts)| Lane {
+                        matcher: self.matcher(Some(Drawn::new(draws, &run_of))),
+                        starts,
+                    })
+                    .collect();
+                let estimates = self.corrected_lanes(policies[p], correction, &mut lanes);
+                for lane in lanes {
+                    self.give_back(lane.matcher.removals);
                 }
-                Ok(means)
+                Ok((
+                    p,
+                    estimates?.iter().map(|e| e.mean_return).collect::<Vec<_>>(),
+                ))
             })
-            .collect()
+            .collect::<Result<Vec<_>, MfmcError>>()?;
+        let mut means = vec![Vec::with_capacity(resamples); policies.len()];
+        for (p, chunk) in chunk_means {
+            means[p].extend(chunk);
+        }
+        Ok(means)
     }
 
     /// Model-corrected MFMC over several estimates at once, each a `lane`
