@@ -291,6 +291,18 @@ fn a_coarsened_search_is_judged_on_the_domains_grid_and_still_beats_ml() {
     );
     assert!(refined.len() >= 2, "ML and the coarse answer refined");
     assert_eq!(refined[0].theta, ml_theta, "ML is judged first");
+    let mut distinct_refined: Vec<&_> = Vec::new();
+    for t in &refined {
+        if !distinct_refined.contains(&&t.theta) {
+            distinct_refined.push(&t.theta);
+        }
+    }
+    assert!(distinct_refined.len() <= s.rbms.refine_budget);
+    assert!(
+        r.evaluations <= s.rbms.budget + s.rbms.refine_budget && r.evaluations > s.rbms.budget / 2,
+        "{} evaluations",
+        r.evaluations
+    );
 
     // Judge the answer and ML on the domain's grid as the search's
     // objective does.

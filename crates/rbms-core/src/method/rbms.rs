@@ -369,24 +369,35 @@ fn search<'s>(
         // On the domain's grid: ML's fit first (charged, so the climb
         // reuses it when the coarse answer is ML's), then a climb from the
         // coarse answer.
-        let (mut at_ml, _) = objective.evaluate_batch(std::slice::from_ref(&first));
+        let (mut at_ml, ml_fresh) = objective.evaluate_batch(std::slice::from_ref(&first));
         let ml = at_ml.remove(0);
         let fine = climb(&objective, &coarse.best.theta, 0, rbms.refine_budget - 1)?;
-        Ok(refined(coarse, ml, fine, rbms.restarts + 1))
+        Ok(refined(coarse, (ml, ml_fresh), fine, rbms.restarts + 1))
     })?)
 }
 
 /// A coarsened search's result: the coarse climbs' trace, then (as start
-/// `refine_start`) ML's fit and the climb from the coarse answer on the
-/// domain's grid, whose best point (ML's on ties) is the answer. Only the
-/// domain's grid's numbers are compared with one another.
-fn refined(coarse: RbmsResult, ml: Evaluated, fine: RbmsResult, refine_start: usize) -> RbmsResult {
-    let ml_fresh = usize::from(ml.theta != fine.first_start.theta);
+/// `refine_start`) ML's fit (with the evaluations it took: 1) and the
+/// climb from the coarse answer on the domain's grid, whose best point
+/// (ML's on ties) is the answer. Only the domain's grid's numbers are
+/// compared with one another. (A measured alternative, judging the coarse
+/// climbs' best three distinct points on the domain's grid and climbing
+/// from the best of them, gave the same answers on mountain car.)
+fn refined(
+    coarse: RbmsResult,
+    (ml, ml_fresh): (Evaluated, usize),
+    fine: RbmsResult,
+    refine_start: usize,
+) -> RbmsResult {
     let best = if fine.best.score() > ml.score() {
         fine.best
     } else {
         ml.clone()
     };
+    // The climb counts its own failures; ML's counts here unless the
+    // climb passed it too.
+    let ml_failed =
+        usize::from(ml.value().is_none() && !fine.trace.iter().any(|t| t.theta == ml.theta));
     let mut trace = coarse.trace;
     trace.push(TraceEntry {
         start: refine_start,
@@ -402,7 +413,7 @@ fn refined(coarse: RbmsResult, ml: Evaluated, fine: RbmsResult, refine_start: us
         first_start: ml,
         trace,
         evaluations: coarse.evaluations + ml_fresh + fine.evaluations,
-        failed_evaluations: coarse.failed_evaluations + fine.failed_evaluations,
+        failed_evaluations: coarse.failed_evaluations + fine.failed_evaluations + ml_failed,
     }
 }
 
