@@ -390,6 +390,10 @@ pub struct Correction<'a> {
     pub residuals: &'a OneStepResiduals,
 }
 
+/// One bootstrap resample: each logged episode's draw count, and its
+/// estimate's start states.
+type Resample = (Vec<u32>, Vec<Vec<f64>>);
+
 /// Resamples run side by side in one model-corrected pass: a class that
 /// pays per call is asked once per step for this many resamples' episodes
 /// (a removal state in flight is an undo log, small). With 16, the numpy
@@ -585,7 +589,7 @@ impl<'a> MfmcEstimator<'a> {
     /// Bootstrap resample `b` under `seed`: each of the `runs` logged
     /// episodes' draw count, then the `p` fresh start states, from stream
     /// `(seed, Bootstrap, b)` alone.
-    fn resample(&self, seed: u64, b: usize, runs: usize) -> (Vec<u32>, Vec<Vec<f64>>) {
+    fn resample(&self, seed: u64, b: usize, runs: usize) -> Resample {
         let mut rng = rng_for(seed, Stream::Bootstrap, b as u64);
         let mut draws = vec![0u32; runs];
         for _ in 0..runs {
@@ -649,13 +653,13 @@ impl<'a> MfmcEstimator<'a> {
     ) -> Result<Vec<Vec<f64>>, MfmcError> {
         let runs = episode_runs(self.data);
         let run_of = self.run_of(&runs);
-        let draws: Vec<(Vec<u32>, Vec<Vec<f64>>)> = (0..resamples)
+        let draws: Vec<Resample> = (0..resamples)
             .map(|b| self.resample(seed, b, runs.len()))
             .collect();
         // Every (policy, chunk of resamples) pass is independent: they run
         // side by side (a pass's steps are serial around its batched calls,
         // so one pass alone keeps one core busy), collected in order.
-        let passes: Vec<(usize, &[(Vec<u32>, Vec<Vec<f64>>)])> = (0..policies.len())
+        let passes: Vec<(usize, &[Resample])> = (0..policies.len())
             .flat_map(|p| draws.chunks(CORRECTED_LANES).map(move |chunk| (p, chunk)))
             .collect();
         let chunk_means = passes
