@@ -67,12 +67,16 @@ pub(super) fn run(
                 class: domain.model_class(),
                 planner,
             };
-            planner = ValueIteration::new(domain.grid(), task)?;
-            let coarse = if rbms.coarsen > 1 {
-                coarse_planner = ValueIteration::new(domain.grid().coarsened(rbms.coarsen), task)?;
-                Some(models(&coarse_planner))
-            } else {
-                None
+            let grid = domain.grid();
+            // A grid too coarse to coarsen (2 nodes an axis) is searched as is.
+            let coarse_grid = Some(grid.coarsened(rbms.coarsen)).filter(|g| *g != grid);
+            planner = ValueIteration::new(grid, task)?;
+            let coarse = match coarse_grid {
+                Some(g) => {
+                    coarse_planner = ValueIteration::new(g, task)?;
+                    Some(models(&coarse_planner))
+                }
+                None => None,
             };
             (models(&planner), coarse)
         }
