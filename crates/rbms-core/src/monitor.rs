@@ -28,7 +28,58 @@ impl<F: Fn(usize) + Sync> Monitor for F {
 /// A monitor that ignores progress and never stops.
 pub const SILENT: &dyn Monitor = &|_: usize| {};
 
+/// A later stage of a computation: `monitor` hears its units of work
+/// after the `before` units of the stages ahead of it, and is asked
+/// whether to stop as before.
+pub struct After<'m> {
+    /// The monitor of the whole computation.
+    pub monitor: &'m dyn Monitor,
+    /// Units of work done before this stage.
+    pub before: usize,
+}
+
+impl Monitor for After<'_> {
+    fn advance(&self, done: usize) {
+        self.monitor.advance(self.before + done)
+    }
+    fn should_stop(&self) -> bool {
+        self.monitor.should_stop()
+    }
+}
+
 /// A computation stopped because its [`Monitor`] asked it to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("interrupted")]
 pub struct Interrupted;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// A later stage's progress continues the earlier stages' count, and
+    /// a stop request reaches it.
+    #[test]
+    fn a_later_stage_counts_on_from_the_stages_before_it() {
+        let heard = AtomicUsize::new(0);
+        let whole = |done: usize| heard.store(done, Ordering::SeqCst);
+        let stage = After {
+            monitor: &whole,
+            before: 90,
+        };
+        stage.advance(3);
+        assert_eq!(heard.load(Ordering::SeqCst), 93);
+        assert!(!stage.should_stop());
+        struct Stop;
+        impl Monitor for Stop {
+            fn should_stop(&self) -> bool {
+                true
+            }
+        }
+        assert!(After {
+            monitor: &Stop,
+            before: 0
+        }
+        .should_stop());
+    }
+}

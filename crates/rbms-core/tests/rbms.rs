@@ -281,6 +281,25 @@ fn a_coarsened_search_is_judged_on_the_domains_grid_and_still_beats_ml() {
         panic!("an RBMS report")
     };
     let refine_start = s.rbms.restarts + 1;
+    // Progress continues from the coarse stage into the refinement (on
+    // one thread, where reports arrive in order).
+    let heard = std::sync::Mutex::new(Vec::new());
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    one_thread.install(|| {
+        fit(&d, Method::Rbms, &data, &s, seed, &|done| {
+            heard.lock().unwrap().push(done)
+        })
+        .unwrap()
+    });
+    let heard = heard.into_inner().unwrap();
+    assert!(
+        heard.windows(2).all(|w| w[0] <= w[1]),
+        "progress went back: {heard:?}"
+    );
+    assert!(*heard.last().unwrap() >= r.evaluations);
     let ml_fit = fit(&d, Method::Ml, &data, &s, seed, &|_| {}).unwrap();
     let ml_model = ml_fit.model;
     let ml_theta = named(d.model_class(), ml_model.theta().unwrap());

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use crate::lack_of_fit::{lack_of_fit, LackOfFit, OneStepResiduals};
 use crate::mfmc::{sparsity, Correction, MfmcConfig, MfmcEstimate, MfmcEstimator, MfmcIndex};
-use crate::monitor::Monitor;
+use crate::monitor::{After, Monitor};
 use crate::planner::ValueIteration;
 use crate::rng::{derive_seed, Stream};
 use crate::search::{
@@ -347,35 +347,48 @@ fn search<'s>(
         first.clone(),
         req.seed,
     );
-    let climb = |objective: &RbmsObjective<'_>, from: &[f64], restarts, budget| {
-        Rbms {
-            objective,
-            strategy: strategy.as_ref(),
-            config: RbmsConfig {
-                restarts,
-                budget,
-                seed: req.seed,
-            },
-        }
-        .run(from, monitor)
-    };
+    let climb =
+        |objective: &RbmsObjective<'_>, from: &[f64], restarts, budget, monitor: &dyn Monitor| {
+            Rbms {
+                objective,
+                strategy: strategy.as_ref(),
+                config: RbmsConfig {
+                    restarts,
+                    budget,
+                    seed: req.seed,
+                },
+            }
+            .run(from, monitor)
+        };
     Ok(req.learner.search.get_or_compute(key, || {
         let objective = RbmsObjective::over(space, cx.mfmc);
         let Some(coarse_space) = cx.coarse else {
-            return climb(&objective, &first, rbms.restarts, rbms.budget);
+            return climb(&objective, &first, rbms.restarts, rbms.budget, monitor);
         };
+        let coarse_objective = RbmsObjective::over(coarse_space, cx.mfmc);
         let coarse = climb(
-            &RbmsObjective::over(coarse_space, cx.mfmc),
+            &coarse_objective,
             &first,
             rbms.restarts,
             rbms.budget,
+            monitor,
         )?;
+        let monitor = &After {
+            monitor,
+            before: coarse_objective.computed(),
+        };
         // On the domain's grid: ML's fit first (charged, so the climb
         // reuses it when the coarse answer is ML's), then a climb from the
         // coarse answer.
         let (mut at_ml, ml_fresh) = objective.evaluate_batch(std::slice::from_ref(&first));
         let ml = at_ml.remove(0);
-        let fine = climb(&objective, &coarse.best.theta, 0, rbms.refine_budget - 1)?;
+        let fine = climb(
+            &objective,
+            &coarse.best.theta,
+            0,
+            rbms.refine_budget - 1,
+            monitor,
+        )?;
         Ok(refined(coarse, (ml, ml_fresh), fine, rbms.restarts + 1))
     })?)
 }

@@ -217,6 +217,18 @@ impl RbmsSettings {
         }
     }
 
+    /// The most objective evaluations a model search charges: the budget,
+    /// and the refinement's when the search is coarsened (what a progress
+    /// bar counts to).
+    pub fn evaluations_at_most(&self) -> usize {
+        self.budget
+            + if self.coarsen > 1 {
+                self.refine_budget
+            } else {
+                0
+            }
+    }
+
     /// These settings with the acceptance rule set aside (as `always`):
     /// what a search depends on besides the rule's step margin.
     pub(super) fn without_rule(&self) -> Self {
