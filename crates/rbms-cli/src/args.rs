@@ -396,7 +396,7 @@ pub struct FitArgs {
     /// The learner; several (comma-separated or repeated) are fitted over
     /// one read of the data, sharing ML's fit and RBMS's search, and `--out`
     /// is then a directory that gets a `<method>.json` each.
-    #[arg(long = "method", default_value = "ml", value_parser = method_choice(), value_delimiter = ',')]
+    #[arg(long = "method", value_name = "METHOD", default_value = "ml", value_parser = method_choice(), value_delimiter = ',')]
     pub methods: Vec<Method>,
     /// Number of least-squares starts.
     #[arg(long)]
