@@ -63,7 +63,9 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
         let mut fits = Vec::with_capacity(methods.len());
         for &m in &methods {
             let bar = progress_bar(
-                method_settings.rbms.evaluations_at_most(),
+                method_settings
+                    .rbms
+                    .evaluations_at_most(m == Method::RbmsPs),
                 a.quiet || a.output.json || !m.searches(),
                 "evaluations",
                 &format!("{} search", m.name()),

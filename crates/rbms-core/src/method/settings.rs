@@ -217,16 +217,12 @@ impl RbmsSettings {
         }
     }
 
-    /// The most objective evaluations a model search charges: the budget,
-    /// and the refinement's when the search is coarsened (what a progress
-    /// bar counts to).
-    pub fn evaluations_at_most(&self) -> usize {
-        self.budget
-            + if self.coarsen > 1 {
-                self.refine_budget
-            } else {
-                0
-            }
+    /// The most objective evaluations a search over models (`policies ==
+    /// false`) or policies charges: the budget, and the refinement's when a
+    /// model search is coarsened (what a progress bar counts to).
+    pub fn evaluations_at_most(&self, policies: bool) -> usize {
+        let refined = !policies && self.coarsen > 1;
+        self.budget + if refined { self.refine_budget } else { 0 }
     }
 
     /// These settings with the acceptance rule set aside (as `always`):
