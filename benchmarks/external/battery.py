@@ -179,30 +179,49 @@ def planner_at(domain: rbms.Domain, data: rbms.Dataset, theta: Dict[str, float])
         return rbms.load_fit(path, domain)
 
 
-def fit_method(method: str, domain: rbms.Domain, data: rbms.Dataset, seed: int, profile: Profile,
-               truth: Optional[Dict[str, float]]) -> rbms.Fit:
-    if method == "ml":
-        return rbms.fit(domain, data, method="ml", seed=seed)
-    if method == "true-constants":
-        return planner_at(domain, data, truth)
+#: The battery's methods that one ``rbms.fit_methods`` call fits together,
+#: by the package's method names: one ML fit serves ML and both rules'
+#: baseline, and one search both rules (``rbms-safe`` applies the default
+#: rule whatever ``accept`` says), with the numbers each alone would give.
+SHARED_FITS = {"ml": "ml", "rbms-always": "rbms", "rbms-default": "rbms-safe"}
+
+
+def fit_methods(methods: Sequence[str], domain: rbms.Domain, data: rbms.Dataset, seed: int, profile: Profile,
+                truth: Optional[Dict[str, float]]) -> Dict[str, Tuple[rbms.Fit, float]]:
+    """Each of ``methods`` (battery names) fitted on ``data``, with the wall
+    seconds of the call that fitted it: the methods of :data:`SHARED_FITS`
+    in one call (so they share its seconds), every other method alone."""
     search = {k: v for k, v in (("budget", profile.budget), ("restarts", profile.restarts)) if v is not None}
-    rule = method[len("rbms-"):]
-    if rule != "default":
-        search["accept"] = rule
-    return rbms.fit(domain, data, method="rbms", seed=seed, **search)
+    fits: Dict[str, Tuple[rbms.Fit, float]] = {}
+    shared = [m for m in methods if m in SHARED_FITS]
+    if shared:
+        start = time.perf_counter()
+        together = rbms.fit_methods(domain, data, [SHARED_FITS[m] for m in shared], seed=seed, accept="always",
+                                    **search)
+        seconds = time.perf_counter() - start
+        fits.update({m: (together[SHARED_FITS[m]], seconds) for m in shared})
+    for method in methods:
+        if method in fits:
+            continue
+        start = time.perf_counter()
+        if method == "true-constants":
+            fit = planner_at(domain, data, truth)
+        elif method.startswith("rbms-"):
+            fit = rbms.fit(domain, data, method="rbms", seed=seed, accept=method[len("rbms-"):], **search)
+        else:
+            raise ValueError(f"unknown battery method {method!r}")
+        fits[method] = (fit, time.perf_counter() - start)
+    return fits
 
 
 def job_row(system: System, class_name: str, episodes: int, seed: int, method: str, profile: Profile,
-            domain: rbms.Domain, data: rbms.Dataset, truth: Optional[Dict[str, float]],
+            domain: rbms.Domain, data: rbms.Dataset, fit: rbms.Fit, seconds: float,
             commit: str, judgements: Dict) -> Dict[str, object]:
-    """Fit ``method`` and judge it. ``judgements`` remembers each plan's
+    """Judge ``method``'s ``fit``. ``judgements`` remembers each plan's
     true and MFMC scores by (class, data, theta): a plan is a function of
     its class and theta, and both judges are seeded, so a method that
     answers another's theta (a rule that keeps ML's fit, or accepts the
     same candidate as ``always``) is not judged twice."""
-    start = time.perf_counter()
-    fit = fit_method(method, domain, data, seed, profile, truth)
-    seconds = time.perf_counter() - start
     key = (class_name, episodes, seed, json.dumps(fit.theta, sort_keys=True))
     if key not in judgements:
         judgements[key] = (
@@ -302,6 +321,7 @@ def run_system(system, profile, classes, methods, done, writer, f, log, commit) 
     env.close()
     logs: Dict[int, Dict[str, np.ndarray]] = {}
     judgements: Dict = {}
+    fitted: Dict[Tuple[int, int, str], Dict[str, Tuple[rbms.Fit, float]]] = {}
     for i, (seed, episodes, c, method) in enumerate(todo, 1):
         if seed not in logs:
             start = time.perf_counter()
@@ -310,7 +330,14 @@ def run_system(system, profile, classes, methods, done, writer, f, log, commit) 
                 f"({time.perf_counter() - start:.1f} s)")
         arrays = first_episodes(logs[seed], episodes)
         data = rbms.Dataset.from_arrays(**arrays, domain=domains[c])
-        row = job_row(system, c, episodes, seed, method, profile, domains[c], data, truths[c], commit, judgements)
+        cell = (seed, episodes, c)
+        if cell not in fitted:
+            # Every job of the cell still to run, fitted at once (todo keeps a cell's jobs together).
+            fitted = {cell: fit_methods([m for (s, n, k, m) in todo if (s, n, k) == cell], domains[c], data, seed,
+                                        profile, truths[c])}
+        fit, seconds = fitted[cell][method]
+        row = job_row(system, c, episodes, seed, method, profile, domains[c], data, fit, seconds, commit,
+                      judgements)
         writer.writerow(row)
         f.flush()
         accepted = f" accepted={row['accepted']}" if row["accepted"] != "" else ""

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rbms
+
 pytest.importorskip("gymnasium")
 
 # The battery lives in the repository, not in the installed package.
@@ -88,6 +90,31 @@ def test_every_job_has_a_row_and_a_rerun_skips_them(tiny_run):
     assert "pendulum: 7 of 7 jobs already done" in lines
     summary = (out / "summary.md").read_text()
     assert "| pendulum | gym-form | 100 | 1 |" in summary and "| pendulum | small-angle (wrong) | 100 | 1 |" in summary
+
+
+def test_methods_fitted_together_are_the_methods_fitted_alone():
+    """The battery fits ML and both RBMS rules of a cell in one
+    ``rbms.fit_methods`` call: each answer (parameters, rule, decision) is
+    the one a separate ``rbms.fit`` gives, and ``rbms-default`` is the
+    package's default rule (no ``accept`` passed)."""
+    system = PENDULUM
+    domain = battery.domain_of(system, "small-angle", TINY, battery.TrueStep(system))
+    log = battery.collect(system, 30, seed=3)
+    data = rbms.Dataset.from_arrays(**log, domain=domain)
+    search = {"budget": TINY.budget, "restarts": TINY.restarts}
+    together = battery.fit_methods(["ml", "rbms-always", "rbms-default"], domain, data, 3, TINY, None)
+    alone = {
+        "ml": rbms.fit(domain, data, method="ml", seed=3),
+        "rbms-always": rbms.fit(domain, data, method="rbms", seed=3, accept="always", **search),
+        "rbms-default": rbms.fit(domain, data, method="rbms", seed=3, **search),
+    }
+    assert set(together) == set(alone)
+    for method, fit in alone.items():
+        shared, seconds = together[method]
+        assert shared.theta == fit.theta, method
+        assert shared.report.get("selection") == fit.report.get("selection"), method
+        assert seconds > 0
+    assert together["rbms-always"][0].report["selection"]["rule"] == "always"
 
 
 def test_worse_than_ml_flags_a_paired_loss_beyond_the_tolerance():
