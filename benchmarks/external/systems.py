@@ -204,6 +204,26 @@ class CartPoleTextbook(rbms.ModelClass):
         return np.stack([x + 0.02 * xd, xd + 0.02 * xacc, th + 0.02 * thd, thd + 0.02 * thacc], axis=1)
 
 
+class CartPoleSmallAngle(rbms.ModelClass):
+    """Gym's cart-pole linearised about the upright, as a controls
+    engineer writes it: sin(theta) ~ theta, cos(theta) ~ 1 and no
+    thetadot^2 term; the same three unknowns as :class:`CartPoleTextbook`.
+    Unlike the point-mass pole (its free length absorbs the 4/3), no
+    choice of constants makes it the truth."""
+
+    params = CartPoleTextbook.params
+    name = "cartpole-small-angle"
+
+    def predict(self, theta, states, actions):
+        masspole, length, force_mag = theta
+        x, xd, th, thd = states.T
+        total = 1.0 + masspole
+        temp = force_mag * actions / total
+        thacc = (9.8 * th - temp) / (length * (4.0 / 3.0 - masspole / total))
+        xacc = temp - masspole * length * thacc / total
+        return np.stack([x + 0.02 * xd, xd + 0.02 * xacc, th + 0.02 * thd, thd + 0.02 * thacc], axis=1)
+
+
 def _cartpole_truth(env):
     return {"masspole": env.masspole, "length": env.length, "force": env.force_mag}
 
@@ -241,6 +261,7 @@ CARTPOLE = System(
     classes={
         "rod": ModelSpec(CartPoleTextbook(), truth=_cartpole_truth),
         "point-mass": ModelSpec(CartPoleTextbook(inertia_factor=1.0), mistake="the pole a point mass (1 for 4/3)"),
+        "small-angle": ModelSpec(CartPoleSmallAngle(), mistake="linearised: sin(theta) ~ theta, cos(theta) ~ 1, no thetadot^2"),
     },
 )
 
