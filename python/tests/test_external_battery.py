@@ -117,6 +117,41 @@ def test_methods_fitted_together_are_the_methods_fitted_alone():
     assert together["rbms-always"][0].report["selection"]["rule"] == "always"
 
 
+def test_the_cart_poles_small_angle_class_is_wrong_and_its_point_mass_class_is_not():
+    """What the cart-pole's classes are, on CartPole-v1's own steps: the rod
+    at gym's constants is the truth; the point-mass pole is the rod
+    reparametrised (mass x 0.732, length x 4/3, force x 0.976 give the same
+    steps), so it is not a wrong class; the linearised class misses the
+    truth at its best fit, by far more than rounding."""
+    cartpole = SYSTEMS["cartpole"]
+    log = battery.collect(cartpole, 20, seed=2)
+    states, actions, observed = log["observations"], log["actions"], log["next_observations"]
+    env = battery.make_env(cartpole)
+    truth = cartpole.classes["rod"].truth(env)
+    env.close()
+    rod, point_mass, linear = (cartpole.classes[c].model for c in ("rod", "point-mass", "small-angle"))
+    at_truth = rod.predict([truth["masspole"], truth["length"], truth["force"]], states, actions)
+    np.testing.assert_allclose(at_truth, observed, atol=1e-6)
+    k = 4.0 / 3.0
+
+    def fitted(name):
+        """ML's parameters and the lack-of-fit verdict an RBMS fit reports."""
+        domain = battery.domain_of(cartpole, name, TINY, battery.TrueStep(cartpole))
+        data = rbms.Dataset.from_arrays(**log, domain=domain)
+        fits = rbms.fit_methods(domain, data, ["ml", "rbms-safe"], budget=2, restarts=0)
+        theta = fits["ml"].theta
+        return [theta["masspole"], theta["length"], theta["force"]], fits["rbms-safe"].report["lack_of_fit"]
+
+    theta, lack_of_fit = fitted("point-mass")
+    np.testing.assert_allclose(point_mass.predict(theta, states, actions), observed, atol=1e-6)
+    assert theta == pytest.approx([truth["masspole"] * 0.7317, truth["length"] * k, truth["force"] * 0.9756],
+                                  rel=1e-4)
+    assert lack_of_fit["verdict"] == "exact"
+    theta, lack_of_fit = fitted("small-angle")
+    assert np.abs(linear.predict(theta, states, actions) - observed).max() > 1e-4
+    assert lack_of_fit["verdict"] == "misspecified"
+
+
 def test_worse_than_ml_flags_a_paired_loss_beyond_the_tolerance():
     """A method is flagged when its seed-paired mean trails ML by more than
     max(2 SE, 1 % of the return range), and not when within it."""
