@@ -401,8 +401,11 @@ def summary_table(rows: List[Dict[str, str]]) -> str:
                 entries.append("")
                 continue
             mean, se = _mean_se([float(r["true_return"]) for r in runs.values()])
-            accepted = [r["accepted"] for r in runs.values() if r["accepted"] != ""]
-            took = f" ({sum(a == 'True' for a in accepted)}/{len(accepted)} acc.)" if accepted else ""
+            # A rule "accepts" ML's own fit when the search ends there; only another answer counts.
+            ml_theta = {seed: r["theta"] for seed, r in by_method.get("ml", {}).items()}
+            decided = {seed: r for seed, r in runs.items() if r["accepted"] != ""}
+            moved = sum(r["accepted"] == "True" and r["theta"] != ml_theta.get(seed) for seed, r in decided.items())
+            took = f" ({moved}/{len(decided)} acc.)" if decided else ""
             entries.append(f"{mean:.1f} ± {se:.1f}{took}" if not math.isnan(se) else f"{mean:.1f}{took}")
         flagged = []
         for m in methods:
@@ -427,8 +430,8 @@ def summarise(out: Path, profile: Optional[str] = None, log=print, plots: bool =
     commits = sorted({r["commit"] for r in rows})
     versions = sorted({r["rbms_version"] for r in rows})
     text = (f"# External battery ({profile or 'all profiles'})\n\n"
-            f"Mean true return ± SE over seeds (for rbms methods, how many seeds the rule accepted the "
-            f"candidate). \"worse than ML\": the method's mean, paired by seed, trails ML's by more than "
+            f"Mean true return ± SE over seeds (for rbms methods, on how many seeds the rule took "
+            f"an answer other than ML's fit). \"worse than ML\": the method's mean, paired by seed, trails ML's by more than "
             f"max(2 SE, 1 % of the task's return range). Commit {', '.join(commits)}; rbms "
             f"{', '.join(versions)}.\n\n" + summary_table(rows))
     path = out / "summary.md"

@@ -260,7 +260,9 @@ CARTPOLE = System(
     grids={"quick": [5, 9, 13, 13], "full": [9, 15, 21, 21]},
     classes={
         "rod": ModelSpec(CartPoleTextbook(), truth=_cartpole_truth),
-        "point-mass": ModelSpec(CartPoleTextbook(inertia_factor=1.0), mistake="the pole a point mass (1 for 4/3)"),
+        # A point-mass pole (1 for 4/3) is the textbook mistake, but not a wrong class here: its free
+        # mass, length and force absorb the 4/3 (ML finds length 2/3 and reproduces every step).
+        "point-mass": ModelSpec(CartPoleTextbook(inertia_factor=1.0)),
         "small-angle": ModelSpec(CartPoleSmallAngle(), mistake="linearised: sin(theta) ~ theta, cos(theta) ~ 1, no thetadot^2"),
     },
 )
