@@ -114,7 +114,8 @@ class TrueStep:
 
 
 def collect(system: System, episodes: int, seed: int) -> Dict[str, np.ndarray]:
-    """Episodes of uniformly random actions on the system's environment,
+    """Episodes of the system's logging controller (uniformly random
+    actions unless it has one, ``System.data_policy``) on its environment,
     as :meth:`rbms.Dataset.from_arrays` columns (the actions as the values
     applied, as a rig logs them). Episode ``e`` draws from
     its own stream (seed, e), so the first n episodes of a larger log are
@@ -130,7 +131,7 @@ def collect(system: System, episodes: int, seed: int) -> Dict[str, np.ndarray]:
         rng = np.random.default_rng([seed, e])
         s = np.asarray(system.data_start(rng), dtype=np.float64)
         for t in range(system.data_steps):
-            a = int(rng.integers(n_actions))
+            a = int(rng.integers(n_actions)) if system.data_policy is None else system.data_policy(s, rng)
             s2 = step(s, system.action_values[a], rng)
             terminated = bool(system.is_terminal(s2[None, :])[0])
             rows["observations"].append(s)
@@ -326,7 +327,7 @@ def run_system(system, profile, classes, methods, done, writer, f, log, commit) 
         if seed not in logs:
             start = time.perf_counter()
             logs[seed] = collect(system, max(profile.episodes), seed)
-            log(f"{system.name}: logged {max(profile.episodes)} random episodes for seed {seed} "
+            log(f"{system.name}: logged {max(profile.episodes)} episodes for seed {seed} "
                 f"({time.perf_counter() - start:.1f} s)")
         arrays = first_episodes(logs[seed], episodes)
         data = rbms.Dataset.from_arrays(**arrays, domain=domains[c])

@@ -79,6 +79,10 @@ class System:
     env_kwargs: Dict[str, Any] = field(default_factory=dict)
     #: State dimensions that are angles (a circle to MFMC and the planner).
     periodic: Tuple[str, ...] = ()
+    #: The logging controller: the index of the action it takes in state
+    #: ``s``, drawing what it needs from ``rng``; None logs uniformly random
+    #: actions.
+    data_policy: Optional[Callable[[np.ndarray, np.random.Generator], int]] = None
 
     def gym_action(self, index: int):
         if self.discrete:
@@ -102,6 +106,21 @@ def _uniform_starts(lo, hi, count=64, seed=20130506):
 
 def _uniform(lo, hi):
     return lambda rng: rng.uniform(lo, hi)
+
+
+def _sloppy(controller: Callable[[np.ndarray], int], actions: int, random_share: float = 0.3):
+    """A poor hand controller, as a rig's logs come from: ``controller``'s
+    action, but a uniformly random one in ``random_share`` of the steps."""
+    def policy(s: np.ndarray, rng: np.random.Generator) -> int:
+        if rng.random() < random_share:
+            return int(rng.integers(actions))
+        return controller(s)
+    return policy
+
+
+def _nearest(values: Sequence[float], u: float) -> int:
+    """The index of the action value nearest to ``u``."""
+    return int(np.argmin(np.abs(np.asarray(values) - u)))
 
 
 # ---------------------------------------------------------------- Pendulum-v1
@@ -172,6 +191,21 @@ PENDULUM = System(
     },
     periodic=("theta",),
 )
+
+
+def _pendulum_swing_up(s: np.ndarray) -> int:
+    """A hand-tuned swing-up: full torque along the swing until near the
+    top, then a PD hold (theta = 0 is upright)."""
+    theta, thetadot = s
+    u = -(8.0 * theta + 1.5 * thetadot) if abs(theta) < 0.6 else math.copysign(2.0, thetadot)
+    return _nearest(PENDULUM.action_values, float(np.clip(u, -2.0, 2.0)))
+
+
+#: The pendulum logged by that swing-up, sloppily: the logs visit the
+#: upright, which random torques rarely do.
+PENDULUM_CONTROLLER_LOGS = dataclasses.replace(
+    PENDULUM, name="pendulum-controller-logs",
+    data_policy=_sloppy(_pendulum_swing_up, len(PENDULUM.action_values)))
 
 
 # ---------------------------------------------------------------- CartPole-v1
@@ -333,6 +367,13 @@ MOUNTAIN_CAR = System(
         "linear-hill": ModelSpec(MountainCarLinearHill(), mistake="the hill a spring about its floor"),
     },
 )
+
+
+#: Mountain car logged from the task's starts by the textbook pump
+#: (push along the velocity), sloppily.
+MOUNTAIN_CAR_CONTROLLER_LOGS = dataclasses.replace(
+    MOUNTAIN_CAR, name="mountain-car-controller-logs", data_start=_uniform([-0.6, 0.0], [-0.4, 0.0]),
+    data_policy=_sloppy(lambda s: 2 if s[1] >= 0.0 else 0, len(MOUNTAIN_CAR.action_values)))
 
 
 # ----------------------------------------------------------------- Acrobot-v1
@@ -551,4 +592,5 @@ INVERTED_PENDULUM_STRONG_PUSH = dataclasses.replace(INVERTED_PENDULUM, name="inv
                                                     action_values=[-1.0, 0.0, 1.0])
 
 SYSTEMS: Dict[str, System] = {s.name: s for s in (PENDULUM, CARTPOLE, MOUNTAIN_CAR, ACROBOT, INVERTED_PENDULUM,
-                                                  INVERTED_PENDULUM_STRONG_PUSH)}
+                                                  INVERTED_PENDULUM_STRONG_PUSH, PENDULUM_CONTROLLER_LOGS,
+                                                  MOUNTAIN_CAR_CONTROLLER_LOGS)}
