@@ -152,6 +152,23 @@ def test_the_cart_poles_small_angle_class_is_wrong_and_its_point_mass_class_is_n
     assert lack_of_fit["verdict"] == "misspecified"
 
 
+def test_a_hand_controllers_logs_visit_where_random_actions_rarely_go():
+    """The controller-logged variants log other states than random actions
+    do, on the same system: the sloppy swing-up's pendulum logs are near
+    the upright (|theta| < 0.3) over three times as often, and the sloppy
+    pump drives at least half the mountain-car episodes to the goal, each
+    from one of the task's starts (at rest)."""
+    def share_upright(name):
+        theta = battery.collect(SYSTEMS[name], 20, seed=4)["observations"][:, 0]
+        return np.mean(np.abs(theta) < 0.3)
+
+    assert share_upright("pendulum-controller-logs") > 3 * share_upright("pendulum")
+    pumped = battery.collect(SYSTEMS["mountain-car-controller-logs"], 20, seed=4)
+    assert pumped["terminated"].sum() >= 10
+    first_steps = pumped["episode_ids"] != np.roll(pumped["episode_ids"], 1)
+    assert np.all(pumped["observations"][first_steps, 1] == 0.0)
+
+
 def test_worse_than_ml_flags_a_paired_loss_beyond_the_tolerance():
     """A method is flagged when its seed-paired mean trails ML by more than
     max(2 SE, 1 % of the return range), and not when within it."""
