@@ -395,6 +395,8 @@ def summary_table(rows: List[Dict[str, str]]) -> str:
     for (system, class_name, episodes), by_method in sorted(table.items()):
         return_range = SYSTEMS[system].return_range
         seeds = len(by_method.get("ml", {}))
+        # A rule "accepts" ML's own fit when the search ends there; only another answer counts.
+        ml_theta = {seed: r["theta"] for seed, r in by_method.get("ml", {}).items()}
         entries = []
         for m in methods:
             runs = by_method.get(m, {})
@@ -402,8 +404,6 @@ def summary_table(rows: List[Dict[str, str]]) -> str:
                 entries.append("")
                 continue
             mean, se = _mean_se([float(r["true_return"]) for r in runs.values()])
-            # A rule "accepts" ML's own fit when the search ends there; only another answer counts.
-            ml_theta = {seed: r["theta"] for seed, r in by_method.get("ml", {}).items()}
             decided = {seed: r for seed, r in runs.items() if r["accepted"] != ""}
             moved = sum(r["accepted"] == "True" and r["theta"] != ml_theta.get(seed) for seed, r in decided.items())
             took = f" ({moved}/{len(decided)} acc.)" if decided else ""
@@ -431,9 +431,9 @@ def summarise(out: Path, profile: Optional[str] = None, log=print, plots: bool =
     commits = sorted({r["commit"] for r in rows})
     versions = sorted({r["rbms_version"] for r in rows})
     text = (f"# External battery ({profile or 'all profiles'})\n\n"
-            f"Mean true return ± SE over seeds (for rbms methods, on how many seeds the rule took "
-            f"an answer other than ML's fit). \"worse than ML\": the method's mean, paired by seed, trails ML's by more than "
-            f"max(2 SE, 1 % of the task's return range). Commit {', '.join(commits)}; rbms "
+            f"Mean true return ± SE over seeds (for rbms methods, on how many seeds the rule took an "
+            f"answer other than ML's fit). \"worse than ML\": the method's mean, paired by seed, trails "
+            f"ML's by more than max(2 SE, 1 % of the task's return range). Commit {', '.join(commits)}; rbms "
             f"{', '.join(versions)}.\n\n" + summary_table(rows))
     path = out / "summary.md"
     path.write_text(text)
