@@ -343,6 +343,10 @@ def _mountain_car_set(env, s):
     env.state = np.array(s, dtype=np.float64)
 
 
+#: The task's start box: at rest in the valley.
+MOUNTAIN_CAR_STARTS = ([-0.6, 0.0], [-0.4, 0.0])
+
+
 MOUNTAIN_CAR = System(
     name="mountain-car",
     env_id="MountainCar-v0",
@@ -358,7 +362,7 @@ MOUNTAIN_CAR = System(
     is_terminal=lambda s: (s[:, 0] >= 0.5) & (s[:, 1] >= 0.0),
     horizon=200,
     return_range=(-200.0, 0.0),
-    task_starts=_uniform_starts([-0.6, 0.0], [-0.4, 0.0]),
+    task_starts=_uniform_starts(*MOUNTAIN_CAR_STARTS),
     data_start=_uniform([-1.2, -0.07], [0.6, 0.07]),
     data_steps=200,
     grids={"quick": [101, 101], "full": [151, 151]},
@@ -372,7 +376,7 @@ MOUNTAIN_CAR = System(
 #: Mountain car logged from the task's starts by the textbook pump
 #: (push along the velocity), sloppily.
 MOUNTAIN_CAR_CONTROLLER_LOGS = dataclasses.replace(
-    MOUNTAIN_CAR, name="mountain-car-controller-logs", data_start=_uniform([-0.6, 0.0], [-0.4, 0.0]),
+    MOUNTAIN_CAR, name="mountain-car-controller-logs", data_start=_uniform(*MOUNTAIN_CAR_STARTS),
     data_policy=_sloppy(lambda s: 2 if s[1] >= 0.0 else 0, len(MOUNTAIN_CAR.action_values)))
 
 
