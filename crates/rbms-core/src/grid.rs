@@ -42,6 +42,12 @@ pub struct GridSpec {
 /// node) then stays within a few GiB for up to ~20 actions.
 pub const MAX_NODES: usize = 20_000_000;
 
+/// Fewest points a coarsened grid keeps on an axis: a coarse plan stands in
+/// for the fine one only while its grid still resolves the value
+/// function's shape, and a few nodes an axis (a 7-point axis halved to 4)
+/// do not; such an axis is not coarsened at all.
+pub const COARSE_AXIS_FLOOR: usize = 16;
+
 /// Planning dimensions supported by the planner.
 pub const GRID_DIMS: std::ops::RangeInclusive<usize> = 2..=4;
 
@@ -52,8 +58,9 @@ impl GridSpec {
     }
 
     /// The same box with `factor` times fewer cells along each axis
-    /// (rounded up, so an axis keeps its end nodes and at least one cell);
-    /// `factor` 1 is the spec itself.
+    /// (rounded up, so an axis keeps its end nodes), but never fewer than
+    /// [`COARSE_AXIS_FLOOR`] points on an axis that had more (an axis with
+    /// fewer is kept as it is); `factor` 1 is the spec itself.
     pub fn coarsened(&self, factor: usize) -> Self {
         let factor = factor.max(1);
         Self {
@@ -61,7 +68,8 @@ impl GridSpec {
                 .axes
                 .iter()
                 .map(|a| Axis {
-                    points: a.points.saturating_sub(1).div_ceil(factor).max(1) + 1,
+                    points: (a.points.saturating_sub(1).div_ceil(factor) + 1)
+                        .max(a.points.min(COARSE_AXIS_FLOOR)),
                     ..a.clone()
                 })
                 .collect(),
@@ -371,7 +379,8 @@ mod tests {
 
     /// A coarsened grid spans the same box with its end nodes kept; where
     /// the factor divides an axis's cells, its nodes are every factor-th
-    /// node of the original, so a coarse plan samples the same states.
+    /// node of the original, so a coarse plan samples the same states; no
+    /// axis falls below the floor.
     #[test]
     fn a_coarsened_grid_keeps_its_box_and_every_factorth_node() {
         let fine = grid3().spec().clone();
@@ -382,10 +391,11 @@ mod tests {
             hi: 0.6,
             points,
         };
-        let spec = GridSpec::new(vec![axis(501), axis(250), axis(2), axis(3)], vec![0.0; 4]);
+        let spec = GridSpec::new(vec![axis(501), axis(250), axis(30), axis(7)], vec![0.0; 4]);
         let coarse = spec.coarsened(4);
         let points: Vec<usize> = coarse.axes.iter().map(|a| a.points).collect();
-        assert_eq!(points, [126, 64, 2, 2]);
+        // 30 points would become 9: the floor keeps 16; 7 are kept as they are.
+        assert_eq!(points, [126, 64, COARSE_AXIS_FLOOR, 7]);
         for (c, f) in coarse.axes.iter().zip(&spec.axes) {
             assert_eq!((c.lo, c.hi, c.dim), (f.lo, f.hi, f.dim));
         }

@@ -345,3 +345,37 @@ fn a_coarsened_search_is_judged_on_the_domains_grid_and_still_beats_ml() {
         ml.mean_return
     );
 }
+
+/// A grid with no axis above the coarsening floor (here 16 x 12 nodes) is
+/// not coarsened: `coarsen = 4` would plan on 5 x 4 nodes, too few to
+/// represent the policy, so the search is the uncoarsened one, bit for bit
+/// (the same answer, estimate and trace, with no refinement stage).
+#[test]
+fn a_grid_at_the_coarsening_floor_is_searched_as_it_is() {
+    let d = MountainCarDomain::new(MountainCarConfig {
+        rock: 0.005,
+        grid_x: 16,
+        grid_v: 12,
+        ..Default::default()
+    })
+    .unwrap();
+    let seed = 3;
+    let data = d.simulator().unwrap().collect(100, seed);
+    let with = |coarsen| {
+        let s = MethodSettings {
+            rbms: RbmsSettings {
+                budget: 16,
+                restarts: 1,
+                coarsen,
+                ..RbmsSettings::default()
+            },
+            ..MethodSettings::default()
+        };
+        let f = fit(&d, Method::Rbms, &data, &s, seed, &|_| {}).unwrap();
+        let FitReport::Rbms(r) = f.report else {
+            panic!("an RBMS report")
+        };
+        (f.model, r.value, r.evaluations, r.trace)
+    };
+    assert_eq!(with(4), with(1));
+}
