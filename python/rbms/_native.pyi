@@ -69,7 +69,7 @@ class FitSettings(TypedDict, total=False):
     finalists: int
     #: Independent estimates per finalist.
     finalist_replicates: int
-    #: Search on a grid with this many times fewer cells per axis (1: off).
+    #: Search on a grid with this many times fewer cells per axis (1, the default: the paper's search).
     coarsen: int
     #: Evaluations on the domain's grid after a coarsened search.
     refine_budget: int

@@ -351,8 +351,9 @@ pub struct SearchArgs {
     #[arg(long = "finalist-replicates")]
     pub finalist_replicates: Option<usize>,
     /// Search on a planning grid with this many times fewer cells per axis
-    /// (1: the domain's grid), then refine the answer on the domain's grid
-    /// (model search only).
+    /// (1: the domain's grid, the paper's search; no axis goes below 16
+    /// points), then refine the answer on the domain's grid (model search
+    /// only).
     #[arg(long)]
     pub coarsen: Option<usize>,
     /// Evaluations on the domain's grid after a coarsened search: ML's fit,

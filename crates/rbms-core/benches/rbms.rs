@@ -8,9 +8,10 @@
 //! from the ML fit, in evaluations per second.
 //!
 //! The `rbms_fit` group times whole default fits (`rbms-safe`: ML's fit,
-//! the search and the guarded rule's tests), uncoarsened and with
-//! `coarsen = 4`, beside one plan of the reference kernel on one thread
-//! in the same run: the ratio of their times is "x one plan".
+//! the search and the guarded rule's tests) with the paper's uncoarsened
+//! search (`coarsen = 1`, the default), `coarsen = 2` and `coarsen = 4`,
+//! beside one plan of the reference kernel on one thread in the same run:
+//! the ratio of their times is "x one plan".
 
 mod common;
 mod reference;
@@ -103,7 +104,7 @@ fn rbms(c: &mut Criterion) {
     g.bench_function("reference_plan_mountain_car_500x250_T500/1_threads", |b| {
         b.iter(|| reference.solve())
     });
-    for coarsen in [1, 4] {
+    for coarsen in [1, 2, 4] {
         let settings = MethodSettings {
             rbms: RbmsSettings {
                 coarsen,

@@ -24,6 +24,9 @@ fn settings(search: SearchKind) -> MethodSettings {
             search: Some(search),
             restarts: 2,
             budget: 24,
+            // The search itself: its trace holds only comparable estimates
+            // (a coarsened search's is tested on its own below).
+            coarsen: 1,
             ..RbmsSettings::default()
         },
         ..MethodSettings::default()
@@ -143,6 +146,8 @@ fn only_the_ml_start_widens_its_probes_on_a_plateau() {
             search: Some(SearchKind::Gradient),
             restarts: 6,
             budget: 300,
+            // The climbs on this grid, not on a coarsened one.
+            coarsen: 1,
             ..RbmsSettings::default()
         },
         ..MethodSettings::default()

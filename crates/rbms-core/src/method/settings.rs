@@ -101,7 +101,7 @@ impl Default for RbmsSettings {
             sparsity_probes: DEFAULT_SPARSITY_PROBES,
             finalists: None,
             finalist_replicates: DEFAULT_FINALIST_REPLICATES,
-            coarsen: 1,
+            coarsen: DEFAULT_COARSEN,
             refine_budget: DEFAULT_REFINE_BUDGET,
         }
     }
@@ -117,6 +117,12 @@ pub const SEARCH_EXHAUSTION: Exhaustion = Exhaustion::Pessimistic;
 pub const DEFAULT_POLICY_FINALISTS: usize = 10;
 /// Replicate estimates per finalist when a caller does not say.
 pub const DEFAULT_FINALIST_REPLICATES: usize = 5;
+
+/// How many times fewer cells per axis the search's plans have when a
+/// caller does not say: 1, the paper's search on the domain's grid.
+/// Coarsening changes answers, so it is asked for, not assumed (what 2
+/// and 4 change at paper scale is in the coarsened results).
+pub const DEFAULT_COARSEN: usize = 1;
 
 /// Evaluations on the domain's grid after a coarsened search when a
 /// caller does not say: ML's fit and a climb of a few steps (a 2-parameter
