@@ -27,6 +27,19 @@ def _numbers(text: str):
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _setting(text: str):
+    """``KEY=VALUE``, the value an integer, a number or else a string."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    for kind in (int, float):
+        try:
+            return key, kind(value)
+        except ValueError:
+            pass
+    return key, value
+
+
 def _narrowed(profile, field: str, given):
     """``profile`` with ``field`` (episodes or seeds) cut to ``given``, which
     must be among the profile's own: a shard of a profile writes rows that
@@ -54,12 +67,16 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=_numbers, help="comma-separated seeds, some of the profile's (default: all)")
     parser.add_argument("--rules", type=_names, default=[],
                         help="extra RBMS accept rules to run besides always and the default, e.g. confident")
+    parser.add_argument("--set", type=_setting, action="append", default=[], metavar="KEY=VALUE",
+                        help="a keyword setting of every fit, e.g. coarsen=2 (repeatable; a store keeps one set of "
+                        "settings, recorded in its settings.json)")
     parser.add_argument("--summary-only", action="store_true", help="rewrite the summary and plots; run nothing")
     args = parser.parse_args(argv)
     if args.summary_only:
         return 0 if summarise(args.out, args.profile) else 1
     try:
         profile = _narrowed(_narrowed(PROFILES[args.profile], "episodes", args.episodes), "seeds", args.seeds)
+        profile = dataclasses.replace(profile, settings=tuple(args.set))
         run(profile, args.out, systems=args.systems, classes=args.classes, rules=args.rules,
             log=lambda line: print(line, flush=True))
     except ValueError as e:

@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -34,8 +34,11 @@ from .systems import SYSTEMS, System, make_env
 class Profile:
     """What a battery runs: data sizes, seeds, the RBMS search's budget
     and restarts (None: the package's defaults), the systems by default,
-    which of a system's planner grids (``System.grids``) it plans on, and
-    how many true-system rollouts judge a fit (None: the system's)."""
+    which of a system's planner grids (``System.grids``) it plans on, how
+    many true-system rollouts judge a fit (None: the system's), and any
+    other keyword settings every fit gets (``rbms.fit_settings()`` names
+    them; none: the package's defaults), e.g. ``(("coarsen", 2),)`` to try
+    a setting on the whole battery before it becomes a default."""
 
     name: str
     episodes: Tuple[int, ...]
@@ -45,6 +48,7 @@ class Profile:
     systems: Tuple[str, ...]
     grid: str
     rollouts: Optional[int] = None
+    settings: Tuple[Tuple[str, Any], ...] = ()
 
 
 PROFILES = {
@@ -193,6 +197,7 @@ def fit_methods(methods: Sequence[str], domain: rbms.Domain, data: rbms.Dataset,
     seconds of the call that fitted it: the methods of :data:`SHARED_FITS`
     in one call (so they share its seconds), every other method alone."""
     search = {k: v for k, v in (("budget", profile.budget), ("restarts", profile.restarts)) if v is not None}
+    search.update(profile.settings)
     fits: Dict[str, Tuple[rbms.Fit, float]] = {}
     shared = [m for m in methods if m in SHARED_FITS]
     if shared:
@@ -264,6 +269,32 @@ def read_rows(path: Path) -> List[Dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+#: Beside a store's ``runs.csv``: the settings its runs were made with
+#: (a store without it was made with the package's defaults).
+SETTINGS_FILE = "settings.json"
+
+
+def check_store_settings(out: Path, settings: Tuple[Tuple[str, Any], ...], has_rows: bool) -> None:
+    """Refuse to add runs made with other settings to a store (its rows
+    would mix two experiments under one key); record them in a new store.
+    Unknown setting names are refused before anything is written."""
+    given = dict(settings)
+    own = sorted(set(given) & {"accept", "budget", "restarts"})
+    if own:
+        raise ValueError(f"{', '.join(own)}: set by the battery itself (its methods and profiles), not by a setting")
+    unknown = sorted(set(given) - set(rbms.fit_settings()))
+    if unknown:
+        raise ValueError(f"unknown fit setting(s) {', '.join(unknown)}; the settings are "
+                         f"{', '.join(rbms.fit_settings())}")
+    path = out / SETTINGS_FILE
+    recorded = json.loads(path.read_text()) if path.exists() else {}
+    if has_rows and recorded != given:
+        raise ValueError(f"{path}: the runs in this store were made with settings {recorded or 'the defaults'}, "
+                         f"not {given or 'the defaults'}; give another --out")
+    if not has_rows:
+        path.write_text(json.dumps(given, sort_keys=True) + "\n")
+
+
 def job_key(row) -> Tuple[str, str, str, int, int, str]:
     return (str(row["profile"]), str(row["system"]), str(row["model_class"]), int(row["episodes"]),
             int(row["seed"]), str(row["method"]))
@@ -286,6 +317,7 @@ def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, cl
     out.mkdir(parents=True, exist_ok=True)
     store = out / "runs.csv"
     done = {job_key(r) for r in read_rows(store)}
+    check_store_settings(out, profile.settings, has_rows=bool(done))
     methods = BASE_METHODS + tuple(f"rbms-{r}" for r in rules if f"rbms-{r}" not in BASE_METHODS)
     if only is not None:
         methods = tuple(m for m in methods if m in only)
@@ -430,7 +462,11 @@ def summarise(out: Path, profile: Optional[str] = None, log=print, plots: bool =
         return None
     commits = sorted({r["commit"] for r in rows})
     versions = sorted({r["rbms_version"] for r in rows})
-    text = (f"# External battery ({profile or 'all profiles'})\n\n"
+    settings_path = out / SETTINGS_FILE
+    settings = json.loads(settings_path.read_text()) if settings_path.exists() else {}
+    settings_note = (f"Every fit with {', '.join(f'{k} = {v}' for k, v in sorted(settings.items()))} "
+                     f"(else the package's defaults). " if settings else "")
+    text = (f"# External battery ({profile or 'all profiles'})\n\n{settings_note}"
             f"Mean true return ± SE over seeds (for rbms methods, on how many seeds the rule took an "
             f"answer other than ML's fit). \"worse than ML\": the method's mean, paired by seed, trails "
             f"ML's by more than max(2 SE, 1 % of the task's return range). Commit {', '.join(commits)}; rbms "

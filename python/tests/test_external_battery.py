@@ -117,6 +117,56 @@ def test_methods_fitted_together_are_the_methods_fitted_alone():
     assert together["rbms-always"][0].report["selection"]["rule"] == "always"
 
 
+def test_a_profiles_settings_reach_every_fit():
+    """A profile's extra settings (here ``coarsen = 2``, the pendulum's
+    81 x 81 grid searched on 41 x 41) are those of every fit: each answer
+    is a separate ``rbms.fit``'s with that setting, and the coarsened
+    search's refinement ran (more evaluations than the coarse budget)."""
+    system = PENDULUM
+    profile = battery.Profile("test", episodes=(30,), seeds=(3,), budget=8, restarts=0, systems=("pendulum",),
+                              grid="quick", settings=(("coarsen", 2),))
+    domain = battery.domain_of(system, "gym-form", profile, battery.TrueStep(system))
+    data = rbms.Dataset.from_arrays(**battery.collect(system, 30, seed=3), domain=domain)
+    together = battery.fit_methods(["rbms-always"], domain, data, 3, profile, None)
+    alone = rbms.fit(domain, data, method="rbms", seed=3, accept="always", budget=8, restarts=0, coarsen=2)
+    shared = together["rbms-always"][0]
+    assert shared.theta == alone.theta
+    assert shared.report["evaluations"] == alone.report["evaluations"] > profile.budget
+
+
+def test_a_store_keeps_one_set_of_settings(tmp_path):
+    """A new store records its settings; runs with other settings are
+    refused with the file named (they would share the store's keys), as
+    are unknown settings and the ones the battery sets itself."""
+    battery.check_store_settings(tmp_path, (("coarsen", 2),), has_rows=False)
+    assert json.loads((tmp_path / battery.SETTINGS_FILE).read_text()) == {"coarsen": 2}
+    battery.check_store_settings(tmp_path, (("coarsen", 2),), has_rows=True)
+    row = {c: "" for c in battery.COLUMNS}
+    row.update(profile="test", system="pendulum", model_class="gym-form", episodes=100, seed=1, method="ml",
+               true_return=-150.0, true_se=1.0)
+    with (tmp_path / "runs.csv").open("w", newline="") as f:
+        writer = battery.csv.DictWriter(f, fieldnames=battery.COLUMNS)
+        writer.writeheader()
+        writer.writerow(row)
+    battery.summarise(tmp_path, plots=False, log=lambda _: None)
+    assert "Every fit with coarsen = 2 (else the package's defaults)." in (tmp_path / "summary.md").read_text()
+    with pytest.raises(ValueError, match=r"settings\.json: the runs in this store were made with settings"):
+        battery.check_store_settings(tmp_path, (), has_rows=True)
+    older = tmp_path / "older"
+    older.mkdir()  # a store from before settings were recorded: the defaults
+    battery.check_store_settings(older, (), has_rows=True)
+    with pytest.raises(ValueError, match="the defaults"):
+        battery.check_store_settings(older, (("coarsen", 2),), has_rows=True)
+    with pytest.raises(ValueError, match="unknown fit setting"):
+        battery.check_store_settings(tmp_path / "x", (("coarsne", 2),), has_rows=False)
+    with pytest.raises(ValueError, match="budget: set by the battery itself"):
+        battery.check_store_settings(tmp_path / "x", (("budget", 5),), has_rows=False)
+    assert not (tmp_path / "x").exists()
+    from benchmarks.external.__main__ import main
+
+    assert main(["--profile", "quick", "--out", str(tmp_path / "y"), "--set", "accept=confident"]) == 2
+
+
 def test_the_cart_poles_small_angle_class_is_wrong_and_its_point_mass_class_is_not():
     """What the cart-pole's classes are, on CartPole-v1's own steps: the rod
     at gym's constants is the truth; the point-mass pole is the rod
