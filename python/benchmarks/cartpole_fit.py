@@ -2,7 +2,8 @@
 class (the rod) on Gymnasium's `CartPole-v1`: 1000 random episodes, the
 full 9 x 15 x 21 x 21 planner grid, timed beside one plan of the same class
 at ML's fit (the reference it is compared with, in the same run), with
-the Python calls it made. Each `coarsen` given is timed.
+the Python calls it made. Each `coarsen` given is timed (none: the
+default settings).
 
     python -m python.benchmarks.cartpole_fit [episodes] [coarsen ...]
 
@@ -17,7 +18,7 @@ from benchmarks.external.battery import PROFILES, TrueStep, collect, domain_of
 from benchmarks.external.systems import SYSTEMS
 
 episodes = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
-coarsens = [int(c) for c in sys.argv[2:]] or [1]
+coarsens = [int(c) for c in sys.argv[2:]] or [None]
 system = SYSTEMS["cartpole"]
 log = collect(system, episodes, seed=1)
 domain = domain_of(system, "rod", PROFILES["full"], TrueStep(system))
@@ -31,10 +32,11 @@ print(f"data: {len(data)} transitions, {episodes} episodes; one plan (+1 rollout
 for coarsen in coarsens:
     before = domain.callback_stats()
     start = time.perf_counter()
-    fit = rbms.fit(domain, data, method="rbms-safe", seed=1, coarsen=coarsen)
+    keyword = {} if coarsen is None else {"coarsen": coarsen}
+    fit = rbms.fit(domain, data, method="rbms-safe", seed=1, **keyword)
     wall = time.perf_counter() - start
     after = domain.callback_stats()
     true = domain.evaluate(fit, rollouts=20, seed=1)
     calls = {k: after[k] - before[k] for k in after}
-    print(f"coarsen {coarsen}: rbms-safe {wall:6.2f} s ({wall / plan:.0f} plans)  evaluations "
+    print(f"coarsen {coarsen or 'default'}: rbms-safe {wall:6.2f} s ({wall / plan:.0f} plans)  evaluations "
           f"{fit.report['evaluations']}  true return {true.mean:.1f}  calls {calls}")
