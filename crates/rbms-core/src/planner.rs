@@ -33,6 +33,14 @@ use crate::task::{Dynamics, Policy, Task, ACTION_COUNT_RANGE};
 /// enough to balance two to a few dozen cores.
 const CHUNK: usize = 2048;
 
+/// Nodes per block of a stationary sweep's skipping: a block none of
+/// whose inputs changed in the last sweep is not recomputed. Small, so
+/// that a value function converging region by region (mountain car's,
+/// nearest the goal first) leaves most blocks idle; runs of blocks that
+/// must be recomputed are swept as one, so the vector kernels still run
+/// long loops where everything changes. Divides [`CHUNK`].
+const SKIP_BLOCK: usize = 32;
+
 /// A stationary backup's sweeps are compared with their input every this
 /// many sweeps: on a plan that never stops early, checking every sweep
 /// cost 1.7 % more instructions (callgrind), every eighth 0.04 %; the
@@ -66,6 +74,26 @@ pub trait Backup: Sync {
     /// check, every 8 sweeps) with the exact result of the full loop.
     fn stationary(&self) -> bool {
         false
+    }
+
+    /// Calls `read` with the index of every value a sweep of the nodes
+    /// `start..start + len` reads (an index may come more than once;
+    /// indices from the node count on are the zero block of terminal
+    /// successors) and returns `true`, if the backup can tell. A
+    /// stationary backup that can lets backward induction skip a block of
+    /// nodes none of whose inputs changed in the last sweep: its values
+    /// would come out bit-identical. `false`, the default: every node is
+    /// recomputed every sweep.
+    fn reads(&self, _start: usize, _len: usize, _read: &mut dyn FnMut(usize)) -> bool {
+        false
+    }
+
+    /// [`Backup::expected`] of a row all of whose reads hold `c` (none in
+    /// the zero block), bit for bit, if the backup can tell without
+    /// reading: a block whose inputs all hold one value is then filled,
+    /// not swept. `None`, the default: such a block is swept.
+    fn expected_of_constant(&self, _c: f32) -> Option<f32> {
+        None
     }
 
     /// One sweep over the nodes `start..start + out.len()`: `out[i]` is 0
@@ -129,6 +157,30 @@ impl<const D: usize> Backup for InterpolatedSuccessors<D> {
 
     fn stationary(&self) -> bool {
         true
+    }
+
+    /// Every corner of the nodes' cells (a terminal successor's are in
+    /// the zero block).
+    fn reads(&self, start: usize, len: usize, read: &mut dyn FnMut(usize)) -> bool {
+        let corners = &self.offs[..1 << D];
+        for a in 0..self.actions {
+            let at = a * self.nodes + start;
+            for &b in &self.base[at..at + len] {
+                let b = b as usize;
+                if b < self.nodes {
+                    corners.iter().for_each(|&o| read(b + o));
+                } else {
+                    read(b);
+                }
+            }
+        }
+        true
+    }
+
+    /// Each lerp `c + t (c - c)` is `c + t * 0`, which is `c` for any
+    /// finite `t` when `c` is finite and not zero (a zero may change sign).
+    fn expected_of_constant(&self, c: f32) -> Option<f32> {
+        (c.is_finite() && c != 0.0).then_some(c)
     }
 
     /// One pass per action over the chunk, each a run of contiguous cells
@@ -569,21 +621,94 @@ impl ValueIteration {
         let mut v = vec![0f32; n + zero_padding(&self.grid)];
         let mut next = v.clone();
         let stationary = backup.stationary();
-        let mut sweeps = 0;
+        let blocks = n.div_ceil(SKIP_BLOCK);
+        let inputs = stationary
+            .then(|| BlockInputs::of(backup, &reward))
+            .flatten();
+        // Per block: whether its values changed in the last sweep (tracked
+        // when blocks can be skipped, or on a sweep that checks for the
+        // fixed point; all, before the first sweep), and the one value all
+        // its nodes hold, if they do (tracked when blocks can be skipped).
+        let mut state = vec![BlockState::UNKNOWN; blocks];
+        let mut state_next = state.clone();
+        let (mut sweeps, mut node_backups) = (0, 0u64);
         for k in 0..self.horizon.saturating_sub(1) {
             let check = stationary && k % CHECK_EVERY == CHECK_EVERY - 1;
-            let changed = next[..n]
+            let (v_now, state_now) = (&v, &state);
+            let last = inputs.as_ref().map(|_| LastSweep::of(state_now));
+            // The first sweep computes everything: a block reading only
+            // terminal successors has no inputs, but its values change.
+            let step = |b: usize| match (&inputs, &last) {
+                (Some(inputs), Some(last)) if k > 0 => inputs.step(b, last, backup),
+                _ => BlockStep::Sweep,
+            };
+            node_backups += next[..n]
                 .par_chunks_mut(CHUNK)
+                .zip(state_next.par_chunks_mut(CHUNK / SKIP_BLOCK))
                 .enumerate()
-                .map(|(c, out)| {
-                    let start = c * CHUNK;
-                    backup.sweep(start, &reward, &v, out, actions, k);
-                    check && changed(out, &v[start..start + out.len()])
+                .map(|(c, (out, states))| {
+                    let first = c * (CHUNK / SKIP_BLOCK);
+                    let steps: Vec<BlockStep> = (first..first + states.len()).map(step).collect();
+                    let mut backed_up = 0;
+                    let mut j = 0;
+                    while j < states.len() {
+                        let this = steps[j];
+                        // Blocks to sweep are swept in runs, so the vector
+                        // kernels run long loops where everything changes.
+                        let run = match this {
+                            BlockStep::Sweep => (j + 1..states.len())
+                                .find(|&i| steps[i] != BlockStep::Sweep)
+                                .unwrap_or(states.len()),
+                            _ => j + 1,
+                        };
+                        let (from, to) = (j * SKIP_BLOCK, (run * SKIP_BLOCK).min(out.len()));
+                        let start = c * CHUNK + from;
+                        let (out, old) = (&mut out[from..to], &v_now[start..start + to - from]);
+                        match this {
+                            BlockStep::Sweep => {
+                                backup.sweep(start, &reward, v_now, out, actions, k);
+                                backed_up += out.len() as u64;
+                                let blocks = out.chunks(SKIP_BLOCK).zip(old.chunks(SKIP_BLOCK));
+                                for (state, (out, old)) in states[j..run].iter_mut().zip(blocks) {
+                                    *state = if inputs.is_some() {
+                                        BlockState::of(out, old)
+                                    } else {
+                                        BlockState {
+                                            changed: check && changed(out, old),
+                                            constant: None,
+                                        }
+                                    };
+                                }
+                            }
+                            BlockStep::Keep => {
+                                // Its values stay; `out` holds them unless
+                                // they changed in the last sweep.
+                                if state_now[first + j].changed {
+                                    out.copy_from_slice(old);
+                                }
+                                states[j] = BlockState {
+                                    changed: false,
+                                    ..state_now[first + j]
+                                };
+                            }
+                            BlockStep::Fill(value) => {
+                                out.fill(value);
+                                let before = state_now[first + j].constant;
+                                states[j] = BlockState {
+                                    changed: before.map(f32::to_bits) != Some(value.to_bits()),
+                                    constant: Some(value),
+                                };
+                            }
+                        }
+                        j = run;
+                    }
+                    backed_up
                 })
-                .reduce(|| false, |a, b| a || b);
+                .sum::<u64>();
             std::mem::swap(&mut v, &mut next);
+            std::mem::swap(&mut state, &mut state_next);
             sweeps += 1;
-            if check && !changed {
+            if check && !state.iter().any(|s| s.changed) {
                 break;
             }
         }
@@ -592,6 +717,195 @@ impl ValueIteration {
             values: v,
             horizon: self.horizon,
             sweeps,
+            node_backups,
+        }
+    }
+}
+
+/// What a sweep knows of a block of [`SKIP_BLOCK`] nodes after it.
+#[derive(Clone, Copy, Debug)]
+struct BlockState {
+    /// Whether the sweep changed any of its values.
+    changed: bool,
+    /// The value every node of the block holds, if one does (bitwise).
+    constant: Option<f32>,
+}
+
+impl BlockState {
+    /// Before the first sweep: every block to compute.
+    const UNKNOWN: Self = Self {
+        changed: true,
+        constant: None,
+    };
+
+    /// A block swept from `old` to `new`.
+    fn of(new: &[f32], old: &[f32]) -> Self {
+        let first = new[0].to_bits();
+        Self {
+            changed: changed(new, old),
+            constant: new.iter().all(|v| v.to_bits() == first).then_some(new[0]),
+        }
+    }
+}
+
+/// How a sweep computes a block's values.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum BlockStep {
+    /// Through the backup.
+    Sweep,
+    /// None of its inputs changed: its values stay.
+    Keep,
+    /// Its inputs all hold one value and its nodes one reward: each node's
+    /// value is this.
+    Fill(f32),
+}
+
+/// Per block of [`SKIP_BLOCK`] nodes, what its sweep reads, from
+/// [`Backup::reads`]: the blocks holding its inputs, as ascending runs of
+/// consecutive blocks, and the reward its nodes share if they share one,
+/// are not terminal and read no terminal successor (what a block needs
+/// for [`BlockStep::Fill`]).
+struct BlockInputs {
+    /// Block `b`'s inputs are the runs `runs[offsets[b]..offsets[b + 1]]`,
+    /// each `start..end` in blocks.
+    offsets: Vec<usize>,
+    runs: Vec<(u32, u32)>,
+    shared_reward: Vec<Option<f32>>,
+}
+
+/// One block's input runs and shared reward, as [`BlockInputs`] keeps them.
+type OneBlock = (Vec<(u32, u32)>, Option<f32>);
+
+impl BlockInputs {
+    /// `None` when the backup cannot tell what it reads. `reward` is the
+    /// sweep's (NaN at terminal nodes).
+    fn of<B: Backup + ?Sized>(backup: &B, reward: &[f32]) -> Option<Self> {
+        let nodes = reward.len();
+        let blocks = nodes.div_ceil(SKIP_BLOCK);
+        let per_block: Vec<Option<OneBlock>> = reward
+            .par_chunks(SKIP_BLOCK)
+            .enumerate()
+            .map_init(
+                || vec![0u64; blocks.div_ceil(64)],
+                |read_blocks, (b, rewards)| {
+                    // The blocks read, marked in a bitmap, then collected
+                    // (and the bitmap cleared) between the lowest and highest.
+                    let (mut lo, mut hi, mut reads_terminal) = (usize::MAX, 0, false);
+                    let known = backup.reads(b * SKIP_BLOCK, rewards.len(), &mut |i| {
+                        if i >= nodes {
+                            reads_terminal = true;
+                        } else {
+                            let block = i / SKIP_BLOCK;
+                            read_blocks[block / 64] |= 1 << (block % 64);
+                            lo = lo.min(block);
+                            hi = hi.max(block);
+                        }
+                    });
+                    let mut runs: Vec<(u32, u32)> = Vec::new();
+                    for block in lo..=hi.min(blocks.saturating_sub(1)) {
+                        let (word, bit) = (block / 64, 1 << (block % 64));
+                        if read_blocks[word] & bit != 0 {
+                            read_blocks[word] &= !bit;
+                            match runs.last_mut() {
+                                Some(run) if run.1 as usize == block => run.1 += 1,
+                                _ => runs.push((block as u32, block as u32 + 1)),
+                            }
+                        }
+                    }
+                    let r = rewards[0];
+                    let shared = !reads_terminal
+                        && !r.is_nan()
+                        && rewards.iter().all(|x| x.to_bits() == r.to_bits());
+                    known.then_some((runs, shared.then_some(r)))
+                },
+            )
+            .collect();
+        let mut offsets = vec![0];
+        let mut runs = Vec::new();
+        let mut shared_reward = Vec::with_capacity(per_block.len());
+        for block in per_block {
+            let (block, shared) = block?;
+            runs.extend(block);
+            offsets.push(runs.len());
+            shared_reward.push(shared);
+        }
+        Some(Self {
+            offsets,
+            runs,
+            shared_reward,
+        })
+    }
+
+    /// Block `b`'s step, given what the last sweep left (`last`).
+    fn step<B: Backup + ?Sized>(&self, b: usize, last: &LastSweep, backup: &B) -> BlockStep {
+        let runs = &self.runs[self.offsets[b]..self.offsets[b + 1]];
+        if !runs.iter().any(|&(s, e)| last.changed_in(s, e)) {
+            return BlockStep::Keep;
+        }
+        let Some(r) = self.shared_reward[b] else {
+            return BlockStep::Sweep;
+        };
+        let mut shared = None;
+        for &(s, e) in runs {
+            match (last.constant_over(s, e), shared) {
+                (Some(c), None) => shared = Some(c),
+                (Some(c), Some(d)) if c.to_bits() == d.to_bits() => {}
+                _ => return BlockStep::Sweep,
+            }
+        }
+        match shared.and_then(|c| backup.expected_of_constant(c)) {
+            Some(e) => BlockStep::Fill(r + e),
+            None => BlockStep::Sweep,
+        }
+    }
+}
+
+/// The blocks' states after a sweep, summarised so that a run of blocks
+/// is asked about in constant time: how many blocks before each changed,
+/// and for each the first block of the longest stretch ending at it whose
+/// blocks all hold one same value.
+struct LastSweep<'a> {
+    states: &'a [BlockState],
+    changed_before: Vec<u32>,
+    constant_from: Vec<u32>,
+}
+
+impl<'a> LastSweep<'a> {
+    fn of(states: &'a [BlockState]) -> Self {
+        let mut changed_before = Vec::with_capacity(states.len() + 1);
+        let mut constant_from = Vec::with_capacity(states.len());
+        let mut count = 0;
+        changed_before.push(0);
+        for (b, state) in states.iter().enumerate() {
+            count += state.changed as u32;
+            changed_before.push(count);
+            let bits = state.constant.map(f32::to_bits);
+            let joins = b > 0 && bits.is_some() && states[b - 1].constant.map(f32::to_bits) == bits;
+            constant_from.push(if joins {
+                constant_from[b - 1]
+            } else {
+                b as u32
+            });
+        }
+        Self {
+            states,
+            changed_before,
+            constant_from,
+        }
+    }
+
+    /// Whether any of the blocks `start..end` changed.
+    fn changed_in(&self, start: u32, end: u32) -> bool {
+        self.changed_before[end as usize] > self.changed_before[start as usize]
+    }
+
+    /// The value all of the blocks `start..end` hold, if they hold one.
+    fn constant_over(&self, start: u32, end: u32) -> Option<f32> {
+        let last = end as usize - 1;
+        if self.constant_from[last] <= start {
+            self.states[last].constant
+        } else {
+            None
         }
     }
 }
@@ -655,6 +969,9 @@ pub struct Plan {
     /// Sweeps run: `T - 1`, or fewer when a stationary backup reached its
     /// fixed point.
     sweeps: usize,
+    /// Nodes backed up, summed over the sweeps: `sweeps x nodes` less the
+    /// blocks skipped because their inputs had not changed.
+    node_backups: u64,
 }
 
 impl Plan {
@@ -667,6 +984,13 @@ impl Plan {
     /// changed nothing, see [`Backup::stationary`]).
     pub fn sweeps(&self) -> usize {
         self.sweeps
+    }
+
+    /// Nodes backward induction backed up, over all its sweeps (at most
+    /// `sweeps x nodes`; fewer where blocks whose inputs had not changed
+    /// were skipped, see [`Backup::reads`]).
+    pub fn node_backups(&self) -> u64 {
+        self.node_backups
     }
 
     /// `V_{T-1}` at every node.
@@ -1161,6 +1485,109 @@ mod tests {
         }
         dims.sort();
         assert_eq!(dims, [2, 3, 4], "every kernel width is covered");
+    }
+
+    /// The plan through `succ` with blocks skipped and filled, and the
+    /// same plan through every sweep of every node (`FullLoop` reports no
+    /// reads, so nothing is skipped), as bits.
+    fn skipping_and_full_loop(
+        vi: &ValueIteration,
+        task: &dyn Task,
+        succ: &Successors,
+    ) -> (Plan, Vec<u32>, Vec<u32>) {
+        let bits = |p: &Plan| p.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let (fast, full) = match succ {
+            Successors::D2(s) => (vi.solve_with(task, s), vi.solve_with(task, &FullLoop(s))),
+            Successors::D3(s) => (vi.solve_with(task, s), vi.solve_with(task, &FullLoop(s))),
+            Successors::D4(s) => (vi.solve_with(task, s), vi.solve_with(task, &FullLoop(s))),
+        };
+        let (a, b) = (bits(&fast), bits(&full));
+        (fast, a, b)
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(24))]
+        /// Skipping a block whose inputs did not change, and filling one
+        /// whose inputs hold one value, leave every value bit for bit what
+        /// backward induction over every node computes: mountain car (2
+        /// axes) and cart-pole (3) at random parameters of their classes,
+        /// on small random grids, including models whose car never reaches
+        /// the goal (whole regions then move in lockstep and are filled).
+        #[test]
+        fn skipping_unchanged_blocks_is_bit_identical_to_the_full_loop(
+            u in proptest::collection::vec(0.0f64..1.0, 4),
+            points in proptest::collection::vec(5usize..60, 3),
+            horizon in 2usize..120,
+        ) {
+            use crate::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
+            use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+            use crate::task::Bound;
+            use crate::Domain;
+            let car = MountainCarDomain::new(MountainCarConfig {
+                grid_x: points[0] * 3,
+                grid_v: points[1] * 2,
+                horizon,
+                ..MountainCarConfig::default()
+            })
+            .unwrap();
+            let pole = CartPoleDomain::new(CartPoleConfig {
+                grid_psi: points[0],
+                grid_xdot: points[1] / 4 + 2,
+                grid_psidot: points[2],
+                horizon,
+                ..CartPoleConfig::default()
+            })
+            .unwrap();
+            for d in [&car as &dyn Domain, &pole] {
+                let (task, class) = (d.task(), d.model_class());
+                let theta: Vec<f64> = class
+                    .params()
+                    .iter()
+                    .zip(&u)
+                    .map(|(p, u)| p.lo + u * (p.hi - p.lo))
+                    .collect();
+                let vi = ValueIteration::new(d.grid(), task).unwrap();
+                let model = Bound { class, theta: &theta };
+                let succ = vi.successors(task, &model).unwrap();
+                let (plan, fast, full) = skipping_and_full_loop(&vi, task, &succ);
+                proptest::prop_assert_eq!(fast, full, "{} at {:?}", class.name(), theta);
+                proptest::prop_assert!(plan.node_backups() <= (plan.sweeps() * vi.grid().len()) as u64);
+            }
+        }
+    }
+
+    /// What the skipping is for: a model whose car reaches the goal
+    /// (mountain car's class at the true parameters) converges region by
+    /// region, and one whose car never does (the ML fit of the paper's
+    /// misspecified data) moves whole regions in lockstep; both plans
+    /// back up under half of their sweeps' nodes, with the full loop's
+    /// values.
+    #[test]
+    fn mountain_car_plans_back_up_a_fraction_of_their_nodes() {
+        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+        use crate::task::Bound;
+        use crate::Domain;
+        let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
+        let vi = ValueIteration::new(d.grid(), d.task()).unwrap();
+        for theta in [[-0.0025, 3.0], [-0.0073, 3.008]] {
+            let model = Bound {
+                class: d.model_class(),
+                theta: &theta,
+            };
+            let succ = vi.successors(d.task(), &model).unwrap();
+            let (plan, fast, full) = skipping_and_full_loop(&vi, d.task(), &succ);
+            assert_eq!(fast, full, "theta {theta:?}");
+            let dense = (plan.sweeps() * vi.grid().len()) as u64;
+            eprintln!(
+                "theta {theta:?}: {} of {dense} node backups",
+                plan.node_backups()
+            );
+            assert!(
+                plan.node_backups() * 2 < dense,
+                "theta {theta:?}: {} of {dense} node backups",
+                plan.node_backups()
+            );
+        }
     }
 
     /// The lookahead policy's batched acting (what MFMC uses for a model
