@@ -636,69 +636,78 @@ impl ValueIteration {
             let check = stationary && k % CHECK_EVERY == CHECK_EVERY - 1;
             let (v_now, state_now) = (&v, &state);
             let last = inputs.as_ref().map(|_| LastSweep::of(state_now));
-            // The first sweep computes everything: a block reading only
-            // terminal successors has no inputs, but its values change.
-            let step = |b: usize| match (&inputs, &last) {
-                (Some(inputs), Some(last)) if k > 0 => inputs.step(b, last, backup),
-                _ => BlockStep::Sweep,
-            };
+            // The first sweep computes everything (below, `k > 0`): a
+            // block reading only terminal successors has no inputs, but
+            // its values change.
             node_backups += next[..n]
                 .par_chunks_mut(CHUNK)
                 .zip(state_next.par_chunks_mut(CHUNK / SKIP_BLOCK))
                 .enumerate()
                 .map(|(c, (out, states))| {
                     let first = c * (CHUNK / SKIP_BLOCK);
-                    let steps: Vec<BlockStep> = (first..first + states.len()).map(step).collect();
+                    let mut steps = [BlockStep::Sweep; CHUNK / SKIP_BLOCK];
+                    let steps = &mut steps[..states.len()];
+                    // One look for a chunk that settled or moves in lockstep.
+                    match (&inputs, &last) {
+                        (Some(inputs), Some(last)) if k > 0 => {
+                            match inputs.chunk_step(c, last, backup) {
+                                Some(whole) => steps.fill(whole),
+                                None => {
+                                    for (j, step) in steps.iter_mut().enumerate() {
+                                        *step = inputs.step(first + j, last, backup);
+                                    }
+                                }
+                            }
+                        }
+                        _ => {}
+                    }
                     let mut backed_up = 0;
                     let mut j = 0;
                     while j < states.len() {
+                        // Blocks alike are handled as one run, so the
+                        // vector kernels run long loops where everything
+                        // changes.
                         let this = steps[j];
-                        // Blocks to sweep are swept in runs, so the vector
-                        // kernels run long loops where everything changes.
-                        let run = match this {
-                            BlockStep::Sweep => (j + 1..states.len())
-                                .find(|&i| steps[i] != BlockStep::Sweep)
-                                .unwrap_or(states.len()),
-                            _ => j + 1,
-                        };
+                        let run = (j + 1..states.len())
+                            .find(|&i| !steps[i].same(this))
+                            .unwrap_or(states.len());
                         let (from, to) = (j * SKIP_BLOCK, (run * SKIP_BLOCK).min(out.len()));
                         let start = c * CHUNK + from;
                         let (out, old) = (&mut out[from..to], &v_now[start..start + to - from]);
-                        match this {
-                            BlockStep::Sweep => {
-                                backup.sweep(start, &reward, v_now, out, actions, k);
-                                backed_up += out.len() as u64;
-                                let blocks = out.chunks(SKIP_BLOCK).zip(old.chunks(SKIP_BLOCK));
-                                for (state, (out, old)) in states[j..run].iter_mut().zip(blocks) {
-                                    *state = if inputs.is_some() {
-                                        BlockState::of(out, old)
-                                    } else {
-                                        BlockState {
-                                            changed: check && changed(out, old),
-                                            constant: None,
-                                        }
-                                    };
+                        if this == BlockStep::Sweep {
+                            backup.sweep(start, &reward, v_now, out, actions, k);
+                            backed_up += out.len() as u64;
+                        }
+                        if let BlockStep::Fill(value) = this {
+                            out.fill(value);
+                        }
+                        let blocks = out.chunks_mut(SKIP_BLOCK).zip(old.chunks(SKIP_BLOCK));
+                        for ((state, before), (out, old)) in
+                            states[j..run].iter_mut().zip(&state_now[first + j..]).zip(blocks)
+                        {
+                            *state = match this {
+                                BlockStep::Sweep if inputs.is_some() => BlockState::of(out, old),
+                                BlockStep::Sweep => BlockState {
+                                    changed: check && changed(out, old),
+                                    constant: None,
+                                },
+                                BlockStep::Keep => {
+                                    // Its values stay; `out` holds them
+                                    // unless they changed in the last sweep.
+                                    if before.changed {
+                                        out.copy_from_slice(old);
+                                    }
+                                    BlockState {
+                                        changed: false,
+                                        ..*before
+                                    }
                                 }
-                            }
-                            BlockStep::Keep => {
-                                // Its values stay; `out` holds them unless
-                                // they changed in the last sweep.
-                                if state_now[first + j].changed {
-                                    out.copy_from_slice(old);
-                                }
-                                states[j] = BlockState {
-                                    changed: false,
-                                    ..state_now[first + j]
-                                };
-                            }
-                            BlockStep::Fill(value) => {
-                                out.fill(value);
-                                let before = state_now[first + j].constant;
-                                states[j] = BlockState {
-                                    changed: before.map(f32::to_bits) != Some(value.to_bits()),
+                                BlockStep::Fill(value) => BlockState {
+                                    changed: before.constant.map(f32::to_bits)
+                                        != Some(value.to_bits()),
                                     constant: Some(value),
-                                };
-                            }
+                                },
+                            };
                         }
                         j = run;
                     }
@@ -760,6 +769,16 @@ enum BlockStep {
     Fill(f32),
 }
 
+impl BlockStep {
+    /// The same step, fills by the bits of their value.
+    fn same(self, other: Self) -> bool {
+        match (self, other) {
+            (Self::Fill(a), Self::Fill(b)) => a.to_bits() == b.to_bits(),
+            (a, b) => a == b,
+        }
+    }
+}
+
 /// Per block of [`SKIP_BLOCK`] nodes, what its sweep reads, from
 /// [`Backup::reads`]: the blocks holding its inputs, as ascending runs of
 /// consecutive blocks, and the reward its nodes share if they share one,
@@ -771,6 +790,10 @@ struct BlockInputs {
     offsets: Vec<usize>,
     runs: Vec<(u32, u32)>,
     shared_reward: Vec<Option<f32>>,
+    /// Per chunk of [`CHUNK`] nodes: the span of blocks its blocks read
+    /// (from the lowest run's start to the highest run's end), and the
+    /// reward all its blocks share for a fill, if they share one.
+    chunks: Vec<((u32, u32), Option<f32>)>,
 }
 
 /// One block's input runs and shared reward, as [`BlockInputs`] keeps them.
@@ -829,30 +852,74 @@ impl BlockInputs {
             offsets.push(runs.len());
             shared_reward.push(shared);
         }
+        let per_chunk = CHUNK / SKIP_BLOCK;
+        let chunks = (0..blocks.div_ceil(per_chunk))
+            .map(|c| {
+                let members = c * per_chunk..((c + 1) * per_chunk).min(blocks);
+                let runs = members.clone().filter_map(|b| {
+                    let runs = &runs[offsets[b]..offsets[b + 1]];
+                    Some((runs.first()?.0, runs.last()?.1))
+                });
+                let span = runs
+                    .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)))
+                    .unwrap_or((0, 0));
+                let r = shared_reward[members.start];
+                let shared = members.map(|b| shared_reward[b].map(f32::to_bits));
+                let reward = r.filter(|_| shared.clone().all(|x| x == r.map(f32::to_bits)));
+                (span, reward)
+            })
+            .collect();
         Some(Self {
             offsets,
             runs,
             shared_reward,
+            chunks,
         })
+    }
+
+    /// Chunk `c`'s step when one step serves all its blocks: kept when
+    /// nothing it reads changed, filled when all it reads holds one value
+    /// and its blocks share a reward (`None`: ask block by block).
+    fn chunk_step<B: Backup + ?Sized>(
+        &self,
+        c: usize,
+        last: &LastSweep,
+        backup: &B,
+    ) -> Option<BlockStep> {
+        let ((start, end), reward) = self.chunks[c];
+        if !last.changed_in(start, end) {
+            return Some(BlockStep::Keep);
+        }
+        let r = reward?;
+        let e = backup.expected_of_constant(last.constant_over(start, end)?)?;
+        Some(BlockStep::Fill(r + e))
     }
 
     /// Block `b`'s step, given what the last sweep left (`last`).
     fn step<B: Backup + ?Sized>(&self, b: usize, last: &LastSweep, backup: &B) -> BlockStep {
         let runs = &self.runs[self.offsets[b]..self.offsets[b + 1]];
-        if !runs.iter().any(|&(s, e)| last.changed_in(s, e)) {
+        let (Some(&(first, _)), Some(&(_, end))) = (runs.first(), runs.last()) else {
+            return BlockStep::Keep;
+        };
+        // The whole span first (one look where a region has settled or
+        // moves in lockstep), then run by run.
+        if !last.changed_in(first, end) || !runs.iter().any(|&(s, e)| last.changed_in(s, e)) {
             return BlockStep::Keep;
         }
         let Some(r) = self.shared_reward[b] else {
             return BlockStep::Sweep;
         };
-        let mut shared = None;
-        for &(s, e) in runs {
-            match (last.constant_over(s, e), shared) {
-                (Some(c), None) => shared = Some(c),
-                (Some(c), Some(d)) if c.to_bits() == d.to_bits() => {}
-                _ => return BlockStep::Sweep,
+        let shared = last.constant_over(first, end).or_else(|| {
+            let mut shared: Option<f32> = None;
+            for &(s, e) in runs {
+                let c = last.constant_over(s, e)?;
+                if shared.is_some_and(|d| d.to_bits() != c.to_bits()) {
+                    return None;
+                }
+                shared = Some(c);
             }
-        }
+            shared
+        });
         match shared.and_then(|c| backup.expected_of_constant(c)) {
             Some(e) => BlockStep::Fill(r + e),
             None => BlockStep::Sweep,

@@ -315,6 +315,24 @@ impl ModelClass for StandardMountainCar {
         let (t1, t2) = (theta[0], theta[1]);
         self.cfg.step(s, a, |x| t1 * (t2 * x).cos(), 0.0, next)
     }
+
+    /// `predict` row by row, with the gravity term reused while the
+    /// position repeats: the planner steps every action of a node, and a
+    /// grid row's nodes share one position, so most rows repeat the last.
+    fn predict_batch(&self, theta: &[f64], states: &[f64], actions: &[usize], next: &mut [f64]) {
+        let (t1, t2) = (theta[0], theta[1]);
+        let mut last: Option<(u64, f64)> = None;
+        let dim = states.len() / actions.len().max(1);
+        let rows = states.chunks_exact(dim).zip(next.chunks_exact_mut(dim));
+        for ((s, n), &a) in rows.zip(actions) {
+            let gravity = match last {
+                Some((x, g)) if x == s[0].to_bits() => g,
+                _ => t1 * (t2 * s[0]).cos(),
+            };
+            last = Some((s[0].to_bits(), gravity));
+            self.cfg.step(s, a, |_| gravity, 0.0, n);
+        }
+    }
 }
 
 /// The energy-pumping policy class of policy search: push right
@@ -448,6 +466,31 @@ mod tests {
     use super::*;
     use crate::rollout::evaluate;
     use crate::task::BoundPolicy;
+
+    proptest::proptest! {
+        /// The batched prediction, which reuses the gravity term while the
+        /// position repeats, is `predict` row by row, bit for bit: on rows
+        /// whose positions repeat in runs (as a grid's do) and change.
+        #[test]
+        fn batched_prediction_is_predict_row_by_row(
+            rows in proptest::collection::vec((0usize..4, -0.07f64..0.07, 0usize..2), 1..60),
+            theta in (-0.03f64..0.0, 1.0f64..5.0),
+        ) {
+            let class = StandardMountainCar::new(MountainCarConfig::default());
+            let theta = [theta.0, theta.1];
+            let positions = [-1.1, -0.5, 0.2, 0.45];
+            let states: Vec<f64> = rows.iter().flat_map(|&(x, v, _)| [positions[x], v]).collect();
+            let actions: Vec<usize> = rows.iter().map(|r| r.2).collect();
+            let mut batched = vec![0.0; states.len()];
+            class.predict_batch(&theta, &states, &actions, &mut batched);
+            for (i, (s, &a)) in states.chunks(2).zip(&actions).enumerate() {
+                let mut one = [0.0; 2];
+                class.predict(&theta, s, a, &mut one);
+                proptest::prop_assert_eq!(one[0].to_bits(), batched[2 * i].to_bits());
+                proptest::prop_assert_eq!(one[1].to_bits(), batched[2 * i + 1].to_bits());
+            }
+        }
+    }
 
     /// The best switching line on a 21 x 21 grid over the box, by the true
     /// return over 20 rollouts, with that return.
