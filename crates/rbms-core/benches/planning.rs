@@ -3,9 +3,11 @@
 //! and the hydrodynamic surrogate on its 7 x 11 x 11 x 11 grid, 21
 //! actions (the 4-axis kernel Fig. 5's searches spend their time in), all
 //! T = 500 (the paper's settings), on one thread and on all threads.
-//! Throughput counts all `T - 1` sweeps; a plan whose values stop changing
-//! ends early (exactly), so its figure is an effective rate, and each
-//! plan's sweep count is printed. Mountain car is planned with two models
+//! Throughput counts all `T - 1` sweeps of every node; a plan whose
+//! values stop changing ends early, and blocks of nodes whose inputs did
+//! not change (or all hold one value) are kept or filled, not swept (both
+//! exactly), so its figure is an effective rate, and each plan's sweeps
+//! and node backups are printed. Mountain car is planned with two models
 //! of its class: an ML fit (all 499 sweeps: the kernel's own rate) and the
 //! true parameters (the early stop ends it sooner). The ML fit's plan is
 //! also timed with the reference kernel (a plain scalar loop of the same
@@ -32,10 +34,13 @@ fn solve_on_each_thread_count(
     successors: &rbms_core::planner::Successors,
 ) {
     g.throughput(Throughput::Elements(vi.backups(task.actions().len())));
+    let plan = vi.solve(task, successors);
     eprintln!(
-        "{name}: {} of {} sweeps",
-        vi.solve(task, successors).sweeps(),
-        vi.horizon() - 1
+        "{name}: {} of {} sweeps, {} of their {} node backups",
+        plan.sweeps(),
+        vi.horizon() - 1,
+        plan.node_backups(),
+        plan.sweeps() * vi.grid().len()
     );
     for threads in [1, rayon::current_num_threads()] {
         let pool = rayon::ThreadPoolBuilder::new()

@@ -682,8 +682,10 @@ impl ValueIteration {
                             out.fill(value);
                         }
                         let blocks = out.chunks_mut(SKIP_BLOCK).zip(old.chunks(SKIP_BLOCK));
-                        for ((state, before), (out, old)) in
-                            states[j..run].iter_mut().zip(&state_now[first + j..]).zip(blocks)
+                        for ((state, before), (out, old)) in states[j..run]
+                            .iter_mut()
+                            .zip(&state_now[first + j..])
+                            .zip(blocks)
                         {
                             *state = match this {
                                 BlockStep::Sweep if inputs.is_some() => BlockState::of(out, old),
@@ -749,10 +751,17 @@ impl BlockState {
 
     /// A block swept from `old` to `new`.
     fn of(new: &[f32], old: &[f32]) -> Self {
+        // One branch-free pass for both.
         let first = new[0].to_bits();
+        let (diff, spread) = new.iter().zip(old).fold((0, 0), |(diff, spread), (a, b)| {
+            (
+                diff | (a.to_bits() ^ b.to_bits()),
+                spread | (a.to_bits() ^ first),
+            )
+        });
         Self {
-            changed: changed(new, old),
-            constant: new.iter().all(|v| v.to_bits() == first).then_some(new[0]),
+            changed: diff != 0,
+            constant: (spread == 0).then_some(new[0]),
         }
     }
 }
