@@ -631,11 +631,18 @@ impl ValueIteration {
         // its nodes hold, if they do (tracked when blocks can be skipped).
         let mut state = vec![BlockState::UNKNOWN; blocks];
         let mut state_next = state.clone();
+        let mut summary = SweepSummary::default();
         let (mut sweeps, mut node_backups) = (0, 0u64);
         for k in 0..self.horizon.saturating_sub(1) {
             let check = stationary && k % CHECK_EVERY == CHECK_EVERY - 1;
             let (v_now, state_now) = (&v, &state);
-            let last = inputs.as_ref().map(|_| LastSweep::of(state_now));
+            if inputs.is_some() {
+                summary.update(state_now);
+            }
+            let last = inputs.as_ref().map(|_| LastSweep {
+                states: state_now,
+                summary: &summary,
+            });
             // The first sweep computes everything (below, `k > 0`): a
             // block reading only terminal successors has no inputs, but
             // its values change.
@@ -942,43 +949,47 @@ impl BlockInputs {
 /// blocks all hold one same value.
 struct LastSweep<'a> {
     states: &'a [BlockState],
+    summary: &'a SweepSummary,
+}
+
+/// [`LastSweep`]'s counts, kept from sweep to sweep (one pass per sweep
+/// rewrites them in place).
+#[derive(Default)]
+struct SweepSummary {
     changed_before: Vec<u32>,
     constant_from: Vec<u32>,
 }
 
-impl<'a> LastSweep<'a> {
-    fn of(states: &'a [BlockState]) -> Self {
-        let mut changed_before = Vec::with_capacity(states.len() + 1);
-        let mut constant_from = Vec::with_capacity(states.len());
-        let mut count = 0;
-        changed_before.push(0);
+impl SweepSummary {
+    fn update(&mut self, states: &[BlockState]) {
+        let blocks = states.len();
+        self.changed_before.resize(blocks + 1, 0);
+        self.constant_from.resize(blocks, 0);
+        let (mut count, mut from, mut previous) = (0, 0, None);
         for (b, state) in states.iter().enumerate() {
             count += state.changed as u32;
-            changed_before.push(count);
+            self.changed_before[b + 1] = count;
             let bits = state.constant.map(f32::to_bits);
-            let joins = b > 0 && bits.is_some() && states[b - 1].constant.map(f32::to_bits) == bits;
-            constant_from.push(if joins {
-                constant_from[b - 1]
-            } else {
-                b as u32
-            });
-        }
-        Self {
-            states,
-            changed_before,
-            constant_from,
+            if bits.is_none() || bits != previous {
+                from = b as u32;
+            }
+            self.constant_from[b] = from;
+            previous = bits;
         }
     }
+}
 
+impl LastSweep<'_> {
     /// Whether any of the blocks `start..end` changed.
     fn changed_in(&self, start: u32, end: u32) -> bool {
-        self.changed_before[end as usize] > self.changed_before[start as usize]
+        let before = &self.summary.changed_before;
+        before[end as usize] > before[start as usize]
     }
 
     /// The value all of the blocks `start..end` hold, if they hold one.
     fn constant_over(&self, start: u32, end: u32) -> Option<f32> {
         let last = end as usize - 1;
-        if self.constant_from[last] <= start {
+        if self.summary.constant_from[last] <= start {
             self.states[last].constant
         } else {
             None
