@@ -17,6 +17,11 @@
 //! terminal nodes have value 0. Stationary iteration is not used because it
 //! diverges with positive rewards.
 //!
+//! The loop does no work it can prove redundant, with the full loop's
+//! values bit for bit: it stops once a sweep changes nothing, and within a
+//! sweep it keeps a block of nodes whose inputs did not change and fills
+//! one whose inputs all hold one value (see [`Backup::reads`]).
+//!
 //! The resulting [`Plan`] keeps `V_{T-1}`, the value with `T - 1` steps to
 //! go, and acts by a one-step lookahead with it (a stationary policy: the
 //! same value function at every time step). Ties break toward the lowest
