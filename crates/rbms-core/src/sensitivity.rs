@@ -5,12 +5,12 @@
 //! (the model class, planned into policies, or the policy class), adds ML's
 //! fit as the baseline, and scores every policy twice where it can: by MFMC
 //! on the data (all a user with a rig has) and on the true system (where
-//! the domain has a simulator). [`Column::summarise`] turns one score
-//! column into the numbers a user reads:
+//! the domain has a simulator). [`SensitivityReport::column`] turns one
+//! score column into the numbers a user reads:
 //!
 //! - when a poor draw does nearly as well as the best, no fit can do much
 //!   better or worse than another, so the experiment cannot show learning bias
-//!   (the cart-pole case of issue #16);
+//!   (as on the paper's cart-pole);
 //! - a weak rank correlation between MFMC and the true returns means that
 //!   MFMC is a poor judge of this class on these data, so RBMS's choice
 //!   should not be trusted over ML's;

@@ -14,7 +14,7 @@
 //! a stronger gravity and so nearly inside the class: a control.
 //!
 //! Two more ways the true system can leave the class, each a setting for
-//! the other readings of the paper (issue #16; both off by default): the
+//! the other readings of the paper (both off by default): the
 //! true step can clip `psidot`, `x` and `xdot` after every step (as the
 //! RLPy 2013 cart-pole of the authors' group does, at 2 rad/s, 2.4 m and
 //! 6 m/s), and it can integrate with `true_substeps` Euler substeps of
