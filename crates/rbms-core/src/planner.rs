@@ -681,7 +681,7 @@ impl ValueIteration {
                         // changes.
                         let this = steps[j];
                         let run = (j + 1..states.len())
-                            .find(|&i| !steps[i].same(this))
+                            .find(|&i| steps[i] != this)
                             .unwrap_or(states.len());
                         let (from, to) = (j * SKIP_BLOCK, (run * SKIP_BLOCK).min(out.len()));
                         let start = c * CHUNK + from;
@@ -778,8 +778,9 @@ impl BlockState {
     }
 }
 
-/// How a sweep computes a block's values.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// How a sweep computes a block's values. Fills are equal when their
+/// values' bits are.
+#[derive(Clone, Copy, Debug)]
 enum BlockStep {
     /// Through the backup.
     Sweep,
@@ -790,12 +791,12 @@ enum BlockStep {
     Fill(f32),
 }
 
-impl BlockStep {
-    /// The same step, fills by the bits of their value.
-    fn same(self, other: Self) -> bool {
+impl PartialEq for BlockStep {
+    fn eq(&self, other: &Self) -> bool {
         match (self, other) {
             (Self::Fill(a), Self::Fill(b)) => a.to_bits() == b.to_bits(),
-            (a, b) => a == b,
+            (Self::Sweep, Self::Sweep) | (Self::Keep, Self::Keep) => true,
+            _ => false,
         }
     }
 }
