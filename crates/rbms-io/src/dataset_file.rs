@@ -20,6 +20,8 @@ use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 
+use rayon::prelude::*;
+
 use rbms_core::dataset::check_transition;
 use rbms_core::{Dataset, DatasetError, Task, Transition};
 
@@ -197,7 +199,7 @@ pub fn write(path: &Path, task: &dyn Task, data: &Dataset) -> Result<(), WriteEr
 }
 
 /// Read and validate a dataset for `task`, streaming: memory holds the
-/// dataset and a few buffers, never the whole file.
+/// dataset and one batch of lines (8 MB), never the whole file.
 pub fn read(path: &Path, task: &dyn Task) -> Result<Dataset, DatasetFileError> {
     let file = open(path)?;
     parse(path, file, task)
@@ -205,7 +207,7 @@ pub fn read(path: &Path, task: &dyn Task) -> Result<Dataset, DatasetFileError> {
 
 /// Read a dataset for `task` and hand each transition, checked as
 /// [`Dataset::push`] checks it, to `each` without keeping any: memory
-/// holds a few buffers. Returns the number of transitions.
+/// holds one batch of lines and its parsed records. Returns the number of transitions.
 pub fn read_each(
     path: &Path,
     task: &dyn Task,
@@ -306,17 +308,35 @@ pub fn parse(
 /// [`parse`], handing each transition to `sink`, whose error (a bad
 /// transition) is reported at the transition's line; an input without
 /// rows is an error.
+///
+/// The rows are read a batch of lines at a time, and a batch's blocks are
+/// parsed side by side (`rayon`) and handed on in file order, so the
+/// transitions and the first error are those of a serial read. From the
+/// first block that is not plain (ASCII without quotes, `\r` only before
+/// `\n`), the rest goes through the `csv` crate, which knows quoting and
+/// `\r` line ends; plain lines read the same both ways (a test holds the
+/// two to each other).
 fn parse_each(
+    path: &Path,
+    input: impl BufRead,
+    task: &dyn Task,
+    sink: impl FnMut(Transition<'_>) -> Result<(), DatasetError>,
+) -> Result<(), DatasetFileError> {
+    parse_each_in(path, input, task, Chunking::DEFAULT, sink)
+}
+
+/// [`parse_each`] with the given batch and block sizes.
+fn parse_each_in(
     path: &Path,
     mut input: impl BufRead,
     task: &dyn Task,
+    chunking: Chunking,
     mut sink: impl FnMut(Transition<'_>) -> Result<(), DatasetError>,
 ) -> Result<(), DatasetFileError> {
     let p = || path.to_path_buf();
+    let io = |source| DatasetFileError::Io { path: p(), source };
     let mut first = Vec::new();
-    input
-        .read_until(b'\n', &mut first)
-        .map_err(|source| DatasetFileError::Io { path: p(), source })?;
+    input.read_until(b'\n', &mut first).map_err(io)?;
     let Body {
         declared,
         rest,
@@ -332,135 +352,496 @@ fn parse_each(
         }
     }
     // Without a declaration, the first line is the header: read it again.
-    let window = Rc::new(RefCell::new(Window {
-        bytes: Vec::new(),
-        base: 0,
-        counted: 0,
-    }));
-    let mut lines = LineCounter {
-        window: window.clone(),
-        line: first_line,
-    };
-    let input = Tee {
-        inner: rest.chain(input),
-        window,
-    };
+    let mut input = rest.chain(input);
     let expected = header(task);
-    let dim = task.state_dim();
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .from_reader(input);
-    let mut records = reader.records();
-    let head = match records.next() {
-        None if first_line > 1 => return Err(DatasetFileError::NoHeader { path: p() }),
-        None => return Err(DatasetFileError::Empty { path: p() }),
-        Some(Err(source)) => {
-            return Err(DatasetFileError::Malformed {
-                path: p(),
-                line: first_line,
-                source,
-            })
-        }
-        Some(Ok(r)) => r,
+    let (head, mut line) = read_header(&mut input, first_line).map_err(io)?;
+    let Some(head) = head else {
+        return Err(if first_line > 1 {
+            DatasetFileError::NoHeader { path: p() }
+        } else {
+            DatasetFileError::Empty { path: p() }
+        });
     };
-    let found: Vec<&str> = head.iter().map(str::trim).collect();
+    let found = header_fields(&head).map_err(|source| DatasetFileError::Malformed {
+        path: p(),
+        line,
+        source,
+    })?;
     if found != expected {
         return Err(DatasetFileError::Header {
             path: p(),
-            line: first_line,
+            line,
             expected: expected.join(","),
             found: found.join(","),
         });
     }
+    line += 1;
+    let fields = Fields {
+        path,
+        expected: &expected,
+        dim: task.state_dim(),
+    };
     let mut rows = 0usize;
-    let mut state = vec![0.0; dim];
-    let mut next = vec![0.0; dim];
-    for record in records {
-        let record = record.map_err(|source| {
-            let line = source
-                .position()
-                .map_or(0, |q| lines.line_at(q.byte() as usize));
-            DatasetFileError::Malformed {
-                path: p(),
-                line,
-                source,
+    let mut batches = Batches::new(input, chunking.batch);
+    loop {
+        let batch = batches.next().map_err(io)?;
+        if batch.is_empty() {
+            break;
+        }
+        let blocks = split_blocks(batch, chunking.block);
+        let counts: Vec<u64> = blocks.par_iter().map(|b| newlines(b)).collect();
+        let starts: Vec<u64> = counts
+            .iter()
+            .scan(line, |next, count| {
+                let start = *next;
+                *next += count;
+                Some(start)
+            })
+            .collect();
+        let parsed: Vec<Block> = blocks
+            .par_iter()
+            .zip(&starts)
+            .map(|(b, &start)| fields.parse_plain(b, start))
+            .collect();
+        for (block, parsed) in blocks.iter().zip(parsed) {
+            rows += parsed.rows.len();
+            fields.hand_on(&parsed, &mut sink)?;
+            match parsed.end {
+                BlockEnd::Done { next_line } => line = next_line,
+                BlockEnd::Error(e) => return Err(*e),
+                BlockEnd::NotPlain { line: at, offset } => {
+                    // The block's remaining lines, the batch's later
+                    // blocks, then the unread input.
+                    let from = block.as_ptr() as usize - batch.as_ptr() as usize + offset;
+                    let tail = batch[from..].to_vec();
+                    let rest = tail.as_slice().chain(batches.into_rest());
+                    rows += fields.parse_csv(rest, at, &mut sink)?;
+                    return finish(path, rows);
+                }
             }
-        })?;
-        let line = record
-            .position()
-            .map_or(0, |q| lines.line_at(q.byte() as usize));
-        if record.len() != expected.len() {
+        }
+    }
+    finish(path, rows)
+}
+
+fn finish(path: &Path, rows: usize) -> Result<(), DatasetFileError> {
+    if rows == 0 {
+        return Err(DatasetFileError::NoRows {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(())
+}
+
+/// The header line (its line end stripped) and its line number, past the
+/// blank lines before it (which the `csv` crate also skips); `None` at the
+/// end of the input.
+fn read_header(input: &mut impl BufRead, mut line: u64) -> std::io::Result<(Option<Vec<u8>>, u64)> {
+    loop {
+        let mut head = Vec::new();
+        if input.read_until(b'\n', &mut head)? == 0 {
+            return Ok((None, line));
+        }
+        let text = head.strip_suffix(b"\n").unwrap_or(&head);
+        let text = text.strip_suffix(b"\r").unwrap_or(text);
+        if !text.is_empty() {
+            return Ok((Some(text.to_vec()), line));
+        }
+        line += 1;
+    }
+}
+
+/// The header's fields, trimmed, as the `csv` crate reads them (quotes
+/// and all).
+fn header_fields(head: &[u8]) -> Result<Vec<String>, csv::Error> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(head);
+    let mut record = csv::StringRecord::new();
+    reader.read_record(&mut record)?;
+    Ok(record.iter().map(|f| f.trim().to_string()).collect())
+}
+
+/// Bytes read and parsed per batch, and per block within it: a batch
+/// is what memory holds of the file, its blocks what runs side by side.
+#[derive(Clone, Copy)]
+struct Chunking {
+    batch: usize,
+    block: usize,
+}
+
+impl Chunking {
+    const DEFAULT: Chunking = Chunking {
+        batch: 8 << 20,
+        block: 256 << 10,
+    };
+}
+
+/// The input in batches of whole lines (the last may lack its line end).
+struct Batches<R> {
+    input: R,
+    /// Bytes per batch.
+    size: usize,
+    buffer: Vec<u8>,
+    /// Where the current batch ends in `buffer`; bytes after it are the
+    /// start of the next one.
+    end: usize,
+}
+
+impl<R: Read> Batches<R> {
+    fn new(input: R, size: usize) -> Self {
+        Self {
+            input,
+            size,
+            buffer: Vec::new(),
+            end: 0,
+        }
+    }
+
+    /// The next batch; empty at the end of the input.
+    fn next(&mut self) -> std::io::Result<&[u8]> {
+        self.buffer.drain(..self.end);
+        let mut eof = false;
+        loop {
+            let have = self.buffer.len();
+            if eof || (have >= self.size && self.buffer.contains(&b'\n')) {
+                break;
+            }
+            // A line longer than a batch reads on until it ends.
+            let want = self.size.max(have) as u64;
+            let n = (&mut self.input).take(want).read_to_end(&mut self.buffer)?;
+            eof = (n as u64) < want;
+        }
+        self.end = if eof {
+            self.buffer.len()
+        } else {
+            match self.buffer.iter().rposition(|&b| b == b'\n') {
+                Some(i) => i + 1,
+                None => self.buffer.len(),
+            }
+        };
+        Ok(&self.buffer[..self.end])
+    }
+
+    /// What follows the current batch: its unread bytes, then the input.
+    fn into_rest(mut self) -> impl Read {
+        std::io::Cursor::new(self.buffer.split_off(self.end)).chain(self.input)
+    }
+}
+
+/// `batch` cut at line ends into blocks of about `size` bytes.
+fn split_blocks(batch: &[u8], size: usize) -> Vec<&[u8]> {
+    let mut blocks = Vec::with_capacity(batch.len() / size + 1);
+    let mut rest = batch;
+    while !rest.is_empty() {
+        let cut = match rest
+            .get(size..)
+            .and_then(|r| r.iter().position(|&b| b == b'\n'))
+        {
+            Some(i) => size + i + 1,
+            None => rest.len(),
+        };
+        let (block, after) = rest.split_at(cut);
+        blocks.push(block);
+        rest = after;
+    }
+    blocks
+}
+
+/// The length of `bytes`' plain prefix: up to its first byte that is not
+/// ASCII, its first quote, or its first `\r` not before a `\n`.
+fn plain_prefix(bytes: &[u8]) -> usize {
+    let special = |b: u8| b == b'"' || b == b'\r' || !b.is_ascii();
+    let mut at = 0;
+    // Whole chunks at a time (a branch-free test the compiler vectorises),
+    // then byte by byte within a chunk that holds a special byte.
+    while at < bytes.len() {
+        let chunk = &bytes[at..bytes.len().min(at + 64)];
+        if !chunk.iter().fold(false, |any, &b| any | special(b)) {
+            at += chunk.len();
+            continue;
+        }
+        for (i, &b) in chunk.iter().enumerate() {
+            let i = at + i;
+            if special(b) && (b != b'\r' || bytes.get(i + 1) != Some(&b'\n')) {
+                return i;
+            }
+        }
+        at += chunk.len();
+    }
+    bytes.len()
+}
+
+fn newlines(bytes: &[u8]) -> u64 {
+    bytes.iter().filter(|&&b| b == b'\n').count() as u64
+}
+
+/// One record's values other than the states.
+struct Record {
+    line: u64,
+    episode: u32,
+    step: u32,
+    action: usize,
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+}
+
+/// A block's records (their states and next states in `values`, `2 dim`
+/// per record) and how the block ended.
+struct Block {
+    rows: Vec<Record>,
+    values: Vec<f64>,
+    end: BlockEnd,
+}
+
+enum BlockEnd {
+    /// Every line read; the next line's number.
+    Done { next_line: u64 },
+    /// The first bad record's error (after the records before it).
+    Error(Box<DatasetFileError>),
+    /// The line `line`, at byte `offset` of the block, is not plain.
+    NotPlain { line: u64, offset: usize },
+}
+
+/// Reads records into transitions for one task: the conversions both
+/// readers share.
+struct Fields<'a> {
+    path: &'a Path,
+    expected: &'a [String],
+    dim: usize,
+}
+
+impl Fields<'_> {
+    fn field_error(&self, line: u64, i: usize, problem: String) -> DatasetFileError {
+        DatasetFileError::Field {
+            path: self.path.to_path_buf(),
+            line,
+            column: self.expected[i].clone(),
+            problem,
+        }
+    }
+
+    /// The record at `line` whose `count` fields `field` gives, its states
+    /// appended to `values`.
+    fn convert<'f>(
+        &self,
+        line: u64,
+        count: usize,
+        field: impl Fn(usize) -> &'f str,
+        values: &mut Vec<f64>,
+    ) -> Result<Record, DatasetFileError> {
+        if count != self.expected.len() {
             return Err(DatasetFileError::Columns {
-                path: p(),
+                path: self.path.to_path_buf(),
                 line,
-                expected: expected.len(),
-                found: record.len(),
+                expected: self.expected.len(),
+                found: count,
             });
         }
-        let field = |i: usize, problem: String| DatasetFileError::Field {
-            path: p(),
-            line,
-            column: expected[i].clone(),
-            problem,
-        };
+        let err = |i: usize, problem: String| self.field_error(line, i, problem);
         let integer = |i: usize| -> Result<u64, DatasetFileError> {
-            let s = record[i].trim();
+            let s = field(i).trim();
             s.parse::<u64>()
-                .map_err(|_| field(i, format!("`{s}` is not a non-negative integer")))
+                .map_err(|_| err(i, format!("`{s}` is not a non-negative integer")))
         };
         let real = |i: usize| -> Result<f64, DatasetFileError> {
-            let s = record[i].trim();
+            let s = field(i).trim();
             let v = s
                 .parse::<f64>()
-                .map_err(|_| field(i, format!("`{s}` is not a number")))?;
+                .map_err(|_| err(i, format!("`{s}` is not a number")))?;
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(field(i, format!("`{s}` is not finite")))
+                Err(err(i, format!("`{s}` is not finite")))
             }
         };
         let flag = |i: usize| -> Result<bool, DatasetFileError> {
-            match record[i].trim() {
+            match field(i).trim() {
                 "0" | "false" => Ok(false),
                 "1" | "true" => Ok(true),
-                s => Err(field(i, format!("`{s}` is not 0/1"))),
+                s => Err(err(i, format!("`{s}` is not 0/1"))),
             }
         };
+        let dim = self.dim;
         let episode = integer(0)?;
         let step = integer(1)?;
+        // Fields in file order, so the first bad one is reported.
+        let start = values.len();
+        values.resize(start + 2 * dim, 0.0);
         for d in 0..dim {
-            state[d] = real(2 + d)?;
-            next[d] = real(4 + dim + d)?;
+            values[start + d] = real(2 + d)?;
         }
         let action = integer(2 + dim)?;
         let reward = real(3 + dim)?;
+        for d in 0..dim {
+            values[start + dim + d] = real(4 + dim + d)?;
+        }
         let terminated = flag(4 + 2 * dim)?;
         let truncated = flag(5 + 2 * dim)?;
-        let too_big = |i: usize, v: u64| field(i, format!("{v} is too large"));
-        let t = Transition {
+        let too_big = |i: usize, v: u64| err(i, format!("{v} is too large"));
+        Ok(Record {
+            line,
             episode: u32::try_from(episode).map_err(|_| too_big(0, episode))?,
             step: u32::try_from(step).map_err(|_| too_big(1, step))?,
-            state: &state,
             action: usize::try_from(action).unwrap_or(usize::MAX),
             reward,
-            next_state: &next,
             terminated,
             truncated,
+        })
+    }
+
+    /// Hands `block`'s records to `sink` in order; a transition `sink`
+    /// rejects is reported at its line.
+    fn hand_on(
+        &self,
+        block: &Block,
+        sink: &mut impl FnMut(Transition<'_>) -> Result<(), DatasetError>,
+    ) -> Result<(), DatasetFileError> {
+        let dim = self.dim;
+        for (r, values) in block.rows.iter().zip(block.values.chunks_exact(2 * dim)) {
+            let t = Transition {
+                episode: r.episode,
+                step: r.step,
+                state: &values[..dim],
+                action: r.action,
+                reward: r.reward,
+                next_state: &values[dim..],
+                terminated: r.terminated,
+                truncated: r.truncated,
+            };
+            sink(t).map_err(|e| match e {
+                DatasetError::Action { action, actions, .. } => self.field_error(
+                    r.line,
+                    2 + dim,
+                    format!("action index {action} is out of range (the domain has {actions} actions: 0..{})", actions - 1),
+                ),
+                other => self.field_error(r.line, 0, other.to_string()),
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Parses a block of whole lines whose first is line `line`, up to its
+    /// first bad record or first line that is not plain.
+    fn parse_plain(&self, block: &[u8], mut line: u64) -> Block {
+        let per_record = 16 * self.expected.len();
+        let mut parsed = Block {
+            rows: Vec::with_capacity(block.len() / per_record),
+            values: Vec::with_capacity(block.len() / per_record * 2 * self.dim),
+            end: BlockEnd::Done { next_line: line },
         };
-        rows += 1;
-        sink(t).map_err(|e| match e {
-            DatasetError::Action { action, actions, .. } => field(
-                2 + dim,
-                format!("action index {action} is out of range (the domain has {actions} actions: 0..{})", actions - 1),
-            ),
-            other => field(0, other.to_string()),
-        })?;
+        // The plain lines: those before the line holding the first byte
+        // the `csv` crate reads otherwise.
+        let special = plain_prefix(block);
+        let plain_end = block[..special]
+            .iter()
+            .rposition(|&b| b == b'\n')
+            .map_or(0, |i| i + 1);
+        let plain_end = if special == block.len() {
+            block.len()
+        } else {
+            plain_end
+        };
+        let text = std::str::from_utf8(&block[..plain_end]).expect("a plain prefix is UTF-8");
+        let mut fields: Vec<&str> = Vec::with_capacity(self.expected.len());
+        // One pass over the bytes, cutting fields at commas and records at
+        // line ends (both ASCII, so every cut is at a character boundary).
+        let mut record_start = 0;
+        let unended = (!text.is_empty() && !text.ends_with('\n')).then_some(text.len());
+        let line_ends = text.bytes().enumerate().filter(|&(_, b)| b == b'\n');
+        for end in line_ends.map(|(i, _)| i).chain(unended) {
+            let record = &text[record_start..end];
+            record_start = end + 1;
+            let record = record.strip_suffix('\r').unwrap_or(record);
+            if !record.is_empty() {
+                fields.clear();
+                let mut field_start = 0;
+                for (i, b) in record.bytes().enumerate() {
+                    if b == b',' {
+                        fields.push(&record[field_start..i]);
+                        field_start = i + 1;
+                    }
+                }
+                fields.push(&record[field_start..]);
+                match self.convert(line, fields.len(), |i| fields[i], &mut parsed.values) {
+                    Ok(r) => parsed.rows.push(r),
+                    Err(e) => {
+                        parsed.values.truncate(parsed.rows.len() * 2 * self.dim);
+                        parsed.end = BlockEnd::Error(Box::new(e));
+                        return parsed;
+                    }
+                }
+            }
+            line += 1;
+        }
+        parsed.end = if plain_end == block.len() {
+            BlockEnd::Done { next_line: line }
+        } else {
+            BlockEnd::NotPlain {
+                line,
+                offset: plain_end,
+            }
+        };
+        parsed
     }
-    if rows == 0 {
-        return Err(DatasetFileError::NoRows { path: p() });
+
+    /// Reads the rest of the input, whose first line is line `first_line`,
+    /// with the `csv` crate, handing each transition to `sink`; returns the
+    /// number of records.
+    fn parse_csv(
+        &self,
+        input: impl Read,
+        first_line: u64,
+        sink: &mut impl FnMut(Transition<'_>) -> Result<(), DatasetError>,
+    ) -> Result<usize, DatasetFileError> {
+        let window = Rc::new(RefCell::new(Window {
+            bytes: Vec::new(),
+            base: 0,
+            counted: 0,
+        }));
+        let mut lines = LineCounter {
+            window: window.clone(),
+            line: first_line,
+        };
+        let input = Tee {
+            inner: input,
+            window,
+        };
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .from_reader(input);
+        let mut rows = 0;
+        let mut one = Block {
+            rows: Vec::with_capacity(1),
+            values: Vec::with_capacity(2 * self.dim),
+            end: BlockEnd::Done { next_line: 0 },
+        };
+        for record in reader.records() {
+            let record = record.map_err(|source| {
+                let line = source
+                    .position()
+                    .map_or(0, |q| lines.line_at(q.byte() as usize));
+                DatasetFileError::Malformed {
+                    path: self.path.to_path_buf(),
+                    line,
+                    source,
+                }
+            })?;
+            let line = record
+                .position()
+                .map_or(0, |q| lines.line_at(q.byte() as usize));
+            one.rows.clear();
+            one.values.clear();
+            let r = self.convert(line, record.len(), |i| &record[i], &mut one.values)?;
+            one.rows.push(r);
+            self.hand_on(&one, sink)?;
+            rows += 1;
+        }
+        Ok(rows)
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -698,6 +1079,90 @@ mod fuzz {
                     prop_assert!(msg.starts_with("f.csv"), "{}", msg);
                 }
             }
+        }
+    }
+
+    /// What the `csv` crate alone reads from `text` (a header line, then
+    /// records): the reference the batched reader is held to.
+    fn read_by_csv(text: &[u8], task: &MountainCar) -> Result<Dataset, String> {
+        let path = Path::new("f.csv");
+        let cut = text.iter().position(|&b| b == b'\n').unwrap() + 1;
+        let expected = header(task);
+        let fields = Fields {
+            path,
+            expected: &expected,
+            dim: task.state_dim(),
+        };
+        let mut data = Dataset::new(task.state_dim(), task.actions().len());
+        let rows = fields
+            .parse_csv(&text[cut..], 2, &mut |t| data.push(t))
+            .map_err(|e| e.to_string())?;
+        finish(path, rows).map_err(|e| e.to_string())?;
+        Ok(data)
+    }
+
+    /// Fields and line ends, plain and not: quotes (around a comma or a
+    /// line end), lone and doubled `\r`, non-ASCII text, blank lines.
+    fn piece() -> impl Strategy<Value = String> {
+        prop_oneof![
+            4 => field(),
+            4 => (-1e3f64..1e3).prop_map(|v| v.to_string()),
+            1 => Just("\"0,1\"".to_string()),
+            1 => Just("\"0\n0\"".to_string()),
+            1 => Just("0\r".to_string()),
+            1 => Just("\r0".to_string()),
+            1 => Just("\u{e9}".to_string()),
+            1 => Just(" 1\u{a0}".to_string()),
+        ]
+    }
+
+    fn line_end() -> impl Strategy<Value = &'static str> {
+        prop_oneof![6 => Just("\n"), 2 => Just("\r\n"), 1 => Just("\r"), 1 => Just("\n\n")]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(600))]
+
+        /// The batched reader, whatever its batch and block sizes, reads
+        /// what the `csv` crate reads, and fails at the same line with the
+        /// same message: plain lines parsed side by side, the rest handed
+        /// over at the first line that is not plain.
+        #[test]
+        fn batched_reading_is_the_csv_crates_reading(
+            rows in prop::collection::vec(
+                (prop::collection::vec(piece(), 10..=10), line_end(), any::<bool>()),
+                1..30,
+            ),
+            valid in prop::collection::vec(any::<bool>(), 30),
+            batch in 1usize..200,
+            block in 1usize..64,
+            last_end in any::<bool>(),
+        ) {
+            let task = car();
+            let mut text = header(&task).join(",") + "\n";
+            for (i, (pieces, end, _)) in rows.iter().enumerate() {
+                if valid[i] {
+                    // Mostly valid records, so reads get past the first line.
+                    text.push_str(&format!("{i},0,-0.5,0.01,1,-1,-0.49,0.011,0,0"));
+                } else {
+                    text.push_str(&pieces.join(","));
+                }
+                if i + 1 < rows.len() || last_end {
+                    text.push_str(end);
+                }
+            }
+            let reference = read_by_csv(text.as_bytes(), &task);
+            let mut data = Dataset::new(task.state_dim(), task.actions().len());
+            let batched = parse_each_in(
+                Path::new("f.csv"),
+                text.as_bytes(),
+                &task,
+                Chunking { batch, block },
+                |t| data.push(t),
+            )
+            .map(|()| data)
+            .map_err(|e| e.to_string());
+            prop_assert_eq!(batched, reference, "{:?}", text);
         }
     }
 }
