@@ -117,9 +117,8 @@ class ModelClass:
 
     Set ``name`` (written to model files) and ``params`` (a list of
     :class:`Param`), and implement :meth:`predict`. rbms calls ``predict``
-    with large batches: the whole planner grid per plan, the whole dataset
-    per least-squares residual, and all actions of one state when a policy
-    acts. ``predict`` must be a function of its arguments: it is never
+    with large batches: the planner grid and the dataset in blocks of up to
+    65,536 rows, and all actions of one state when a policy acts. ``predict`` must be a function of its arguments: it is never
     called from two threads at once (unless the domain is declared
     ``thread_safe``), but the order of the calls may depend on the thread
     count.

@@ -95,10 +95,18 @@ def test_numpy_class_ml_matches_builtin_and_batches_calls():
     same 300 episodes (rock=0.005) its ML theta equals the built-in's to
     1e-6 relative. And rbms calls predict in large batches: an ML fit makes
     few calls (< 1000) that together pass more rows than the dataset has,
-    on average >= 10,000 rows per call (the whole dataset, or its screening
-    subsample, per residual) -- not one call per transition."""
+    on average >= 10,000 rows per call -- not one call per transition --
+    and none over 65,536 rows (the block that keeps numpy in cache), so
+    the 120,000-transition dataset's residual is split."""
+    largest = []
+
+    class Recording(MountainCarModel):
+        def predict(self, theta, states, actions):
+            largest.append(len(actions))
+            return super().predict(theta, states, actions)
+
     builtin = rbms.Domain("mountain-car", **CAR)
-    numpy_domain = rbms.Domain("mountain-car", model_class=MountainCarModel(), **CAR)
+    numpy_domain = rbms.Domain("mountain-car", model_class=Recording(), **CAR)
     assert numpy_domain.model_class == "numpy-mountain-car"
     assert numpy_domain.params == builtin.params
     data = builtin.collect(300, seed=1)
@@ -111,6 +119,7 @@ def test_numpy_class_ml_matches_builtin_and_batches_calls():
     assert 0 < stats["predict_calls"] < 1000
     assert stats["predict_rows"] > len(data)
     assert stats["predict_rows"] / stats["predict_calls"] >= 10_000
+    assert max(largest) == 65_536 < len(data)
     assert stats["task_calls"] == 0  # the built-in task needs no Python
     assert builtin.callback_stats() == dict.fromkeys(stats, 0)
 

@@ -350,8 +350,8 @@ impl Residuals<'_> {
     /// a block where one probe is not finite. Accumulated block by block
     /// without storing `J`, in sums over runs of [`SUM_ROWS`] transitions
     /// added in order: the same bits on any thread count, and for any
-    /// prediction block that is a multiple of the run or unbounded (a
-    /// class written in Python). `None` if both
+    /// prediction block that is a multiple of the run or holds all the
+    /// data. `None` if both
     /// probes of a parameter fail in some block.
     fn normal_equations(&self, u: &[f64], r: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
         let specs = self.class.params();

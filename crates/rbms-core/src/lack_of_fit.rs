@@ -45,9 +45,9 @@ pub struct OneStepResiduals {
 
 impl OneStepResiduals {
     /// The residuals of `model` on `data`, predicted in blocks of the
-    /// model's [`Dynamics::batch_rows`] (one call for a model that pays per
-    /// call, parallel blocks for a native one; the same numbers either
-    /// way, since each row is predicted alone).
+    /// model's [`Dynamics::batch_rows`] (large ones for a model that pays
+    /// per call, small parallel ones for a native one; the same numbers
+    /// either way, since each row is predicted alone).
     pub fn new(model: &dyn Dynamics, data: &Dataset, space: &StateSpace) -> Self {
         let dim = data.dim();
         let mut values = vec![0.0; data.len() * dim];

@@ -554,8 +554,8 @@ pub trait ModelClass: Send + Sync {
     }
 
     /// The largest block [`ModelClass::predict_batch`] should get: small
-    /// for a native class, so parallel work stays balanced; unbounded for a
-    /// class that pays per call.
+    /// for a native class, so parallel work stays balanced; large (tens of
+    /// thousands of rows or more) for a class that pays per call.
     fn batch_rows(&self) -> usize {
         DEFAULT_BATCH_ROWS
     }
@@ -801,7 +801,7 @@ pub trait PolicyClass: Send + Sync {
     }
 
     /// The largest block [`PolicyClass::act_batch`] should get, as for
-    /// [`ModelClass::batch_rows`]: unbounded for a class that pays per call.
+    /// [`ModelClass::batch_rows`]: large for a class that pays per call.
     fn batch_rows(&self) -> usize {
         DEFAULT_BATCH_ROWS
     }

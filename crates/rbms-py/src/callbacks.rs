@@ -1,8 +1,8 @@
 //! The core's traits implemented by a user's Python objects.
 //!
-//! Every callback is vectorised: the core hands over whole blocks of states
-//! ([`ModelClass::batch_rows`] is unbounded here, so the planner makes one
-//! call per plan and the least-squares fit one per residual), and results
+//! Every callback is vectorised: the core hands over large blocks of states
+//! ([`ModelClass::batch_rows`] is [`PYTHON_BATCH_ROWS`] here, so a plan or
+//! a residual over a million transitions is a few dozen calls), and results
 //! are checked for dtype and shape before they are copied back. A callback
 //! that raises, or returns the wrong thing, records a Python exception in
 //! the domain's [`Guard`] and writes its input back as a finite placeholder
@@ -45,14 +45,34 @@ impl CallCount {
     }
 }
 
-/// `obj` as a C-contiguous float64 array of exactly `shape`, or a
-/// `CallbackError` naming `who` and what came back.
-fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
+/// Rows per call of a Python class: enough to amortise a call, few enough
+/// that numpy's temporaries stay in cache (the numpy mountain-car class's
+/// `predict` costs about 28 ns a row in calls of 16 k to 262 k rows, 42 ns
+/// in one call over a million). Above the native block, so the core treats
+/// the class as one that pays per call.
+const PYTHON_BATCH_ROWS: usize = 1 << 16;
+
+/// `obj` as a float64 array of exactly `shape`, or a `CallbackError`
+/// naming `who` and what came back.
+fn checked_f64(obj: &Bound<'_, PyAny>, who: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
+    let mut values = vec![0.0; shape.iter().product()];
+    checked_f64_into(obj, who, shape, &mut values)?;
+    Ok(values)
+}
+
+/// [`checked_f64`] into `out` (of `shape`'s size), with no copy between.
+fn checked_f64_into(
+    obj: &Bound<'_, PyAny>,
+    who: &str,
+    shape: &[usize],
+    out: &mut [f64],
+) -> PyResult<()> {
     // The common case, checked without building any string.
     if let Ok(typed) = obj.downcast::<numpy::PyArrayDyn<f64>>() {
         if typed.shape() == shape && typed.is_c_contiguous() {
             if let Ok(values) = typed.readonly().as_slice() {
-                return Ok(values.to_vec());
+                out.copy_from_slice(values);
+                return Ok(());
             }
         }
     }
@@ -74,7 +94,10 @@ fn checked_f64<'py>(obj: &Bound<'py, PyAny>, who: &str, shape: &[usize]) -> PyRe
     }
     // Any layout (Fortran order, a transposed view): read in index order.
     let typed = obj.downcast::<numpy::PyArrayDyn<f64>>()?;
-    Ok(typed.readonly().as_array().iter().copied().collect())
+    for (o, v) in out.iter_mut().zip(typed.readonly().as_array().iter()) {
+        *o = *v;
+    }
+    Ok(())
 }
 
 /// `obj` as a bool array of `n` entries (any numpy bool or 0/1 values:
@@ -205,8 +228,7 @@ impl PyModelClass {
                 ),
             )?;
             let who = format!("model class `{}`.predict", self.name);
-            next.copy_from_slice(&checked_f64(&out, &who, &[actions.len(), self.dim])?);
-            Ok(())
+            checked_f64_into(&out, &who, &[actions.len(), self.dim], next)
         })
     }
 }
@@ -239,7 +261,7 @@ impl ModelClass for PyModelClass {
     }
 
     fn batch_rows(&self) -> usize {
-        usize::MAX
+        PYTHON_BATCH_ROWS
     }
 }
 
@@ -348,7 +370,7 @@ impl PolicyClass for PyPolicyClass {
     }
 
     fn batch_rows(&self) -> usize {
-        usize::MAX
+        PYTHON_BATCH_ROWS
     }
 }
 
