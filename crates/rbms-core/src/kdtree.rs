@@ -198,10 +198,23 @@ impl KdTree {
             return None;
         }
         let mut best = (f64::INFINITY, u32::MAX, usize::MAX);
-        if self.periodic {
-            self.search::<true>(0, q, rm, absent, &mut best);
-        } else {
-            self.search::<false>(0, q, rm, absent, &mut best);
+        // The common dimensions as compile-time constants, so the distance
+        // and bound loops unroll; the same operations in the same order.
+        macro_rules! search {
+            ($k:literal) => {
+                if self.periodic {
+                    self.search::<true, $k>(0, q, rm, absent, &mut best)
+                } else {
+                    self.search::<false, $k>(0, q, rm, absent, &mut best)
+                }
+            };
+        }
+        match self.k {
+            1 => search!(1),
+            2 => search!(2),
+            3 => search!(3),
+            4 => search!(4),
+            _ => search!(0),
         }
         (best.2 != usize::MAX).then_some((best.2, best.1, best.0))
     }
@@ -218,8 +231,8 @@ impl KdTree {
     /// term. On a line (`P` infinite) that term is the plain one, bit for
     /// bit.
     #[inline]
-    fn bound<const PERIODIC: bool>(&self, n: usize, q: &[f64]) -> f64 {
-        let k = self.k;
+    fn bound<const PERIODIC: bool, const K: usize>(&self, n: usize, q: &[f64]) -> f64 {
+        let k = self.dims::<K>();
         let b = &self.bbox[n * 2 * k..(n + 1) * 2 * k];
         let mut s = 0.0;
         for d in 0..k {
@@ -243,7 +256,19 @@ impl KdTree {
         s
     }
 
-    fn search<const PERIODIC: bool>(
+    /// `K` if it is given (not 0), else the tree's dimension.
+    #[inline(always)]
+    fn dims<const K: usize>(&self) -> usize {
+        debug_assert!(K == 0 || K == self.k);
+        if K == 0 {
+            self.k
+        } else {
+            K
+        }
+    }
+
+    /// The search below node `n`, in `K` dimensions (0: the tree's own).
+    fn search<const PERIODIC: bool, const K: usize>(
         &self,
         n: usize,
         q: &[f64],
@@ -253,7 +278,8 @@ impl KdTree {
     ) {
         let node = &self.nodes[n];
         if node.left == 0 {
-            let k = self.k;
+            let k = self.dims::<K>();
+            let q = &q[..k];
             for j in node.start as usize..node.end as usize {
                 if rm.used[j] || absent(j) {
                     continue;
@@ -272,7 +298,10 @@ impl KdTree {
             return;
         }
         let (l, r) = (node.left as usize, node.right as usize);
-        let (bl, br) = (self.bound::<PERIODIC>(l, q), self.bound::<PERIODIC>(r, q));
+        let (bl, br) = (
+            self.bound::<PERIODIC, K>(l, q),
+            self.bound::<PERIODIC, K>(r, q),
+        );
         let (first, bf, second, bs) = if bl <= br {
             (l, bl, r, br)
         } else {
@@ -280,10 +309,10 @@ impl KdTree {
         };
         // `<=` keeps tied subtrees in play: they may hold a lower id.
         if rm.alive[first] > 0 && bf <= best.0 {
-            self.search::<PERIODIC>(first, q, rm, absent, best);
+            self.search::<PERIODIC, K>(first, q, rm, absent, best);
         }
         if rm.alive[second] > 0 && bs <= best.0 {
-            self.search::<PERIODIC>(second, q, rm, absent, best);
+            self.search::<PERIODIC, K>(second, q, rm, absent, best);
         }
     }
 
@@ -395,13 +424,14 @@ mod tests {
         /// lie across the wrap. Breaks if the tree prunes with the line's
         /// bound on a circle (misses the neighbour across the wrap), if the
         /// arc's bound takes the far end as its near one, or if ties lose
-        /// their order.
+        /// their order. Dimensions 1 to 4 run the unrolled searches, 5 and
+        /// 6 the general one.
         #[test]
         fn matches_brute_force(
-            k in 1usize..4,
-            mask in prop::collection::vec(any::<bool>(), 3),
-            raw in prop::collection::vec(-3i32..3, 3..400),
-            queries in prop::collection::vec(-4i32..4, 4..40),
+            k in 1usize..7,
+            mask in prop::collection::vec(any::<bool>(), 6),
+            raw in prop::collection::vec(-3i32..3, 6..400),
+            queries in prop::collection::vec(-4i32..4, 6..60),
         ) {
             let n = raw.len() / k;
             prop_assume!(n >= 1);
