@@ -13,7 +13,7 @@ use rbms_core::planner::ValueIteration;
 use rbms_core::task::{Bound, ModelClass, ParamSpec, Task};
 
 /// The built-in class behind `predict_batch` only, counting its calls and
-/// taking unbounded blocks, as the Python adapter does.
+/// taking unbounded blocks (a Python class takes 65,536 rows at a time).
 struct BatchOnly<'a> {
     inner: &'a dyn ModelClass,
     calls: AtomicUsize,
