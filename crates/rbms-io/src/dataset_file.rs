@@ -389,32 +389,31 @@ fn parse_each_in(
             break;
         }
         let blocks = split_blocks(batch, chunking.block);
-        let counts: Vec<u64> = blocks.par_iter().map(|b| newlines(b)).collect();
+        let counts: Vec<u64> = blocks
+            .par_iter()
+            .map(|b| newlines(&batch[b.clone()]))
+            .collect();
         let starts: Vec<u64> = counts
             .iter()
-            .scan(line, |next, count| {
-                let start = *next;
-                *next += count;
-                Some(start)
+            .map(|count| {
+                let start = line;
+                line += count;
+                start
             })
             .collect();
         let parsed: Vec<Block> = blocks
             .par_iter()
             .zip(&starts)
-            .map(|(b, &start)| fields.parse_plain(b, start))
+            .map(|(b, &start)| fields.parse_plain(&batch[b.clone()], start))
             .collect();
         for (block, parsed) in blocks.iter().zip(parsed) {
             rows += parsed.rows.len();
             fields.hand_on(&parsed, &mut sink)?;
             match parsed.end {
-                BlockEnd::Done { next_line } => line = next_line,
+                BlockEnd::Done => {}
                 BlockEnd::Error(e) => return Err(*e),
                 BlockEnd::NotPlain { line: at, offset } => {
-                    // The block's remaining lines, the batch's later
-                    // blocks, then the unread input.
-                    let from = block.as_ptr() as usize - batch.as_ptr() as usize + offset;
-                    let tail = batch[from..].to_vec();
-                    let rest = tail.as_slice().chain(batches.into_rest());
+                    let rest = batches.into_rest(block.start + offset);
                     rows += fields.parse_csv(rest, at, &mut sink)?;
                     return finish(path, rows);
                 }
@@ -524,27 +523,24 @@ impl<R: Read> Batches<R> {
         Ok(&self.buffer[..self.end])
     }
 
-    /// What follows the current batch: its unread bytes, then the input.
-    fn into_rest(mut self) -> impl Read {
-        std::io::Cursor::new(self.buffer.split_off(self.end)).chain(self.input)
+    /// The input from byte `from` of the current batch on.
+    fn into_rest(mut self, from: usize) -> impl Read {
+        self.buffer.drain(..from);
+        std::io::Cursor::new(self.buffer).chain(self.input)
     }
 }
 
 /// `batch` cut at line ends into blocks of about `size` bytes.
-fn split_blocks(batch: &[u8], size: usize) -> Vec<&[u8]> {
+fn split_blocks(batch: &[u8], size: usize) -> Vec<std::ops::Range<usize>> {
     let mut blocks = Vec::with_capacity(batch.len() / size + 1);
-    let mut rest = batch;
-    while !rest.is_empty() {
-        let cut = match rest
-            .get(size..)
-            .and_then(|r| r.iter().position(|&b| b == b'\n'))
-        {
-            Some(i) => size + i + 1,
-            None => rest.len(),
-        };
-        let (block, after) = rest.split_at(cut);
-        blocks.push(block);
-        rest = after;
+    let mut start = 0;
+    while start < batch.len() {
+        let line_end = batch
+            .get(start + size..)
+            .and_then(|r| r.iter().position(|&b| b == b'\n'));
+        let end = line_end.map_or(batch.len(), |i| start + size + i + 1);
+        blocks.push(start..end);
+        start = end;
     }
     blocks
 }
@@ -597,8 +593,8 @@ struct Block {
 }
 
 enum BlockEnd {
-    /// Every line read; the next line's number.
-    Done { next_line: u64 },
+    /// Every line read.
+    Done,
     /// The first bad record's error (after the records before it).
     Error(Box<DatasetFileError>),
     /// The line `line`, at byte `offset` of the block, is not plain.
@@ -730,7 +726,7 @@ impl Fields<'_> {
         let mut parsed = Block {
             rows: Vec::with_capacity(block.len() / per_record),
             values: Vec::with_capacity(block.len() / per_record * 2 * self.dim),
-            end: BlockEnd::Done { next_line: line },
+            end: BlockEnd::Done,
         };
         // The plain lines: those before the line holding the first byte
         // the `csv` crate reads otherwise.
@@ -777,7 +773,7 @@ impl Fields<'_> {
             line += 1;
         }
         parsed.end = if plain_end == block.len() {
-            BlockEnd::Done { next_line: line }
+            BlockEnd::Done
         } else {
             BlockEnd::NotPlain {
                 line,
@@ -817,7 +813,7 @@ impl Fields<'_> {
         let mut one = Block {
             rows: Vec::with_capacity(1),
             values: Vec::with_capacity(2 * self.dim),
-            end: BlockEnd::Done { next_line: 0 },
+            end: BlockEnd::Done,
         };
         for record in reader.records() {
             let record = record.map_err(|source| {
