@@ -740,7 +740,11 @@ impl Fields<'_> {
         } else {
             plain_end
         };
-        let text = std::str::from_utf8(&block[..plain_end]).expect("a plain prefix is UTF-8");
+        // ASCII by construction; were it not, the `csv` crate reads it all.
+        let Ok(text) = std::str::from_utf8(&block[..plain_end]) else {
+            parsed.end = BlockEnd::NotPlain { line, offset: 0 };
+            return parsed;
+        };
         let mut fields: Vec<&str> = Vec::with_capacity(self.expected.len());
         // One pass over the bytes, cutting fields at commas and records at
         // line ends (both ASCII, so every cut is at a character boundary).
