@@ -210,6 +210,45 @@ impl Grid {
         }
     }
 
+    /// The full states of the consecutive nodes `first..`, one row of
+    /// `out` each (`out.len()` a multiple of the state's dimension): each
+    /// row what [`Grid::node_state`] gives, with the node's axis indices
+    /// counted on from the previous node's rather than divided out of its
+    /// number (planning fills every node's state for every model).
+    pub fn node_states(&self, first: usize, out: &mut [f64]) {
+        let dim = self.spec.fill.len();
+        let axes = &self.spec.axes;
+        let last = axes.len() - 1;
+        let mut index = [0usize; 4];
+        let mut n = first;
+        for (j, k) in index.iter_mut().enumerate().take(axes.len()) {
+            *k = n / self.strides[j];
+            n -= *k * self.strides[j];
+        }
+        let coordinate =
+            |j: usize, k: usize| axes[j].lo + self.canonical(j, k) as f64 * self.step[j];
+        let mut state = self.spec.fill.clone();
+        for (j, a) in axes.iter().enumerate() {
+            state[a.dim] = coordinate(j, index[j]);
+        }
+        for row in out.chunks_exact_mut(dim) {
+            row.copy_from_slice(&state);
+            // The next node: the last axis steps, and an axis that runs
+            // past its end wraps to 0 and carries into the one before.
+            let mut j = last;
+            loop {
+                index[j] += 1;
+                if index[j] < axes[j].points || j == 0 {
+                    state[axes[j].dim] = coordinate(j, index[j]);
+                    break;
+                }
+                index[j] = 0;
+                state[axes[j].dim] = coordinate(j, 0);
+                j -= 1;
+            }
+        }
+    }
+
     /// Node index `k` along axis `j`, with a periodic axis's last node
     /// named by its first.
     #[inline]
@@ -244,7 +283,8 @@ impl Grid {
                 ((self.coordinate(j, s) - a.lo) / self.step[j]).clamp(0.0, (a.points - 1) as f64);
             // NaN clamps to NaN; treat it as the lower edge rather than index garbage.
             let u = if u.is_nan() { 0.0 } else { u };
-            let k = (u.floor() as usize).min(a.points - 2);
+            // `u >= 0` (NaN is 0 by now), so truncation is its floor.
+            let k = (u as usize).min(a.points - 2);
             base += k * self.strides[j];
             frac[j] = (u - k as f64) as f32;
         }
@@ -414,6 +454,26 @@ mod tests {
             g.node_state(n, &mut s);
             assert_eq!(s[0], 7.0);
             assert_eq!(g.nearest(&s), n);
+        }
+    }
+
+    /// The planner fills node states a run at a time by counting axis
+    /// indices on; every run, from any node and across every carry (and a
+    /// periodic axis's alias node), holds `node_state`'s bits.
+    #[test]
+    fn a_run_of_node_states_is_node_state_node_by_node() {
+        for g in [grid3(), circle_grid()] {
+            let dim = g.spec().fill.len();
+            let mut one = vec![0.0; dim];
+            for first in 0..g.len() {
+                let mut run = vec![0.0; (g.len() - first) * dim];
+                g.node_states(first, &mut run);
+                for (i, row) in run.chunks_exact(dim).enumerate() {
+                    g.node_state(first + i, &mut one);
+                    let bits = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(row), bits(&one), "node {} from {first}", first + i);
+                }
+            }
         }
     }
 

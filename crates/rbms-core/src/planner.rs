@@ -220,7 +220,10 @@ impl<const D: usize> Backup for InterpolatedSuccessors<D> {
             unsafe { cells.expected_into(v, out, a == 0) };
         }
         for (o, &r) in out.iter_mut().zip(&reward[start..start + len]) {
-            *o = if r.is_nan() { 0.0 } else { r + *o };
+            // `r + o`, or +0.0 (no bits) at a terminal node (NaN reward):
+            // a mask rather than a branch, so the loop is vectorised.
+            let keep = if r.is_nan() { 0 } else { u32::MAX };
+            *o = f32::from_bits((r + *o).to_bits() & keep);
         }
     }
 }
@@ -531,11 +534,20 @@ impl ValueIteration {
             .enumerate()
             .map(|(c, cells)| {
                 let first = c * block;
+                // Each node's state once, then a row of it per action.
+                let mut node_states = vec![0.0; cells.len() / actions * dim];
+                self.grid.node_states(first / actions, &mut node_states);
                 let mut states = vec![0.0; cells.len() * dim];
                 let mut acts = vec![0; cells.len()];
-                for (i, (s, a)) in states.chunks_exact_mut(dim).zip(&mut acts).enumerate() {
-                    self.grid.node_state((first + i) / actions, s);
-                    *a = (first + i) % actions;
+                for ((rows, node), acts) in states
+                    .chunks_exact_mut(actions * dim)
+                    .zip(node_states.chunks_exact(dim))
+                    .zip(acts.chunks_exact_mut(actions))
+                {
+                    for (a, (row, act)) in rows.chunks_exact_mut(dim).zip(acts).enumerate() {
+                        row.copy_from_slice(node);
+                        *act = a;
+                    }
                 }
                 let mut next = vec![0.0; states.len()];
                 model.step_batch(&states, &acts, &mut next);
@@ -612,9 +624,7 @@ impl ValueIteration {
             .enumerate()
             .for_each(|(c, chunk)| {
                 let mut states = vec![0.0; chunk.len() * dim];
-                for (i, s) in states.chunks_exact_mut(dim).enumerate() {
-                    self.grid.node_state(c * CHUNK + i, s);
-                }
+                self.grid.node_states(c * CHUNK, &mut states);
                 let mut rewards = vec![0.0; chunk.len()];
                 let mut terminal = vec![false; chunk.len()];
                 task.reward_batch(&states, &mut rewards);
