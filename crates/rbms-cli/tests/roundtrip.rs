@@ -90,7 +90,11 @@ fn selection() -> impl Strategy<Value = Selection> {
         ),
         any::<bool>(),
         ".{0,12}",
-        (maybe_number(), maybe_number()),
+        (
+            maybe_number(),
+            maybe_number(),
+            prop::option::of(0..100usize),
+        ),
     )
         .prop_map(
             |(
@@ -101,7 +105,7 @@ fn selection() -> impl Strategy<Value = Selection> {
                 counts,
                 accepted,
                 reason,
-                (corrected_mean, corrected_lower),
+                (corrected_mean, corrected_lower, corrected_resamples),
             )| {
                 Selection {
                     rule,
@@ -117,6 +121,7 @@ fn selection() -> impl Strategy<Value = Selection> {
                     full_horizon_need: counts.2,
                     corrected_improvement_mean: corrected_mean,
                     corrected_improvement_lower_bound: corrected_lower,
+                    corrected_resamples,
                     accepted,
                     reason,
                 }

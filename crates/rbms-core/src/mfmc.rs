@@ -540,36 +540,36 @@ impl<'a> MfmcEstimator<'a> {
         resamples: usize,
         seed: u64,
     ) -> Result<Vec<Vec<f64>>, MfmcError> {
+        self.bootstrapper(policies, seed).replicates(0..resamples)
+    }
+
+    /// [`MfmcEstimator::bootstrap`] a range of resamples at a time: a
+    /// test that may stop once its answer is clear draws resamples `0..m`,
+    /// then `m..n`, and gets the replicates one call for `0..n` would (the
+    /// policies' actions at logged states are kept between calls).
+    pub fn bootstrapper<'b>(
+        &'b self,
+        policies: &'b [&'b dyn Policy],
+        seed: u64,
+    ) -> Bootstrapper<'b> {
         let runs = episode_runs(self.data);
         // Resamples revisit the same logged states: each policy's action at
         // a transition's next state is computed once for all of them.
-        let memos: Vec<ActionMemo> = policies
+        let memos = policies
             .iter()
             .map(|p| {
                 self.batched_memo(*p)
                     .unwrap_or_else(|| ActionMemo::new(self.data.len()))
             })
             .collect();
-        let run_of = self.run_of(&runs);
-        let by_resample: Vec<Vec<f64>> = (0..resamples)
-            .into_par_iter()
-            .map(|b| {
-                let (draws, starts) = self.resample(seed, b, runs.len());
-                policies
-                    .iter()
-                    .zip(&memos)
-                    .map(|(policy, memo)| {
-                        let mut matcher = self.matcher(Some(Drawn::new(&draws, &run_of)));
-                        let e = self.estimate_with(*policy, &mut matcher, &starts, Some(memo));
-                        self.give_back(matcher.removals);
-                        e.map(|e| e.mean_return)
-                    })
-                    .collect::<Result<Vec<f64>, MfmcError>>()
-            })
-            .collect::<Result<_, _>>()?;
-        Ok((0..policies.len())
-            .map(|k| by_resample.iter().map(|r| r[k]).collect())
-            .collect())
+        Bootstrapper {
+            mfmc: self,
+            policies,
+            memos,
+            run_of: self.run_of(&runs),
+            runs: runs.len(),
+            seed,
+        }
     }
 
     /// Per tree and position, the logged episode (index into `runs`) of
@@ -641,19 +641,21 @@ impl<'a> MfmcEstimator<'a> {
         estimate.map(|mut e| e.remove(0))
     }
 
-    /// [`MfmcEstimator::bootstrap`] by model-corrected MFMC: the same
-    /// resamples and start states for the same `seed`, so a policy's plain
-    /// and corrected replicates are paired too.
+    /// [`MfmcEstimator::bootstrap`] by model-corrected MFMC, over the
+    /// resamples `resamples` (a range, so a test can draw them in rounds):
+    /// the same resamples and start states for the same `seed`, so a
+    /// policy's plain and corrected replicates are paired too.
     pub fn bootstrap_corrected(
         &self,
         policies: &[&dyn Policy],
         correction: &Correction<'_>,
-        resamples: usize,
+        resamples: std::ops::Range<usize>,
         seed: u64,
     ) -> Result<Vec<Vec<f64>>, MfmcError> {
         let runs = episode_runs(self.data);
         let run_of = self.run_of(&runs);
-        let draws: Vec<Resample> = (0..resamples)
+        let count = resamples.len();
+        let draws: Vec<Resample> = resamples
             .map(|b| self.resample(seed, b, runs.len()))
             .collect();
         // Every (policy, chunk of resamples) pass is independent: they run
@@ -682,7 +684,7 @@ impl<'a> MfmcEstimator<'a> {
                 ))
             })
             .collect::<Result<Vec<_>, MfmcError>>()?;
-        let mut means = vec![Vec::with_capacity(resamples); policies.len()];
+        let mut means = vec![Vec::with_capacity(count); policies.len()];
         for (p, chunk) in chunk_means {
             means[p].extend(chunk);
         }
@@ -999,6 +1001,47 @@ impl CorrectedPass {
             }
         }
         Ok(())
+    }
+}
+
+/// Bootstrap resamples of a set of policies' estimates, drawn a range at
+/// a time ([`MfmcEstimator::bootstrapper`]).
+pub struct Bootstrapper<'b> {
+    mfmc: &'b MfmcEstimator<'b>,
+    policies: &'b [&'b dyn Policy],
+    memos: Vec<ActionMemo>,
+    run_of: Vec<Vec<u32>>,
+    runs: usize,
+    seed: u64,
+}
+
+impl Bootstrapper<'_> {
+    /// The replicates of resamples `resamples`: `out[k][i]` is policy `k`
+    /// on resample `resamples.start + i`, as in [`MfmcEstimator::bootstrap`].
+    pub fn replicates(
+        &self,
+        resamples: std::ops::Range<usize>,
+    ) -> Result<Vec<Vec<f64>>, MfmcError> {
+        let mfmc = self.mfmc;
+        let by_resample: Vec<Vec<f64>> = resamples
+            .into_par_iter()
+            .map(|b| {
+                let (draws, starts) = mfmc.resample(self.seed, b, self.runs);
+                self.policies
+                    .iter()
+                    .zip(&self.memos)
+                    .map(|(policy, memo)| {
+                        let mut matcher = mfmc.matcher(Some(Drawn::new(&draws, &self.run_of)));
+                        let e = mfmc.estimate_with(*policy, &mut matcher, &starts, Some(memo));
+                        mfmc.give_back(matcher.removals);
+                        e.map(|e| e.mean_return)
+                    })
+                    .collect::<Result<Vec<f64>, MfmcError>>()
+            })
+            .collect::<Result<_, _>>()?;
+        Ok((0..self.policies.len())
+            .map(|k| by_resample.iter().map(|r| r[k]).collect())
+            .collect())
     }
 }
 
@@ -1351,7 +1394,8 @@ mod tests {
 
     /// Model-corrected bootstrap replicates run resamples side by side in
     /// lanes and match lanes in parallel: the numbers are the same for any
-    /// thread count, and a lane's replicate is the single corrected
+    /// thread count and when drawn a range of resamples at a time, and a
+    /// lane's replicate is the single corrected
     /// estimate from its resample when the resample holds every episode
     /// once (the data, unresampled): checked through a bootstrap of a
     /// one-episode dataset, whose only resample is itself.
@@ -1384,7 +1428,7 @@ mod tests {
                 .build()
                 .unwrap()
                 .install(|| {
-                    mfmc.bootstrap_corrected(&[&WithVelocity], &correction, 40, 3)
+                    mfmc.bootstrap_corrected(&[&WithVelocity], &correction, 0..40, 3)
                         .unwrap()
                 })
         };
@@ -1392,6 +1436,14 @@ mod tests {
         assert_eq!(one, run(3));
         assert_eq!(one[0].len(), 40);
         assert!(one[0].iter().any(|&m| m != one[0][0]), "resamples differ");
+        // Drawn in rounds (as a gain test draws them), the same replicates.
+        let round = |r| {
+            mfmc.bootstrap_corrected(&[&WithVelocity], &correction, r, 3)
+                .unwrap()
+        };
+        let mut rounds = round(0..15);
+        rounds[0].extend(round(15..40).remove(0));
+        assert_eq!(rounds, one);
 
         let single = data.filter(|t| t.episode == 0);
         let single_index = MfmcIndex::new(&single, task, d.distance()).unwrap();
@@ -1402,7 +1454,7 @@ mod tests {
             residuals: &single_residuals,
         };
         let replicate = single_mfmc
-            .bootstrap_corrected(&[&WithVelocity], &single_correction, 1, 9)
+            .bootstrap_corrected(&[&WithVelocity], &single_correction, 0..1, 9)
             .unwrap()[0][0];
         // The resample's start states, as `resample` draws them.
         let (_, starts) = single_mfmc.resample(9, 0, 1);

@@ -70,8 +70,62 @@ pub fn recentred_interval(estimate: f64, replicates: &[f64], confidence: f64) ->
     }
 }
 
+/// The binomial law's tails: `(P(X <= k), P(X >= k))` for `X ~
+/// Binomial(n, p)`, each summed over its own terms (no `1 - x`, which
+/// would lose a small tail), in logs so that `(1 - p)^n` does not
+/// underflow for large `n`.
+pub fn binomial_tails(k: usize, n: usize, p: f64) -> (f64, f64) {
+    if p <= 0.0 {
+        return (1.0, if k == 0 { 1.0 } else { 0.0 });
+    }
+    if p >= 1.0 {
+        return (
+            if k >= n { 1.0 } else { 0.0 },
+            if k <= n { 1.0 } else { 0.0 },
+        );
+    }
+    let (ln_p, ln_q) = (p.ln(), (-p).ln_1p());
+    let mut ln_term = n as f64 * ln_q;
+    let (mut at_most, mut at_least) = (0.0, 0.0);
+    for i in 0..=n {
+        let term = ln_term.exp();
+        if i <= k {
+            at_most += term;
+        }
+        if i >= k {
+            at_least += term;
+        }
+        ln_term += ((n - i) as f64).ln() - ((i + 1) as f64).ln() + ln_p - ln_q;
+    }
+    (at_most.min(1.0), at_least.min(1.0))
+}
+
 #[cfg(test)]
 mod tests {
+    /// The tails against values computed independently (exact sums of
+    /// the binomial terms): a bootstrap test's early stop rests on them.
+    #[test]
+    fn binomial_tails_are_the_binomial_law() {
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.max(1e-300) + 1e-15;
+        // P(X = 0) for n = 100, p = 0.05 is 0.95^100.
+        let (at_most, at_least) = super::binomial_tails(0, 100, 0.05);
+        assert!(close(at_most, 0.95f64.powi(100)), "{at_most}");
+        assert!(close(at_least, 1.0), "{at_least}");
+        // n = 10, p = 0.3: P(X <= 2) and P(X >= 2) by direct sums.
+        let choose = |n: u64, k: u64| (1..=k).fold(1u64, |c, i| c * (n + 1 - i) / i) as f64;
+        let pmf = |i: u64| choose(10, i) * 0.3f64.powi(i as i32) * 0.7f64.powi(10 - i as i32);
+        let (at_most, at_least) = super::binomial_tails(2, 10, 0.3);
+        assert!(close(at_most, (0..=2).map(pmf).sum()), "{at_most}");
+        assert!(close(at_least, (2..=10).map(pmf).sum()), "{at_least}");
+        // A tail far below 1 keeps its digits, and a large n does not underflow.
+        let (_, tiny) = super::binomial_tails(40, 50, 0.05);
+        assert!(tiny > 0.0 && tiny < 1e-30, "{tiny}");
+        let (half, _) = super::binomial_tails(500, 1000, 0.5);
+        assert!((half - 0.5).abs() < 0.02, "{half}");
+        assert_eq!(super::binomial_tails(3, 5, 0.0), (1.0, 0.0));
+        assert_eq!(super::binomial_tails(5, 5, 1.0), (1.0, 1.0));
+    }
+
     #[test]
     fn quantiles_interpolate_between_order_statistics() {
         let xs = [3.0, 1.0, 2.0, 4.0, 5.0];

@@ -237,3 +237,26 @@ fn resamples_ask_a_policy_once_per_logged_state() {
         "{calls} calls"
     );
 }
+
+/// A gain test draws its resamples in rounds; the rounds' replicates,
+/// joined, are one call's, so a test that runs to the end is the
+/// fixed-size test bit for bit.
+#[test]
+fn resamples_drawn_in_rounds_are_one_calls_resamples() {
+    let task = OneStep::new();
+    let d = data(300, 2);
+    let index = MfmcIndex::new(
+        &d,
+        &task,
+        DistanceSpec::range_normalised(task.state_space()),
+    )
+    .unwrap();
+    let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
+    let policies: [&dyn Policy; 1] = [&Always0];
+    let whole = mfmc.bootstrap(&policies, 40, 9).unwrap();
+    let rounds = mfmc.bootstrapper(&policies, 9);
+    let mut joined = rounds.replicates(0..10).unwrap();
+    joined[0].extend(rounds.replicates(10..40).unwrap().remove(0));
+    assert_eq!(joined, whole);
+    assert!(rounds.replicates(5..5).unwrap()[0].is_empty());
+}

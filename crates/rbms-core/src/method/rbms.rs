@@ -515,6 +515,7 @@ fn decide(cx: &Context<'_>, evidence: &Evidence<'_>, same: bool) -> Result<Selec
         full_horizon_need: None,
         corrected_improvement_mean: None,
         corrected_improvement_lower_bound: None,
+        corrected_resamples: None,
         accepted: true,
         reason: String::new(),
     };

@@ -193,7 +193,8 @@ pub struct Selection {
     /// `confident`: their one-sided lower bound at `confidence`.
     #[serde(default, with = "crate::float_encoding::option")]
     pub improvement_lower_bound: Option<f64>,
-    /// `confident`: resamples and confidence used.
+    /// `confident`: the resamples its test took (at most the `bootstrap`
+    /// setting; fewer when the answer was clear sooner).
     pub resamples: Option<usize>,
     /// `confident`: the bound's confidence.
     #[serde(default, with = "crate::float_encoding::option")]
@@ -219,6 +220,9 @@ pub struct Selection {
         with = "crate::float_encoding::option"
     )]
     pub corrected_improvement_lower_bound: Option<f64>,
+    /// `guarded`: the resamples its model-corrected test took.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corrected_resamples: Option<usize>,
     /// Whether the candidate was accepted (else the answer is ML's fit).
     pub accepted: bool,
     /// One line saying why.

@@ -58,7 +58,9 @@ pub struct RbmsSettings {
     pub mfmc_seed: Option<u64>,
     /// When a point beats the incumbent (and the answer beats ML).
     pub accept: Acceptance,
-    /// Bootstrap resamples of the `confident` rule's final comparison.
+    /// Bootstrap resamples of the `confident` rule's final comparison (and
+    /// of `guarded`'s corrected one): at most, since a test stops after a
+    /// round once its answer is clear (see `accept::GainTest`).
     pub bootstrap: usize,
     /// Confidence of that comparison's lower bound, in (0, 1).
     pub confidence: f64,

@@ -1,7 +1,7 @@
 //! `confident`: the answer must beat ML with confidence on data that can
 //! show the whole horizon. It sees MFMC's noise, not its bias.
 
-use super::{bootstrap_gain, AcceptanceRule, Evidence, KEEPING};
+use super::{AcceptanceRule, Evidence, GainTest, KEEPING};
 use crate::method::{MethodError, Selection};
 
 pub(super) struct Confident;
@@ -32,11 +32,14 @@ pub(super) fn bootstrap_test(
 ) -> Result<String, MethodError> {
     let (rbms, mfmc, margin) = (e.settings, e.mfmc, e.margin);
     let policies = [e.candidate.policy, e.baseline.policy];
-    let replicates = mfmc.bootstrap(&policies, rbms.bootstrap, e.mfmc_seed)?;
-    let (mean, lower) = bootstrap_gain(&replicates, rbms.confidence);
-    selection.improvement_mean = Some(mean);
+    let bootstrapper = mfmc.bootstrapper(&policies, e.mfmc_seed);
+    let test = GainTest::run(rbms.bootstrap, rbms.confidence, margin, |r| {
+        bootstrapper.replicates(r)
+    })?;
+    let lower = test.lower;
+    selection.improvement_mean = Some(test.mean);
     selection.improvement_lower_bound = Some(lower);
-    selection.resamples = Some(rbms.bootstrap);
+    selection.resamples = Some(test.resamples);
     selection.confidence = Some(rbms.confidence);
     let (pool, need) = (mfmc.index().smallest_pool(), mfmc.full_horizon_need());
     selection.smallest_pool = Some(pool);
@@ -45,8 +48,9 @@ pub(super) fn bootstrap_test(
     selection.accepted = confident && pool >= need;
     let percent = 100.0 * rbms.confidence;
     let bound = format!(
-        "the {percent:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4})",
+        "the {percent:.0} % lower bound of its gain over ML is {lower:.4} ({} {margin:.4}{})",
         if confident { "above" } else { "not above" },
+        test.rounds(rbms.bootstrap),
     );
     selection.reason = if pool < need {
         format!(

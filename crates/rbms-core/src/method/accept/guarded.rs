@@ -4,7 +4,7 @@
 //! match distances put into plain MFMC.
 
 use super::confident::bootstrap_test;
-use super::{bootstrap_gain, AcceptanceRule, Evidence, KEEPING};
+use super::{AcceptanceRule, Evidence, GainTest, KEEPING};
 use crate::lack_of_fit::{FitVerdict, LackOfFit};
 use crate::method::report::join_numbers;
 use crate::method::{MethodError, Selection};
@@ -43,20 +43,23 @@ impl AcceptanceRule for Guarded {
         };
         let (rbms, margin) = (e.settings, e.margin);
         let policies = [e.candidate.policy, e.baseline.policy];
-        let replicates =
+        let test = GainTest::run(rbms.bootstrap, rbms.confidence, margin, |r| {
             e.mfmc
-                .bootstrap_corrected(&policies, correction, rbms.bootstrap, e.mfmc_seed)?;
-        let (mean, lower) = bootstrap_gain(&replicates, rbms.confidence);
-        selection.corrected_improvement_mean = Some(mean);
+                .bootstrap_corrected(&policies, correction, r, e.mfmc_seed)
+        })?;
+        let lower = test.lower;
+        selection.corrected_improvement_mean = Some(test.mean);
         selection.corrected_improvement_lower_bound = Some(lower);
+        selection.corrected_resamples = Some(test.resamples);
         selection.accepted = lower > margin;
+        let rounds = test.rounds(rbms.bootstrap);
         selection.reason = format!(
             "{name}: {bound}; by model-corrected MFMC it is {lower:.4} ({})",
             if selection.accepted {
-                "confirmed".to_string()
+                format!("confirmed{rounds}")
             } else {
                 format!(
-                    "not above {margin:.4}: the gain plain MFMC sees may be its bias \
+                    "not above {margin:.4}{rounds}: the gain plain MFMC sees may be its bias \
                      where the data are sparse; {KEEPING}"
                 )
             }

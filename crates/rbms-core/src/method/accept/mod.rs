@@ -16,9 +16,9 @@ mod margin;
 use serde::{Deserialize, Serialize};
 
 use crate::lack_of_fit::LackOfFit;
-use crate::mfmc::{Correction, MfmcEstimator};
+use crate::mfmc::{Correction, MfmcError, MfmcEstimator};
 use crate::search::Evaluated;
-use crate::stats::quantile;
+use crate::stats::{binomial_tails, quantile};
 use crate::task::Policy;
 
 use super::{MethodError, RbmsSettings, Selection};
@@ -191,21 +191,180 @@ pub(crate) trait AcceptanceRule: Sync {
 /// What a rejection's reason ends with.
 const KEEPING: &str = "keeping ML's fit";
 
-/// A paired bootstrap of the gain `J(candidate) - J(ML)`: the replicates'
-/// mean and one-sided lower bound.
-fn bootstrap_gain(replicates: &[Vec<f64>], confidence: f64) -> (f64, f64) {
-    let gains: Vec<f64> = replicates[0]
-        .iter()
-        .zip(&replicates[1])
-        .map(|(c, m)| c - m)
-        .collect();
-    let mean = gains.iter().sum::<f64>() / gains.len() as f64;
-    (mean, quantile(&gains, 1.0 - confidence))
+/// The Monte Carlo error a gain test may add by stopping before its last
+/// resample: at an earlier look it stops only when the count of gains at
+/// or below the margin would be this unlikely were the answer of
+/// infinitely many resamples the other one.
+pub(crate) const EARLY_STOP_ERROR: f64 = 0.01;
+
+/// A paired bootstrap test of the gain `J(candidate) - J(ML)` over
+/// `margin`: the replicates' mean, their one-sided lower bound at
+/// `confidence`, and how many resamples it took.
+pub(crate) struct GainTest {
+    pub mean: f64,
+    pub lower: f64,
+    pub resamples: usize,
+}
+
+impl GainTest {
+    /// Run the test on up to `resamples` resamples, `replicate(range)`
+    /// giving the two policies' replicates (candidate first) on a range of
+    /// them. The resamples are drawn in rounds (a quarter, a half, then
+    /// all), and the test stops after a round when its answer is already
+    /// clear: when so few of the gains so far are at or below `margin`
+    /// that a bootstrap whose `1 - confidence` quantile is at or below it
+    /// would give so few with probability at most [`EARLY_STOP_ERROR`]
+    /// (binomially), or so many that one whose quantile is above it would.
+    /// A test that does not stop early is the fixed-size test exactly,
+    /// since resample `b` is the same whatever the rounds.
+    pub(crate) fn run(
+        resamples: usize,
+        confidence: f64,
+        margin: f64,
+        mut replicate: impl FnMut(std::ops::Range<usize>) -> Result<Vec<Vec<f64>>, MfmcError>,
+    ) -> Result<Self, MfmcError> {
+        let tail = 1.0 - confidence;
+        let mut gains: Vec<f64> = Vec::with_capacity(resamples);
+        let mut looks = vec![resamples.div_ceil(4), resamples.div_ceil(2), resamples];
+        looks.dedup();
+        for look in looks {
+            let replicates = replicate(gains.len()..look)?;
+            gains.extend(replicates[0].iter().zip(&replicates[1]).map(|(c, m)| c - m));
+            let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+            let lower = quantile(&gains, tail);
+            let at_or_below = gains.iter().filter(|&&g| g <= margin).count();
+            let (few, many) = binomial_tails(at_or_below, gains.len(), tail);
+            let clear = if lower > margin { few } else { many } <= EARLY_STOP_ERROR;
+            if clear || look == resamples {
+                return Ok(Self {
+                    mean,
+                    lower,
+                    resamples: look,
+                });
+            }
+        }
+        unreachable!("the last look is all the resamples")
+    }
+
+    /// How the bound was reached, for a reason: nothing when every
+    /// resample was drawn.
+    pub(crate) fn rounds(&self, resamples: usize) -> String {
+        if self.resamples < resamples {
+            format!(", clear after {} of {resamples} resamples", self.resamples)
+        } else {
+            String::new()
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use crate::rng::{rng_for, Stream};
+    use rand_distr::{Distribution, Normal};
+
+    /// Replicates whose gains (candidate minus baseline) are `gain(b)` for
+    /// resample `b`, a range at a time, counting the resamples drawn.
+    fn replicates_of<'a>(
+        gain: impl Fn(usize) -> f64 + 'a,
+        drawn: &'a mut usize,
+    ) -> impl FnMut(std::ops::Range<usize>) -> Result<Vec<Vec<f64>>, MfmcError> + 'a {
+        move |r| {
+            *drawn += r.len();
+            Ok(vec![r.clone().map(&gain).collect(), vec![0.0; r.len()]])
+        }
+    }
+
+    /// The fixed-size test's answer: every resample's gain.
+    fn full_test(gain: impl Fn(usize) -> f64, resamples: usize, confidence: f64) -> (f64, f64) {
+        let gains: Vec<f64> = (0..resamples).map(gain).collect();
+        let mean = gains.iter().sum::<f64>() / resamples as f64;
+        (mean, quantile(&gains, 1.0 - confidence))
+    }
+
+    /// A test whose answer stays open to its last round is the fixed-size
+    /// test exactly; a gain far above the margin stops at half the
+    /// resamples (at a quarter, none at or below would still happen with
+    /// probability 0.95^50 = 0.08 at the boundary), one far below at a
+    /// quarter, each drawing only what it used.
+    #[test]
+    fn a_gain_test_stops_early_only_when_its_answer_is_clear() {
+        let (resamples, confidence) = (200, 0.95);
+        // One gain in 20 below the margin: the 5 % quantile at it, open
+        // to the end.
+        let borderline = |b: usize| if b % 20 == 0 { -1.0 } else { 1.0 };
+        let mut drawn = 0;
+        let test = GainTest::run(
+            resamples,
+            confidence,
+            0.0,
+            replicates_of(borderline, &mut drawn),
+        )
+        .unwrap();
+        let (mean, lower) = full_test(borderline, resamples, confidence);
+        assert_eq!(
+            (test.mean, test.lower, test.resamples, drawn),
+            (mean, lower, 200, 200)
+        );
+        assert_eq!(test.rounds(resamples), "");
+
+        let far_above = |b: usize| 100.0 + (b % 7) as f64;
+        let mut drawn = 0;
+        let test = GainTest::run(
+            resamples,
+            confidence,
+            0.0,
+            replicates_of(far_above, &mut drawn),
+        )
+        .unwrap();
+        assert_eq!((test.resamples, drawn), (100, 100));
+        assert!(test.lower > 0.0);
+        assert_eq!(test.rounds(resamples), ", clear after 100 of 200 resamples");
+        let far_below = |b: usize| -100.0 - (b % 7) as f64;
+        let mut drawn = 0;
+        let test = GainTest::run(
+            resamples,
+            confidence,
+            0.0,
+            replicates_of(far_below, &mut drawn),
+        )
+        .unwrap();
+        assert_eq!((test.resamples, drawn), (50, 50));
+        assert!(test.lower <= 0.0);
+    }
+
+    /// Stopping early almost never changes the fixed-size test's answer:
+    /// over 3000 simulated tests, bootstrap gains drawn from normal laws
+    /// whose `1 - confidence` quantile ranges from well below the margin to
+    /// well above it, the answers differ in at most 1 % (the bound the
+    /// early stop is built for, per look), while clear cases stop early.
+    #[test]
+    fn stopping_early_keeps_the_fixed_size_answer() {
+        let (resamples, confidence) = (200, 0.95);
+        let (mut differ, mut early, mut clear) = (0, 0, 0);
+        for t in 0..3000u64 {
+            // The law's 5 % quantile is `centre - 1.645`: from -4.6 to +4.4.
+            let centre = -3.0 + 6.0 * (t % 61) as f64 / 60.0;
+            let normal = Normal::new(centre, 1.0).unwrap();
+            let gains: Vec<f64> = (0..resamples)
+                .map(|b| normal.sample(&mut rng_for(t, Stream::Bootstrap, b as u64)))
+                .collect();
+            let gain = |b: usize| gains[b];
+            let mut drawn = 0;
+            let test =
+                GainTest::run(resamples, confidence, 0.0, replicates_of(gain, &mut drawn)).unwrap();
+            let (_, lower) = full_test(gain, resamples, confidence);
+            differ += ((test.lower > 0.0) != (lower > 0.0)) as usize;
+            early += (test.resamples < resamples) as usize;
+            clear += ((centre - 1.645).abs() > 1.5) as usize;
+        }
+        assert!(differ <= 30, "{differ} of 3000 answers changed");
+        assert!(
+            early >= clear,
+            "only {early} early stops for {clear} clear laws"
+        );
+    }
 
     /// A rule's name is its only spelling: settings, files and the command
     /// line read back the rule they wrote, and an unknown name lists the
