@@ -195,7 +195,7 @@ const KEEPING: &str = "keeping ML's fit";
 /// resample: at an earlier look it stops only when the count of gains at
 /// or below the margin would be this unlikely were the answer of
 /// infinitely many resamples the other one.
-pub(crate) const EARLY_STOP_ERROR: f64 = 0.01;
+const EARLY_STOP_ERROR: f64 = 0.01;
 
 /// A paired bootstrap test of the gain `J(candidate) - J(ML)` over
 /// `margin`: the replicates' mean, their one-sided lower bound at
@@ -225,25 +225,29 @@ impl GainTest {
     ) -> Result<Self, MfmcError> {
         let tail = 1.0 - confidence;
         let mut gains: Vec<f64> = Vec::with_capacity(resamples);
-        let mut looks = vec![resamples.div_ceil(4), resamples.div_ceil(2), resamples];
-        looks.dedup();
-        for look in looks {
-            let replicates = replicate(gains.len()..look)?;
+        let mut draw_to = |gains: &mut Vec<f64>, end: usize| -> Result<Self, MfmcError> {
+            let replicates = replicate(gains.len()..end)?;
             gains.extend(replicates[0].iter().zip(&replicates[1]).map(|(c, m)| c - m));
-            let mean = gains.iter().sum::<f64>() / gains.len() as f64;
-            let lower = quantile(&gains, tail);
+            Ok(Self {
+                mean: gains.iter().sum::<f64>() / gains.len() as f64,
+                lower: quantile(gains, tail),
+                resamples: gains.len(),
+            })
+        };
+        for look in [resamples.div_ceil(4), resamples.div_ceil(2)] {
+            if look <= gains.len() || look >= resamples {
+                continue;
+            }
+            let test = draw_to(&mut gains, look)?;
             let at_or_below = gains.iter().filter(|&&g| g <= margin).count();
-            let (few, many) = binomial_tails(at_or_below, gains.len(), tail);
-            let clear = if lower > margin { few } else { many } <= EARLY_STOP_ERROR;
-            if clear || look == resamples {
-                return Ok(Self {
-                    mean,
-                    lower,
-                    resamples: look,
-                });
+            // How likely so few (so many) at or below, were the answer the other.
+            let (few, many) = binomial_tails(at_or_below, look, tail);
+            let other_answer = if test.lower > margin { few } else { many };
+            if other_answer <= EARLY_STOP_ERROR {
+                return Ok(test);
             }
         }
-        unreachable!("the last look is all the resamples")
+        draw_to(&mut gains, resamples)
     }
 
     /// How the bound was reached, for a reason: nothing when every
