@@ -297,7 +297,7 @@ mod tests {
         let (resamples, confidence) = (200, 0.95);
         // One gain in 20 below the margin: the 5 % quantile at it, open
         // to the end.
-        let borderline = |b: usize| if b % 20 == 0 { -1.0 } else { 1.0 };
+        let borderline = |b: usize| if b.is_multiple_of(20) { -1.0 } else { 1.0 };
         let mut drawn = 0;
         let test = GainTest::run(
             resamples,
