@@ -297,15 +297,13 @@ mod tests {
         let (resamples, confidence) = (200, 0.95);
         // One gain in 20 below the margin: the 5 % quantile at it, open
         // to the end.
-        let borderline = |b: usize| if b.is_multiple_of(20) { -1.0 } else { 1.0 };
-        let mut drawn = 0;
-        let test = GainTest::run(
-            resamples,
-            confidence,
-            0.0,
-            replicates_of(borderline, &mut drawn),
-        )
-        .unwrap();
+        let run = |gain: fn(usize) -> f64| {
+            let mut drawn = 0;
+            let test = GainTest::run(resamples, confidence, 0.0, replicates_of(gain, &mut drawn));
+            (test.unwrap(), drawn)
+        };
+        let borderline: fn(usize) -> f64 = |b| if b.is_multiple_of(20) { -1.0 } else { 1.0 };
+        let (test, drawn) = run(borderline);
         let (mean, lower) = full_test(borderline, resamples, confidence);
         assert_eq!(
             (test.mean, test.lower, test.resamples, drawn),
@@ -313,27 +311,11 @@ mod tests {
         );
         assert_eq!(test.rounds(resamples), "");
 
-        let far_above = |b: usize| 100.0 + (b % 7) as f64;
-        let mut drawn = 0;
-        let test = GainTest::run(
-            resamples,
-            confidence,
-            0.0,
-            replicates_of(far_above, &mut drawn),
-        )
-        .unwrap();
+        let (test, drawn) = run(|b| 100.0 + (b % 7) as f64);
         assert_eq!((test.resamples, drawn), (100, 100));
         assert!(test.lower > 0.0);
         assert_eq!(test.rounds(resamples), ", clear after 100 of 200 resamples");
-        let far_below = |b: usize| -100.0 - (b % 7) as f64;
-        let mut drawn = 0;
-        let test = GainTest::run(
-            resamples,
-            confidence,
-            0.0,
-            replicates_of(far_below, &mut drawn),
-        )
-        .unwrap();
+        let (test, drawn) = run(|b| -100.0 - (b % 7) as f64);
         assert_eq!((test.resamples, drawn), (50, 50));
         assert!(test.lower <= 0.0);
     }
