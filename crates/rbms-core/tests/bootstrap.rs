@@ -90,6 +90,11 @@ fn data(n: usize, seed: u64) -> Dataset {
     d
 }
 
+/// The MFMC index every test here matches through (range-normalised L1).
+fn index(d: &Dataset, task: &OneStep) -> MfmcIndex {
+    MfmcIndex::new(d, task, DistanceSpec::range_normalised(task.state_space())).unwrap()
+}
+
 fn config(episodes: usize) -> MfmcConfig {
     MfmcConfig {
         episodes,
@@ -106,12 +111,7 @@ fn the_percentile_interval_covers_the_true_return_at_about_its_nominal_rate() {
     let (mut covered, mut plain) = (0, 0);
     for t in 0..trials {
         let d = data(100, t);
-        let index = MfmcIndex::new(
-            &d,
-            &task,
-            DistanceSpec::range_normalised(task.state_space()),
-        )
-        .unwrap();
+        let index = index(&d, &task);
         let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
         let estimate = mfmc.estimate(&Always0).unwrap().mean_return;
         let reps = mfmc.bootstrap(&[&Always0], 200, t).unwrap();
@@ -140,12 +140,7 @@ fn a_transition_drawn_m_times_can_be_matched_m_times_and_undrawn_ones_never() {
     // that transition twice.
     let task = OneStep::new();
     let d = data(2, 1);
-    let index = MfmcIndex::new(
-        &d,
-        &task,
-        DistanceSpec::range_normalised(task.state_space()),
-    )
-    .unwrap();
+    let index = index(&d, &task);
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(2)).unwrap();
     let reps = mfmc.bootstrap(&[&Always0], 64, 5).unwrap();
     let (r0, r1) = (d.reward(0), d.reward(1));
@@ -163,12 +158,7 @@ fn a_transition_drawn_m_times_can_be_matched_m_times_and_undrawn_ones_never() {
 fn paired_replicates_of_one_policy_are_equal_and_thread_count_independent() {
     let task = OneStep::new();
     let d = data(300, 2);
-    let index = MfmcIndex::new(
-        &d,
-        &task,
-        DistanceSpec::range_normalised(task.state_space()),
-    )
-    .unwrap();
+    let index = index(&d, &task);
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
     let run = |threads| {
         rayon::ThreadPoolBuilder::new()
@@ -216,12 +206,7 @@ fn resamples_ask_a_policy_once_per_logged_state() {
             .unwrap();
         }
     }
-    let index = MfmcIndex::new(
-        &d,
-        &task,
-        DistanceSpec::range_normalised(task.state_space()),
-    )
-    .unwrap();
+    let index = index(&d, &task);
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
     let policy = Counted(Default::default());
     let (resamples, p) = (100, 10);
@@ -245,12 +230,7 @@ fn resamples_ask_a_policy_once_per_logged_state() {
 fn resamples_drawn_in_rounds_are_one_calls_resamples() {
     let task = OneStep::new();
     let d = data(300, 2);
-    let index = MfmcIndex::new(
-        &d,
-        &task,
-        DistanceSpec::range_normalised(task.state_space()),
-    )
-    .unwrap();
+    let index = index(&d, &task);
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
     let policies: [&dyn Policy; 1] = [&Always0];
     let whole = mfmc.bootstrap(&policies, 40, 9).unwrap();
