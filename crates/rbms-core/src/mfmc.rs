@@ -641,56 +641,6 @@ impl<'a> MfmcEstimator<'a> {
         estimate.map(|mut e| e.remove(0))
     }
 
-    /// [`MfmcEstimator::bootstrap`] by model-corrected MFMC, over the
-    /// resamples `resamples` (a range, so a test can draw them in rounds):
-    /// the same resamples and start states for the same `seed`, so a
-    /// policy's plain and corrected replicates are paired too.
-    pub fn bootstrap_corrected(
-        &self,
-        policies: &[&dyn Policy],
-        correction: &Correction<'_>,
-        resamples: std::ops::Range<usize>,
-        seed: u64,
-    ) -> Result<Vec<Vec<f64>>, MfmcError> {
-        let runs = episode_runs(self.data);
-        let run_of = self.run_of(&runs);
-        let count = resamples.len();
-        let draws: Vec<Resample> = resamples
-            .map(|b| self.resample(seed, b, runs.len()))
-            .collect();
-        // Every (policy, chunk of resamples) pass is independent: they run
-        // side by side (a pass's steps are serial around its batched calls,
-        // so one pass alone keeps one core busy), collected in order.
-        let passes: Vec<(usize, &[Resample])> = (0..policies.len())
-            .flat_map(|p| draws.chunks(CORRECTED_LANES).map(move |chunk| (p, chunk)))
-            .collect();
-        let chunk_means = passes
-            .into_par_iter()
-            .map(|(p, chunk)| {
-                let mut lanes: Vec<Lane<'_, '_>> = chunk
-                    .iter()
-                    .map(|(draws, starts)| Lane {
-                        matcher: self.matcher(Some(Drawn::new(draws, &run_of))),
-                        starts,
-                    })
-                    .collect();
-                let estimates = self.corrected_lanes(policies[p], correction, &mut lanes);
-                for lane in lanes {
-                    self.give_back(lane.matcher.removals);
-                }
-                Ok((
-                    p,
-                    estimates?.iter().map(|e| e.mean_return).collect::<Vec<_>>(),
-                ))
-            })
-            .collect::<Result<Vec<_>, MfmcError>>()?;
-        let mut means = vec![Vec::with_capacity(count); policies.len()];
-        for (p, chunk) in chunk_means {
-            means[p].extend(chunk);
-        }
-        Ok(means)
-    }
-
     /// Model-corrected MFMC over several estimates at once, each a `lane`
     /// with its own removal state, resample and start states. Within a
     /// step, rows are the lanes' live episodes in order; lanes match in
@@ -1004,8 +954,10 @@ impl CorrectedPass {
     }
 }
 
-/// Bootstrap resamples of a set of policies' estimates, drawn a range at
-/// a time ([`MfmcEstimator::bootstrapper`]).
+/// Bootstrap resamples of a set of policies' estimates, plain or
+/// model-corrected, drawn a range at a time
+/// ([`MfmcEstimator::bootstrapper`]); the episode table a resample is
+/// drawn over and the policies' action memos are built once for all.
 pub struct Bootstrapper<'b> {
     mfmc: &'b MfmcEstimator<'b>,
     policies: &'b [&'b dyn Policy],
@@ -1042,6 +994,52 @@ impl Bootstrapper<'_> {
         Ok((0..self.policies.len())
             .map(|k| by_resample.iter().map(|r| r[k]).collect())
             .collect())
+    }
+
+    /// [`Bootstrapper::replicates`] by model-corrected MFMC: the same
+    /// resamples and start states, so a policy's plain and corrected
+    /// replicates are paired too.
+    pub fn corrected_replicates(
+        &self,
+        correction: &Correction<'_>,
+        resamples: std::ops::Range<usize>,
+    ) -> Result<Vec<Vec<f64>>, MfmcError> {
+        let (mfmc, policies) = (self.mfmc, self.policies);
+        let count = resamples.len();
+        let draws: Vec<Resample> = resamples
+            .map(|b| mfmc.resample(self.seed, b, self.runs))
+            .collect();
+        // Every (policy, chunk of resamples) pass is independent: they run
+        // side by side (a pass's steps are serial around its batched calls,
+        // so one pass alone keeps one core busy), collected in order.
+        let passes: Vec<(usize, &[Resample])> = (0..policies.len())
+            .flat_map(|p| draws.chunks(CORRECTED_LANES).map(move |chunk| (p, chunk)))
+            .collect();
+        let chunk_means = passes
+            .into_par_iter()
+            .map(|(p, chunk)| {
+                let mut lanes: Vec<Lane<'_, '_>> = chunk
+                    .iter()
+                    .map(|(draws, starts)| Lane {
+                        matcher: mfmc.matcher(Some(Drawn::new(draws, &self.run_of))),
+                        starts,
+                    })
+                    .collect();
+                let estimates = mfmc.corrected_lanes(policies[p], correction, &mut lanes);
+                for lane in lanes {
+                    mfmc.give_back(lane.matcher.removals);
+                }
+                Ok((
+                    p,
+                    estimates?.iter().map(|e| e.mean_return).collect::<Vec<_>>(),
+                ))
+            })
+            .collect::<Result<Vec<_>, MfmcError>>()?;
+        let mut means = vec![Vec::with_capacity(count); policies.len()];
+        for (p, chunk) in chunk_means {
+            means[p].extend(chunk);
+        }
+        Ok(means)
     }
 }
 
@@ -1428,7 +1426,8 @@ mod tests {
                 .build()
                 .unwrap()
                 .install(|| {
-                    mfmc.bootstrap_corrected(&[&WithVelocity], &correction, 0..40, 3)
+                    mfmc.bootstrapper(&[&WithVelocity], 3)
+                        .corrected_replicates(&correction, 0..40)
                         .unwrap()
                 })
         };
@@ -1437,10 +1436,8 @@ mod tests {
         assert_eq!(one[0].len(), 40);
         assert!(one[0].iter().any(|&m| m != one[0][0]), "resamples differ");
         // Drawn in rounds (as a gain test draws them), the same replicates.
-        let round = |r| {
-            mfmc.bootstrap_corrected(&[&WithVelocity], &correction, r, 3)
-                .unwrap()
-        };
+        let bootstrapper = mfmc.bootstrapper(&[&WithVelocity], 3);
+        let round = |r| bootstrapper.corrected_replicates(&correction, r).unwrap();
         let mut rounds = round(0..15);
         rounds[0].extend(round(15..40).remove(0));
         assert_eq!(rounds, one);
@@ -1454,7 +1451,8 @@ mod tests {
             residuals: &single_residuals,
         };
         let replicate = single_mfmc
-            .bootstrap_corrected(&[&WithVelocity], &single_correction, 0..1, 9)
+            .bootstrapper(&[&WithVelocity], 9)
+            .corrected_replicates(&single_correction, 0..1)
             .unwrap()[0][0];
         // The resample's start states, as `resample` draws them.
         let (_, starts) = single_mfmc.resample(9, 0, 1);

@@ -3,6 +3,7 @@
 
 use super::{AcceptanceRule, Evidence, GainTest, KEEPING};
 use crate::method::{MethodError, Selection};
+use crate::mfmc::Bootstrapper;
 
 pub(super) struct Confident;
 
@@ -16,7 +17,9 @@ impl AcceptanceRule for Confident {
     }
 
     fn decide(&self, e: &Evidence<'_>, selection: &mut Selection) -> Result<(), MethodError> {
-        bootstrap_test(self.name(), e, selection).map(drop)
+        let policies = e.policies();
+        let bootstrapper = e.mfmc.bootstrapper(&policies, e.mfmc_seed);
+        bootstrap_test(self.name(), e, &bootstrapper, selection).map(drop)
     }
 }
 
@@ -28,11 +31,10 @@ impl AcceptanceRule for Confident {
 pub(super) fn bootstrap_test(
     name: &str,
     e: &Evidence<'_>,
+    bootstrapper: &Bootstrapper<'_>,
     selection: &mut Selection,
 ) -> Result<String, MethodError> {
     let (rbms, mfmc, margin) = (e.settings, e.mfmc, e.margin);
-    let policies = [e.candidate.policy, e.baseline.policy];
-    let bootstrapper = mfmc.bootstrapper(&policies, e.mfmc_seed);
     let test = GainTest::run(rbms.bootstrap, rbms.confidence, margin, |r| {
         bootstrapper.replicates(r)
     })?;

@@ -28,7 +28,11 @@ impl AcceptanceRule for Guarded {
             selection.reason = format!("{name}: {why}; {KEEPING}");
             return Ok(());
         }
-        let bound = bootstrap_test(name, e, selection)?;
+        // One bootstrapper for both tests: the same resamples, drawn over
+        // one episode table.
+        let policies = e.policies();
+        let bootstrapper = e.mfmc.bootstrapper(&policies, e.mfmc_seed);
+        let bound = bootstrap_test(name, e, &bootstrapper, selection)?;
         if !selection.accepted {
             return Ok(());
         }
@@ -42,10 +46,8 @@ impl AcceptanceRule for Guarded {
             return Ok(());
         };
         let (rbms, margin) = (e.settings, e.margin);
-        let policies = [e.candidate.policy, e.baseline.policy];
         let test = GainTest::run(rbms.bootstrap, rbms.confidence, margin, |r| {
-            e.mfmc
-                .bootstrap_corrected(&policies, correction, r, e.mfmc_seed)
+            bootstrapper.corrected_replicates(correction, r)
         })?;
         let lower = test.lower;
         selection.corrected_improvement_mean = Some(test.mean);

@@ -156,6 +156,13 @@ pub(crate) struct Evidence<'a> {
     pub mfmc_seed: u64,
 }
 
+impl<'a> Evidence<'a> {
+    /// The two policies a paired test compares, candidate first.
+    pub fn policies(&self) -> [&'a dyn Policy; 2] {
+        [self.candidate.policy, self.baseline.policy]
+    }
+}
+
 /// How RBMS decides whether its search's best point replaces ML's fit.
 pub(crate) trait AcceptanceRule: Sync {
     /// The name on the command line, in settings and in reports.
