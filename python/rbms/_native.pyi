@@ -640,8 +640,9 @@ def fit_methods(
     **settings: Unpack[FitSettings],
 ) -> Dict[str, Fit]:
     """Fit each of ``methods`` on ``data`` with one ``seed`` and one set of
-    keyword settings: a dict from each method's canonical name to its
-    :class:`Fit`, each the one :func:`fit` gives. The work the methods share
+    keyword settings: a dict from each method, by the name given (an alias
+    too; :attr:`Fit.method` is the canonical name), to its :class:`Fit`,
+    each the one :func:`fit` gives. The work the methods share
     is done once: ML's fit (ML itself, RBMS's start and baseline, policy
     search's baseline), MFMC's index of the data, and RBMS's search
     (``rbms`` and ``rbms-safe`` judge the same one), so

@@ -148,6 +148,109 @@ def test_bad_custom_task_is_rejected():
         rbms.Domain.custom(task, PointMass(), grid=[21, 21])
 
 
+def test_a_low_or_high_of_the_wrong_length_is_blamed():
+    """low or high with another length than state_names is a ValueError
+    naming that field, not the grid (whose length is right)."""
+    for field in ("low", "high"):
+        task = point_task()
+        setattr(task, field, [-1.0])
+        with pytest.raises(rbms.CallbackError, match=rf"task\.{field} has 1 entries, one per state name \(2\)"):
+            rbms.Domain.custom(task, PointMass(), grid=[21, 21])
+
+
+@pytest.mark.parametrize("values", [[1.0, 1.0], [1.0, -1.0], [-1.0, 0.0, 0.0]])
+def test_action_values_must_be_strictly_increasing(values):
+    """Repeated or unordered action values are a CallbackError naming
+    task.action_values: two actions of one value would be one action to
+    data given by value."""
+    task = point_task()
+    task.action_values = values
+    with pytest.raises(rbms.CallbackError, match=r"task\.action_values must be strictly increasing"):
+        rbms.Domain.custom(task, PointMass(), grid=[21, 21])
+
+
+def test_a_non_finite_action_value_names_the_field():
+    """A NaN action value is a CallbackError naming task.action_values."""
+    task = point_task()
+    task.action_values = [float("nan"), 1.0]
+    with pytest.raises(rbms.CallbackError, match=r"task\.action_values holds a non-finite value NaN"):
+        rbms.Domain.custom(task, PointMass(), grid=[21, 21])
+
+
+@pytest.mark.parametrize(
+    "names, needle",
+    [
+        (["", "v"], r"state_names\[0\] = \"\" is empty"),
+        (["x", "x"], r"`x` names both dimension 0 and dimension 1"),
+        (["x,y", "v"], r"state_names\[0\] = \"x,y\" holds ','"),
+        (["x", 'v"'], r"state_names\[1\] = .* holds '\"'"),
+        (["x\nz", "v"], r"state_names\[0\] = .* holds '\\n'"),
+        (["x", "v\r"], r"state_names\[1\] = .* holds '\\r'"),
+        ([" x", "v"], r"state_names\[0\] = .* whitespace"),
+        ([], r"state_names is empty"),
+    ],
+)
+def test_a_state_name_the_dataset_file_cannot_hold_is_rejected(names, needle):
+    """State names are the dataset file's column names: an empty, repeated
+    or untrimmed name, or one holding a comma, a double quote or a line
+    break, is a CallbackError naming it when the task is built, not a
+    file that to_csv writes and from_csv cannot read."""
+    task = point_task()
+    task.state_names = names
+    with pytest.raises(rbms.CallbackError, match=needle):
+        rbms.Domain.custom(task, PointMass(), grid=[21, 21])
+
+
+def test_every_accepted_state_name_survives_the_dataset_file(tmp_path):
+    """Names with spaces inside, dots and non-ASCII letters are accepted,
+    and a dataset written with them reads back the same."""
+    task = point_task()
+    task.state_names = ["position x", "vélocité.v"]
+    d = rbms.Domain.custom(task, PointMass(), grid=[21, 21], true_step=point_true_step_ok)
+    data = d.collect(2, seed=0)
+    data.to_csv(tmp_path / "names.csv", d)
+    assert_arrays_equal(rbms.Dataset.from_csv(tmp_path / "names.csv", d).to_arrays(), data.to_arrays())
+
+
+def point_true_step_ok(state, action_value, rng):
+    """The point mass's true step without noise."""
+    v = np.clip(state[1] + TRUE_GAIN * action_value * 0.1, -1.0, 1.0)
+    return np.array([state[0] + v * 0.1, v])
+
+
+@pytest.mark.parametrize("horizon", [0, -5, 2**70])
+def test_a_horizon_out_of_range_names_task_horizon(horizon):
+    """A horizon below 1 or beyond every count is a CallbackError naming
+    task.horizon and its range, not an OverflowError."""
+    task = point_task()
+    task.horizon = horizon
+    with pytest.raises(rbms.CallbackError, match=r"`task\.horizon` must be an integer from 1 to"):
+        rbms.Domain.custom(task, PointMass(), grid=[21, 21])
+
+
+def test_a_negative_grid_count_names_its_entry():
+    """A negative grid point count is a SettingsError naming grid[i]."""
+    with pytest.raises(rbms.SettingsError, match=r"`grid\[1\]` must be an integer from 0 to"):
+        rbms.Domain.custom(point_task(), PointMass(), grid=[21, -3])
+
+
+class TwoGains(PointMass):
+    """The point mass with its gain listed twice."""
+
+    name = "two-gains"
+    params = [rbms.Param("gain", 0.1, 3.0), rbms.Param("gain", 0.1, 3.0)]
+
+
+def test_a_parameter_name_given_twice_is_rejected():
+    """Two parameters of one name are a CallbackError naming it when the
+    domain is built: fits and model files hold parameters by name, so one
+    would be lost and a saved fit reload as another model."""
+    with pytest.raises(rbms.CallbackError, match=r"`gain` names both params\[0\] and params\[1\]"):
+        rbms.Domain.custom(point_task(), TwoGains(), grid=[21, 21])
+    with pytest.raises(rbms.CallbackError, match="two-gains"):
+        rbms.Domain("mountain-car", model_class=TwoGains())
+
+
 def test_start_states_of_the_wrong_width_are_rejected():
     """start_states must have shape (M, d): a (2, 3) array for a 2-D task
     is a ValueError naming start_states, not three 2-D start states read

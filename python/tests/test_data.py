@@ -259,6 +259,33 @@ def test_indices_with_a_domain_still_read_with_a_deprecation_warning():
     np.testing.assert_array_equal(data.to_arrays()["actions"], [1, 2, 1])
 
 
+def test_from_episodes_warns_in_its_own_name():
+    """The deprecation warning of indices given with domain= names the
+    constructor called, Dataset.from_episodes, and what to pass instead."""
+    rig = _rig()
+    t = _transitions(np.array([0, 1, 2, 1]))
+    episode = dict(observations=np.vstack([t["observations"], t["next_observations"][-1:]]),
+                   actions=t["actions"], rewards=t["rewards"],
+                   terminations=t["terminated"], truncations=t["truncated"])
+    with pytest.warns(DeprecationWarning, match=r"^Dataset\.from_episodes: .*pass indices without domain=") as caught:
+        rbms.Dataset.from_episodes([episode], domain=rig)
+    assert not any("from_arrays" in str(w.message) for w in caught)
+
+
+def test_from_episodes_of_one_episode_asks_for_a_list(car_data):
+    """One episode (a mapping) given where an iterable of episodes is
+    expected is a DataError saying so, not "episode 0 has no
+    observations" from iterating its keys."""
+    a = car_data.to_arrays()
+    first = a["episode_ids"] == 0
+    episode = dict(observations=np.vstack([a["observations"][first], a["next_observations"][first][-1:]]),
+                   actions=a["actions"][first], rewards=a["rewards"][first],
+                   terminations=a["terminated"][first], truncations=a["truncated"][first])
+    with pytest.raises(rbms.DataError, match=r"expected an iterable of episodes .* pass \[episode\]"):
+        rbms.Dataset.from_episodes(episode)
+    assert len(rbms.Dataset.from_episodes([episode])) == first.sum()
+
+
 def test_dataset_of_other_dimension_is_rejected(car):
     """A dataset whose states have another dimension than the domain's is a
     ValueError when fitting, not a silent reshape."""

@@ -26,7 +26,7 @@ def test_mfmc_episodes_is_episodes_p_with_a_warning(car, car_data):
 
 def test_compare_episodes_is_episodes_p_with_a_warning(car, car_data):
     """``compare(episodes=3)`` warns and compares as ``episodes_p=3``."""
-    args = dict(bootstrap=5, on_exhausted="pessimistic", seed=1)
+    args = dict(bootstrap=40, on_exhausted="pessimistic", seed=1)
     new = rbms.compare(car, car_data, "true", "true", episodes_p=3, **args)
     with pytest.warns(DeprecationWarning, match="episodes_p="):
         old = rbms.compare(car, car_data, "true", "true", episodes=3, **args)

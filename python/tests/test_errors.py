@@ -229,6 +229,51 @@ def test_bad_domain_setting_names_the_key(domain, settings, key):
         rbms.Domain(domain, **settings)
 
 
+#: Integer arguments and settings out of range: each call, the name it
+#: must give, and the range it must state ("from 0 to" the type's largest).
+_OUT_OF_RANGE = [
+    (lambda car, data: car.evaluate("true", rollouts=-1), "rollouts"),
+    (lambda car, data: car.evaluate("true", seed=2**64), "seed"),
+    (lambda car, data: car.collect(-1), "episodes"),
+    (lambda car, data: car.collect(2, seed=-1), "seed"),
+    (lambda car, data: rbms.fit(car, data, seed=-1), "seed"),
+    (lambda car, data: rbms.fit_methods(car, data, ["ml"], seed=-1), "seed"),
+    (lambda car, data: rbms.mfmc(car, data, "true", bootstrap=-1), "bootstrap"),
+    (lambda car, data: rbms.mfmc(car, data, "true", seed=-1), "seed"),
+    (lambda car, data: rbms.mfmc(car, data, "true", episodes_p=10**40), "episodes_p"),
+    (lambda car, data: rbms.compare(car, data, "true", "true", bootstrap=-1), "bootstrap"),
+    (lambda car, data: rbms.sensitivity(car, data, draws=-2), "draws"),
+    (lambda car, data: car.simulation().reset(-1), "seed"),
+]
+
+
+@pytest.mark.parametrize("call, name", _OUT_OF_RANGE)
+def test_an_integer_argument_out_of_range_names_itself_and_its_range(car, car_data, call, name):
+    """A negative or oversized int for a count or a seed is a SettingsError
+    (a ValueError) naming the argument and the range it must lie in, not
+    an OverflowError naming nothing."""
+    with pytest.raises(rbms.SettingsError, match=rf"`{name}` must be an integer from [01] to \d+, got -?\d+"):
+        call(car, car_data)
+
+
+@pytest.mark.parametrize("call, key", [
+    (lambda car, data: rbms.fit(car, data, method="ml", budget=10**30), "budget"),
+    (lambda car, data: rbms.Domain("mountain-car", horizon=2**70), "horizon"),
+])
+def test_an_oversized_integer_setting_names_the_key(car, car_data, call, key):
+    """An integer setting beyond every integer type is a SettingsError
+    naming the key, not an OverflowError."""
+    with pytest.raises(rbms.SettingsError, match=rf"`{key}` must be an integer from"):
+        call(car, car_data)
+
+
+def test_collect_needs_at_least_one_episode(car):
+    """collect(0) is a SettingsError naming episodes, as the command line
+    refuses --episodes 0, rather than an empty dataset."""
+    with pytest.raises(rbms.SettingsError, match=r"`episodes` must be an integer from 1 to"):
+        car.collect(0)
+
+
 def test_unknown_domain_lists_the_known_ones():
     """An unknown domain name is a SettingsError listing the built-in ones."""
     with pytest.raises(rbms.SettingsError, match="mountain-car"):

@@ -294,7 +294,7 @@ def test_mfmc_exhaustion_rules(car):
 
 
 def test_fit_methods_gives_each_fit_and_shares_the_ml_fit(car_data):
-    """fit_methods returns, by canonical name, the same fits as separate
+    """fit_methods returns, by the names given, the same fits as separate
     fit calls (parameters and reports), and does the shared work once: with
     a numpy class, ML and RBMS together ask predict for fewer rows than the
     two fits alone, by exactly one ML fit (RBMS starts from ML's fit)."""
@@ -324,3 +324,12 @@ def test_fit_methods_gives_each_fit_and_shares_the_ml_fit(car_data):
         rbms.fit_methods(shared_domain, car_data, ["rbms-ps", "policy-search"])
     with pytest.raises(rbms.SettingsError, match="learns nothing"):
         rbms.fit_methods(shared_domain, car_data, ["ml", "true-model"])
+
+
+def test_fit_methods_keys_are_the_names_given(car, car_data):
+    """fit_methods' dict is keyed by the names as given, aliases too, so
+    fits["tabular"] finds the fit asked for as "tabular"; each Fit still
+    says its canonical method."""
+    fits = rbms.fit_methods(car, car_data, ["tabular", "ml"])
+    assert list(fits) == ["tabular", "ml"]
+    assert fits["tabular"].method == "ml-tabular" and fits["ml"].method == "ml"

@@ -78,7 +78,11 @@ def raise_oops(theta, states):
         (lambda t, s: np.full(len(s), 0.5), rbms.CallbackError, "integer array"),
         # One action too many for the states asked about.
         (lambda t, s: np.zeros(len(s) + 1, dtype=int), rbms.CallbackError, "integer array of shape ("),
-        (lambda t, s: np.full(len(s), 7), rbms.CallbackError, "outside 0..2"),
+        (lambda t, s: np.full(len(s), 7), rbms.CallbackError, "returned 7, not an action index 0 to 1"),
+        (lambda t, s: np.full(len(s), -1), rbms.CallbackError, "returned -1, not an action index 0 to 1"),
+        # A uint64 beyond int64 is shown as returned, not wrapped negative.
+        (lambda t, s: np.full(len(s), 2**63, dtype=np.uint64), rbms.CallbackError,
+         "returned 9223372036854775808, not an action index 0 to 1"),
         (raise_oops, Oops, "from the user's act"),
     ],
 )

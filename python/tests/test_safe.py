@@ -36,7 +36,7 @@ def test_compare_of_a_policy_with_itself_is_exactly_zero(car, car_data):
     """Paired replicates share resamples and start states: a policy against
     itself differs by nothing, in every replicate."""
     ml = rbms.fit(car, car_data, method="ml")
-    c = rbms.compare(car, car_data, ml, ml, bootstrap=30, on_exhausted="pessimistic")
+    c = rbms.compare(car, car_data, ml, ml, bootstrap=40, on_exhausted="pessimistic")
     assert c.difference == 0.0
     assert c.difference_interval == (0.0, 0.0)
     assert c.first.mean == c.second.mean
@@ -48,7 +48,7 @@ def test_compare_sees_the_true_model_beat_ml_with_the_rock(car):
     positive (with 30 episodes the data cannot tell)."""
     data = car.collect(300, seed=1)
     ml = rbms.fit(car, data, method="ml")
-    c = rbms.compare(car, data, "true", ml, bootstrap=30, on_exhausted="pessimistic")
+    c = rbms.compare(car, data, "true", ml, bootstrap=40, on_exhausted="pessimistic")
     assert c.difference_interval[0] > 0, c
 
 

@@ -39,6 +39,9 @@ def test_arrays_and_summaries_describe_the_same_draws(car, car_data):
     assert column["above_ml"] == int(np.sum(true > s.ml["true_return"]["mean"]))
     assert s.return_range == (-500.0, 0.0)
     assert s.errors == [None] * 8
+    # A threshold no score can be compared with is refused, by name.
+    with pytest.raises(rbms.SettingsError, match="threshold"):
+        s.column("true", threshold=float("nan"))
 
 
 def test_policy_draws_without_data_score_on_the_true_system_only(car):

@@ -494,7 +494,7 @@ pub struct SensitivityArgs {
     pub settings: SensitivityFlags,
     /// Also report the fraction of draws whose return is at least this
     /// (e.g. 400 for a cart-pole that stays up; returns may be negative).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, value_parser = finite)]
     pub threshold: Option<f64>,
     /// Seed of the draws, ML's fit, the MFMC start states and the rollouts.
     #[arg(long, default_value_t = 1)]

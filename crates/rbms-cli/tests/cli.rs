@@ -713,6 +713,20 @@ fn error_causes_are_not_repeated() {
     edit_model(d, "oob.json", |m| m["parameters"]["theta1"] = 0.5.into());
     let line = fails(d, &["evaluate", "--model", "oob.json"], &["oob.json"]);
     assert_no_repeated_cause(&line);
+    let line = fails(
+        d,
+        &[
+            "collect",
+            "--set",
+            "rock=-1",
+            "--episodes",
+            "1",
+            "--out",
+            "x.csv",
+        ],
+        &["rock", ">= 0"],
+    );
+    assert_no_repeated_cause(&line);
     std::fs::write(d.join("bad-utf8.csv"), b"\xff\xfe,x\n").unwrap();
     let line = fails(
         d,
@@ -775,6 +789,17 @@ fn evaluate_rejects_bad_model_files() {
         m["parameters"]["theta1"] = 0.5.into()
     });
     evaluate_fails(d, "outside.json", &["`theta1`", "0.5", "[-0.03, 0]"]);
+
+    // Two values for one parameter (serde_json alone would keep the last).
+    let text = String::from_utf8(read(d, "model.json")).unwrap();
+    let twice = text.replacen(
+        "\"parameters\": {",
+        "\"parameters\": {\n    \"theta1\": -0.001,",
+        1,
+    );
+    assert_ne!(twice, text, "the edit applies");
+    write(d, "twice.json", &twice);
+    evaluate_fails(d, "twice.json", &["duplicate key `theta1`", "line"]);
 
     edit_model(d, "class.json", |m| m["model_class"] = "linear".into());
     evaluate_fails(d, "class.json", &["`linear`", "`standard-mountain-car`"]);
@@ -1414,6 +1439,69 @@ fn tabular_models_fit_evaluate_and_detect_changed_data() {
         ]),
     ));
     assert!(e["mean_return"].as_f64().unwrap() >= -200.0);
+    // A model in a folder of its own finds its data from any working
+    // directory: the data path is recorded relative to the model's folder.
+    std::fs::create_dir(d.join("models")).unwrap();
+    ok(
+        d,
+        &small_args(vec![
+            "fit",
+            "--data",
+            "data.csv",
+            "--method",
+            "tabular",
+            "--out",
+            "models/tab.json",
+        ]),
+    );
+    let recorded: Value = serde_json::from_slice(&read(d, "models/tab.json")).unwrap();
+    assert_eq!(
+        recorded["data"]["path"],
+        d.canonicalize().unwrap().join("data.csv").to_str().unwrap()
+    );
+    let elsewhere = tempdir();
+    let model = d.join("models/tab.json");
+    let moved = json(&ok(
+        elsewhere.path(),
+        &small_args(vec![
+            "evaluate",
+            "--model",
+            model.to_str().unwrap(),
+            "--rollouts",
+            "3",
+            "--json",
+        ]),
+    ));
+    assert_eq!(moved["mean_return"], e["mean_return"]);
+    // Data under the model's folder are recorded relative to it.
+    std::fs::copy(d.join("data.csv"), d.join("models/data.csv")).unwrap();
+    ok(
+        d,
+        &small_args(vec![
+            "fit",
+            "--data",
+            "models/data.csv",
+            "--method",
+            "tabular",
+            "--out",
+            "models/t.json",
+        ]),
+    );
+    let recorded: Value = serde_json::from_slice(&read(d, "models/t.json")).unwrap();
+    assert_eq!(recorded["data"]["path"], "data.csv");
+    let model = d.join("models/t.json");
+    let args = [
+        "evaluate",
+        "--model",
+        model.to_str().unwrap(),
+        "--rollouts",
+        "3",
+        "--json",
+    ];
+    assert_eq!(
+        json(&ok(elsewhere.path(), &small_args(args.to_vec())))["mean_return"],
+        e["mean_return"]
+    );
     // Changing the dataset invalidates the model, loudly.
     ok(
         d,

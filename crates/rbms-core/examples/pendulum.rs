@@ -400,7 +400,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     let simulator = domain
         .simulator()
         .expect("the pendulum domain always has a simulator");
-    let data = simulator.collect(EPISODES, SEED);
+    let data = simulator.collect(EPISODES, SEED)?;
     let slow = (0..data.len())
         .filter(|&i| data.state(i)[1].abs() < 1.0)
         .count();

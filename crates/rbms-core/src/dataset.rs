@@ -36,6 +36,19 @@ pub enum DatasetError {
         /// The dataset's action count.
         actions: usize,
     },
+    /// A transition of an episode follows that episode's terminal one.
+    #[error(
+        "transition {index}: episode {episode} goes on after its terminal transition \
+         (`terminated` is 1 on its previous step, {step})"
+    )]
+    AfterTerminal {
+        /// Position of the rejected transition.
+        index: usize,
+        /// The episode id.
+        episode: u32,
+        /// The step of the terminal transition before it.
+        step: u32,
+    },
     /// An operation that needs data got none (see
     /// [`Dataset::require_nonempty`]).
     #[error("the dataset has no transitions")]
@@ -65,15 +78,25 @@ pub struct Transition<'a> {
 }
 
 /// Check one transition for a dataset of `dim`-dimensional states and
-/// `actions` actions, where it would be transition `index`: dimensions,
-/// finite values and the action's range (what [`Dataset::push`] checks, for
-/// readers that stream transitions elsewhere).
+/// `actions` actions, where it would be transition `index` after
+/// `previous` (none for the first): dimensions, finite values, the
+/// action's range, and that it does not continue an episode past its
+/// terminal transition (what [`Dataset::push`] checks, for readers that
+/// stream transitions elsewhere).
 pub fn check_transition(
     dim: usize,
     actions: usize,
     index: usize,
+    previous: Option<&Transition<'_>>,
     t: &Transition<'_>,
 ) -> Result<(), DatasetError> {
+    if let Some(p) = previous.filter(|p| p.terminated && p.episode == t.episode) {
+        return Err(DatasetError::AfterTerminal {
+            index,
+            episode: t.episode,
+            step: p.step,
+        });
+    }
     for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
         if s.len() != dim {
             return Err(DatasetError::Dimension {
@@ -170,7 +193,8 @@ impl Dataset {
     /// Append one transition after validating it ([`check_transition`]);
     /// on error nothing is added.
     pub fn push(&mut self, t: Transition<'_>) -> Result<(), DatasetError> {
-        check_transition(self.dim, self.actions, self.len(), &t)?;
+        let previous = self.len().checked_sub(1).map(|i| self.get(i));
+        check_transition(self.dim, self.actions, self.len(), previous.as_ref(), &t)?;
         self.episode.push(t.episode);
         self.step.push(t.step);
         self.states.extend_from_slice(t.state);

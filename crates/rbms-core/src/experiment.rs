@@ -52,7 +52,7 @@ pub fn training_data(
     episodes: usize,
     seed: u64,
 ) -> Result<Dataset, MethodError> {
-    Ok(method::simulator(domain, "collect training data from")?.collect(episodes, seed))
+    Ok(method::simulator(domain, "collect training data from")?.collect(episodes, seed)?)
 }
 
 /// Run `method` on the learner's data (drawn with `seed`) and score it.

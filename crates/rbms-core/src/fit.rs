@@ -676,7 +676,7 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let data = d.simulator().unwrap().collect(episodes, seed);
+        let data = d.simulator().unwrap().collect(episodes, seed).unwrap();
         (d, data)
     }
 

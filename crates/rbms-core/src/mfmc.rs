@@ -1261,6 +1261,17 @@ fn episode_runs(data: &Dataset) -> Vec<std::ops::Range<usize>> {
     runs
 }
 
+/// MFMC's bias bound `C alpha_pT` for a Lipschitz constant `C >= 0`: 0
+/// when `C = 0` (a return that does not vary with the state has no bias to
+/// bound), even where the data are too sparse for `alpha_pT` to be finite.
+pub fn bias_bound(lipschitz: f64, alpha_pt: f64) -> f64 {
+    if lipschitz == 0.0 {
+        0.0
+    } else {
+        lipschitz * alpha_pt
+    }
+}
+
 /// The `k`-sparsity `alpha_k(D)` of a dataset (Fonteneau et al.): the
 /// largest, over the state-action box, distance from a point to its `k`-th
 /// nearest sample. Estimated as the maximum over `probes` random points of
@@ -1322,6 +1333,15 @@ pub fn sparsity(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// With `C = 0` the bound is 0 even on data too sparse for a finite
+    /// `alpha_pT` (not `0 x inf`, which is NaN); otherwise it is `C alpha`.
+    #[test]
+    fn a_zero_lipschitz_constant_bounds_the_bias_by_zero() {
+        assert_eq!(bias_bound(0.0, f64::INFINITY), 0.0);
+        assert_eq!(bias_bound(2.0, 0.25), 0.5);
+        assert_eq!(bias_bound(2.0, f64::INFINITY), f64::INFINITY);
+    }
     use crate::dataset::Transition;
     use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
     use crate::Domain;
@@ -1346,7 +1366,7 @@ mod tests {
         let task = d.task();
         let simulator = d.simulator().unwrap();
         let truth = simulator.true_dynamics.unwrap();
-        let data = simulator.collect(200, 5);
+        let data = simulator.collect(200, 5).unwrap();
         let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
         let mfmc = MfmcEstimator::new(
             task,
@@ -1370,14 +1390,17 @@ mod tests {
         let rollouts: Vec<f64> = mfmc
             .starts()
             .iter()
-            .map(|start| {
+            .enumerate()
+            .map(|(i, start)| {
                 crate::rollout::run_episode(
                     simulator.system,
+                    i,
                     start,
                     &mut rng,
                     |s, _| WithVelocity.act(s),
                     |_, _, _, _, _, _, _| {},
                 )
+                .unwrap()
                 .ret
             })
             .collect();
@@ -1401,7 +1424,7 @@ mod tests {
     fn corrected_bootstrap_is_thread_count_independent_and_matches_the_plain_estimate_path() {
         let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
         let task = d.task();
-        let data = d.simulator().unwrap().collect(60, 2);
+        let data = d.simulator().unwrap().collect(60, 2).unwrap();
         let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
         let config = MfmcConfig {
             episodes: 5,
@@ -1476,7 +1499,7 @@ mod tests {
     fn bootstrap_replicates_equal_mfmc_on_the_materialised_resamples() {
         let d = MountainCarDomain::new(MountainCarConfig::default()).unwrap();
         let task = d.task();
-        let data = d.simulator().unwrap().collect(40, 3);
+        let data = d.simulator().unwrap().collect(40, 3).unwrap();
         let config = MfmcConfig {
             episodes: 6,
             on_exhausted: Exhaustion::Pessimistic,

@@ -13,6 +13,56 @@ use crate::rng::{rng_for, SimRng, Stream};
 use crate::stats::mean_and_standard_error;
 use crate::task::{Policy, TrueSystem};
 
+/// Why episodes on a true system could not be run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RolloutError {
+    /// The system left the finite numbers (a setting that makes its
+    /// simulation unstable, typically a time step or a force too large).
+    #[error(
+        "the true system diverged: in episode {episode}, {at} has `{field}` = {value}; \
+         its settings make the simulation unstable"
+    )]
+    Diverged {
+        /// The episode, in collection or rollout order.
+        episode: usize,
+        /// "the start state", "the state after step t" or "step t".
+        at: String,
+        /// The state component's name, or `reward`.
+        field: String,
+        /// Its non-finite value.
+        value: f64,
+    },
+    /// Every episode ended before its first step.
+    #[error("the {episodes} episodes collected hold no transition: every start state is terminal")]
+    NoTransitions {
+        /// The episodes asked for.
+        episodes: usize,
+    },
+}
+
+/// The first non-finite component of state `s` of `episode`, `steps`
+/// steps in, as an error.
+fn check_finite(
+    system: &dyn TrueSystem,
+    s: &[f64],
+    episode: usize,
+    steps: usize,
+) -> Result<(), RolloutError> {
+    let Some(d) = s.iter().position(|v| !v.is_finite()) else {
+        return Ok(());
+    };
+    Err(RolloutError::Diverged {
+        episode,
+        at: if steps == 0 {
+            "the start state".to_string()
+        } else {
+            format!("the state after step {}", steps - 1)
+        },
+        field: system.task().state_space().names[d].clone(),
+        value: s[d],
+    })
+}
+
 /// A start-state distribution (the task's evaluation start, or a domain's
 /// training start).
 ///
@@ -82,7 +132,7 @@ pub trait StartDistribution: Send + Sync {
 ///     fn act(&self, episode: &[f64], _s: &[f64], _rng: &mut SimRng) -> usize { episode[0] as usize }
 /// }
 /// let line = Line { space: StateSpace::new(&["x"], &[-10.0], &[10.0]), actions: ActionSet::new(vec![-1.0, 1.0]) };
-/// let data = collect(&line, &line, &Committed, 20, 5);
+/// let data = collect(&line, &line, &Committed, 20, 5).unwrap();
 /// assert_eq!((data.len(), data.episode_count()), (200, 20));
 /// // The settings reach every `act` of their episode: one action per episode.
 /// let first: Vec<usize> = data.iter().filter(|t| t.step == 0).map(|t| t.action).collect();
@@ -124,18 +174,21 @@ pub struct EpisodeSummary {
     pub terminated: bool,
 }
 
-/// Run one episode from `start` for at most the task's horizon, calling
-/// `record` for every step. The reward of a step is `R(s)` of the state the
-/// step leaves; an episode stops at a terminal state.
+/// Run episode `episode` from `start` for at most the task's horizon,
+/// calling `record` for every step. The reward of a step is `R(s)` of the
+/// state the step leaves; an episode stops at a terminal state. A
+/// non-finite state (the start's or a step's) ends it with an error.
 pub fn run_episode(
     system: &dyn TrueSystem,
+    episode: usize,
     start: &[f64],
     rng: &mut SimRng,
     mut act: impl FnMut(&[f64], &mut SimRng) -> usize,
     mut record: impl FnMut(usize, &[f64], usize, f64, &[f64], bool, bool),
-) -> EpisodeSummary {
+) -> Result<EpisodeSummary, RolloutError> {
     let task = system.task();
     let horizon = task.horizon();
+    check_finite(system, start, episode, 0)?;
     let mut s = start.to_vec();
     let mut next = vec![0.0; s.len()];
     let mut hidden = vec![0.0; system.hidden_dim()];
@@ -143,15 +196,24 @@ pub fn run_episode(
     let mut ret = 0.0;
     for t in 0..horizon {
         if task.is_terminal(&s) {
-            return EpisodeSummary {
+            return Ok(EpisodeSummary {
                 ret,
                 steps: t,
                 terminated: true,
-            };
+            });
         }
         let a = act(&s, rng);
         let r = task.reward(&s);
+        if !r.is_finite() {
+            return Err(RolloutError::Diverged {
+                episode,
+                at: format!("step {t}"),
+                field: "reward".to_string(),
+                value: r,
+            });
+        }
         system.step(&s, &mut hidden, a, rng, &mut next);
+        check_finite(system, &next, episode, t + 1)?;
         ret += r;
         let terminated = task.is_terminal(&next);
         record(
@@ -165,18 +227,18 @@ pub fn run_episode(
         );
         std::mem::swap(&mut s, &mut next);
         if terminated {
-            return EpisodeSummary {
+            return Ok(EpisodeSummary {
                 ret,
                 steps: t + 1,
                 terminated: true,
-            };
+            });
         }
     }
-    EpisodeSummary {
+    Ok(EpisodeSummary {
         ret,
         steps: horizon,
         terminated: false,
-    }
+    })
 }
 
 /// `episode(i)` for `i` in `0..n`, in index order: in parallel when the
@@ -201,10 +263,10 @@ pub fn collect(
     behaviour: &dyn BehaviourPolicy,
     episodes: usize,
     seed: u64,
-) -> Dataset {
+) -> Result<Dataset, RolloutError> {
     let task = system.task();
     let (dim, actions) = (task.state_dim(), task.actions().len());
-    let parts: Vec<Dataset> = in_rollout_order(system, episodes, |e| {
+    let parts = in_rollout_order(system, episodes, |e| {
         let mut rng = rng_for(seed, Stream::Data, e as u64);
         let mut s0 = vec![0.0; dim];
         starts.sample(&mut rng, &mut s0);
@@ -212,6 +274,7 @@ pub fn collect(
         let mut part = Dataset::new(dim, actions);
         run_episode(
             system,
+            e,
             &s0,
             &mut rng,
             |s, rng| behaviour.act(&settings, s, rng),
@@ -226,16 +289,19 @@ pub fn collect(
                     terminated,
                     truncated,
                 })
-                .expect("simulators produce finite states");
+                .expect("run_episode passes finite states only");
             },
-        );
-        part
+        )?;
+        Ok(part)
     });
     let mut data = Dataset::new(dim, actions);
-    for p in &parts {
-        data.extend(p);
+    for p in parts {
+        data.extend(&p?);
     }
-    data
+    if data.is_empty() && episodes > 0 {
+        return Err(RolloutError::NoTransitions { episodes });
+    }
+    Ok(data)
 }
 
 /// True-system performance of a policy.
@@ -264,26 +330,166 @@ pub fn evaluate(
     policy: &dyn Policy,
     rollouts: usize,
     seed: u64,
-) -> Evaluation {
+) -> Result<Evaluation, RolloutError> {
     let task = system.task();
     let dim = task.state_dim();
-    let episodes: Vec<EpisodeSummary> = in_rollout_order(system, rollouts, |i| {
+    let episodes = in_rollout_order(system, rollouts, |i| {
         let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
         let mut s0 = vec![0.0; dim];
         task.sample_start(&mut rng, &mut s0);
         run_episode(
             system,
+            i,
             &s0,
             &mut rng,
             |s, _| policy.act(s),
             |_, _, _, _, _, _, _| {},
         )
-    });
+    })
+    .into_iter()
+    .collect::<Result<Vec<EpisodeSummary>, RolloutError>>()?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
     let (mean_return, standard_error) = mean_and_standard_error(&returns);
-    Evaluation {
+    Ok(Evaluation {
         mean_return,
         standard_error,
         episodes,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::{ActionSet, StateSpace, Task};
+
+    /// `x' = 10 x`: finite for a few steps from `x = 1`, then past
+    /// `f64::MAX` (its reward is `x`, so the reward is the first to go when
+    /// `start` is already infinite).
+    struct Blowup {
+        space: StateSpace,
+        actions: ActionSet,
+        start: f64,
+    }
+
+    impl Task for Blowup {
+        fn state_space(&self) -> &StateSpace {
+            &self.space
+        }
+        fn actions(&self) -> &ActionSet {
+            &self.actions
+        }
+        fn reward(&self, s: &[f64]) -> f64 {
+            s[0]
+        }
+        fn reward_bounds(&self) -> (f64, f64) {
+            (0.0, 1.0)
+        }
+        fn is_terminal(&self, _s: &[f64]) -> bool {
+            false
+        }
+        fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
+            s[0] = self.start;
+        }
+        fn horizon(&self) -> usize {
+            400
+        }
+    }
+
+    impl TrueSystem for Blowup {
+        fn task(&self) -> &dyn Task {
+            self
+        }
+        fn step(&self, s: &[f64], _h: &mut [f64], _a: usize, _r: &mut SimRng, next: &mut [f64]) {
+            next[0] = 10.0 * s[0];
+        }
+    }
+
+    impl StartDistribution for Blowup {
+        fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
+            self.sample_start(rng, s)
+        }
+    }
+
+    fn blowup(start: f64) -> Blowup {
+        Blowup {
+            space: StateSpace::new(&["height"], &[0.0], &[1.0]),
+            actions: ActionSet::new(vec![0.0, 1.0]),
+            start,
+        }
+    }
+
+    /// A system that leaves the finite numbers is an error naming the
+    /// episode, the step and the state component, for collecting and for
+    /// scoring alike (never a panic, never a return computed from inf).
+    #[test]
+    fn a_diverging_system_is_an_error_naming_where() {
+        let system = blowup(1.0);
+        let uniform = UniformRandom { actions: 2 };
+        // 10^308 is finite, 10^309 is not: the state after step 308.
+        let expected = RolloutError::Diverged {
+            episode: 0,
+            at: "the state after step 308".into(),
+            field: "height".into(),
+            value: f64::INFINITY,
+        };
+        let err = collect(&system, &system, &uniform, 3, 1).unwrap_err();
+        assert_eq!(err, expected);
+        let text = err.to_string();
+        assert!(
+            text.contains("episode 0") && text.contains("`height` = inf"),
+            "{text}"
+        );
+        struct Idle;
+        impl Policy for Idle {
+            fn act(&self, _s: &[f64]) -> usize {
+                0
+            }
+        }
+        assert_eq!(evaluate(&system, &Idle, 2, 1).unwrap_err(), expected);
+        let at_start = evaluate(&blowup(f64::NAN), &Idle, 1, 1).unwrap_err();
+        assert!(
+            matches!(at_start, RolloutError::Diverged { ref at, .. } if at == "the start state")
+        );
+        // Starts that are all terminal collect nothing: said, not returned.
+        struct Done(Blowup);
+        impl Task for Done {
+            fn state_space(&self) -> &StateSpace {
+                self.0.state_space()
+            }
+            fn actions(&self) -> &ActionSet {
+                self.0.actions()
+            }
+            fn reward(&self, s: &[f64]) -> f64 {
+                self.0.reward(s)
+            }
+            fn reward_bounds(&self) -> (f64, f64) {
+                self.0.reward_bounds()
+            }
+            fn is_terminal(&self, _s: &[f64]) -> bool {
+                true
+            }
+            fn sample_start(&self, rng: &mut SimRng, s: &mut [f64]) {
+                self.0.sample_start(rng, s)
+            }
+            fn horizon(&self) -> usize {
+                self.0.horizon()
+            }
+        }
+        impl TrueSystem for Done {
+            fn task(&self) -> &dyn Task {
+                self
+            }
+            fn step(&self, s: &[f64], h: &mut [f64], a: usize, r: &mut SimRng, next: &mut [f64]) {
+                self.0.step(s, h, a, r, next)
+            }
+        }
+        let done = Done(blowup(1.0));
+        assert_eq!(
+            collect(&done, &system, &uniform, 4, 1).unwrap_err(),
+            RolloutError::NoTransitions { episodes: 4 }
+        );
+        // A short horizon stays finite and collects every step.
+        let tame = blowup(1e-300);
+        assert_eq!(collect(&tame, &tame, &uniform, 2, 1).unwrap().len(), 800);
     }
 }

@@ -474,13 +474,14 @@ impl Scorer<'_> {
             (Some(m), Some(c)) => m.estimate_corrected(&policy, c).ok().map(as_score),
             _ => None,
         };
-        let by_truth = self.simulator.map(|s| {
-            let e = s.evaluate(&policy, self.rollouts, self.seed);
-            Score {
+        let by_truth = self
+            .simulator
+            .map(|s| s.evaluate(&policy, self.rollouts, self.seed))
+            .transpose()?
+            .map(|e| Score {
                 mean: e.mean_return,
                 standard_error: e.standard_error,
-            }
-        });
+            });
         Ok([by_mfmc, by_corrected, by_truth])
     }
 }

@@ -294,9 +294,10 @@ mod tests {
             }
             for a in 0..3 {
                 task.step(&s, a, &mut n);
+                // One-step episodes: a pair's transition may be terminal.
                 data.push(Transition {
-                    episode: node as u32,
-                    step: a as u32,
+                    episode: (3 * node + a) as u32,
+                    step: 0,
                     state: &s,
                     action: a,
                     reward: task.reward(&s),

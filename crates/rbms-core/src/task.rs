@@ -359,7 +359,7 @@ pub trait Task: Send + Sync {
 /// let episode = |seed| {
 ///     let mut rng = rng_for(seed, Stream::Data, 0);
 ///     let mut last_terminated = false;
-///     let summary = run_episode(&walk, &[0.0], &mut rng, |_, _| 1, |_, _, _, _, _, t, _| last_terminated = t);
+///     let summary = run_episode(&walk, 0, &[0.0], &mut rng, |_, _| 1, |_, _, _, _, _, t, _| last_terminated = t).unwrap();
 ///     (summary, last_terminated)
 /// };
 /// let (summary, last_terminated) = episode(7);
@@ -727,10 +727,10 @@ pub enum ParamError {
 ///     space: StateSpace::new(&["x"], &[0.0], &[3.0]),
 ///     actions: ActionSet::new(vec![-1.0, 1.0]),
 /// };
-/// let goal = evaluate(&walk, &Toward(10.0), 5, 0);
+/// let goal = evaluate(&walk, &Toward(10.0), 5, 0).unwrap();
 /// assert_eq!((goal.mean_return, goal.standard_error), (-3.0, 0.0));
 /// // Hovering around 0 never reaches the goal: the full horizon's cost.
-/// assert_eq!(evaluate(&walk, &Toward(0.0), 5, 0).mean_return, -20.0);
+/// assert_eq!(evaluate(&walk, &Toward(0.0), 5, 0).unwrap().mean_return, -20.0);
 /// ```
 pub trait Policy: Send + Sync {
     /// The action index (below the task's action count) to take in `s`.

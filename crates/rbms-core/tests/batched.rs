@@ -142,7 +142,7 @@ fn a_batch_only_class_fits_the_same_ml_and_rbms_parameters() {
         inner: &d,
         class: &batched,
     };
-    let data = d.simulator().unwrap().collect(200, 3);
+    let data = d.simulator().unwrap().collect(200, 3).unwrap();
     let settings = MethodSettings {
         rbms: RbmsSettings {
             restarts: 1,
@@ -188,7 +188,7 @@ impl Monitor for StopAfter {
 #[test]
 fn a_monitor_stops_an_rbms_search_early_with_an_error() {
     let d = domain();
-    let data = d.simulator().unwrap().collect(100, 3);
+    let data = d.simulator().unwrap().collect(100, 3).unwrap();
     let settings = MethodSettings {
         rbms: RbmsSettings {
             budget: 200,

@@ -13,7 +13,7 @@ fn well_specified_ml_recovers_unit_masses_and_length() {
         ..Default::default()
     })
     .unwrap();
-    let data = d.simulator().unwrap().collect(400, 7);
+    let data = d.simulator().unwrap().collect(400, 7).unwrap();
     let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
     for (name, v) in ["m_c", "m_p", "l"].iter().zip(&fit.theta) {
         assert!(

@@ -230,7 +230,7 @@ fn guarded_keeps_mls_exact_fit_where_mfmc_is_biased_and_confident_does_not() {
     let tolerance = 0.01 * (high - low) * HORIZON as f64;
     let mut confident_lost = 0;
     for seed in [1u64, 2, 3] {
-        let data = d.simulator().unwrap().collect(100, seed);
+        let data = d.simulator().unwrap().collect(100, seed).unwrap();
         let shared = Learner::new(&d, &data);
         let run = |method, accept| {
             let f = shared
@@ -292,7 +292,7 @@ fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
     let (low, high) = d.task().reward_bounds();
     let tolerance = 0.01 * (high - low) * HORIZON as f64;
     for seed in [1u64, 2, 3] {
-        let data = d.simulator().unwrap().collect(100, seed);
+        let data = d.simulator().unwrap().collect(100, seed).unwrap();
         let shared = Learner::new(&d, &data);
         let run = |method, accept| {
             let settings = MethodSettings {
@@ -338,7 +338,7 @@ fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
 fn the_sensitivity_diagnostic_reports_the_fit_and_the_corrected_judge() {
     use rbms_core::sensitivity::{sensitivity, Judge, SensitivitySettings};
     let d = PendulumDomain::new();
-    let data = d.simulator().unwrap().collect(100, 1);
+    let data = d.simulator().unwrap().collect(100, 1).unwrap();
     let settings = SensitivitySettings {
         draws: 12,
         rollouts: 16,

@@ -73,6 +73,7 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
     for (e, s0) in starts.iter().enumerate() {
         let summary = run_episode(
             &d.system,
+            e,
             s0,
             &mut rng,
             |s, _| policy.act(s),
@@ -89,7 +90,8 @@ fn on_policy_data_of_a_deterministic_system_is_reproduced_exactly() {
                 })
                 .unwrap()
             },
-        );
+        )
+        .unwrap();
         assert!(summary.terminated);
         returns.push(summary.ret);
     }

@@ -20,7 +20,7 @@ fn domain(rock: f64) -> MountainCarDomain {
 #[test]
 fn well_specified_ml_recovers_the_right_valley() {
     let d = domain(0.0);
-    let data = d.simulator().unwrap().collect(200, 11);
+    let data = d.simulator().unwrap().collect(200, 11).unwrap();
     let right = StateAtLeast {
         dim: 0,
         min: -std::f64::consts::FRAC_PI_2,
@@ -43,7 +43,7 @@ fn true_right_valley_model_reaches_the_goal() {
         theta: &truth,
     };
     let plan = vi.plan(d.task(), &model).unwrap();
-    let eval = evaluate(&d.system, &plan.policy(d.task(), &model), 100, 5);
+    let eval = evaluate(&d.system, &plan.policy(d.task(), &model), 100, 5).unwrap();
     assert!(
         (-115.0..=-95.0).contains(&eval.mean_return),
         "mean return {} +- {}",
@@ -56,7 +56,7 @@ fn true_right_valley_model_reaches_the_goal() {
 #[test]
 fn ml_on_all_data_is_pulled_off_by_the_left_valley() {
     let d = domain(0.005);
-    let data = d.simulator().unwrap().collect(2500, 3);
+    let data = d.simulator().unwrap().collect(2500, 3).unwrap();
     let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
     // The left valley is four times steeper: the fit lands far from -0.0025.
     assert!(fit.theta[0] < -0.004, "theta = {:?}", fit.theta);

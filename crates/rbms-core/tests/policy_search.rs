@@ -35,7 +35,7 @@ fn policy_search_reaches_the_goal_on_mountain_car_with_the_rock_where_ml_does_no
         ..Default::default()
     })
     .unwrap();
-    let data = d.simulator().unwrap().collect(500, 1);
+    let data = d.simulator().unwrap().collect(500, 1).unwrap();
     let ml = fit(
         &d,
         Method::Ml,
@@ -81,7 +81,7 @@ fn confident_policy_search_keeps_ml_where_no_policy_is_truly_better() {
     let (mut always, mut confident) = (0, 0);
     let trials = 10;
     for seed in 0..trials {
-        let data = d.simulator().unwrap().collect(60, seed);
+        let data = d.simulator().unwrap().collect(60, seed).unwrap();
         let answer = |accept| {
             let s = settings(accept, 16);
             match fit(&d, Method::RbmsPs, &data, &s, seed, &|_| {})
@@ -107,7 +107,7 @@ fn confident_policy_search_keeps_ml_where_no_policy_is_truly_better() {
 #[test]
 fn policy_search_is_the_same_for_any_thread_count() {
     let d = common::domain();
-    let data = d.simulator().unwrap().collect(60, 3);
+    let data = d.simulator().unwrap().collect(60, 3).unwrap();
     let run = |threads| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -133,7 +133,7 @@ fn policy_search_is_the_same_for_any_thread_count() {
 fn a_domain_without_a_policy_class_cannot_run_policy_search() {
     let mut d = common::domain();
     d.policies = None;
-    let data = d.simulator().unwrap().collect(10, 1);
+    let data = d.simulator().unwrap().collect(10, 1).unwrap();
     let err = fit(
         &d,
         Method::RbmsPs,
@@ -156,7 +156,7 @@ fn a_job_names_a_policys_parameters_by_the_policy_class() {
     use rbms_core::experiment::{run_job, JobSettings};
     use rbms_core::method::Learner;
     let d = common::domain();
-    let data = d.simulator().unwrap().collect(30, 2);
+    let data = d.simulator().unwrap().collect(30, 2).unwrap();
     let settings = JobSettings {
         rollouts: 5,
         methods: settings(Acceptance::Always, 8),
@@ -196,7 +196,7 @@ fn finalists_judged_again_on_fresh_start_states_undo_the_winners_curse() {
         ..Default::default()
     })
     .unwrap();
-    let data = d.simulator().unwrap().collect(2500, 10);
+    let data = d.simulator().unwrap().collect(2500, 10).unwrap();
     let with = |finalists| {
         let mut s = settings(Acceptance::Always, 200);
         s.rbms.restarts = 4;
@@ -231,7 +231,7 @@ fn finalists_judged_again_on_fresh_start_states_undo_the_winners_curse() {
 #[test]
 fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
     let d = common::domain();
-    let data = d.simulator().unwrap().collect(40, 4);
+    let data = d.simulator().unwrap().collect(40, 4).unwrap();
     let run = |finalists| {
         let mut s = settings(Acceptance::Always, 12);
         s.rbms.finalists = finalists;
@@ -266,7 +266,7 @@ fn model_search_keeps_the_papers_rule_unless_asked_for_finalists() {
 fn methods_of_one_group_share_one_ml_fit_exactly() {
     use rbms_core::method::Learner;
     let d = common::domain();
-    let data = d.simulator().unwrap().collect(40, 3);
+    let data = d.simulator().unwrap().collect(40, 3).unwrap();
     let s = settings(Acceptance::Always, 12);
     let shared = Learner::new(&d, &data);
     let before = d.predictions();
@@ -300,7 +300,7 @@ fn methods_of_one_group_share_one_ml_fit_exactly() {
 fn rbms_safe_reuses_its_groups_rbms_search_exactly() {
     use rbms_core::method::Learner;
     let d = common::domain();
-    let data = d.simulator().unwrap().collect(40, 3);
+    let data = d.simulator().unwrap().collect(40, 3).unwrap();
     let s = settings(Acceptance::Always, 12);
     let counted = |f: &dyn Fn() -> rbms_core::Fit| {
         let before = d.predictions();
@@ -407,7 +407,7 @@ fn a_policy_that_pays_per_call_is_asked_once_per_estimate() {
         ..MountainCarConfig::default()
     })
     .unwrap();
-    let data = d.simulator().unwrap().collect(200, 4);
+    let data = d.simulator().unwrap().collect(200, 4).unwrap();
     let class = d.policy_class().unwrap();
     let theta = [-0.5, 0.05];
     let stepwise = BoundPolicy {

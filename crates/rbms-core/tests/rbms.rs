@@ -36,7 +36,7 @@ fn settings(search: SearchKind) -> MethodSettings {
 #[test]
 fn rbms_is_never_below_its_ml_start_and_is_thread_count_independent() {
     let d = small_domain();
-    let data = d.simulator().unwrap().collect(300, 2);
+    let data = d.simulator().unwrap().collect(300, 2).unwrap();
     for search in SearchKind::ALL {
         let s = settings(search);
         let run = |threads: usize| {
@@ -104,7 +104,7 @@ fn rbms_policy_beats_ml_on_the_true_mountain_car() {
         ..MethodSettings::default()
     };
     for seed in [1, 2] {
-        let data = d.simulator().unwrap().collect(300, seed);
+        let data = d.simulator().unwrap().collect(300, seed).unwrap();
         let true_return = |method| {
             let f = fit(&d, method, &data, &settings, seed, &|_| {}).unwrap();
             evaluate(&d, &f.model.plan(&d).unwrap(), 20, seed).unwrap()
@@ -140,7 +140,7 @@ fn only_the_ml_start_widens_its_probes_on_a_plateau() {
         ..Default::default()
     })
     .unwrap();
-    let data = d.simulator().unwrap().collect(300, 2);
+    let data = d.simulator().unwrap().collect(300, 2).unwrap();
     let s = MethodSettings {
         rbms: RbmsSettings {
             search: Some(SearchKind::Gradient),
@@ -202,7 +202,7 @@ fn points_computed_ahead_are_charged_as_if_computed_when_asked() {
     use rbms_core::search::{Rbms, RbmsConfig, RbmsObjective};
 
     let d = small_domain();
-    let data = d.simulator().unwrap().collect(200, 4);
+    let data = d.simulator().unwrap().collect(200, 4).unwrap();
     let task = d.task();
     let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
     let config = MfmcConfig {
@@ -272,7 +272,7 @@ fn a_coarsened_search_is_judged_on_the_domains_grid_and_still_beats_ml() {
         ..MethodSettings::default()
     };
     let seed = 2;
-    let data = d.simulator().unwrap().collect(300, seed);
+    let data = d.simulator().unwrap().collect(300, seed).unwrap();
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -365,7 +365,7 @@ fn a_grid_at_the_coarsening_floor_is_searched_as_it_is() {
     })
     .unwrap();
     let seed = 3;
-    let data = d.simulator().unwrap().collect(100, seed);
+    let data = d.simulator().unwrap().collect(100, seed).unwrap();
     let with = |coarsen| {
         let s = MethodSettings {
             rbms: RbmsSettings {

@@ -52,7 +52,7 @@ fn the_safe_rules_keep_ml_where_every_improvement_is_noise_and_always_does_not()
     let (mut always, mut confident, mut guarded) = (0, 0, 0);
     let trials: usize = 12;
     for seed in 0..trials {
-        let data = d.simulator().unwrap().collect(60, seed as u64);
+        let data = d.simulator().unwrap().collect(60, seed as u64).unwrap();
         always += usize::from(moved(&d, &data, Acceptance::Always, seed as u64));
         confident += usize::from(moved(&d, &data, Acceptance::Confident, seed as u64));
         guarded += usize::from(moved(&d, &data, Acceptance::Guarded, seed as u64));
@@ -98,7 +98,7 @@ fn confident_keeps_ml_where_the_data_cannot_hold_p_full_horizon_episodes() {
         ..MethodSettings::default()
     };
     let run = |episodes: usize| {
-        let data = d.simulator().unwrap().collect(episodes, 8);
+        let data = d.simulator().unwrap().collect(episodes, 8).unwrap();
         let f = fit(&d, Method::Rbms, &data, &settings, 8, &|_| {}).unwrap();
         let FitReport::Rbms(r) = &f.report else {
             unreachable!()
@@ -131,7 +131,7 @@ fn confident_keeps_ml_where_the_data_cannot_hold_p_full_horizon_episodes() {
 #[test]
 fn margin_rejects_gains_below_2_c_alpha_pt_accepts_above_and_holds_steps_back() {
     let d = domain();
-    let data = d.simulator().unwrap().collect(60, 3);
+    let data = d.simulator().unwrap().collect(60, 3).unwrap();
     let spec = d.model_class().params()[0].clone();
     let run = |c: f64| {
         let mut s = settings(Acceptance::Margin);
@@ -178,7 +178,7 @@ fn margin_rejects_gains_below_2_c_alpha_pt_accepts_above_and_holds_steps_back() 
 #[test]
 fn bad_safe_selection_settings_are_errors_naming_the_field() {
     let d = domain();
-    let data = d.simulator().unwrap().collect(10, 1);
+    let data = d.simulator().unwrap().collect(10, 1).unwrap();
     let field = |rbms: RbmsSettings| match fit(
         &d,
         Method::Rbms,

@@ -21,7 +21,7 @@ fn car() -> MountainCarDomain {
 #[test]
 fn on_mountain_car_some_random_models_beat_ml_and_mfmc_ranks_them_as_the_true_system_does() {
     let d = car();
-    let data = d.simulator().unwrap().collect(500, 1);
+    let data = d.simulator().unwrap().collect(500, 1).unwrap();
     let settings = SensitivitySettings {
         draws: 24,
         rollouts: 20,
@@ -78,7 +78,7 @@ fn cart_pole_random_models_balance_the_pole_far_more_often_than_random_policies(
 #[test]
 fn the_diagnostic_is_the_same_for_any_thread_count() {
     let d = car();
-    let data = d.simulator().unwrap().collect(100, 2);
+    let data = d.simulator().unwrap().collect(100, 2).unwrap();
     let settings = SensitivitySettings {
         draws: 12,
         rollouts: 5,
@@ -107,7 +107,7 @@ fn the_diagnostic_is_the_same_for_any_thread_count() {
 #[test]
 fn bad_settings_and_missing_classes_are_errors_naming_what_is_wrong() {
     let d = car();
-    let data = d.simulator().unwrap().collect(5, 1);
+    let data = d.simulator().unwrap().collect(5, 1).unwrap();
     let err = |settings: SensitivitySettings, data| {
         sensitivity(&d, data, &settings, 1, SILENT)
             .unwrap_err()

@@ -41,7 +41,7 @@ fn numbers_without_periodic_dimensions_are_the_recorded_ones() {
         };
         let vi = ValueIteration::new(d.grid(), task).unwrap();
         let plan = vi.plan(task, &model).unwrap();
-        let data = d.simulator().unwrap().collect(30, 11);
+        let data = d.simulator().unwrap().collect(30, 11).unwrap();
         let tabular = TabularModel::fit(vi.grid(), task, &data, Unvisited::Pessimistic);
         let tabular_plan = tabular.plan(&vi, task);
         let index = MfmcIndex::new(&data, task, d.distance()).unwrap();

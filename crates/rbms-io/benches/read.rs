@@ -15,7 +15,7 @@ fn read(c: &mut Criterion) {
         ..Default::default()
     })
     .unwrap();
-    let data = domain.simulator().unwrap().collect(2500, 1);
+    let data = domain.simulator().unwrap().collect(2500, 1).unwrap();
     let task = domain.task();
     let dir = std::env::temp_dir().join(format!("rbms-read-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

@@ -216,8 +216,18 @@ pub fn read_each(
     let (dim, actions) = (task.state_dim(), task.actions().len());
     let mut count = 0;
     let mut each = each;
+    // The previous transition's episode, step and flag, for the terminal
+    // check (its states are not kept).
+    let mut previous: Option<(u32, u32, bool)> = None;
     parse_each(path, open(path)?, task, |t| {
-        check_transition(dim, actions, count, &t)?;
+        let before = previous.map(|(episode, step, terminated)| Transition {
+            episode,
+            step,
+            terminated,
+            ..t
+        });
+        check_transition(dim, actions, count, before.as_ref(), &t)?;
+        previous = Some((t.episode, t.step, t.terminated));
         count += 1;
         each(t);
         Ok(())

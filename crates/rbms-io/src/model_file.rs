@@ -8,6 +8,7 @@
 //! `model_class` names the domain's policy class, and reading it gives a
 //! [`Model::Policy`].
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -46,6 +47,62 @@ fn parse_format(format: &str) -> Option<(&str, u32)> {
 #[derive(Deserialize)]
 struct Header {
     format: Option<String>,
+}
+
+/// Any JSON document with no object holding one key twice (deserialising
+/// it checks that and keeps nothing).
+struct NoDuplicateKeys;
+
+impl<'de> Deserialize<'de> for NoDuplicateKeys {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(NoDuplicateKeysVisitor)
+            .map(|()| NoDuplicateKeys)
+    }
+}
+
+struct NoDuplicateKeysVisitor;
+
+impl<'de> serde::de::Visitor<'de> for NoDuplicateKeysVisitor {
+    type Value = ();
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON value")
+    }
+
+    fn visit_bool<E>(self, _: bool) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_str<E>(self, _: &str) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_unit<E>(self) -> Result<(), E> {
+        Ok(())
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        while seq.next_element::<NoDuplicateKeys>()?.is_some() {}
+        Ok(())
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+        let mut keys = std::collections::HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            if !keys.insert(key.clone()) {
+                return Err(serde::de::Error::custom(format!("duplicate key `{key}`")));
+            }
+            map.next_value::<NoDuplicateKeys>()?;
+        }
+        Ok(())
+    }
 }
 
 /// The `model_class` of tabular model files.
@@ -351,7 +408,7 @@ impl ModelFile {
         }
         match (self.method, &self.fit.report) {
             (Method::MlTabular, FitReport::Tabular(report)) => {
-                let data_path = Path::new(&self.data.path);
+                let data_path = &dataset_beside(path, &self.data.path);
                 let hash = file_hash(data_path).map_err(|e| ModelFileError::Rebuild {
                     path: p(),
                     source: Box::new(e),
@@ -397,6 +454,9 @@ impl ModelFile {
             path: path.to_path_buf(),
             source,
         };
+        // serde_json keeps the last of duplicate keys; a hand-edited file
+        // with two values for one key is ambiguous, so it is refused.
+        serde_json::from_str::<NoDuplicateKeys>(&text).map_err(json)?;
         let header: Header = serde_json::from_str(&text).map_err(json)?;
         let found = header.format.unwrap_or_default();
         match parse_format(&found) {
@@ -423,17 +483,52 @@ impl ModelFile {
         parse_format(&self.format).is_some_and(|(kind, _)| kind == "rbms-policy")
     }
 
-    /// Write the file (atomically).
+    /// Write the file (atomically). A tabular model's dataset path is
+    /// written relative to the file's folder when the dataset lies under
+    /// it (else absolute), so the model still finds its data when read
+    /// from another working directory or moved with its data.
     pub fn write(&self, path: &Path) -> Result<(), WriteError> {
+        let mut file = Cow::Borrowed(self);
+        if self.fit.data_hash.is_some() {
+            if let Some(data) = path_from(path, Path::new(&self.data.path)) {
+                file.to_mut().data.path = data;
+            }
+        }
         write_atomically(
             path,
             |w| -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-                serde_json::to_writer_pretty(&mut *w, self)?;
+                serde_json::to_writer_pretty(&mut *w, &*file)?;
                 writeln!(w)?;
                 Ok(())
             },
         )
     }
+}
+
+/// Where the dataset recorded as `recorded` in the model file `model` is:
+/// a relative path is relative to the model file's folder (as
+/// [`ModelFile::write`] writes it), or, for a file written with a path
+/// relative to the working directory, there.
+fn dataset_beside(model: &Path, recorded: &str) -> PathBuf {
+    let recorded = Path::new(recorded);
+    let beside = model.parent().map(|dir| dir.join(recorded));
+    match beside {
+        Some(beside) if recorded.is_relative() && beside.exists() => beside,
+        _ => recorded.to_path_buf(),
+    }
+}
+
+/// `data` (a path from the working directory) as the model file `model`
+/// should record it: relative to the file's folder if it lies under it,
+/// else absolute. `None` if either cannot be resolved (the path is kept).
+fn path_from(model: &Path, data: &Path) -> Option<String> {
+    let data = data.canonicalize().ok()?;
+    let dir = match model.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.canonicalize().ok()?,
+        _ => std::env::current_dir().ok()?.canonicalize().ok()?,
+    };
+    let shown = data.strip_prefix(&dir).unwrap_or(&data);
+    Some(shown.to_str()?.to_string())
 }
 
 /// The model named on the command line: `true` for the true-model

@@ -130,7 +130,9 @@ fn matrix<'py>(py: Python<'py>, values: &[f64], d: usize) -> PyResult<Bound<'py,
 }
 
 /// Parameter boxes read from a Python sequence of `rbms.Param`-like
-/// objects (`name`, `lo`, `hi`, `log`), checked before the core sees them.
+/// objects (`name`, `lo`, `hi`, `log`), checked before the core sees them:
+/// names must be distinct, since fits and model files hold the
+/// parameters by name.
 pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<ParamSpec>> {
     let mut specs = Vec::new();
     for (i, p) in params.try_iter()?.enumerate() {
@@ -147,6 +149,11 @@ pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<Param
         if !(lo.is_finite() && hi.is_finite() && lo < hi) || (log && lo <= 0.0) {
             return Err(CallbackError::new_err(format!(
                 "{owner}.params[{i}] `{name}`: need finite lo < hi (and lo > 0 for log), got lo={lo}, hi={hi}, log={log}"
+            )));
+        }
+        if let Some(j) = specs.iter().position(|s: &ParamSpec| s.name == name) {
+            return Err(CallbackError::new_err(format!(
+                "{owner}.params: `{name}` names both params[{j}] and params[{i}]; parameter names must be distinct"
             )));
         }
         specs.push(ParamSpec::new(&name, lo, hi, log));
@@ -323,20 +330,40 @@ impl PyPolicyClass {
                     out.len()
                 )));
             }
-            let wide = array.call_method1("astype", ("int64",))?;
-            let wide = wide.downcast::<numpy::PyArray1<i64>>()?.readonly();
-            for (o, &a) in out.iter_mut().zip(wide.as_array().iter()) {
-                if a < 0 || a as usize >= self.actions {
-                    return Err(CallbackError::new_err(format!(
-                        "{who} returned action index {a}, outside 0..{}",
-                        self.actions
-                    )));
-                }
-                *o = a as usize;
+            // Read in the returned signedness, so every value is shown as returned.
+            if kind == "u" {
+                action_indices::<u64>(&array, "uint64", self.actions, &who, out)
+            } else {
+                action_indices::<i64>(&array, "int64", self.actions, &who, out)
             }
-            Ok(())
         })
     }
+}
+
+/// The integer `array` (of `out`'s length), widened to `dtype` (`T`), as
+/// indices below `actions` into `out`; a `CallbackError` naming `who` and
+/// the first value that is not one.
+fn action_indices<T>(
+    array: &Bound<'_, PyAny>,
+    dtype: &str,
+    actions: usize,
+    who: &str,
+    out: &mut [usize],
+) -> PyResult<()>
+where
+    T: numpy::Element + Copy + std::fmt::Display + TryInto<usize>,
+{
+    let wide = array.call_method1("astype", (dtype,))?;
+    let wide = wide.downcast::<PyArray1<T>>()?.readonly();
+    for (o, &a) in out.iter_mut().zip(wide.as_array().iter()) {
+        *o = a.try_into().ok().filter(|&i| i < actions).ok_or_else(|| {
+            CallbackError::new_err(format!(
+                "{who} returned {a}, not an action index 0 to {}",
+                actions - 1
+            ))
+        })?;
+    }
+    Ok(())
 }
 
 impl PolicyClass for PyPolicyClass {

@@ -1,6 +1,8 @@
 //! Python values ⇄ the core's JSON-like settings.
 
-use pyo3::exceptions::PyRuntimeError;
+use std::fmt::Display;
+
+use pyo3::exceptions::{PyOverflowError, PyRuntimeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyStringMethods, PyTuple};
 use serde_json::Value;
@@ -17,10 +19,13 @@ pub fn to_json(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Value> {
         return Ok(Value::Bool(v.extract()?));
     }
     if v.is_instance_of::<PyInt>() {
-        return Ok(match v.extract::<i64>() {
-            Ok(i) => Value::from(i),
-            Err(_) => Value::from(v.extract::<u64>()?),
-        });
+        // Negative values go on to the setting's own check, which names it.
+        let n = wide_int(v)?;
+        return match (i64::try_from(n), u64::try_from(n)) {
+            (Ok(i), _) => Ok(Value::from(i)),
+            (_, Ok(u)) => Ok(Value::from(u)),
+            _ => Err(out_of_range(key, n, i64::MIN, u64::MAX)),
+        };
     }
     if v.is_instance_of::<PyString>() {
         return Ok(Value::String(v.extract()?));
@@ -60,6 +65,78 @@ pub fn to_json(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Value> {
         "`{key}`: unsupported value of type {}",
         v.get_type().name()?
     )))
+}
+
+/// Any Python int as `i128`, those beyond it saturated (still outside
+/// every range [`integer`] checks). Integer arguments are read through
+/// this (`from_py_with`) and then [`integer`], not as their Rust type:
+/// PyO3 names an argument only in a `TypeError`, so its own conversion
+/// raises an `OverflowError` naming none for a negative or oversized int.
+pub fn wide_int(v: &Bound<'_, PyAny>) -> PyResult<i128> {
+    match v.extract::<i128>() {
+        Err(e) if e.is_instance_of::<PyOverflowError>(v.py()) => {
+            Ok(if v.lt(0)? { i128::MIN } else { i128::MAX })
+        }
+        n => n,
+    }
+}
+
+/// [`wide_int`] of an optional argument (`None` stays `None`).
+pub fn wide_int_or_none(v: &Bound<'_, PyAny>) -> PyResult<Option<i128>> {
+    if v.is_none() {
+        Ok(None)
+    } else {
+        wide_int(v).map(Some)
+    }
+}
+
+/// [`wide_int`] of each item of a sequence argument.
+pub fn wide_ints(v: &Bound<'_, PyAny>) -> PyResult<Vec<i128>> {
+    v.extract::<Vec<Bound<'_, PyAny>>>()?
+        .iter()
+        .map(wide_int)
+        .collect()
+}
+
+/// The unsigned integer types integer arguments become.
+pub trait Unsigned: TryFrom<i128> {
+    /// The largest value.
+    const MAX: u128;
+}
+
+impl Unsigned for u64 {
+    const MAX: u128 = u64::MAX as u128;
+}
+
+impl Unsigned for usize {
+    const MAX: u128 = usize::MAX as u128;
+}
+
+/// Integer argument `name` (read by [`wide_int`]) as `T`, at least `min`;
+/// a `SettingsError` naming it and the range it must lie in otherwise.
+pub fn integer<T: Unsigned>(name: &str, value: i128, min: u64) -> PyResult<T> {
+    match T::try_from(value) {
+        Ok(n) if value >= i128::from(min) => Ok(n),
+        _ => Err(out_of_range(name, value, min, T::MAX)),
+    }
+}
+
+/// [`integer`] of an optional argument.
+pub fn integer_or_none<T: Unsigned>(name: &str, value: Option<i128>) -> PyResult<Option<T>> {
+    value.map(|v| integer(name, v, 0)).transpose()
+}
+
+/// The error of integer `name` = `value` outside `min..=max`; a value
+/// [`wide_int`] saturated is shown as the bound it is beyond.
+fn out_of_range(name: &str, value: i128, min: impl Display, max: impl Display) -> PyErr {
+    let shown = match value {
+        i128::MIN => format!("{value} or less"),
+        i128::MAX => format!("{value} or more"),
+        _ => value.to_string(),
+    };
+    SettingsError::new_err(format!(
+        "`{name}` must be an integer from {min} to {max}, got {shown}"
+    ))
 }
 
 /// A finite number as JSON; NaN and the infinities (which JSON cannot hold)

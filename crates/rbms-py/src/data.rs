@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyMapping};
 use rbms_core::dataset::{Dataset, Transition};
 use rbms_core::task::ACTION_COUNT_RANGE;
 
@@ -183,11 +183,12 @@ fn value_index(values: &[f64], tolerance: f64, a: f64) -> Option<usize> {
 /// indices (what it meant before) still reads them, with a
 /// `DeprecationWarning`: where some action is no action value but all are
 /// indices, and where every action is both (then they are read as values,
-/// which the warning says).
+/// which the warning says). `caller` names the constructor called.
 fn action_values_as_indices(
     py: Python<'_>,
     actions: &[f64],
     domain: &PyDomain,
+    caller: &str,
 ) -> PyResult<Vec<usize>> {
     let values = domain.domain().task().actions().values();
     let name = &domain.built.name;
@@ -206,7 +207,7 @@ fn action_values_as_indices(
             deprecated(
                 py,
                 &format!(
-                    "Dataset.from_arrays: every action is both one of domain `{name}`'s action values {values:?} \
+                    "{caller}: every action is both one of domain `{name}`'s action values {values:?} \
                      and an index into them; they are read as action values, as domain= means now \
                      (pass indices without domain=)"
                 ),
@@ -218,7 +219,7 @@ fn action_values_as_indices(
         deprecated(
             py,
             &format!(
-                "Dataset.from_arrays: actions[{i}] = {} is not one of domain `{name}`'s action values {values:?}; \
+                "{caller}: actions[{i}] = {} is not one of domain `{name}`'s action values {values:?}; \
                  with domain=, actions are action values: read as indices into action_values for now, \
                  an error in the next release (pass indices without domain=)",
                 actions[i]
@@ -233,31 +234,34 @@ fn action_values_as_indices(
     )))
 }
 
-#[pymethods]
+/// The columns `Dataset.from_arrays` takes, as given.
+struct Columns<'a, 'py> {
+    observations: &'a Bound<'py, PyAny>,
+    actions: &'a Bound<'py, PyAny>,
+    rewards: &'a Bound<'py, PyAny>,
+    next_observations: &'a Bound<'py, PyAny>,
+    terminated: &'a Bound<'py, PyAny>,
+    truncated: &'a Bound<'py, PyAny>,
+    episode_ids: Option<&'a Bound<'py, PyAny>>,
+}
+
 impl PyDataset {
-    /// From arrays: ``observations[N, d]``, ``actions[N]``, ``rewards[N]``,
-    /// ``next_observations[N, d]``, ``terminated[N]``, ``truncated[N]``, and
-    /// ``episode_ids[N]`` (default: a new episode after every terminated or
-    /// truncated transition).
-    ///
-    /// With ``domain``, ``actions`` are the logged action *values*, each one
-    /// of the domain's :attr:`Domain.action_values` (to within a millionth
-    /// of the largest action magnitude, so float32 logs match); without it,
-    /// they are indices into the action values. Bad columns are
-    /// :class:`rbms.DataError` naming the column and the row.
-    #[staticmethod]
-    #[pyo3(signature = (observations, actions, rewards, next_observations, terminated, truncated, episode_ids=None, domain=None))]
-    #[allow(clippy::too_many_arguments)]
-    fn from_arrays(
-        observations: &Bound<'_, PyAny>,
-        actions: &Bound<'_, PyAny>,
-        rewards: &Bound<'_, PyAny>,
-        next_observations: &Bound<'_, PyAny>,
-        terminated: &Bound<'_, PyAny>,
-        truncated: &Bound<'_, PyAny>,
-        episode_ids: Option<&Bound<'_, PyAny>>,
+    /// A dataset from `columns`, for `domain` if given (`caller`, the
+    /// constructor called, is named in its warnings).
+    fn from_columns(
+        columns: Columns<'_, '_>,
         domain: Option<Bound<'_, PyDomain>>,
+        caller: &str,
     ) -> PyResult<Self> {
+        let Columns {
+            observations,
+            actions,
+            rewards,
+            next_observations,
+            terminated,
+            truncated,
+            episode_ids,
+        } = columns;
         let (n, d, states) =
             matrix_rows("observations", &as_floats("observations", observations)?)?;
         let (n2, d2, next) = matrix_rows(
@@ -272,7 +276,7 @@ impl PyDataset {
         let actions: Vec<f64> = column("actions", &as_floats("actions", actions)?, n)?;
         let (actions, count) = match &domain {
             Some(dom) => (
-                action_values_as_indices(dom.py(), &actions, dom.get())?,
+                action_values_as_indices(dom.py(), &actions, dom.get(), caller)?,
                 dom.get().domain().task().actions().len(),
             ),
             None => {
@@ -321,6 +325,44 @@ impl PyDataset {
         }
         Ok(Self::new(data, None, domain.map(Bound::unbind)))
     }
+}
+
+#[pymethods]
+impl PyDataset {
+    /// From arrays: ``observations[N, d]``, ``actions[N]``, ``rewards[N]``,
+    /// ``next_observations[N, d]``, ``terminated[N]``, ``truncated[N]``, and
+    /// ``episode_ids[N]`` (default: a new episode after every terminated or
+    /// truncated transition).
+    ///
+    /// With ``domain``, ``actions`` are the logged action *values*, each one
+    /// of the domain's :attr:`Domain.action_values` (to within a millionth
+    /// of the largest action magnitude, so float32 logs match); without it,
+    /// they are indices into the action values. Bad columns are
+    /// :class:`rbms.DataError` naming the column and the row.
+    #[staticmethod]
+    #[pyo3(signature = (observations, actions, rewards, next_observations, terminated, truncated, episode_ids=None, domain=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_arrays(
+        observations: &Bound<'_, PyAny>,
+        actions: &Bound<'_, PyAny>,
+        rewards: &Bound<'_, PyAny>,
+        next_observations: &Bound<'_, PyAny>,
+        terminated: &Bound<'_, PyAny>,
+        truncated: &Bound<'_, PyAny>,
+        episode_ids: Option<&Bound<'_, PyAny>>,
+        domain: Option<Bound<'_, PyDomain>>,
+    ) -> PyResult<Self> {
+        let columns = Columns {
+            observations,
+            actions,
+            rewards,
+            next_observations,
+            terminated,
+            truncated,
+            episode_ids,
+        };
+        Self::from_columns(columns, domain, "Dataset.from_arrays")
+    }
 
     /// From Minari-style episodes: an iterable of mappings with
     /// ``observations[T+1, d]``, ``actions[T]``, ``rewards[T]``,
@@ -344,6 +386,13 @@ impl PyDataset {
             "truncated",
             "episode_ids",
         ];
+        // Iterating one episode would go over its keys.
+        if episodes.downcast::<PyMapping>().is_ok() || episodes.get_item("observations").is_ok() {
+            return Err(DataError::new_err(
+                "episodes: expected an iterable of episodes (a list, say), got one mapping; \
+                 to read a single episode, pass [episode]",
+            ));
+        }
         let mut parts: Vec<Vec<Bound<'_, PyAny>>> = vec![Vec::new(); columns.len()];
         for (i, ep) in episodes.try_iter()?.enumerate() {
             let ep = ep?;
@@ -390,16 +439,16 @@ impl PyDataset {
             return Err(DataError::new_err("no episodes"));
         }
         let cat = |k: usize| np.call_method1("concatenate", (parts[k].clone(),));
-        Self::from_arrays(
-            &cat(0)?,
-            &cat(2)?,
-            &cat(3)?,
-            &cat(1)?,
-            &cat(4)?,
-            &cat(5)?,
-            Some(&cat(6)?),
-            domain,
-        )
+        let columns = Columns {
+            observations: &cat(0)?,
+            next_observations: &cat(1)?,
+            actions: &cat(2)?,
+            rewards: &cat(3)?,
+            terminated: &cat(4)?,
+            truncated: &cat(5)?,
+            episode_ids: Some(&cat(6)?),
+        };
+        Self::from_columns(columns, domain, "Dataset.from_episodes")
     }
 
     /// Read the command line's CSV format for ``domain`` (errors name the

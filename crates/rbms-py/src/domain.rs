@@ -17,7 +17,7 @@ use rbms_core::rollout::{StartDistribution, UniformRandom};
 use rbms_core::task::{ModelClass, ParamSpec, PolicyClass, StateSpace, Task};
 
 use crate::callbacks::{PyModelClass, PyPolicyClass, PyTask, PyTrueSystem, TaskParts};
-use crate::convert::{kwargs_to_map, to_py};
+use crate::convert::{integer, kwargs_to_map, to_py, wide_int, wide_ints};
 use crate::errors::{CallbackError, RaiseAs, SettingsError};
 use crate::guard::Guard;
 
@@ -214,24 +214,67 @@ fn periodic_dims(task: &Bound<'_, PyAny>, names: &[String]) -> PyResult<Vec<usiz
     Ok(dims)
 }
 
-/// Read and check an `rbms.Task`, and the planner grid `spec` over its
-/// state space.
-fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
-    let get = |name: &str| {
-        task.getattr(name)
-            .map_err(|_| CallbackError::new_err(format!("task has no attribute `{name}`")))
-    };
-    let names: Vec<String> = get("state_names")?.extract()?;
-    let low = floats::<CallbackError>(&get("low")?, "task.low")?;
-    let high = floats::<CallbackError>(&get("high")?, "task.high")?;
-    let d = names.len();
-    if d == 0 || low.len() != d || high.len() != d {
-        return Err(CallbackError::new_err(format!(
-            "task: state_names, low and high need one entry per state dimension (got {d}, {}, {})",
-            low.len(),
-            high.len()
-        )));
+/// Attribute `name` of an `rbms.Task`; a `CallbackError` if it has none.
+fn task_field<'py>(task: &Bound<'py, PyAny>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    task.getattr(name)
+        .map_err(|_| CallbackError::new_err(format!("task has no attribute `{name}`")))
+}
+
+/// The characters a state name cannot hold: it names columns of the
+/// dataset file (`x` and `next_x`), whose header is split at commas and
+/// lines, and quotes would be read as CSV quoting.
+const NAME_BREAKERS: [char; 4] = [',', '"', '\n', '\r'];
+
+/// `task.state_names`, checked: at least one, each a distinct, non-empty
+/// name the dataset file can hold as a column name, so that
+/// `Dataset.to_csv` writes a file `Dataset.from_csv` reads back.
+fn state_names(task: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
+    let names: Vec<String> = task_field(task, "state_names")?.extract()?;
+    if names.is_empty() {
+        return Err(CallbackError::new_err("task.state_names is empty"));
     }
+    for (i, name) in names.iter().enumerate() {
+        let what = format!("task.state_names[{i}] = {name:?}");
+        if name.is_empty() {
+            return Err(CallbackError::new_err(format!("{what} is empty")));
+        }
+        if let Some(c) = name.chars().find(|c| NAME_BREAKERS.contains(c)) {
+            return Err(CallbackError::new_err(format!(
+                "{what} holds {c:?}: a state name is a column name of the dataset file, \
+                 which cannot hold a comma, a double quote or a line break"
+            )));
+        }
+        if name.trim() != name {
+            return Err(CallbackError::new_err(format!(
+                "{what} starts or ends with whitespace, which the dataset file's reader trims"
+            )));
+        }
+        if let Some(j) = names[..i].iter().position(|n| n == name) {
+            return Err(CallbackError::new_err(format!(
+                "task.state_names: `{name}` names both dimension {j} and dimension {i}"
+            )));
+        }
+    }
+    Ok(names)
+}
+
+/// The state space an `rbms.Task` declares: its checked state names, a
+/// box `low < high` of one bound per name, and its periodic dimensions.
+fn state_space(task: &Bound<'_, PyAny>) -> PyResult<StateSpace> {
+    let names = state_names(task)?;
+    let d = names.len();
+    let bound = |field: &str| {
+        let what = format!("task.{field}");
+        let values = floats::<CallbackError>(&task_field(task, field)?, &what)?;
+        if values.len() != d {
+            return Err(CallbackError::new_err(format!(
+                "{what} has {} entries, one per state name ({d}) expected",
+                values.len()
+            )));
+        }
+        Ok(values)
+    };
+    let (low, high) = (bound("low")?, bound("high")?);
     if let Some(i) = (0..d).find(|&i| low[i] >= high[i]) {
         return Err(CallbackError::new_err(format!(
             "task: low[{i}] = {} must be below high[{i}] = {}",
@@ -239,9 +282,16 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
         )));
     }
     let name_refs: Vec<&str> = names.iter().map(String::as_str).collect();
-    let space = StateSpace::new(&name_refs, &low, &high)
+    StateSpace::new(&name_refs, &low, &high)
         .with_periodic(&periodic_dims(task, &names)?)
-        .map_err(|e| CallbackError::new_err(format!("task.{}: {}", e.field, e.reason)))?;
+        .map_err(|e| CallbackError::new_err(format!("task.{}: {}", e.field, e.reason)))
+}
+
+/// Read and check the rest of an `rbms.Task` over its checked state
+/// `space`, and the planner grid `spec` over that space.
+fn task_parts(task: &Bound<'_, PyAny>, space: StateSpace, spec: &GridSpec) -> PyResult<TaskParts> {
+    let get = |name: &str| task_field(task, name);
+    let d = space.dim();
     let grid = Grid::new(spec.clone(), &space)
         .map_err(|e| SettingsError::new_err(format!("grid: {e}")))?;
     let action_values = floats::<CallbackError>(&get("action_values")?, "task.action_values")?;
@@ -251,10 +301,16 @@ fn task_parts(task: &Bound<'_, PyAny>, spec: &GridSpec) -> PyResult<TaskParts> {
             action_values.len()
         )));
     }
-    let horizon: usize = get("horizon")?.extract()?;
-    if horizon == 0 {
-        return Err(CallbackError::new_err("task.horizon must be >= 1"));
+    // Ordered like every built-in action set, and distinct: data given by
+    // action value (`domain=`, a CSV file's declaration) find an index by it.
+    if !action_values.windows(2).all(|w| w[0] < w[1]) {
+        return Err(CallbackError::new_err(format!(
+            "task.action_values must be strictly increasing, got {action_values:?}"
+        )));
     }
+    // A bad task field is the task's error, this one too.
+    let horizon = integer("task.horizon", wide_int(&get("horizon")?)?, 1)
+        .map_err(|e| CallbackError::new_err(e.value(task.py()).to_string()))?;
     let start_states = get("start_states")?;
     let shape: Vec<usize> = task
         .py()
@@ -399,35 +455,36 @@ impl PyDomain {
     fn custom(
         task: &Bound<'_, PyAny>,
         model_class: &Bound<'_, PyAny>,
-        grid: Vec<usize>,
+        #[pyo3(from_py_with = wide_ints)] grid: Vec<i128>,
         distance_weights: Option<&Bound<'_, PyAny>>,
         true_step: Option<&Bound<'_, PyAny>>,
         name: &str,
         policy_class: Option<&Bound<'_, PyAny>>,
         thread_safe: bool,
     ) -> PyResult<Self> {
-        let low = floats::<CallbackError>(&task.getattr("low")?, "task.low")?;
-        let high = floats::<CallbackError>(&task.getattr("high")?, "task.high")?;
-        if grid.len() != low.len() || low.len() != high.len() {
+        let space = state_space(task)?;
+        if grid.len() != space.dim() {
             return Err(SettingsError::new_err(format!(
                 "grid: one point count per state dimension ({}), got {}",
-                low.len(),
+                space.dim(),
                 grid.len()
             )));
         }
         let axes = grid
             .iter()
             .enumerate()
-            .map(|(dim, &points)| Axis {
-                dim,
-                lo: low[dim],
-                hi: high[dim],
-                points,
+            .map(|(dim, &points)| {
+                Ok(Axis {
+                    dim,
+                    lo: space.lo[dim],
+                    hi: space.hi[dim],
+                    points: integer(&format!("grid[{dim}]"), points, 0)?,
+                })
             })
-            .collect();
-        let spec = GridSpec::new(axes, low.clone());
+            .collect::<PyResult<_>>()?;
+        let spec = GridSpec::new(axes, space.lo.clone());
         let guard = Arc::new(Guard::new(thread_safe));
-        let parts = task_parts(task, &spec)?;
+        let parts = task_parts(task, space, &spec)?;
         let task = Arc::new(PyTask::new(parts, guard.clone()));
         let class = Arc::new(PyModelClass::new(
             model_class,

@@ -16,7 +16,9 @@ use rbms_io::model_file::{DataSource, ModelFile};
 use serde_json::Value;
 use std::path::PathBuf;
 
-use crate::convert::{finite, given, kwargs_to_map, to_py};
+use crate::convert::{
+    finite, given, integer, integer_or_none, kwargs_to_map, to_py, wide_int, wide_int_or_none,
+};
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
 use crate::errors::{
@@ -90,16 +92,18 @@ pub fn fit(
     domain: Bound<'_, PyDomain>,
     data: PyRef<'_, PyDataset>,
     method: &str,
-    seed: u64,
+    #[pyo3(from_py_with = wide_int)] seed: i128,
     settings: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyFit> {
+    let seed = integer("seed", seed, 0)?;
     let mut fits = fit_each(py, domain, data, &[method], seed, settings)?;
-    Ok(fits.remove(0).1)
+    Ok(fits.remove(0))
 }
 
 /// Fit each of ``methods`` on ``data`` with one ``seed`` and one set of
-/// keyword settings: a dict from each method's canonical name to its
-/// :class:`Fit`, each the one :func:`fit` gives. The work the methods share
+/// keyword settings: a dict from each method, by the name given (an alias
+/// too; :attr:`Fit.method` is the canonical name), to its :class:`Fit`,
+/// each the one :func:`fit` gives. The work the methods share
 /// is done once: ML's fit (ML itself, RBMS's start and baseline, policy
 /// search's baseline), MFMC's index of the data, and RBMS's search
 /// (``rbms`` and ``rbms-safe`` judge the same one), so
@@ -113,19 +117,21 @@ pub fn fit_methods<'py>(
     domain: Bound<'py, PyDomain>,
     data: PyRef<'_, PyDataset>,
     methods: Vec<String>,
-    seed: u64,
+    #[pyo3(from_py_with = wide_int)] seed: i128,
     settings: Option<&Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let seed = integer("seed", seed, 0)?;
     let names: Vec<&str> = methods.iter().map(String::as_str).collect();
     let out = PyDict::new(py);
-    for (name, fit) in fit_each(py, domain, data, &names, seed, settings)? {
+    let fits = fit_each(py, domain, data, &names, seed, settings)?;
+    for (name, fit) in names.iter().zip(fits) {
         out.set_item(name, fit)?;
     }
     Ok(out)
 }
 
 /// The methods named, fitted over one core `Learner` (so their shared
-/// work is done once), by canonical name, in order.
+/// work is done once), in order.
 fn fit_each(
     py: Python<'_>,
     domain: Bound<'_, PyDomain>,
@@ -133,7 +139,7 @@ fn fit_each(
     methods: &[&str],
     seed: u64,
     settings: Option<&Bound<'_, PyDict>>,
-) -> PyResult<Vec<(&'static str, PyFit)>> {
+) -> PyResult<Vec<PyFit>> {
     let mut parsed: Vec<Method> = Vec::with_capacity(methods.len());
     for name in methods {
         let method = Method::parse(name).raise_as::<SettingsError>()?;
@@ -170,16 +176,12 @@ fn fit_each(
         transitions: set.len(),
         episodes: set.episode_count(),
     };
-    Ok(parsed
-        .iter()
-        .zip(fitted)
-        .map(|(m, fit)| {
-            let py_fit = PyFit {
-                data: source.clone(),
-                fit,
-                domain: domain.clone().unbind(),
-            };
-            (m.name(), py_fit)
+    Ok(fitted
+        .into_iter()
+        .map(|fit| PyFit {
+            data: source.clone(),
+            fit,
+            domain: domain.clone().unbind(),
         })
         .collect())
 }
@@ -421,9 +423,11 @@ impl PyComparison {
 /// deprecated name ``episodes`` (with a `DeprecationWarning`).
 fn episodes_p(
     py: Python<'_>,
-    episodes_p: Option<usize>,
-    episodes: Option<usize>,
+    episodes_p: Option<i128>,
+    episodes: Option<i128>,
 ) -> PyResult<Option<usize>> {
+    let episodes_p = integer_or_none("episodes_p", episodes_p)?;
+    let episodes = integer_or_none("episodes", episodes)?;
     match (episodes_p, episodes) {
         (Some(_), Some(_)) => Err(SettingsError::new_err(
             "give episodes_p only: episodes is its deprecated name",
@@ -462,14 +466,14 @@ pub fn mfmc(
     domain: Bound<'_, PyDomain>,
     data: PyRef<'_, PyDataset>,
     fit: &Bound<'_, PyAny>,
-    episodes_p: Option<usize>,
+    #[pyo3(from_py_with = wide_int_or_none)] episodes_p: Option<i128>,
     on_exhausted: Option<&str>,
-    seed: Option<u64>,
-    sparsity_probes: Option<usize>,
-    bootstrap: usize,
+    #[pyo3(from_py_with = wide_int_or_none)] seed: Option<i128>,
+    #[pyo3(from_py_with = wide_int_or_none)] sparsity_probes: Option<i128>,
+    #[pyo3(from_py_with = wide_int)] bootstrap: i128,
     confidence: Option<f64>,
     lipschitz: Option<f64>,
-    episodes: Option<usize>,
+    #[pyo3(from_py_with = wide_int_or_none)] episodes: Option<i128>,
 ) -> PyResult<PyMfmc> {
     let settings = mfmc_settings(vec![
         (
@@ -477,9 +481,18 @@ pub fn mfmc(
             self::episodes_p(py, episodes_p, episodes)?.map(Value::from),
         ),
         ("on_exhausted", on_exhausted.map(Value::from)),
-        ("seed", seed.map(Value::from)),
-        ("sparsity_probes", sparsity_probes.map(Value::from)),
-        ("bootstrap", Some(bootstrap.into())),
+        (
+            "seed",
+            integer_or_none::<u64>("seed", seed)?.map(Value::from),
+        ),
+        (
+            "sparsity_probes",
+            integer_or_none::<usize>("sparsity_probes", sparsity_probes)?.map(Value::from),
+        ),
+        (
+            "bootstrap",
+            Some(integer::<usize>("bootstrap", bootstrap, 0)?.into()),
+        ),
         (
             "confidence",
             confidence.map(|c| finite("confidence", c)).transpose()?,
@@ -509,19 +522,19 @@ pub fn mfmc(
 /// the deprecated name of ``episodes_p``.
 #[pyfunction]
 #[allow(clippy::too_many_arguments)] // the Python signature
-#[pyo3(signature = (domain, data, first, second, bootstrap=DEFAULT_BOOTSTRAP, confidence=None, episodes_p=None, on_exhausted=None, seed=None, *, episodes=None))]
+#[pyo3(signature = (domain, data, first, second, bootstrap=DEFAULT_BOOTSTRAP as i128, confidence=None, episodes_p=None, on_exhausted=None, seed=None, *, episodes=None))]
 pub fn compare(
     py: Python<'_>,
     domain: Bound<'_, PyDomain>,
     data: PyRef<'_, PyDataset>,
     first: &Bound<'_, PyAny>,
     second: &Bound<'_, PyAny>,
-    bootstrap: usize,
+    #[pyo3(from_py_with = wide_int)] bootstrap: i128,
     confidence: Option<f64>,
-    episodes_p: Option<usize>,
+    #[pyo3(from_py_with = wide_int_or_none)] episodes_p: Option<i128>,
     on_exhausted: Option<&str>,
-    seed: Option<u64>,
-    episodes: Option<usize>,
+    #[pyo3(from_py_with = wide_int_or_none)] seed: Option<i128>,
+    #[pyo3(from_py_with = wide_int_or_none)] episodes: Option<i128>,
 ) -> PyResult<PyComparison> {
     let settings = mfmc_settings(vec![
         (
@@ -529,8 +542,14 @@ pub fn compare(
             self::episodes_p(py, episodes_p, episodes)?.map(Value::from),
         ),
         ("on_exhausted", on_exhausted.map(Value::from)),
-        ("seed", seed.map(Value::from)),
-        ("bootstrap", Some(bootstrap.into())),
+        (
+            "seed",
+            integer_or_none::<u64>("seed", seed)?.map(Value::from),
+        ),
+        (
+            "bootstrap",
+            Some(integer::<usize>("bootstrap", bootstrap, 0)?.into()),
+        ),
         (
             "confidence",
             confidence.map(|c| finite("confidence", c)).transpose()?,
@@ -570,7 +589,12 @@ pub struct Simulation {
 impl Simulation {
     /// Start an episode from the task's evaluation start distribution
     /// (stream ``seed``); the first observation.
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        #[pyo3(from_py_with = wide_int)] seed: i128,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let seed = integer("seed", seed, 0)?;
         let d = self.domain.get();
         let sim = d.domain().simulator().expect("checked when created");
         let task = d.domain().task();
@@ -590,19 +614,22 @@ impl Simulation {
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        action: usize,
+        #[pyo3(from_py_with = wide_int)] action: i128,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64, bool, bool)> {
         let d = self.domain.get();
         let task = d.domain().task();
         if self.state.is_empty() {
             return Err(PyRuntimeError::new_err("call reset() before step()"));
         }
-        if action >= task.actions().len() {
-            return Err(SettingsError::new_err(format!(
-                "action {action} is not in 0..{}",
-                task.actions().len()
-            )));
-        }
+        let last = task.actions().len() - 1;
+        let action: usize = integer("action", action, 0)
+            .ok()
+            .filter(|&a| a <= last)
+            .ok_or_else(|| {
+                SettingsError::new_err(format!(
+                    "action {action} is not an action index 0 to {last}"
+                ))
+            })?;
         let sim = d.domain().simulator().expect("checked when created");
         let reward = task.reward(&self.state);
         let mut next = vec![0.0; self.state.len()];
@@ -634,9 +661,11 @@ impl PyDomain {
     fn collect(
         slf: Bound<'_, Self>,
         py: Python<'_>,
-        episodes: usize,
-        seed: u64,
+        #[pyo3(from_py_with = wide_int)] episodes: i128,
+        #[pyo3(from_py_with = wide_int)] seed: i128,
     ) -> PyResult<PyDataset> {
+        let episodes = integer("episodes", episodes, 1)?;
+        let seed = integer("seed", seed, 0)?;
         let d = slf.get();
         let sim = d.domain().simulator().ok_or_else(|| {
             MethodError::new_err(format!(
@@ -644,21 +673,26 @@ impl PyDomain {
                 d.built.name
             ))
         })?;
-        let data = d.guard.run(py, || sim.collect(episodes, seed))?;
+        let data = d
+            .guard
+            .run(py, || sim.collect(episodes, seed))?
+            .map_err(|e| method_error(e.into()))?;
         Ok(PyDataset::new(data, None, Some(slf.clone().unbind())))
     }
 
     /// The mean return of ``rollouts`` true-system episodes of the policy
     /// planned from ``fit`` (a :class:`Fit`, or ``"true"`` for the
     /// true-model planner), seeded by ``seed`` alone.
-    #[pyo3(signature = (fit, rollouts=DEFAULT_ROLLOUTS, seed=1))]
+    #[pyo3(signature = (fit, rollouts=DEFAULT_ROLLOUTS as i128, seed=1))]
     fn evaluate(
         slf: Bound<'_, Self>,
         py: Python<'_>,
         fit: &Bound<'_, PyAny>,
-        rollouts: usize,
-        seed: u64,
+        #[pyo3(from_py_with = wide_int)] rollouts: i128,
+        #[pyo3(from_py_with = wide_int)] seed: i128,
     ) -> PyResult<PyEvaluation> {
+        let rollouts = integer("rollouts", rollouts, 0)?;
+        let seed = integer("seed", seed, 0)?;
         let model = model_of(&slf, fit)?;
         let d = slf.get();
         let e = d

@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use rbms_core::method::{NamedSettings, DEFAULT_ROLLOUTS};
 use rbms_core::sensitivity::{Judge, SensitivityReport, SensitivitySettings, DEFAULT_DRAWS};
 
-use crate::convert::{given, to_py};
+use crate::convert::{finite, given, integer, integer_or_none, to_py, wide_int, wide_int_or_none};
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
 use crate::errors::{method_error, RaiseAs, SettingsError};
@@ -127,6 +127,9 @@ impl PySensitivity {
         judge: &str,
         threshold: Option<f64>,
     ) -> PyResult<Option<Bound<'py, PyAny>>> {
+        if let Some(t) = threshold {
+            finite("threshold", t)?;
+        }
         self.report
             .column(self::judge(judge)?, threshold)
             .map(|c| to_py(py, &c))
@@ -160,22 +163,29 @@ impl PySensitivity {
 /// (``rollouts`` per draw; 0 for a rig without a simulator).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)] // the Python signature
-#[pyo3(signature = (domain, data=None, draws=DEFAULT_DRAWS, policies=false, rollouts=DEFAULT_ROLLOUTS, episodes_p=None, seed=1))]
+#[pyo3(signature = (domain, data=None, draws=DEFAULT_DRAWS as i128, policies=false, rollouts=DEFAULT_ROLLOUTS as i128, episodes_p=None, seed=1))]
 pub fn sensitivity(
     py: Python<'_>,
     domain: Bound<'_, PyDomain>,
     data: Option<PyRef<'_, PyDataset>>,
-    draws: usize,
+    #[pyo3(from_py_with = wide_int)] draws: i128,
     policies: bool,
-    rollouts: usize,
-    episodes_p: Option<usize>,
-    seed: u64,
+    #[pyo3(from_py_with = wide_int)] rollouts: i128,
+    #[pyo3(from_py_with = wide_int_or_none)] episodes_p: Option<i128>,
+    #[pyo3(from_py_with = wide_int)] seed: i128,
 ) -> PyResult<PySensitivity> {
+    let seed = integer("seed", seed, 0)?;
     let settings = SensitivitySettings::from_named(given(vec![
-        ("draws", Some(draws.into())),
+        ("draws", Some(integer::<usize>("draws", draws, 0)?.into())),
         ("policies", Some(policies.into())),
-        ("rollouts", Some(rollouts.into())),
-        ("episodes_p", episodes_p.map(Into::into)),
+        (
+            "rollouts",
+            Some(integer::<usize>("rollouts", rollouts, 0)?.into()),
+        ),
+        (
+            "episodes_p",
+            integer_or_none::<usize>("episodes_p", episodes_p)?.map(Into::into),
+        ),
     ]))
     .raise_as::<SettingsError>()?;
     let d = domain.get();

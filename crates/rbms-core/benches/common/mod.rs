@@ -11,6 +11,6 @@ pub fn mountain_car_with_data(episodes: usize) -> (MountainCarDomain, Dataset) {
         ..Default::default()
     })
     .unwrap();
-    let data = d.simulator().unwrap().collect(episodes, 1);
+    let data = d.simulator().unwrap().collect(episodes, 1).unwrap();
     (d, data)
 }

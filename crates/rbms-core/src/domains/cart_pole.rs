@@ -515,7 +515,7 @@ mod tests {
                 class: &d.policies,
                 theta: &theta,
             };
-            let r = evaluate(&d.system, &policy, 10, 1).mean_return;
+            let r = evaluate(&d.system, &policy, 10, 1).unwrap().mean_return;
             best = best.max(r);
             good += usize::from(r >= 400.0);
         }

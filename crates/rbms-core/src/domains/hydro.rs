@@ -967,7 +967,16 @@ mod tests {
         mut act: impl FnMut(&[f64], &mut SimRng) -> usize,
     ) -> usize {
         let mut rng = rng_for(seed, Stream::Evaluation, 0);
-        run_episode(h, s0, &mut rng, |s, r| act(s, r), |_, _, _, _, _, _, _| {}).steps
+        run_episode(
+            h,
+            0,
+            s0,
+            &mut rng,
+            |s, r| act(s, r),
+            |_, _, _, _, _, _, _| {},
+        )
+        .unwrap()
+        .steps
     }
 
     /// The domain's linear-feedback policy class at gains `k = (k_psi,
@@ -1167,19 +1176,19 @@ mod tests {
         // The spec's gains; in this module's conventions as well, u > 0
         // accelerates the cart toward +x, which turns psi > 0 back.
         let good = linear([37.6, 7.8, -35.9, -50.7]);
-        let eval = evaluate(&h, &good, 50, 11);
+        let eval = evaluate(&h, &good, 50, 11).unwrap();
         let full = eval.episodes.iter().filter(|e| e.steps == 500).count();
         println!("linear feedback: {full} / 50 runs stabilised for 10 s");
         assert!(full >= 45, "{full} / 50");
         // The same gains with the signs flipped fall at once.
-        let bad = evaluate(&h, &linear([-37.6, -7.8, 35.9, 50.7]), 10, 11);
+        let bad = evaluate(&h, &linear([-37.6, -7.8, 35.9, 50.7]), 10, 11).unwrap();
         assert!(h.time_stabilised(bad.mean_steps() as usize) < 1.0);
     }
 
     #[test]
     fn behaviour_controllers_are_poor() {
         let d = HydroDomain::new(HydroConfig::default()).unwrap();
-        let data = d.simulator().unwrap().collect(316, 2013);
+        let data = d.simulator().unwrap().collect(316, 2013).unwrap();
         let mut steps = vec![0usize; 316];
         for t in data.iter() {
             steps[t.episode as usize] += 1;
@@ -1208,9 +1217,9 @@ mod tests {
     #[test]
     fn same_seed_same_episodes() {
         let d = HydroDomain::new(HydroConfig::default()).unwrap();
-        let a = d.simulator().unwrap().collect(8, 5);
-        let b = d.simulator().unwrap().collect(8, 5);
-        let c = d.simulator().unwrap().collect(8, 6);
+        let a = d.simulator().unwrap().collect(8, 5).unwrap();
+        let b = d.simulator().unwrap().collect(8, 5).unwrap();
+        let c = d.simulator().unwrap().collect(8, 6).unwrap();
         assert_eq!(a, b);
         assert_ne!(a, c);
     }
@@ -1357,7 +1366,7 @@ mod tests {
             .model_class()
             .predict(&[0.8, 0.3, 0.2], &s, 12, &mut b);
         assert_eq!(a, b);
-        let data = d.simulator().unwrap().collect(20, 5);
+        let data = d.simulator().unwrap().collect(20, 5).unwrap();
         assert!(data.iter().all(|t| t.action < 4));
         assert!(data.iter().any(|t| t.action == 0) && data.iter().any(|t| t.action == 3));
         for bad in [

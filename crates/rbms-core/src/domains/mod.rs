@@ -141,7 +141,11 @@ pub struct DomainOptions<'a> {
 impl Simulator<'_> {
     /// `episodes` training episodes of the behaviour policy from the
     /// training starts; episode `i` draws from stream `(seed, i)`.
-    pub fn collect(&self, episodes: usize, seed: u64) -> crate::Dataset {
+    pub fn collect(
+        &self,
+        episodes: usize,
+        seed: u64,
+    ) -> Result<crate::Dataset, crate::rollout::RolloutError> {
         crate::rollout::collect(
             self.system,
             self.training_starts,
@@ -158,7 +162,7 @@ impl Simulator<'_> {
         policy: &dyn crate::task::Policy,
         rollouts: usize,
         seed: u64,
-    ) -> crate::rollout::Evaluation {
+    ) -> Result<crate::rollout::Evaluation, crate::rollout::RolloutError> {
         crate::rollout::evaluate(self.system, policy, rollouts, seed)
     }
 }

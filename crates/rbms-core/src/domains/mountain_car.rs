@@ -123,10 +123,12 @@ impl MountainCarConfig {
             "action_magnitude",
             "must be > 0",
         )?;
+        // Training starts draw v from [-max_speed, max_speed]: its width
+        // must be finite too.
         check(
-            self.max_speed.is_finite() && self.max_speed > 0.0,
+            self.max_speed > 0.0 && (2.0 * self.max_speed).is_finite(),
             "max_speed",
-            "must be > 0",
+            "must be > 0 and finite (with 2 max_speed finite)",
         )?;
         check(
             self.x_min.is_finite()
@@ -512,7 +514,7 @@ mod tests {
                     class: &d.policies,
                     theta: &theta,
                 };
-                let r = evaluate(&d.system, &policy, 20, 3).mean_return;
+                let r = evaluate(&d.system, &policy, 20, 3).unwrap().mean_return;
                 if r > best.1 {
                     best = (theta.to_vec(), r);
                 }
@@ -634,5 +636,12 @@ mod tests {
         })
         .unwrap_err();
         assert!(err.to_string().contains("rock"), "{err}");
+        // Finite, but its training starts' speed range [-v, v] is not.
+        let err = MountainCar::new(MountainCarConfig {
+            max_speed: 1e308,
+            ..Default::default()
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("max_speed"), "{err}");
     }
 }

@@ -53,13 +53,14 @@ pub enum DomainError {
         /// What the deserialiser said (it names the key).
         message: String,
     },
-    /// A value is out of range.
-    #[error("bad setting for domain `{domain}`: {source}")]
+    /// A value is out of range. (The field is not the error's `source()`,
+    /// which would print the reason twice in an error chain.)
+    #[error("bad setting for domain `{domain}`: {reason}")]
     Invalid {
         /// The domain.
         domain: String,
         /// The field and the reason.
-        source: ConfigError,
+        reason: ConfigError,
     },
 }
 
@@ -152,9 +153,9 @@ impl Registry {
                 Ok(_) => return Err(bad("the config is not a struct".into())),
                 Err(e) => return Err(bad(e.to_string())),
             };
-            let built = make(cfg).map_err(|source| DomainError::Invalid {
+            let built = make(cfg).map_err(|reason| DomainError::Invalid {
                 domain: domain.clone(),
-                source,
+                reason,
             })?;
             Ok(BuiltDomain {
                 name: domain.clone(),

@@ -3,7 +3,7 @@
 
 use crate::dataset::Dataset;
 use crate::domains::Domain;
-use crate::mfmc::{sparsity, MfmcEstimate, MfmcEstimator};
+use crate::mfmc::{bias_bound, sparsity, MfmcEstimate, MfmcEstimator};
 use crate::stats::{recentred_interval, Interval};
 use crate::task::Policy;
 
@@ -116,7 +116,7 @@ pub(super) fn estimate_all(
     };
     let bias_bound = sparsity_alpha_pt
         .zip(settings.lipschitz)
-        .map(|(a, c)| a * c);
+        .map(|(a, c)| bias_bound(c, a));
     let replicates = (settings.bootstrap > 0)
         .then(|| mfmc.bootstrap(policies, settings.bootstrap, settings.seed))
         .transpose()?;

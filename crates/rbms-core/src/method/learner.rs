@@ -237,7 +237,7 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let data = d.simulator().unwrap().collect(20, 1);
+        let data = d.simulator().unwrap().collect(20, 1).unwrap();
         let shared = Learner::new(&d, &data);
         let task = d.task();
         let first = shared.mfmc_index(task, d.distance()).unwrap();

@@ -31,7 +31,7 @@ use crate::fit::FitError;
 use crate::mfmc::MfmcError;
 use crate::monitor::{Interrupted, Monitor};
 use crate::planner::{PlanError, ValueIteration};
-use crate::rollout::Evaluation;
+use crate::rollout::{Evaluation, RolloutError};
 use crate::search::SearchError;
 use crate::tabular::{TabularCounter, TabularModel, Unvisited};
 use crate::task::{Dynamics, ModelClass, Policy, PolicyClass, StateSpace};
@@ -257,6 +257,9 @@ pub enum MethodError {
     /// The monitor asked the fit to stop.
     #[error(transparent)]
     Interrupted(#[from] Interrupted),
+    /// An episode on the true system could not be run.
+    #[error(transparent)]
+    Rollout(#[from] RolloutError),
 }
 
 impl From<SearchError> for MethodError {
@@ -413,5 +416,5 @@ pub fn evaluate(
     seed: u64,
 ) -> Result<Evaluation, MethodError> {
     check(rollouts >= 1, "rollouts", "must be >= 1")?;
-    Ok(simulator(domain, "evaluate a policy on")?.evaluate(policy, rollouts, seed))
+    Ok(simulator(domain, "evaluate a policy on")?.evaluate(policy, rollouts, seed)?)
 }

@@ -9,7 +9,7 @@ use std::borrow::Cow;
 use std::time::Instant;
 
 use crate::lack_of_fit::{lack_of_fit, LackOfFit, OneStepResiduals};
-use crate::mfmc::{sparsity, Correction, MfmcConfig, MfmcEstimate, MfmcEstimator, MfmcIndex};
+use crate::mfmc::{self, sparsity, Correction, MfmcConfig, MfmcEstimate, MfmcEstimator, MfmcIndex};
 use crate::monitor::{After, Monitor};
 use crate::planner::ValueIteration;
 use crate::rng::{derive_seed, Stream};
@@ -312,7 +312,7 @@ fn bias_bound(
         rbms.sparsity_probes,
         mfmc_seed,
     )?;
-    Ok((2.0 * c * alpha, Some(alpha)))
+    Ok((2.0 * mfmc::bias_bound(c, alpha), Some(alpha)))
 }
 
 /// The search over `space` from ML's fit `start` (policy search: from the

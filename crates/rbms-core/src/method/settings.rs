@@ -139,17 +139,30 @@ pub const DEFAULT_CONFIDENCE: f64 = 0.95;
 /// Random probes per action for `alpha_pT` when the bias bound is needed.
 pub const DEFAULT_SPARSITY_PROBES: usize = 20;
 
-/// Check the settings of a bootstrap interval, naming the field.
+/// Check the settings of a bootstrap bound with `tails` tails (1: the
+/// safe rules' one-sided bound, 2: an interval), naming the field. A
+/// percentile bound needs at least one resample beyond it in each tail,
+/// else it is the extreme replicate whatever the confidence says.
 fn check_bootstrap(
     resamples: usize,
     confidence: f64,
+    tails: usize,
     lipschitz: Option<f64>,
 ) -> Result<(), ConfigError> {
-    check(resamples >= 1, "bootstrap", "must be >= 1")?;
     check(
         confidence > 0.0 && confidence < 1.0,
         "confidence",
         "must be in (0, 1)",
+    )?;
+    // 1 / 0.05 is 19.99...98 in floating point: round before the ceiling.
+    let fewest = ((tails as f64 / (1.0 - confidence) * 1e6).round() / 1e6).ceil() as usize;
+    check(
+        resamples >= fewest,
+        "bootstrap",
+        &format!(
+            "must be >= {fewest} at confidence {confidence} (at least one resample in {} tail)",
+            if tails == 1 { "the" } else { "each" }
+        ),
     )?;
     check(
         lipschitz.is_none_or(|c| c.is_finite() && c >= 0.0),
@@ -262,7 +275,7 @@ impl RbmsSettings {
             "refine_budget",
             "must be >= 2 when coarsen > 1 (ML's fit and the coarse answer are judged on the domain's grid)",
         )?;
-        check_bootstrap(self.bootstrap, self.confidence, self.lipschitz)?;
+        check_bootstrap(self.bootstrap, self.confidence, 1, self.lipschitz)?;
         check(
             !self.accept.rule().needs_lipschitz() || self.lipschitz.is_some(),
             "lipschitz",
@@ -458,9 +471,14 @@ impl MfmcSettings {
     /// Check the ranges, naming the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         check(self.episodes_p >= 1, "episodes_p", "must be >= 1")?;
-        // Without resamples the interval settings are unused; `bootstrap`
-        // itself is then checked as if it were 1.
-        check_bootstrap(self.bootstrap.max(1), self.confidence, self.lipschitz)
+        // Without resamples (0) there is no interval to check `bootstrap`
+        // against; the other settings are checked all the same.
+        let resamples = if self.bootstrap == 0 {
+            usize::MAX
+        } else {
+            self.bootstrap
+        };
+        check_bootstrap(resamples, self.confidence, 2, self.lipschitz)
     }
 
     /// Probes for `alpha_pT`: as set, or the default when only the bias
@@ -558,5 +576,40 @@ mod tests {
         assert!(err.to_string().contains("refine_budget"), "{err}");
         let err = named(&[("coarsen", 0)]).unwrap_err();
         assert!(err.to_string().contains("coarsen"), "{err}");
+    }
+
+    /// A bootstrap bound needs a resample beyond it in each tail: at 95 %,
+    /// 20 for the safe rules' one-sided bound and 40 for MFMC's interval
+    /// (0 there: no interval); a Lipschitz constant must be finite and
+    /// not negative.
+    #[test]
+    fn a_bootstrap_bound_needs_a_resample_in_each_tail() {
+        let rbms = |bootstrap, confidence| {
+            RbmsSettings {
+                bootstrap,
+                confidence,
+                ..RbmsSettings::default()
+            }
+            .validate()
+        };
+        assert!(rbms(20, 0.95).is_ok());
+        let err = rbms(19, 0.95).unwrap_err().to_string();
+        assert!(err.contains("bootstrap") && err.contains(">= 20"), "{err}");
+        assert!(rbms(100, 0.99).is_ok() && rbms(99, 0.99).is_err());
+        assert!(rbms(1, 0.0).unwrap_err().to_string().contains("confidence"));
+        let mfmc = |bootstrap, lipschitz| {
+            MfmcSettings {
+                bootstrap,
+                lipschitz,
+                ..MfmcSettings::default()
+            }
+            .validate()
+        };
+        assert!(mfmc(0, None).is_ok() && mfmc(40, None).is_ok());
+        let err = mfmc(39, None).unwrap_err().to_string();
+        assert!(err.contains(">= 40") && err.contains("each tail"), "{err}");
+        let err = mfmc(0, Some(-1.0)).unwrap_err().to_string();
+        assert!(err.contains("lipschitz"), "{err}");
+        assert!(mfmc(0, Some(0.0)).is_ok() && mfmc(0, Some(2.0)).is_ok());
     }
 }
