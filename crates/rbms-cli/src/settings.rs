@@ -30,9 +30,8 @@ pub fn parse_sets(sets: &[String]) -> Result<Settings> {
             .ok()
             .and_then(|mut t| t.remove("v"))
             .unwrap_or_else(|| toml::Value::String(value.to_string()));
-        // JSON-like settings have no NaN or infinity.
-        if matches!(parsed, toml::Value::Float(v) if !v.is_finite()) {
-            bail!("--set `{key}`: `{value}` is not a finite number");
+        if let Some(v) = non_finite(&parsed) {
+            bail!("--set `{key}`: `{value}` holds {v}, not a finite number");
         }
         if table.insert(key.to_string(), parsed).is_some() {
             bail!("--set `{key}` is given twice");
@@ -41,8 +40,22 @@ pub fn parse_sets(sets: &[String]) -> Result<Settings> {
     from_toml(table)
 }
 
+/// The first NaN or infinity in `value`, in arrays and tables too: JSON-like
+/// settings have none (serialised, they would become `null`).
+fn non_finite(value: &toml::Value) -> Option<f64> {
+    match value {
+        toml::Value::Float(v) if !v.is_finite() => Some(*v),
+        toml::Value::Array(items) => items.iter().find_map(non_finite),
+        toml::Value::Table(t) => t.values().find_map(non_finite),
+        _ => None,
+    }
+}
+
 /// Domain settings from a TOML table (an experiment file's).
 pub fn from_toml(table: toml::Table) -> Result<Settings> {
+    if let Some((key, v)) = table.iter().find_map(|(k, v)| Some((k, non_finite(v)?))) {
+        bail!("setting `{key}` holds {v}, not a finite number");
+    }
     match serde_json::to_value(table)? {
         serde_json::Value::Object(map) => Ok(map),
         _ => unreachable!("a TOML table serialises as a map"),
@@ -146,6 +159,21 @@ mod tests {
         assert!(build_sets("pendulum", &[]).is_err());
         assert!(parse_sets(&["novalue".into()]).is_err());
         assert!(parse_sets(&["a=1".into(), "a=2".into()]).is_err());
+        // NaN inside an array is named too (it would reach the domain as
+        // `null`), and so is one in an experiment file's table.
+        let e = format!(
+            "{:#}",
+            build_sets("hydro-cart-pole", &["actions=[nan, 1]"])
+                .err()
+                .unwrap()
+        );
+        assert!(
+            e.contains("`actions`") && e.contains("NaN, not a finite number"),
+            "{e}"
+        );
+        let table: toml::Table = "actions = [1.0, inf]".parse().unwrap();
+        let e = from_toml(table).unwrap_err().to_string();
+        assert!(e.contains("`actions` holds inf"), "{e}");
     }
 }
 

@@ -69,12 +69,29 @@ pub enum DatasetFileError {
         column: String,
         problem: String,
     },
-    #[error("{path}: line {line}")]
+    /// What the `csv` crate could not read, without its own position
+    /// (counted from where it took over, not from the file's start).
+    #[error("{path}: line {line}: {problem}")]
     Malformed {
         path: PathBuf,
         line: u64,
-        source: csv::Error,
+        problem: String,
     },
+}
+
+/// A `csv` error's problem, in the reader's terms and without the crate's
+/// own record and byte numbers.
+fn csv_problem(e: &csv::Error) -> String {
+    match e.kind() {
+        csv::ErrorKind::Utf8 { err, .. } => {
+            format!("field {} is not valid UTF-8", err.field() + 1)
+        }
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => format!("expected {expected_len} fields, found {len}"),
+        csv::ErrorKind::Io(io) => io.to_string(),
+        _ => e.to_string(),
+    }
 }
 
 /// The header for a task: the column names, in order.
@@ -109,6 +126,12 @@ fn parse_declaration(path: &Path, line: &[u8]) -> Result<Vec<f64>, DatasetFileEr
     };
     let text = std::str::from_utf8(line).map_err(|_| problem("not UTF-8".into()))?;
     let body = text.strip_prefix('#').unwrap_or(text);
+    if !body.trim_start().starts_with("action") {
+        return Err(problem(format!(
+            "`{text}` is not one (a `#` first line is the action declaration; \
+             dataset files hold no comments)"
+        )));
+    }
     #[derive(serde::Deserialize)]
     #[serde(deny_unknown_fields)]
     struct Declaration {
@@ -372,10 +395,10 @@ fn parse_each_in(
             DatasetFileError::Empty { path: p() }
         });
     };
-    let found = header_fields(&head).map_err(|source| DatasetFileError::Malformed {
+    let found = header_fields(&head).map_err(|e| DatasetFileError::Malformed {
         path: p(),
         line,
-        source,
+        problem: csv_problem(&e),
     })?;
     if found != expected {
         return Err(DatasetFileError::Header {
@@ -830,14 +853,12 @@ impl Fields<'_> {
             end: BlockEnd::Done,
         };
         for record in reader.records() {
-            let record = record.map_err(|source| {
-                let line = source
-                    .position()
-                    .map_or(0, |q| lines.line_at(q.byte() as usize));
+            let record = record.map_err(|e| {
+                let line = e.position().map_or(0, |q| lines.line_at(q.byte() as usize));
                 DatasetFileError::Malformed {
                     path: self.path.to_path_buf(),
                     line,
-                    source,
+                    problem: csv_problem(&e),
                 }
             })?;
             let line = record
@@ -910,6 +931,22 @@ mod tests {
         .replace('\n', "\r\n");
         let e = err(&crlf);
         assert!(e.contains("line 3"), "{e}");
+        // A byte that is not UTF-8 is reported at its line and field only
+        // (the csv crate's own record and line count from where it took over).
+        let mut bytes = format!("{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n").into_bytes();
+        bytes.extend_from_slice(b"0,1,-0.5,\xff,1,-1,-0.49,0.011,0,0\n");
+        let e = parse(Path::new("d.csv"), &bytes[..], &car())
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e, "d.csv: line 3: field 4 is not valid UTF-8");
+        // An episode cannot go on past its terminal transition.
+        let e = err(&format!(
+            "{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,1,0\n0,1,-0.49,0.011,1,-1,-0.48,0.011,0,0\n"
+        ));
+        assert!(
+            e.contains("line 3") && e.contains("after its terminal transition"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -962,7 +999,7 @@ mod tests {
             ("# actions = [1.0, nan]", "not finite"),
             ("# action = [1.0, 2.0]", "unknown field `action`"),
             ("# actions = [1.0, 2.0", "invalid array; expected `]`"),
-            ("# hello", "bad action declaration"),
+            ("# hello", "dataset files hold no comments"),
         ] {
             let e = err(&format!("{bad}\n{HEAD}{row}"));
             assert!(

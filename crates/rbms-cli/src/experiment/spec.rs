@@ -100,6 +100,16 @@ pub struct Profile {
     pub methods: Option<Vec<String>>,
 }
 
+/// The first item that `items` holds more than once (lists here are
+/// short: a pairwise scan).
+fn first_repeat<T: PartialEq>(items: &[T]) -> Option<&T> {
+    items
+        .iter()
+        .enumerate()
+        .find(|(i, a)| items[..*i].contains(a))
+        .map(|(_, a)| a)
+}
+
 fn default_rollouts() -> usize {
     rbms_core::method::DEFAULT_ROLLOUTS
 }
@@ -134,8 +144,19 @@ impl ExperimentSpec {
         if self.name.is_empty() || self.name.contains('/') {
             bail!("`name` must be non-empty and contain no `/`");
         }
-        for m in &self.methods {
-            Method::parse(m).context("`methods`")?;
+        let methods = self
+            .methods
+            .iter()
+            .map(|m| Method::parse(m).context("`methods`"))
+            .collect::<Result<Vec<_>>>()?;
+        if let Some(m) = first_repeat(&methods) {
+            bail!("`methods` lists `{}` twice", m.name());
+        }
+        if self.settings.contains_key(&self.x) {
+            bail!(
+                "`settings.{x}` is the swept `x`: its values are each profile's `values`",
+                x = self.x
+            );
         }
         if self.kind == Kind::Sweep && self.methods.is_empty() {
             bail!("`methods` must list at least one method");
@@ -167,11 +188,19 @@ impl ExperimentSpec {
             if p.seeds.is_empty() {
                 bail!("{} must list at least one seed", field("seeds"));
             }
-            let mut seeds = p.seeds.clone();
-            seeds.sort_unstable();
-            seeds.dedup();
-            if seeds.len() != p.seeds.len() {
-                bail!("{} lists a seed twice", field("seeds"));
+            if let Some(seed) = first_repeat(&p.seeds) {
+                bail!("{} lists seed {seed} twice", field("seeds"));
+            }
+            let bits: Vec<u64> = p.values.iter().map(|v| v.to_bits()).collect();
+            if let Some(&v) = first_repeat(&bits) {
+                bail!("{} lists {} twice", field("values"), f64::from_bits(v));
+            }
+            if p.settings.contains_key(&self.x) {
+                bail!(
+                    "{} sets `{x}`, the swept `x`: its values are `values`",
+                    field("settings"),
+                    x = self.x
+                );
             }
             if p.rollouts == 0 {
                 bail!("{} must be >= 1", field("rollouts"));
@@ -188,6 +217,9 @@ impl ExperimentSpec {
             }
             if p.methods.as_ref().is_some_and(Vec::is_empty) {
                 bail!("{} must list at least one method", field("methods"));
+            }
+            if let Some(m) = first_repeat(p.methods.as_deref().unwrap_or_default()) {
+                bail!("{} lists `{m}` twice", field("methods"));
             }
         }
         Ok(())
@@ -268,6 +300,52 @@ mod tests {
         let bad = text.replacen("\"rbms\"", "\"rmbs\"", 1);
         let e = format!("{:#}", ExperimentSpec::parse(&bad, "f.toml").unwrap_err());
         assert!(e.contains("rmbs"), "{e}");
+    }
+
+    /// A list that names one thing twice, and a setting of the swept `x`
+    /// (which its `values` would silently override), are errors naming
+    /// them.
+    #[test]
+    fn repeats_and_settings_of_x_are_errors() {
+        let base = "name = \"t\"\ndomain = \"mountain-car\"\nx = \"rock\"\ntitle = \"t\"\n\
+                    x_label = \"c\"\nmethods = [\"ml\", \"rbms\"]\n";
+        let profile = "[profiles.quick]\nvalues = [0.0, 0.01]\nepisodes = 10\nseeds = [1, 2]\n";
+        let parse =
+            |text: String| ExperimentSpec::parse(&text, "f.toml").map_err(|e| format!("{e:#}"));
+        assert!(parse(format!("{base}{profile}")).is_ok());
+        for (from, to, says) in [
+            (
+                "[0.0, 0.01]",
+                "[0.0, 0.01, 0.0]",
+                "`profiles.quick.values` lists 0 twice",
+            ),
+            (
+                "[1, 2]",
+                "[1, 2, 1]",
+                "`profiles.quick.seeds` lists seed 1 twice",
+            ),
+            (
+                "seeds = [1, 2]",
+                "seeds = [1, 2]\nmethods = [\"ml\", \"ml\"]",
+                "lists `ml` twice",
+            ),
+            (
+                "seeds = [1, 2]",
+                "seeds = [1, 2]\nsettings = { rock = 0.3 }",
+                "sets `rock`, the swept `x`",
+            ),
+        ] {
+            let e = parse(format!("{base}{}", profile.replacen(from, to, 1))).unwrap_err();
+            assert!(e.contains(says), "{to}: {e}");
+        }
+        let e = parse(format!(
+            "{}{profile}",
+            base.replace("\"rbms\"]", "\"rbms\", \"ml\"]")
+        ))
+        .unwrap_err();
+        assert!(e.contains("`methods` lists `ml` twice"), "{e}");
+        let e = parse(format!("{base}settings = {{ rock = 0.3 }}\n{profile}")).unwrap_err();
+        assert!(e.contains("`settings.rock` is the swept `x`"), "{e}");
     }
 }
 
