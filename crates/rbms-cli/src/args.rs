@@ -371,8 +371,10 @@ pub struct SearchArgs {
 /// The bootstrap interval and the bias bound.
 #[derive(Args, Debug, Clone, serde::Serialize)]
 pub struct BootstrapArgs {
-    /// Bootstrap resamples of the logged episodes (`mfmc`: 0 is no
-    /// interval; the safe rules' tests stop sooner when their answer is clear).
+    /// Bootstrap resamples of the logged episodes, at least 1 / (1 -
+    /// confidence) for the safe rules and 2 / (1 - confidence) for an
+    /// interval (`mfmc`: 0 is no interval; the safe rules' tests stop
+    /// sooner when their answer is clear).
     #[arg(long)]
     pub bootstrap: Option<usize>,
     /// Confidence of the interval or bound, in (0, 1).
