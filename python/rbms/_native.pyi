@@ -674,8 +674,9 @@ def mfmc(
     planner): ``episodes_p`` artificial episodes from start states drawn
     with ``seed``, and ``on_exhausted`` for when the data run out. With
     ``sparsity_probes`` it reports the data's sparsity ``alpha_pT``, with
-    ``bootstrap`` resamples of the logged episodes the interval at
-    ``confidence``, and with ``lipschitz`` the bias bound. An option left
+    ``bootstrap`` resamples of the logged episodes (at least
+    ``2 / (1 - confidence)``) the interval at ``confidence``, and with
+    ``lipschitz`` the bias bound. An option left
     ``None`` takes the core's default (``rbms mfmc --help`` shows them);
     ``episodes`` is the deprecated name of ``episodes_p``.
     """

@@ -52,6 +52,12 @@ class RbmsEnv(gym.Env):
         return self._simulation.reset(stream), {}
 
     def step(self, action):
+        # Strict, as Gymnasium's `Discrete` is: 1.7 or "1" is a bug in the
+        # agent, not action 1.
+        if not self.action_space.contains(action):
+            raise ValueError(
+                f"action {action!r} is not in the action space: an integer from 0 to {self.action_space.n - 1}"
+            )
         observation, reward, terminated, truncated = self._simulation.step(int(action))
         return observation, float(reward), bool(terminated), bool(truncated), {}
 

@@ -143,6 +143,24 @@ def test_step_rejects_bad_action():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(2)
+    # Not silently truncated or coerced either: a float, a string, an array.
+    for bad in (1.7, "1", np.array([1]), -1):
+        with pytest.raises(ValueError, match="not in the action space"):
+            env.step(bad)
+    env.step(np.int64(1))  # a numpy integer is an action
+
+
+def test_a_step_after_the_episode_ended_is_an_error():
+    """After `terminated` or `truncated` the episode is over: another step
+    says to reset, and a reset starts a fresh episode."""
+    env = gym.make("rbms/MountainCar-v0", horizon=5)
+    env.reset(seed=0)
+    flags = [env.step(0)[2:4] for _ in range(5)]
+    assert flags[-1] == (False, True)
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(0)
+    env.reset(seed=1)
+    env.step(0)
 
 
 def test_domain_properties():

@@ -199,3 +199,49 @@ def test_a_mujoco_true_step_without_a_lock_is_safe_and_thread_count_independent(
     assert one["transitions"] > 10
     assert len(one["returns"]) == 16 and all(np.isfinite(one["returns"]))
     assert one == two
+
+
+REENTRANT = textwrap.dedent(
+    """
+    import json, sys
+    import numpy as np
+    import rbms
+    X_MIN = -1.2 - 2 * np.pi / 3
+    car = rbms.Domain("mountain-car", rock=0.005, grid_x=50, grid_v=25)
+    data = car.collect(5, seed=1)
+    seen = []
+
+    class ReEntering(rbms.ModelClass):
+        name = "re-entering"
+        params = [rbms.Param("theta1", -0.03, 0.0), rbms.Param("theta2", 1.0, 5.0)]
+
+        def predict(self, theta, states, actions):
+            if not seen:
+                try:
+                    rbms.fit(car, data)
+                except RuntimeError as e:
+                    seen.append(str(e))
+                    raise
+            x, v = states[:, 0], states[:, 1]
+            v = np.clip(v + actions + theta[0] * np.cos(theta[1] * x), -0.07, 0.07)
+            return np.stack([np.clip(x + v, X_MIN, 0.6), v], axis=1)
+
+    mine = rbms.Domain("mountain-car", model_class=ReEntering(), rock=0.005, grid_x=50, grid_v=25)
+    try:
+        rbms.fit(mine, data, method="ml")
+        outcome = "fitted"
+    except RuntimeError as e:
+        outcome = str(e)
+    print(json.dumps({"outcome": outcome, "seen": seen}))
+    """
+)
+
+
+def test_calling_rbms_from_inside_a_callback_is_an_error_not_a_hang():
+    """A callback that calls rbms again would wait for the core work that
+    waits for it (a hang on two cores): the inner call raises instead, and
+    the outer call gets that exception back. Run in a subprocess, so a
+    regression fails on the timeout rather than hanging the suite."""
+    out = _run(REENTRANT, 2)
+    assert out["seen"] and "inside one of its callbacks" in out["seen"][0], out
+    assert out["outcome"] == out["seen"][0]

@@ -12,6 +12,7 @@
 //! the core's RBMS search stops at its next check (the guard is its
 //! [`Monitor`]). The caller gets the stored exception, traceback intact.
 
+use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::Duration;
@@ -22,6 +23,27 @@ use rbms_core::monitor::Monitor;
 
 /// How often a waiting call runs Python's signal handlers.
 const POLL: Duration = Duration::from_millis(20);
+
+thread_local! {
+    /// Whether this thread is inside a user's callback: a call into rbms
+    /// from there would wait for core work that waits for the callback.
+    static IN_CALLBACK: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Marks this thread as inside a callback until dropped (also on a panic).
+struct InCallback(bool);
+
+impl InCallback {
+    fn enter() -> Self {
+        Self(IN_CALLBACK.replace(true))
+    }
+}
+
+impl Drop for InCallback {
+    fn drop(&mut self) {
+        IN_CALLBACK.set(self.0);
+    }
+}
 
 /// One domain's call state, shared by its Python callbacks.
 #[derive(Default)]
@@ -73,6 +95,7 @@ impl Guard {
                     }
                 })
             };
+            let _inside = InCallback::enter();
             f(py)
         })
     }
@@ -94,6 +117,13 @@ impl Guard {
     /// Run `work` off the GIL; see the module docs. A panic in the core
     /// becomes a `RuntimeError`, never an abort.
     pub fn run<T: Send>(&self, py: Python<'_>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
+        if IN_CALLBACK.get() {
+            return Err(PyRuntimeError::new_err(
+                "rbms cannot be called from inside one of its callbacks (a model class's \
+                 predict, a task's reward, a policy's act, ...): that call would wait for \
+                 the work that is waiting for the callback",
+            ));
+        }
         // Wait for another thread's call on this domain without the GIL
         // (its callbacks may need it).
         let _call = loop {

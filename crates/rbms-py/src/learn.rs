@@ -454,8 +454,9 @@ fn mfmc_settings(options: Vec<(&str, Option<Value>)>) -> PyResult<MfmcSettings> 
 /// planner): ``episodes_p`` artificial episodes from start states drawn
 /// with ``seed``, and ``on_exhausted`` for when the data run out. With
 /// ``sparsity_probes`` it reports the data's sparsity ``alpha_pT``, with
-/// ``bootstrap`` resamples of the logged episodes the interval at
-/// ``confidence``, and with ``lipschitz`` the bias bound. An option left
+/// ``bootstrap`` resamples of the logged episodes (at least
+/// ``2 / (1 - confidence)``) the interval at ``confidence``, and with
+/// ``lipschitz`` the bias bound. An option left
 /// ``None`` takes the core's default (``rbms mfmc --help`` shows them);
 /// ``episodes`` is the deprecated name of ``episodes_p``.
 #[pyfunction]
@@ -583,6 +584,9 @@ pub struct Simulation {
     hidden: Vec<f64>,
     rng: SimRng,
     t: usize,
+    /// The episode reached a terminal state or the horizon: no more steps
+    /// until the next reset.
+    ended: bool,
 }
 
 #[pymethods]
@@ -605,6 +609,7 @@ impl Simulation {
         sim.system
             .reset_hidden(&self.state, &mut self.hidden, &mut self.rng);
         self.t = 0;
+        self.ended = false;
         Ok(PyArray1::from_slice(py, &self.state))
     }
 
@@ -620,6 +625,11 @@ impl Simulation {
         let task = d.domain().task();
         if self.state.is_empty() {
             return Err(PyRuntimeError::new_err("call reset() before step()"));
+        }
+        if self.ended {
+            return Err(PyRuntimeError::new_err(
+                "the episode has ended (terminated or truncated): call reset() before step()",
+            ));
         }
         let last = task.actions().len() - 1;
         let action: usize = integer("action", action, 0)
@@ -644,6 +654,7 @@ impl Simulation {
         self.t += 1;
         let terminated = task.is_terminal(&self.state);
         let truncated = !terminated && self.t >= task.horizon();
+        self.ended = terminated || truncated;
         Ok((
             PyArray1::from_slice(py, &self.state),
             reward,
@@ -727,6 +738,7 @@ impl PyDomain {
             hidden: Vec::new(),
             rng: rng_for(0, Stream::Evaluation, 0),
             t: 0,
+            ended: false,
         })
     }
 }
