@@ -365,6 +365,30 @@ fn demo_shows_ml_failing_where_trimmed_ml_and_the_true_model_succeed() {
     assert!((-110.0..=-98.0).contains(&ret("ml-trimmed")), "{out}");
 }
 
+/// A domain without true-model dynamics (the hydrodynamic cart-pole's
+/// fluid state is hidden) demos its fits alone rather than failing.
+#[test]
+fn demo_of_a_domain_without_a_true_model_shows_its_fits() {
+    let dir = tempdir();
+    let args = [
+        "demo",
+        "--domain",
+        "hydro-cart-pole",
+        "--episodes",
+        "10",
+        "--rollouts",
+        "2",
+    ];
+    let rows = json(&ok(dir.path(), &[&args[..], &["--json"]].concat()));
+    let methods: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(methods, ["ml"]);
+}
+
 // ---------------------------------------------------------------- 2. determinism
 
 #[test]

@@ -298,6 +298,94 @@ fn a_profile_runs_only_the_methods_it_lists() {
     );
 }
 
+/// An experiment edited after a run (its episodes, grid, rollouts or RBMS
+/// settings) and run again into the same store is refused, naming what
+/// changed, rather than reporting the earlier settings' records under the
+/// edited file; the unedited file still resumes.
+#[test]
+fn a_store_refuses_an_experiment_whose_settings_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let spec = SPEC
+        .replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
+        .replace("seeds = [1, 2, 3]", "seeds = [1]")
+        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"");
+    std::fs::write(d.join("t.toml"), &spec).unwrap();
+    let run = ["experiment", "run", "t.toml", "--store", "s.db", "--quiet"];
+    run_ok(d, &run, "2");
+    let stored = records(&d.join("s.db"));
+    run_ok(d, &run, "2");
+    assert_eq!(
+        records(&d.join("s.db")),
+        stored,
+        "the unedited file resumes"
+    );
+    for (from, to, says) in [
+        ("episodes = 30", "episodes = 40", "episodes 30 -> 40"),
+        ("grid_x = 60", "grid_x = 70", "settings.grid_x 60 -> 70"),
+        ("rollouts = 5", "rollouts = 6", "rollouts 5 -> 6"),
+        ("budget = 6", "budget = 7", "rbms.budget 6 -> 7"),
+    ] {
+        std::fs::write(d.join("t.toml"), spec.replace(from, to)).unwrap();
+        let out = rbms(d, &run, "2");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && err.contains("other settings") && err.contains(says),
+            "{to}: {err}"
+        );
+    }
+}
+
+/// A report of a store that holds only part of a profile's jobs (here one
+/// shard of two) says so on stderr, with the counts.
+#[test]
+fn a_report_of_an_incomplete_store_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let spec = SPEC
+        .replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
+        .replace("seeds = [1, 2, 3]", "seeds = [1, 2]")
+        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"");
+    std::fs::write(d.join("t.toml"), &spec).unwrap();
+    let shard = [
+        "experiment",
+        "run",
+        "t.toml",
+        "--store",
+        "s.db",
+        "--shard",
+        "0/2",
+        "--quiet",
+    ];
+    run_ok(d, &shard, "2");
+    let report = [
+        "experiment",
+        "report",
+        "t.toml",
+        "--store",
+        "s.db",
+        "--out",
+        "rep",
+    ];
+    let out = rbms(d, &report, "2");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("warning: s.db holds 3 of the 6 jobs of profile `quick`"),
+        "{err}"
+    );
+    run_ok(
+        d,
+        &["experiment", "run", "t.toml", "--store", "s.db", "--quiet"],
+        "2",
+    );
+    let out = rbms(d, &report, "2");
+    assert!(
+        !String::from_utf8_lossy(&out.stderr).contains("warning"),
+        "complete now"
+    );
+}
+
 /// The CSV columns that the records determine (all but the wall time), by
 /// (x, method).
 fn report_points(csv: &str) -> std::collections::BTreeMap<(String, String), Vec<String>> {
@@ -535,6 +623,21 @@ fn bad_experiments_and_stores_are_clear_errors() {
         "huge",
     );
     fails(&["experiment", "run", "nope"], "nope");
+    // A report folder that cannot be made fails before any job runs.
+    std::fs::write(d.join("a-file"), "").unwrap();
+    fails(
+        &[
+            "experiment",
+            "run",
+            "tiny.toml",
+            "--store",
+            "r.db",
+            "--report",
+            "a-file",
+        ],
+        "cannot create the report folder a-file",
+    );
+    assert!(!d.join("r.db").exists(), "no store was opened, no job run");
     std::fs::write(d.join("garbage.db"), "this is not a database, just text").unwrap();
     fails(
         &["experiment", "run", "tiny.toml", "--store", "garbage.db"],

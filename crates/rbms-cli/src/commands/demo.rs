@@ -27,7 +27,15 @@ pub fn run(registry: &Registry, a: DemoArgs) -> Result<()> {
     let built = settings::build(registry, &a.domain)?;
     let d = built.domain.as_ref();
     let data = training_data(d, a.episodes, a.seed)?;
-    let mut methods = vec![Method::TrueModel, Method::Ml];
+    // The true-model row needs the simulator's own dynamics over the
+    // observed state (the hydrodynamic cart-pole's hidden fluid state has
+    // none); the demo then compares the fits alone.
+    let has_true_model = d.simulator().is_some_and(|s| s.true_dynamics.is_some());
+    let mut methods = if has_true_model {
+        vec![Method::TrueModel, Method::Ml]
+    } else {
+        vec![Method::Ml]
+    };
     if d.options().relevant_region.is_some() {
         methods.push(Method::MlTrimmed);
     }

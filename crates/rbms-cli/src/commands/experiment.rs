@@ -1,16 +1,26 @@
 //! `rbms experiment`: run, report, merge, list and show experiments, and
 //! render the results page.
 
+use std::path::Path;
+
 use anyhow::{bail, Context, Result};
 use rbms_core::domains::registry::Registry;
 
 use crate::args::ExperimentCommand;
+use crate::experiment::store::Record;
 use crate::experiment::{html, provenance, report, results, runner, spec, store::Store};
 
 pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
     match c {
         ExperimentCommand::Run(a) => {
             let spec = spec::ExperimentSpec::load(&a.experiment)?;
+            // A report folder that cannot be made is said now, not after
+            // a run of hours.
+            if let Some(out) = &a.report {
+                std::fs::create_dir_all(out).with_context(|| {
+                    format!("cannot create the report folder {}", out.display())
+                })?;
+            }
             let summary = runner::run(registry, &spec, &a.profile, &a.store, a.shard, a.quiet)?;
             let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
             if !a.quiet {
@@ -18,15 +28,17 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                     print!("{}", report::summary_table(&spec, &records));
                 }
                 println!(
-                    "{}: {} jobs run, {} already in {}, {} failed",
+                    "{}: {} jobs run, {} already in {}, {} left to another run on it, {} failed",
                     spec.name,
                     summary.ran,
                     summary.skipped,
                     a.store.display(),
+                    summary.elsewhere,
                     summary.failed
                 );
             }
             if let Some(out) = &a.report {
+                warn_if_incomplete(&spec, &a.profile, &records, &a.store);
                 for path in report::write_report(&spec, &records, out)? {
                     println!("wrote {}", path.display());
                 }
@@ -60,6 +72,7 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                 );
             }
             let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            warn_if_incomplete(&spec, &a.profile, &records, &a.store);
             for path in report::write_report(&spec, &records, &a.out)? {
                 println!("wrote {}", path.display());
             }
@@ -127,5 +140,32 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
             }
             None => bail!("no built-in experiment `{name}`"),
         },
+    }
+}
+
+/// Say on stderr when the store holds fewer of the profile's jobs than it
+/// defines (an interrupted run, one still going, or one shard of several):
+/// the report then shows what there is, with fewer seeds at some points.
+fn warn_if_incomplete(
+    spec: &spec::ExperimentSpec,
+    profile: &str,
+    records: &[Record],
+    store: &Path,
+) {
+    let Ok(p) = spec.profile(profile) else {
+        return;
+    };
+    let methods = match spec.kind {
+        spec::Kind::Sweep => spec.methods(p).len(),
+        spec::Kind::MfmcTrace => 1,
+    };
+    let expected = p.values.len() * p.seeds.len() * methods;
+    if records.len() < expected {
+        eprintln!(
+            "warning: {} holds {} of the {expected} jobs of profile `{profile}` (a run interrupted, \
+             still going or sharded): the report shows those; run the experiment again to finish it",
+            store.display(),
+            records.len()
+        );
     }
 }

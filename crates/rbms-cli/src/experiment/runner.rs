@@ -12,7 +12,7 @@ use std::sync::mpsc;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use rbms_core::domains::registry::Registry;
+use rbms_core::domains::registry::{BuiltDomain, Registry};
 use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings};
 use rbms_core::method::{mfmc_trace, Learner, MethodSettings};
 use rbms_core::{Domain, Method};
@@ -59,6 +59,51 @@ fn x_key(x: f64) -> String {
     format!("{x}")
 }
 
+/// What a record was computed under besides its key: the condition's
+/// domain settings and episodes, the domain's seconds per step, and the
+/// profile's rollouts and RBMS settings (JSON).
+fn condition(spec: &ExperimentSpec, profile: &Profile, x: f64, built: &BuiltDomain) -> String {
+    serde_json::json!({
+        "settings": built.settings,
+        "episodes": spec.episodes(profile, x),
+        "seconds_per_step": built.domain.options().seconds_per_step,
+        "rollouts": profile.rollouts,
+        "rbms": profile.rbms,
+    })
+    .to_string()
+}
+
+/// How the condition `now` differs from a stored one, if it does: the
+/// fields both hold with different values (a record from an older version
+/// may lack some; those are not compared).
+fn changed(stored: &str, now: &str) -> Option<String> {
+    let (Ok(serde_json::Value::Object(stored)), Ok(serde_json::Value::Object(now))) = (
+        serde_json::from_str::<serde_json::Value>(stored),
+        serde_json::from_str::<serde_json::Value>(now),
+    ) else {
+        return (stored != now).then(|| "its recorded condition is unreadable".to_string());
+    };
+    let mut differences = Vec::new();
+    for (field, value) in &now {
+        let Some(before) = stored.get(field) else {
+            continue;
+        };
+        match (before, value) {
+            (serde_json::Value::Object(a), serde_json::Value::Object(b)) => {
+                for (key, v) in b {
+                    if a.get(key) != Some(v) {
+                        let was = a.get(key).map_or("unset".to_string(), |w| w.to_string());
+                        differences.push(format!("{field}.{key} {was} -> {v}"));
+                    }
+                }
+            }
+            (a, b) if a != b => differences.push(format!("{field} {a} -> {b}")),
+            _ => {}
+        }
+    }
+    (!differences.is_empty()).then(|| differences.join(", "))
+}
+
 fn record_key(spec: &ExperimentSpec, profile: &str, x: f64, method: &str, seed: u64) -> String {
     format!("{}/{profile}/{}/{method}/{seed}", spec.name, x_key(x))
 }
@@ -66,7 +111,10 @@ fn record_key(spec: &ExperimentSpec, profile: &str, x: f64, method: &str, seed: 
 /// What a run did.
 pub struct RunSummary {
     pub ran: usize,
+    /// Jobs already stored.
     pub skipped: usize,
+    /// Jobs left to another live run on the store, which claimed them.
+    pub elsewhere: usize,
     pub failed: usize,
 }
 
@@ -97,14 +145,23 @@ pub fn run(
         .map(|(_, g)| g)
         .collect();
     // Check every condition's settings before any work.
+    let mut conditions = Vec::with_capacity(profile.values.len());
     for x in &profile.values {
-        registry
+        let built = registry
             .build(
                 &spec.domain,
                 from_toml(spec.condition_settings(profile, *x))?,
             )
             .with_context(|| format!("experiment `{}`, {} = {x}", spec.name, spec.x))?;
+        conditions.push((x.to_bits(), condition(spec, profile, *x, &built)));
     }
+    let condition_at = |x: f64| {
+        conditions
+            .iter()
+            .find(|(bits, _)| *bits == x.to_bits())
+            .map(|(_, c)| c.as_str())
+            .expect("every value's condition is built")
+    };
     let total = groups.len() * methods.len();
     let bar = if quiet {
         ProgressBar::hidden()
@@ -121,6 +178,7 @@ pub fn run(
     let mut summary = RunSummary {
         ran: 0,
         skipped: 0,
+        elsewhere: 0,
         failed: 0,
     };
     // Resume: the methods of each group not yet in the store.
@@ -128,8 +186,19 @@ pub fn run(
     for group in &groups {
         let mut pending = Vec::new();
         for m in &methods {
-            if !store.contains(&record_key(spec, profile_name, group.x, m, group.seed))? {
-                pending.push(m);
+            let key = record_key(spec, profile_name, group.x, m, group.seed);
+            match store.condition(&key)? {
+                None => pending.push(m),
+                Some(stored) => {
+                    if let Some(what) = changed(&stored, condition_at(group.x)) {
+                        bail!(
+                            "{}: job `{key}` is stored from a run with other settings than \
+                             the experiment gives it now ({what}); report the store as it is, \
+                             or run the changed experiment into a new store",
+                            store_path.display()
+                        );
+                    }
+                }
             }
         }
         summary.skipped += methods.len() - pending.len();
@@ -226,14 +295,7 @@ pub fn run(
     ran?;
     released?;
     bar.finish_and_clear();
-    let elsewhere = elsewhere.into_inner();
-    summary.skipped += elsewhere;
-    if elsewhere > 0 && !quiet {
-        eprintln!(
-            "{elsewhere} of the skipped jobs were being computed by another run on {}",
-            store_path.display()
-        );
-    }
+    summary.elsewhere = elsewhere.into_inner();
     Ok(summary)
 }
 
@@ -270,12 +332,7 @@ impl RunContext<'_> {
         let built = registry.build(&spec.domain, from_toml(settings)?)?;
         let domain = built.domain.as_ref();
         let episodes = spec.episodes(profile, group.x);
-        let condition = serde_json::json!({
-            "settings": built.settings,
-            "episodes": episodes,
-            "seconds_per_step": domain.options().seconds_per_step,
-        })
-        .to_string();
+        let condition = condition(spec, profile, group.x, &built);
         let data = training_data(domain, episodes, group.seed)?;
         // ML's fit of the group's data, shared by the methods that need it.
         let learner = Learner::new(domain, &data);

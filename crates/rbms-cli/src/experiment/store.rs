@@ -230,12 +230,14 @@ impl Store {
         Ok(Self { conn, owners })
     }
 
-    pub fn contains(&self, key: &str) -> Result<bool> {
+    /// The stored condition of record `key`, if the store holds it.
+    pub fn condition(&self, key: &str) -> Result<Option<String>> {
         Ok(self
             .conn
-            .query_row("SELECT 1 FROM records WHERE key = ?1", [key], |_| Ok(()))
-            .optional()?
-            .is_some())
+            .query_row("SELECT condition FROM records WHERE key = ?1", [key], |r| {
+                r.get(0)
+            })
+            .optional()?)
     }
 
     /// Insert one record in its own transaction, dropping its claim.
