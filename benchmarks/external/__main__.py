@@ -17,14 +17,24 @@ from .systems import SYSTEMS
 
 
 def _names(text: str):
-    return [t for t in text.split(",") if t]
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, got {text!r}")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{', '.join(repeated)} given twice")
+    return names
 
 
 def _numbers(text: str):
     try:
-        return tuple(int(t) for t in text.split(",") if t)
+        numbers = tuple(int(t) for t in text.split(",") if t.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    repeated = sorted({n for n in numbers if numbers.count(n) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{', '.join(map(str, repeated))} given twice")
+    return numbers
 
 
 def _setting(text: str):
@@ -72,8 +82,14 @@ def main(argv=None) -> int:
                         "settings, recorded in its settings.json)")
     parser.add_argument("--summary-only", action="store_true", help="rewrite the summary and plots; run nothing")
     args = parser.parse_args(argv)
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out}: not a folder (the store is a folder holding runs.csv)")
     if args.summary_only:
-        return 0 if summarise(args.out, args.profile) else 1
+        try:
+            return 0 if summarise(args.out, args.profile) else 1
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     try:
         profile = _narrowed(_narrowed(PROFILES[args.profile], "episodes", args.episodes), "seeds", args.seeds)
         profile = dataclasses.replace(profile, settings=tuple(args.set))

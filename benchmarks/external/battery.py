@@ -263,10 +263,36 @@ def source_commit() -> str:
 
 
 def read_rows(path: Path) -> List[Dict[str, str]]:
+    """The store's rows; a row with fewer or more fields than the header
+    (a write cut short, or rows run together) is an error naming its line."""
     if not path.exists():
         return []
     with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+        reader = csv.DictReader(f)
+        rows = []
+        for row in reader:
+            if None in row or None in row.values():
+                raise ValueError(f"{path}: line {reader.line_num}: a row of {len(COLUMNS)} fields expected; "
+                                 f"this one was cut short or run into another (running the battery again "
+                                 f"drops a cut-short last row)")
+            rows.append(row)
+        return rows
+
+
+def drop_torn_last_row(path: Path, log=print) -> None:
+    """Cut a last row left without its line end (the process was killed, or
+    the disk filled, mid-write) off the store, so the next row does not run
+    into it; its job runs again."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return
+    end = data.rfind(b"\n") + 1
+    line = data.count(b"\n") + 1
+    with path.open("r+b") as f:
+        f.truncate(end)
+    log(f"{path}: dropped a last row cut short ({len(data) - end} bytes, line {line}); its job runs again")
 
 
 #: Beside a store's ``runs.csv``: the settings its runs were made with
@@ -316,6 +342,7 @@ def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, cl
             raise ValueError(f"unknown model class {c!r}; these systems' classes are {', '.join(sorted(known))}")
     out.mkdir(parents=True, exist_ok=True)
     store = out / "runs.csv"
+    drop_torn_last_row(store, log)
     done = {job_key(r) for r in read_rows(store)}
     check_store_settings(out, profile.settings, has_rows=bool(done))
     methods = BASE_METHODS + tuple(f"rbms-{r}" for r in rules if f"rbms-{r}" not in BASE_METHODS)

@@ -320,3 +320,42 @@ def test_a_shard_of_a_profile_runs_some_of_its_sizes_and_seeds_and_nothing_else(
     with pytest.raises(ValueError, match=r"--episodes must name some of the full profile's episodes \(100, 300, 1000\), got 100, 5"):
         _narrowed(full, "episodes", (100, 5))
     assert main(["--profile", "full", "--out", "unused", "--seeds", "9"]) == 2
+
+
+def test_a_row_cut_short_is_dropped_before_the_next_is_appended(tmp_path, tiny_run):
+    """A store whose last row lost its end (a kill or a full disk mid-write)
+    is mended when the battery runs again: the torn row is dropped, its job
+    runs again, and no row runs into another. Reading such a store says
+    which line is torn instead of failing on a number."""
+    out, rows, _ = tiny_run
+    store = tmp_path / "runs.csv"
+    lines = (out / "runs.csv").read_text().splitlines(keepends=True)
+    store.write_text("".join(lines[:-1]) + lines[-1][:40])
+    with pytest.raises(ValueError, match=rf"runs.csv: line {len(lines)}: a row of \d+ fields expected"):
+        battery.read_rows(store)
+    log = []
+    battery.drop_torn_last_row(store, log=log.append)
+    assert store.read_text() == "".join(lines[:-1]) and "dropped a last row cut short" in log[0]
+    assert len(battery.read_rows(store)) == len(rows) - 1
+    battery.drop_torn_last_row(store, log=log.append)
+    assert len(log) == 1, "a whole store is left alone"
+
+
+def test_bad_battery_arguments_are_one_line_errors(tmp_path, capsys):
+    """Names given twice, an empty list and an --out that is a file are
+    refused before any work, naming the argument."""
+    from benchmarks.external.__main__ import main
+
+    a_file = tmp_path / "a-file"
+    a_file.write_text("")
+    for argv, says in [
+        (["--out", str(tmp_path / "s"), "--systems", "pendulum,pendulum"], "pendulum given twice"),
+        (["--out", str(tmp_path / "s"), "--classes", ""], "expected comma-separated names"),
+        (["--out", str(tmp_path / "s"), "--seeds", "1,1"], "1 given twice"),
+        (["--out", str(a_file)], "not a folder"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+        assert says in capsys.readouterr().err, argv
+    assert not (tmp_path / "s").exists(), "nothing was run or written"
