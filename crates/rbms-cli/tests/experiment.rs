@@ -386,6 +386,66 @@ fn a_report_of_an_incomplete_store_says_so() {
     );
 }
 
+/// Reading a store (a report, a merge's source) opens it read-only and
+/// leaves nothing beside it; a merge whose source is bad makes no target.
+#[test]
+fn reading_a_store_writes_nothing_and_a_bad_merge_makes_no_target() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let spec = SPEC
+        .replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
+        .replace("seeds = [1, 2, 3]", "seeds = [1]")
+        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"");
+    std::fs::write(d.join("t.toml"), &spec).unwrap();
+    run_ok(
+        d,
+        &["experiment", "run", "t.toml", "--store", "s.db", "--quiet"],
+        "2",
+    );
+    let listing = || {
+        let mut names: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    };
+    let before = listing();
+    let stored = records(&d.join("s.db"));
+    run_ok(
+        d,
+        &[
+            "experiment",
+            "report",
+            "t.toml",
+            "--store",
+            "s.db",
+            "--out",
+            "rep",
+        ],
+        "2",
+    );
+    let mut expected = before.clone();
+    expected.push("rep".into());
+    expected.sort();
+    assert_eq!(listing(), expected, "a report adds its folder only");
+    assert_eq!(records(&d.join("s.db")), stored);
+    std::fs::write(d.join("junk.db"), "not a database").unwrap();
+    let out = rbms(
+        d,
+        &["experiment", "merge", "s.db", "junk.db", "--into", "m.db"],
+        "2",
+    );
+    assert!(!out.status.success(), "a bad source fails the merge");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("junk.db"));
+    assert!(
+        !d.join("m.db").exists() && !d.join("m.db.owners").exists(),
+        "and makes no target"
+    );
+    run_ok(d, &["experiment", "merge", "s.db", "--into", "m.db"], "2");
+    assert_eq!(records(&d.join("m.db")), stored);
+}
+
 /// The CSV columns that the records determine (all but the wall time), by
 /// (x, method).
 fn report_points(csv: &str) -> std::collections::BTreeMap<(String, String), Vec<String>> {

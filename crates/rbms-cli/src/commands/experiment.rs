@@ -71,7 +71,8 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                     a.store.display()
                 );
             }
-            let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            let records =
+                Store::open_to_read(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
             warn_if_incomplete(&spec, &a.profile, &records, &a.store);
             for path in report::write_report(&spec, &records, &a.out)? {
                 println!("wrote {}", path.display());
@@ -109,12 +110,16 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
             Ok(())
         }
         ExperimentCommand::Merge(a) => {
+            // Every source is opened (and checked) before the target is
+            // made, so a bad source leaves no empty store behind.
+            let sources = a
+                .stores
+                .iter()
+                .map(|path| Ok((path, Store::open_to_read(path)?)))
+                .collect::<Result<Vec<_>>>()?;
             let mut into = Store::open(&a.into)?;
-            for path in &a.stores {
-                if !path.exists() {
-                    bail!("{}: no such results store", path.display());
-                }
-                let (added, same) = into.merge_from(&Store::open(path)?, path)?;
+            for (path, source) in &sources {
+                let (added, same) = into.merge_from(source, path)?;
                 println!(
                     "{}: {added} records added, {same} already present",
                     path.display()

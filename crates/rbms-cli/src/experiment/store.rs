@@ -105,8 +105,10 @@ impl rusqlite::types::FromSql for Status {
 pub struct Store {
     conn: Connection,
     /// Where the owner files of runs on this store live; this process's
-    /// is locked while the store is open ([`hold_owner_file`]).
-    owners: PathBuf,
+    /// is locked while the store is open ([`hold_owner_file`]). `None` for
+    /// a store opened only to read ([`Store::open_to_read`]), which claims
+    /// nothing.
+    owners: Option<PathBuf>,
 }
 
 /// This process's locked owner files, by directory, with the number of
@@ -227,7 +229,46 @@ impl Store {
         }
         tx.commit().with_context(ctx)?;
         let owners = hold_owner_file(&owners_dir(path))?;
-        Ok(Self { conn, owners })
+        Ok(Self {
+            conn,
+            owners: Some(owners),
+        })
+    }
+
+    /// Open an existing store only to read its records (a report, a merge's
+    /// source): read-only, so a store on a read-only disk or of another
+    /// user can be read, and without an owner file, since it claims
+    /// nothing. A store of the older format must be opened once by a run
+    /// (which migrates it) first.
+    pub fn open_to_read(path: &Path) -> Result<Self> {
+        use rusqlite::OpenFlags;
+        if !path.exists() {
+            bail!("{}: no such results store", path.display());
+        }
+        let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let conn = Connection::open_with_flags(path, flags)
+            .with_context(|| format!("results store {}", path.display()))?;
+        conn.busy_timeout(std::time::Duration::from_secs(30))?;
+        let version: Option<String> = conn
+            .query_row("SELECT value FROM meta WHERE key = 'schema'", [], |r| {
+                r.get(0)
+            })
+            .optional()
+            .with_context(|| {
+                format!(
+                    "{}: not a usable results store (is it an SQLite database?)",
+                    path.display()
+                )
+            })?;
+        match version {
+            Some(v) if v == SCHEMA_VERSION => Ok(Self { conn, owners: None }),
+            Some(v) => bail!(
+                "{}: results store format `{v}`, expected `{SCHEMA_VERSION}` (a store of \
+                 `{OLD_SCHEMA_VERSION}` is migrated by the first `experiment run` on it)",
+                path.display()
+            ),
+            None => bail!("{}: not a results store (it has no format)", path.display()),
+        }
     }
 
     /// The stored condition of record `key`, if the store holds it.
@@ -284,7 +325,10 @@ impl Store {
     /// returns which were claimed.
     pub fn claim(&mut self, keys: &[String]) -> Result<Vec<bool>> {
         let me = Process::this();
-        let owners = &self.owners;
+        let owners = self
+            .owners
+            .as_ref()
+            .expect("a store opened to read claims nothing");
         let tx = self
             .conn
             .transaction_with_behavior(TransactionBehavior::Immediate)?;
@@ -402,7 +446,9 @@ impl Store {
 
 impl Drop for Store {
     fn drop(&mut self) {
-        release_owner_file(&self.owners);
+        if let Some(owners) = &self.owners {
+            release_owner_file(owners);
+        }
     }
 }
 
