@@ -298,6 +298,18 @@ fn a_profile_runs_only_the_methods_it_lists() {
     );
 }
 
+/// [`SPEC`] cut to one value of `x`, the seeds `seeds` and three quick
+/// methods (no search): a store of a few jobs in well under a second.
+fn one_value(seeds: &[u64]) -> String {
+    let seeds: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    SPEC.replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
+        .replace(
+            "seeds = [1, 2, 3]",
+            &format!("seeds = [{}]", seeds.join(", ")),
+        )
+        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"")
+}
+
 /// An experiment edited after a run (its episodes, grid, rollouts or RBMS
 /// settings) and run again into the same store is refused, naming what
 /// changed, rather than reporting the earlier settings' records under the
@@ -306,10 +318,7 @@ fn a_profile_runs_only_the_methods_it_lists() {
 fn a_store_refuses_an_experiment_whose_settings_changed() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let spec = SPEC
-        .replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
-        .replace("seeds = [1, 2, 3]", "seeds = [1]")
-        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"");
+    let spec = one_value(&[1]);
     std::fs::write(d.join("t.toml"), &spec).unwrap();
     let run = ["experiment", "run", "t.toml", "--store", "s.db", "--quiet"];
     run_ok(d, &run, "2");
@@ -342,10 +351,7 @@ fn a_store_refuses_an_experiment_whose_settings_changed() {
 fn a_report_of_an_incomplete_store_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let spec = SPEC
-        .replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
-        .replace("seeds = [1, 2, 3]", "seeds = [1, 2]")
-        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"");
+    let spec = one_value(&[1, 2]);
     std::fs::write(d.join("t.toml"), &spec).unwrap();
     let shard = [
         "experiment",
@@ -392,10 +398,7 @@ fn a_report_of_an_incomplete_store_says_so() {
 fn reading_a_store_writes_nothing_and_a_bad_merge_makes_no_target() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let spec = SPEC
-        .replace("values = [0.0, 0.01, 0.02, 0.03, 0.04]", "values = [0.0]")
-        .replace("seeds = [1, 2, 3]", "seeds = [1]")
-        .replace("\"rbms\", \"ml-tabular\"", "\"ml-tabular\"");
+    let spec = one_value(&[1]);
     std::fs::write(d.join("t.toml"), &spec).unwrap();
     run_ok(
         d,
