@@ -622,7 +622,16 @@ fn reports_of_methods_run_apart_merge_into_the_figure_of_one_run() {
     );
     fails(
         &format!("{header}\n0.01,ml,high,0,3,0,,1\n"),
-        "bad.csv: line 2: `mean_return` is not a number: `high`",
+        "bad.csv: line 2: `mean_return` is not a finite number: `high`",
+    );
+    fails(
+        &format!("{header}\n0.01,ml,NaN,0,3,0,,1\n"),
+        "bad.csv: line 2: `mean_return` is not a finite number: `NaN`",
+    );
+    // Empty only where every seed failed.
+    fails(
+        &format!("{header}\n0.01,ml,,0,3,0,,1\n"),
+        "bad.csv: line 2: `mean_return` is empty although 3 of its 3 seeds succeeded",
     );
     fails(
         &format!("{header}\n0.01,ml,1,0,-3,0,,1\n"),

@@ -206,9 +206,16 @@ fn read_points(spec: &ExperimentSpec, path: &Path) -> Result<Vec<(Point, u64)>> 
         let number = |i: usize| -> Result<f64> {
             match field(i) {
                 "" => Ok(f64::NAN),
-                v => v.parse::<f64>().map_err(|_| {
-                    context(line, format!("`{}` is not a number: `{v}`", expected[i]))
-                }),
+                v => v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| {
+                        context(
+                            line,
+                            format!("`{}` is not a finite number: `{v}`", expected[i]),
+                        )
+                    }),
             }
         };
         let count = |i: usize| -> Result<usize> {
@@ -261,6 +268,18 @@ fn read_points(spec: &ExperimentSpec, path: &Path) -> Result<Vec<(Point, u64)>> 
                 (mean, standard_error)
             },
         };
+        // A report leaves the mean empty only where every seed failed.
+        if point.mean.is_nan() && point.seeds > point.failed {
+            bail!(context(
+                line,
+                format!(
+                    "`{}` is empty although {} of its {} seeds succeeded",
+                    expected[2],
+                    point.seeds - point.failed,
+                    point.seeds
+                )
+            ));
+        }
         points.push((point, line));
     }
     Ok(points)
