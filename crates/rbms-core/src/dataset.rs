@@ -78,23 +78,23 @@ pub struct Transition<'a> {
 }
 
 /// Check one transition for a dataset of `dim`-dimensional states and
-/// `actions` actions, where it would be transition `index` after
-/// `previous` (none for the first): dimensions, finite values, the
-/// action's range, and that it does not continue an episode past its
-/// terminal transition (what [`Dataset::push`] checks, for readers that
-/// stream transitions elsewhere).
+/// `actions` actions, where it would be transition `index`, after one
+/// that ended episode `ended.0` at step `ended.1` if it did: dimensions,
+/// finite values, the action's range, and that it does not continue an
+/// episode past its terminal transition (what [`Dataset::push`] checks,
+/// for readers that stream transitions elsewhere).
 pub fn check_transition(
     dim: usize,
     actions: usize,
     index: usize,
-    previous: Option<&Transition<'_>>,
+    ended: Option<(u32, u32)>,
     t: &Transition<'_>,
 ) -> Result<(), DatasetError> {
-    if let Some(p) = previous.filter(|p| p.terminated && p.episode == t.episode) {
+    if let Some((_, step)) = ended.filter(|&(episode, _)| episode == t.episode) {
         return Err(DatasetError::AfterTerminal {
             index,
             episode: t.episode,
-            step: p.step,
+            step,
         });
     }
     for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
@@ -193,8 +193,12 @@ impl Dataset {
     /// Append one transition after validating it ([`check_transition`]);
     /// on error nothing is added.
     pub fn push(&mut self, t: Transition<'_>) -> Result<(), DatasetError> {
-        let previous = self.len().checked_sub(1).map(|i| self.get(i));
-        check_transition(self.dim, self.actions, self.len(), previous.as_ref(), &t)?;
+        let ended = self
+            .len()
+            .checked_sub(1)
+            .filter(|&i| self.terminated[i])
+            .map(|i| (self.episode[i], self.step[i]));
+        check_transition(self.dim, self.actions, self.len(), ended, &t)?;
         self.episode.push(t.episode);
         self.step.push(t.step);
         self.states.extend_from_slice(t.state);

@@ -239,18 +239,11 @@ pub fn read_each(
     let (dim, actions) = (task.state_dim(), task.actions().len());
     let mut count = 0;
     let mut each = each;
-    // The previous transition's episode, step and flag, for the terminal
-    // check (its states are not kept).
-    let mut previous: Option<(u32, u32, bool)> = None;
+    // The episode and step the previous transition ended, if it did.
+    let mut ended: Option<(u32, u32)> = None;
     parse_each(path, open(path)?, task, |t| {
-        let before = previous.map(|(episode, step, terminated)| Transition {
-            episode,
-            step,
-            terminated,
-            ..t
-        });
-        check_transition(dim, actions, count, before.as_ref(), &t)?;
-        previous = Some((t.episode, t.step, t.terminated));
+        check_transition(dim, actions, count, ended, &t)?;
+        ended = t.terminated.then_some((t.episode, t.step));
         count += 1;
         each(t);
         Ok(())

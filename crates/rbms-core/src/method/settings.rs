@@ -154,7 +154,8 @@ fn check_bootstrap(
         "confidence",
         "must be in (0, 1)",
     )?;
-    // 1 / 0.05 is 19.99...98 in floating point: round before the ceiling.
+    // 1 - 0.9 is 0.0999...98 in floating point, so 1 / (1 - 0.9) is
+    // 10.000...2: round off such dust before the ceiling.
     let fewest = ((tails as f64 / (1.0 - confidence) * 1e6).round() / 1e6).ceil() as usize;
     check(
         resamples >= fewest,
@@ -596,6 +597,8 @@ mod tests {
         let err = rbms(19, 0.95).unwrap_err().to_string();
         assert!(err.contains("bootstrap") && err.contains(">= 20"), "{err}");
         assert!(rbms(100, 0.99).is_ok() && rbms(99, 0.99).is_err());
+        // 1 / (1 - 0.9) is a hair above 10 in floating point: still 10.
+        assert!(rbms(10, 0.9).is_ok() && rbms(9, 0.9).is_err());
         assert!(rbms(1, 0.0).unwrap_err().to_string().contains("confidence"));
         let mfmc = |bootstrap, lipschitz| {
             MfmcSettings {
