@@ -298,6 +298,18 @@ fn a_profile_runs_only_the_methods_it_lists() {
     );
 }
 
+/// The report of [`one_value`]'s experiment, written as `t.toml`, from
+/// `s.db` into `rep`.
+const REPORT_T: [&str; 7] = [
+    "experiment",
+    "report",
+    "t.toml",
+    "--store",
+    "s.db",
+    "--out",
+    "rep",
+];
+
 /// [`SPEC`] cut to one value of `x`, the seeds `seeds` and three quick
 /// methods (no search): a store of a few jobs in well under a second.
 fn one_value(seeds: &[u64]) -> String {
@@ -364,16 +376,7 @@ fn a_report_of_an_incomplete_store_says_so() {
         "--quiet",
     ];
     run_ok(d, &shard, "2");
-    let report = [
-        "experiment",
-        "report",
-        "t.toml",
-        "--store",
-        "s.db",
-        "--out",
-        "rep",
-    ];
-    let out = rbms(d, &report, "2");
+    let out = rbms(d, &REPORT_T, "2");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert!(
@@ -385,7 +388,7 @@ fn a_report_of_an_incomplete_store_says_so() {
         &["experiment", "run", "t.toml", "--store", "s.db", "--quiet"],
         "2",
     );
-    let out = rbms(d, &report, "2");
+    let out = rbms(d, &REPORT_T, "2");
     assert!(
         !String::from_utf8_lossy(&out.stderr).contains("warning"),
         "complete now"
@@ -415,19 +418,7 @@ fn reading_a_store_writes_nothing_and_a_bad_merge_makes_no_target() {
     };
     let before = listing();
     let stored = records(&d.join("s.db"));
-    run_ok(
-        d,
-        &[
-            "experiment",
-            "report",
-            "t.toml",
-            "--store",
-            "s.db",
-            "--out",
-            "rep",
-        ],
-        "2",
-    );
+    run_ok(d, &REPORT_T, "2");
     let mut expected = before.clone();
     expected.push("rep".into());
     expected.sort();
