@@ -12,7 +12,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from .battery import PROFILES, run, summarise
+from .battery import PROFILES, check_rules, run, summarise
 from .systems import SYSTEMS
 
 
@@ -82,6 +82,10 @@ def main(argv=None) -> int:
                         "settings, recorded in its settings.json)")
     parser.add_argument("--summary-only", action="store_true", help="rewrite the summary and plots; run nothing")
     args = parser.parse_args(argv)
+    try:
+        check_rules(args.rules)
+    except ValueError as e:
+        parser.error(f"--rules: {e}")
     if args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out}: not a folder (the store is a folder holding runs.csv)")
     if args.summary_only:

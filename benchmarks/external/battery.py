@@ -326,6 +326,14 @@ def job_key(row) -> Tuple[str, str, str, int, int, str]:
             int(row["seed"]), str(row["method"]))
 
 
+def check_rules(rules: Sequence[str]) -> None:
+    """A ``ValueError`` naming the first of ``rules`` that is no accept
+    rule of the package's."""
+    for rule in rules:
+        if rule not in rbms.accept_rules():
+            raise ValueError(f"unknown accept rule {rule!r}; the rules are {', '.join(rbms.accept_rules())}")
+
+
 def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, classes: Optional[Sequence[str]] = None,
         rules: Sequence[str] = (), log=print, plots: bool = True, only: Optional[Sequence[str]] = None) -> Path:
     """Every job of ``profile`` not yet in ``out/runs.csv``, appended to it
@@ -336,6 +344,7 @@ def run(profile: Profile, out: Path, systems: Optional[Sequence[str]] = None, cl
     for name in names:
         if name not in SYSTEMS:
             raise ValueError(f"unknown system {name!r}; the systems are {', '.join(SYSTEMS)}")
+    check_rules(rules)
     known = {c for name in names for c in SYSTEMS[name].classes}
     for c in classes or ():
         if c not in known:

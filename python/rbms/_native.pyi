@@ -255,6 +255,10 @@ def methods() -> List[str]:
     """The learners' canonical names."""
 def fit_settings() -> List[str]:
     """The keyword settings :func:`fit` accepts, by the core's names."""
+def accept_rules() -> List[AcceptRule]:
+    """The rules that decide whether RBMS's answer replaces ML's fit (its
+    ``accept`` setting).
+    """
 
 class Domain:
     """A decision problem, a model class and a planner grid: what every other
@@ -398,7 +402,9 @@ class Dataset:
         """From arrays: ``observations[N, d]``, ``actions[N]``, ``rewards[N]``,
         ``next_observations[N, d]``, ``terminated[N]``, ``truncated[N]``, and
         ``episode_ids[N]`` (default: a new episode after every terminated or
-        truncated transition).
+        truncated transition). Episodes' rows may interleave, but a row of
+        an episode after its terminated or truncated one is refused (two
+        logs numbered from 0, concatenated: renumber one).
 
         With ``domain``, ``actions`` are the logged action *values*, each one
         of the domain's :attr:`Domain.action_values` (to within a millionth

@@ -101,6 +101,33 @@ def test_default_episode_ids_split_after_every_end():
     assert data.episodes == 3
 
 
+def test_interleaved_episodes_count_their_own_steps():
+    """Rows of several episodes interleaved (a vectorised environment's log)
+    keep each episode's own step count, not a count restarted at every
+    change of id."""
+    a = _random_arrays(np.random.default_rng(2), n=8, d=2, actions=2)
+    a["episode_ids"] = np.array([0, 1, 0, 1, 1, 0, 0, 1])
+    a["terminated"][:] = False
+    a["truncated"][:] = False
+    a["truncated"][[6, 7]] = True
+    got = rbms.Dataset.from_arrays(**a).to_arrays()
+    np.testing.assert_array_equal(got["steps"], [0, 0, 1, 1, 2, 2, 3, 3])
+
+
+def test_an_episode_id_reused_after_its_end_is_refused():
+    """Two logs numbered from 0, concatenated: the second log's episode 0
+    would silently join the first's (one episode to the bootstrap and to
+    `episodes`), so it is refused at its first row, whichever flag ended
+    the first."""
+    a = _random_arrays(np.random.default_rng(3))
+    both = {k: np.concatenate([v, v]) for k, v in a.items()}
+    with pytest.raises(rbms.DataError, match=r"transition 40: episode 0 goes on after it ended \(`truncated` is 1 at its step 9\)"):
+        rbms.Dataset.from_arrays(**both)
+    # Numbered apart, the same rows are eight episodes.
+    both["episode_ids"] = np.concatenate([a["episode_ids"], a["episode_ids"] + 4])
+    assert rbms.Dataset.from_arrays(**both).episodes == 8
+
+
 def test_default_episode_ids_match_collected(car, car_data):
     """Dropping a collected dataset's episode ids and letting from_arrays
     infer them recovers the same episodes (collected episodes end only by

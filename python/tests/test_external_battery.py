@@ -342,8 +342,8 @@ def test_a_row_cut_short_is_dropped_before_the_next_is_appended(tmp_path, tiny_r
 
 
 def test_bad_battery_arguments_are_one_line_errors(tmp_path, capsys):
-    """Names given twice, an empty list and an --out that is a file are
-    refused before any work, naming the argument."""
+    """Names given twice, an empty list, an --out that is a file and a rule
+    no fit knows are refused before any work, naming the argument."""
     from benchmarks.external.__main__ import main
 
     a_file = tmp_path / "a-file"
@@ -353,6 +353,7 @@ def test_bad_battery_arguments_are_one_line_errors(tmp_path, capsys):
         (["--out", str(tmp_path / "s"), "--classes", ""], "expected comma-separated names"),
         (["--out", str(tmp_path / "s"), "--seeds", "1,1"], "1 given twice"),
         (["--out", str(a_file)], "not a folder"),
+        (["--out", str(tmp_path / "s"), "--rules", "bogus"], "unknown accept rule 'bogus'; the rules are always,"),
     ]:
         with pytest.raises(SystemExit) as e:
             main(argv)

@@ -243,6 +243,15 @@ def test_each_choice_literal_lists_the_names_the_core_knows(car, car_data, setti
     assert sorted(_known(bad.value)) == sorted(_literal(literal)), str(bad.value)
 
 
+def test_accept_rules_are_the_accept_literal_and_what_fit_takes(car, car_data):
+    """`accept_rules()` lists the rules the core knows, as the stub's
+    `AcceptRule` does, and `fit` refuses a name not among them."""
+    assert rbms.accept_rules() == _literal("AcceptRule")
+    with pytest.raises(ValueError) as bad:
+        rbms.fit(car, car_data, method="rbms", accept="no-such-rule")
+    assert sorted(_known(bad.value)) == sorted(rbms.accept_rules())
+
+
 def test_the_method_literal_is_every_method_and_alias(car, car_data):
     names = _literal("MethodName")
     with pytest.raises(ValueError) as bad:

@@ -172,14 +172,27 @@ fn killed_runs_resume_to_the_same_records_and_shards_merge() {
         (3..JOBS).contains(&at_kill),
         "the kill did not land mid-run ({at_kill} of {JOBS})"
     );
-    let resumed = run_ok(
+    let resumed = rbms(
         d,
         &["experiment", "run", "tiny.toml", "--store", "killed.db"],
         "2",
     );
+    let (said, told) = (
+        String::from_utf8_lossy(&resumed.stdout),
+        String::from_utf8_lossy(&resumed.stderr),
+    );
+    assert!(resumed.status.success(), "{told}");
     assert!(
-        resumed.contains(&format!("{} jobs run, {at_kill} already", JOBS - at_kill)),
-        "{resumed}"
+        said.contains(&format!("{} jobs run, {at_kill} already", JOBS - at_kill)),
+        "{said}"
+    );
+    // Before its first job a run says what it will do, and how to resume.
+    assert!(
+        told.contains(&format!(
+            "{} of {JOBS} jobs to run into killed.db; stop it at any time, and the same command resumes",
+            JOBS - at_kill
+        )),
+        "{told}"
     );
     assert_eq!(
         records(&db),

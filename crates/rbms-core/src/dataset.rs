@@ -2,6 +2,8 @@
 //! stored as flat, column-wise arrays (one allocation per column, not one per
 //! state), which is what the fits, MFMC and the tabular counts stream over.
 
+use std::collections::HashMap;
+
 /// What went wrong when adding a transition. `index` is the transition's
 /// position in the dataset, which file readers map back to a line.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -36,18 +38,22 @@ pub enum DatasetError {
         /// The dataset's action count.
         actions: usize,
     },
-    /// A transition of an episode follows that episode's terminal one.
+    /// A transition of an episode comes after that episode's last one
+    /// (terminated or truncated), at once or after other episodes' (two
+    /// logs numbered from the same ids, concatenated).
     #[error(
-        "transition {index}: episode {episode} goes on after its terminal transition \
-         (`terminated` is 1 on its previous step, {step})"
+        "transition {index}: episode {episode} goes on after it ended (`{flag}` is 1 at its step \
+         {step}); give each episode its own id"
     )]
-    AfterTerminal {
+    AfterEnd {
         /// Position of the rejected transition.
         index: usize,
         /// The episode id.
         episode: u32,
-        /// The step of the terminal transition before it.
+        /// The step of the episode's last transition.
         step: u32,
+        /// How it ended: `terminated` or `truncated`.
+        flag: &'static str,
     },
     /// An operation that needs data got none (see
     /// [`Dataset::require_nonempty`]).
@@ -77,26 +83,67 @@ pub struct Transition<'a> {
     pub truncated: bool,
 }
 
+/// The episodes that have ended so far in a stream of transitions (their
+/// last transition terminated or truncated), so that none is continued:
+/// an id that comes back after its end is another episode under a reused
+/// id, which MFMC's bootstrap, [`Dataset::episode_count`] and
+/// [`Dataset::first_episodes`] would take for one.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EpisodeEnds {
+    /// Each ended episode's last step and how it ended.
+    ended: HashMap<u32, (u32, &'static str)>,
+    /// The episode of the last transition, while it has not ended: the
+    /// common case (episodes in runs) then needs no lookup.
+    open: Option<u32>,
+}
+
+impl EpisodeEnds {
+    /// Error if `t`, transition `index` of the stream, continues an
+    /// episode that has ended.
+    pub fn check(&self, index: usize, t: &Transition<'_>) -> Result<(), DatasetError> {
+        if self.open == Some(t.episode) {
+            return Ok(());
+        }
+        match self.ended.get(&t.episode) {
+            Some(&(step, flag)) => Err(DatasetError::AfterEnd {
+                index,
+                episode: t.episode,
+                step,
+                flag,
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Take `t` (checked) as the stream's next transition.
+    pub fn record(&mut self, t: &Transition<'_>) {
+        let flag = if t.terminated {
+            "terminated"
+        } else if t.truncated {
+            "truncated"
+        } else {
+            self.open = Some(t.episode);
+            return;
+        };
+        self.open = None;
+        self.ended.insert(t.episode, (t.step, flag));
+    }
+}
+
 /// Check one transition for a dataset of `dim`-dimensional states and
-/// `actions` actions, where it would be transition `index`, after one
-/// that ended episode `ended.0` at step `ended.1` if it did: dimensions,
-/// finite values, the action's range, and that it does not continue an
-/// episode past its terminal transition (what [`Dataset::push`] checks,
-/// for readers that stream transitions elsewhere).
+/// `actions` actions, where it would be transition `index` of a stream
+/// whose episodes have `ends`: dimensions, finite values, the action's
+/// range, and that it does not continue an ended episode (what
+/// [`Dataset::push`] checks, for readers that stream transitions
+/// elsewhere; they [`EpisodeEnds::record`] each one they take).
 pub fn check_transition(
     dim: usize,
     actions: usize,
     index: usize,
-    ended: Option<(u32, u32)>,
+    ends: &EpisodeEnds,
     t: &Transition<'_>,
 ) -> Result<(), DatasetError> {
-    if let Some((_, step)) = ended.filter(|&(episode, _)| episode == t.episode) {
-        return Err(DatasetError::AfterTerminal {
-            index,
-            episode: t.episode,
-            step,
-        });
-    }
+    ends.check(index, t)?;
     for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
         if s.len() != dim {
             return Err(DatasetError::Dimension {
@@ -143,6 +190,8 @@ pub struct Dataset {
     next_states: Vec<f64>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
+    /// The episodes the transitions so far ended, for [`Dataset::push`].
+    ends: EpisodeEnds,
 }
 
 impl Dataset {
@@ -159,6 +208,7 @@ impl Dataset {
             next_states: Vec::new(),
             terminated: Vec::new(),
             truncated: Vec::new(),
+            ends: EpisodeEnds::default(),
         }
     }
 
@@ -193,12 +243,8 @@ impl Dataset {
     /// Append one transition after validating it ([`check_transition`]);
     /// on error nothing is added.
     pub fn push(&mut self, t: Transition<'_>) -> Result<(), DatasetError> {
-        let ended = self
-            .len()
-            .checked_sub(1)
-            .filter(|&i| self.terminated[i])
-            .map(|i| (self.episode[i], self.step[i]));
-        check_transition(self.dim, self.actions, self.len(), ended, &t)?;
+        check_transition(self.dim, self.actions, self.len(), &self.ends, &t)?;
+        self.ends.record(&t);
         self.episode.push(t.episode);
         self.step.push(t.step);
         self.states.extend_from_slice(t.state);
@@ -210,9 +256,24 @@ impl Dataset {
         Ok(())
     }
 
-    /// Append every transition of `other` (same dimension and actions).
-    pub fn extend(&mut self, other: &Dataset) {
+    /// Append every transition of `other` (same dimension and actions);
+    /// an error, and nothing appended, if `other` goes on with an episode
+    /// that ended here.
+    pub fn extend(&mut self, other: &Dataset) -> Result<(), DatasetError> {
         assert_eq!((self.dim, self.actions), (other.dim, other.actions));
+        // `other` is consistent in itself, so only an id that ended here
+        // can break the invariant; look ids up where they change.
+        for i in 0..other.len() {
+            if i == 0 || other.episode[i] != other.episode[i - 1] {
+                self.ends.check(self.len() + i, &other.get(i))?;
+            }
+        }
+        self.ends
+            .ended
+            .extend(other.ends.ended.iter().map(|(&k, &v)| (k, v)));
+        if !other.is_empty() {
+            self.ends.open = other.ends.open;
+        }
         self.episode.extend_from_slice(&other.episode);
         self.step.extend_from_slice(&other.step);
         self.states.extend_from_slice(&other.states);
@@ -221,6 +282,7 @@ impl Dataset {
         self.next_states.extend_from_slice(&other.next_states);
         self.terminated.extend_from_slice(&other.terminated);
         self.truncated.extend_from_slice(&other.truncated);
+        Ok(())
     }
 
     /// Transition `i`, borrowing its states; panics if `i >= len()`.
@@ -406,5 +468,79 @@ mod tests {
         assert_eq!(ids, [0, 1, 0, 1]);
         assert_eq!(d.first_episodes(3).len(), 5);
         assert_eq!(d.first_episodes(0).len(), 0);
+    }
+
+    /// A transition `(id, end)`: `end` 0 goes on, 1 terminates, 2 truncates.
+    fn ended(ep: u32, end: u8) -> Transition<'static> {
+        Transition {
+            terminated: end == 1,
+            truncated: end == 2,
+            ..t(ep, &[0.0, 1.0], 0, &[0.5, 1.0])
+        }
+    }
+
+    proptest::proptest! {
+        /// An episode's transitions may interleave with others', but none
+        /// comes after its end: `push` takes a transition exactly when no
+        /// transition taken before it, of its id, ended (the brute-force
+        /// definition), and `extend` of two datasets takes the second
+        /// exactly when pushing its transitions one by one would.
+        #[test]
+        fn no_episode_goes_on_after_it_ended(
+            stream in proptest::collection::vec((0u32..4, 0u8..6), 0..40),
+            split in 0usize..40,
+        ) {
+            let mut d = Dataset::new(2, 2);
+            let mut taken: Vec<(u32, u8)> = Vec::new();
+            for &(ep, end) in &stream {
+                let end = end % 3 * u8::from(end >= 3); // two in three go on
+                let over = taken.iter().any(|&(e, x)| e == ep && x != 0);
+                let pushed = d.push(ended(ep, end));
+                proptest::prop_assert_eq!(pushed.is_err(), over);
+                if let Err(e) = pushed {
+                    let names_it = matches!(e, DatasetError::AfterEnd { episode, .. } if episode == ep);
+                    proptest::prop_assert!(names_it, "{}", e);
+                } else {
+                    taken.push((ep, end));
+                }
+            }
+            let split = split.min(taken.len());
+            let (mut head, mut tail) = (Dataset::new(2, 2), Dataset::new(2, 2));
+            let mut one_by_one = Dataset::new(2, 2);
+            for (k, &(ep, end)) in taken.iter().enumerate() {
+                one_by_one.push(ended(ep, end)).unwrap();
+                if k < split {
+                    head.push(ended(ep, end)).unwrap();
+                }
+            }
+            // The tail alone is a dataset whenever it is a suffix of one.
+            for &(ep, end) in &taken[split..] {
+                tail.push(ended(ep, end)).unwrap();
+            }
+            head.extend(&tail).unwrap();
+            proptest::prop_assert_eq!(&head, &one_by_one);
+        }
+    }
+
+    /// Two logs numbered from 0, one after the other: the second's episode
+    /// 0 is refused where it starts, by `push` and by `extend` alike.
+    #[test]
+    fn a_reused_episode_id_is_refused() {
+        let log = || {
+            let mut d = Dataset::new(2, 2);
+            for (ep, end) in [(0, 0), (0, 2), (1, 0), (1, 1)] {
+                d.push(ended(ep, end)).unwrap();
+            }
+            d
+        };
+        let mut both = log();
+        let e = both.push(ended(0, 0)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "transition 4: episode 0 goes on after it ended (`truncated` is 1 at its step 0); \
+             give each episode its own id"
+        );
+        assert_eq!(both.extend(&log()), Err(e));
+        assert_eq!(both.len(), 4);
     }
 }

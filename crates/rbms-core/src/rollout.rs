@@ -296,7 +296,8 @@ pub fn collect(
     });
     let mut data = Dataset::new(dim, actions);
     for p in parts {
-        data.extend(&p?);
+        data.extend(&p?)
+            .expect("every collected episode has its own id");
     }
     if data.is_empty() && episodes > 0 {
         return Err(RolloutError::NoTransitions { episodes });

@@ -22,7 +22,7 @@ use std::rc::Rc;
 
 use rayon::prelude::*;
 
-use rbms_core::dataset::check_transition;
+use rbms_core::dataset::{check_transition, EpisodeEnds};
 use rbms_core::{Dataset, DatasetError, Task, Transition};
 
 use crate::atomic::{write_atomically, WriteError};
@@ -239,11 +239,10 @@ pub fn read_each(
     let (dim, actions) = (task.state_dim(), task.actions().len());
     let mut count = 0;
     let mut each = each;
-    // The episode and step the previous transition ended, if it did.
-    let mut ended: Option<(u32, u32)> = None;
+    let mut ends = EpisodeEnds::default();
     parse_each(path, open(path)?, task, |t| {
-        check_transition(dim, actions, count, ended, &t)?;
-        ended = t.terminated.then_some((t.episode, t.step));
+        check_transition(dim, actions, count, &ends, &t)?;
+        ends.record(&t);
         count += 1;
         each(t);
         Ok(())
@@ -936,8 +935,18 @@ mod tests {
         let e = err(&format!(
             "{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,1,0\n0,1,-0.49,0.011,1,-1,-0.48,0.011,0,0\n"
         ));
+        assert_eq!(
+            e,
+            "d.csv: line 3: column `episode`: transition 1: episode 0 goes on after it ended \
+             (`terminated` is 1 at its step 0); give each episode its own id"
+        );
+        // Nor come back after other episodes (two logs numbered from 0).
+        let e = err(&format!(
+            "{HEAD}0,0,-0.5,0.01,1,-1,-0.49,0.011,0,1\n1,0,-0.5,0.01,1,-1,-0.49,0.011,0,1\n\
+             0,0,-0.5,0.01,1,-1,-0.49,0.011,0,1\n"
+        ));
         assert!(
-            e.contains("line 3") && e.contains("after its terminal transition"),
+            e.starts_with("d.csv: line 4: column `episode`: transition 2: episode 0 goes on after it ended (`truncated`"),
             "{e}"
         );
     }

@@ -1,6 +1,7 @@
 //! `rbms.Dataset`: logged transitions, from numpy arrays, CSV files or
 //! Minari-style episodes (the last in the Python layer).
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -292,22 +293,31 @@ impl PyDataset {
             .map(|e| integers("episode_ids", e, n).map(|v| v.iter().map(|&x| x as i64).collect()))
             .transpose()?;
         let mut data = Dataset::new(d, count);
-        let (mut episode, mut step) = (0i64, 0u32);
+        // Without ids, a new episode starts after each end flag.
+        let mut episode = 0i64;
+        // Each id's next step, so interleaved episodes count their own
+        // steps; the id of the row before (and its next step) needs no lookup.
+        let mut next_step: HashMap<u32, u32> = HashMap::new();
+        let mut current: Option<(u32, u32)> = None;
         for i in 0..n {
             let id = match &episodes {
                 Some(ids) => ids[i],
                 None => episode,
             };
-            if i > 0 && episodes.as_ref().is_some_and(|ids| ids[i] != ids[i - 1]) {
-                step = 0;
-            }
-            if !(0..=u32::MAX as i64).contains(&id) {
-                return Err(DataError::new_err(format!(
-                    "episode_ids[{i}] = {id} is out of range"
-                )));
-            }
+            let id = u32::try_from(id).map_err(|_| {
+                DataError::new_err(format!("episode_ids[{i}] = {id} is out of range"))
+            })?;
+            let step = match current {
+                Some((c, s)) if c == id => s,
+                _ => {
+                    if let Some((c, s)) = current {
+                        next_step.insert(c, s);
+                    }
+                    next_step.get(&id).copied().unwrap_or(0)
+                }
+            };
             data.push(Transition {
-                episode: id as u32,
+                episode: id,
                 step,
                 state: &states[i * d..(i + 1) * d],
                 action: actions[i],
@@ -317,10 +327,9 @@ impl PyDataset {
                 truncated: truncated[i],
             })
             .raise_as::<DataError>()?;
-            step += 1;
+            current = Some((id, step + 1));
             if episodes.is_none() && (terminated[i] || truncated[i]) {
                 episode += 1;
-                step = 0;
             }
         }
         Ok(Self::new(data, None, domain.map(Bound::unbind)))
@@ -332,7 +341,9 @@ impl PyDataset {
     /// From arrays: ``observations[N, d]``, ``actions[N]``, ``rewards[N]``,
     /// ``next_observations[N, d]``, ``terminated[N]``, ``truncated[N]``, and
     /// ``episode_ids[N]`` (default: a new episode after every terminated or
-    /// truncated transition).
+    /// truncated transition). Episodes' rows may interleave, but a row of
+    /// an episode after its terminated or truncated one is refused (two
+    /// logs numbered from 0, concatenated: renumber one).
     ///
     /// With ``domain``, ``actions`` are the logged action *values*, each one
     /// of the domain's :attr:`Domain.action_values` (to within a millionth

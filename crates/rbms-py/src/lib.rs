@@ -41,6 +41,15 @@ fn methods() -> Vec<&'static str> {
     rbms_core::Method::names()
 }
 
+/// The rules that decide whether RBMS's answer replaces ML's fit (its
+/// ``accept`` setting).
+#[pyfunction]
+fn accept_rules() -> Vec<&'static str> {
+    rbms_core::method::Acceptance::ALL
+        .map(rbms_core::method::Acceptance::name)
+        .to_vec()
+}
+
 /// The keyword settings :func:`fit` accepts, by the core's names.
 #[pyfunction]
 fn fit_settings() -> Vec<String> {
@@ -60,6 +69,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(domains, m)?)?;
     m.add_function(wrap_pyfunction!(methods, m)?)?;
     m.add_function(wrap_pyfunction!(fit_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(accept_rules, m)?)?;
     m.add_function(wrap_pyfunction!(learn::fit, m)?)?;
     m.add_function(wrap_pyfunction!(learn::fit_methods, m)?)?;
     m.add_function(wrap_pyfunction!(learn::load_fit, m)?)?;

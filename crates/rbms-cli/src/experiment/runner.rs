@@ -212,6 +212,19 @@ pub fn run(
     // than leaving one core idle beside its largest. Records are read back
     // in key order, so the order changes no result.
     work.sort_by_key(|(group, _)| std::cmp::Reverse(spec.episodes(profile, group.x)));
+    let pending: usize = work.iter().map(|(_, methods)| methods.len()).sum();
+    if pending > 0 && !quiet {
+        // Said before any job runs, so a user who stops a long run knows
+        // that nothing finished is lost.
+        bar.suspend(|| {
+            eprintln!(
+                "{}: {pending} of {total} jobs to run into {}; stop it at any time, \
+                 and the same command resumes",
+                spec.name,
+                store_path.display()
+            )
+        });
+    }
     // Groups are independent: one worker thread per rayon thread takes
     // groups in turn (their jobs' parallel loops share the rayon pool), so
     // at most that many groups are in flight. This thread is the store's
