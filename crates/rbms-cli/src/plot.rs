@@ -97,6 +97,8 @@ const MARKER_RADIUS: i32 = 4;
 const MARGIN: f64 = 0.05;
 
 const FONT_FAMILY: &str = "sans-serif";
+/// The line figures' legend text size.
+const LEGEND_FONT_SIZE: u32 = 18;
 static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 const DATA_COLOUR: RGBColor = RGBColor(150, 190, 240);
@@ -475,15 +477,23 @@ impl<'a> LineScene<'a> {
                         + Circle::new((0, 0), MARKER_RADIUS, colour.filled())
                 });
         }
-        draw_legend(&mut chart, self.legend_position(), 18)?;
+        let labels: Vec<&str> = self.curves.iter().map(|c| c.method.as_str()).collect();
+        let size = legend_size(&labels, LEGEND_FONT_SIZE)?;
+        let (position, _) = self.legend_position(chart.plotting_area().dim_in_pixel(), size);
+        draw_legend(&mut chart, position, LEGEND_FONT_SIZE)?;
         Ok(())
     }
 
-    /// Where the legend covers the fewest samples of the drawn lines: the
-    /// box is about a quarter of the plot wide and 6% high per entry,
-    /// tried in the corners, then the edges' middles (first best wins).
-    fn legend_position(&self) -> SeriesLabelPosition {
+    /// Where a legend box of `size` pixels covers the fewest points of
+    /// the drawn lines and error bars, in a plotting area of `area`
+    /// pixels: the corners and the edges' middles first, then a grid of
+    /// positions (the first best wins, so an empty corner is kept). Lines
+    /// are sampled every few pixels, and a box is counted as covering a
+    /// point a few pixels outside it, so it does not sit on a line.
+    /// Returns the position and the points it covers.
+    fn legend_position(&self, area: (u32, u32), size: (i32, i32)) -> (SeriesLabelPosition, usize) {
         use SeriesLabelPosition::*;
+        let (aw, ah) = (f64::from(area.0), f64::from(area.1));
         let unit_x = |x: f64| {
             if self.fig.log_x {
                 (x.ln() - self.x.start.ln()) / (self.x.end.ln() - self.x.start.ln())
@@ -492,53 +502,88 @@ impl<'a> LineScene<'a> {
             }
         };
         let unit_y = |y: f64| (y - self.y.start) / (self.y.end - self.y.start);
-        // Points along every segment, in unit plot coordinates.
+        let pixel = |x: f64, y: f64| (unit_x(x) * aw, (1.0 - unit_y(y)) * ah);
         let mut samples = Vec::new();
+        let mut segment = |a: (f64, f64), b: (f64, f64)| {
+            let n = ((b.0 - a.0).hypot(b.1 - a.1) / LEGEND_SAMPLE_SPACING)
+                .ceil()
+                .max(1.0) as usize;
+            samples.extend((0..=n).map(|i| {
+                let t = i as f64 / n as f64;
+                (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1))
+            }));
+        };
         for curve in &self.curves {
-            let p: Vec<(f64, f64)> = curve
-                .points
-                .iter()
-                .map(|&(x, m, _)| (unit_x(x), unit_y(m)))
-                .collect();
-            samples.extend(p.first().copied());
+            let p: Vec<(f64, f64)> = curve.points.iter().map(|&(x, m, _)| pixel(x, m)).collect();
+            if let [only] = p[..] {
+                segment(only, only);
+            }
             for w in p.windows(2) {
-                for i in 1..=LEGEND_SAMPLES {
-                    let t = i as f64 / LEGEND_SAMPLES as f64;
-                    samples.push((
-                        w[0].0 + t * (w[1].0 - w[0].0),
-                        w[0].1 + t * (w[1].1 - w[0].1),
-                    ));
+                segment(w[0], w[1]);
+            }
+            for &(x, m, se) in &curve.points {
+                if let Some(se) = se {
+                    segment(pixel(x, m - se), pixel(x, m + se));
                 }
             }
         }
-        let (w, h) = (0.28, (0.06 * self.curves.len() as f64 + 0.04).min(0.9));
-        let candidates = [
-            (UpperLeft, 0.0, 1.0 - h),
-            (UpperRight, 1.0 - w, 1.0 - h),
-            (LowerLeft, 0.0, 0.0),
-            (LowerRight, 1.0 - w, 0.0),
-            (MiddleRight, 1.0 - w, 0.5 - h / 2.0),
-            (MiddleLeft, 0.0, 0.5 - h / 2.0),
-            (UpperMiddle, 0.5 - w / 2.0, 1.0 - h),
-            (LowerMiddle, 0.5 - w / 2.0, 0.0),
+        let (w, h) = size;
+        let (right, bottom) = (area.0 as i32 - w - 5, area.1 as i32 - h - 5);
+        let named = [
+            (UpperLeft, 5, 5),
+            (UpperRight, right, 5),
+            (LowerLeft, 5, bottom),
+            (LowerRight, right, bottom),
+            (MiddleRight, right, bottom / 2 + 2),
+            (MiddleLeft, 5, bottom / 2 + 2),
+            (UpperMiddle, right / 2 + 2, 5),
+            (LowerMiddle, right / 2 + 2, bottom),
         ];
-        let covered = |&(_, x0, y0): &(SeriesLabelPosition, f64, f64)| {
+        let steps = LEGEND_GRID_STEPS as i32;
+        let grid = (0..=steps).flat_map(|j| {
+            (0..=steps).map(move |i| {
+                let (x, y) = (5 + i * (right - 5) / steps, 5 + j * (bottom - 5) / steps);
+                (Coordinate(x, y), x, y)
+            })
+        });
+        let pad = LEGEND_CLEARANCE;
+        let covered = |&(_, x0, y0): &(SeriesLabelPosition, i32, i32)| {
+            let (x0, y0) = (f64::from(x0) - pad, f64::from(y0) - pad);
+            let (x1, y1) = (x0 + f64::from(w) + 2.0 * pad, y0 + f64::from(h) + 2.0 * pad);
             samples
                 .iter()
-                .filter(|&&(x, y)| (x0..=x0 + w).contains(&x) && (y0..=y0 + h).contains(&y))
+                .filter(|&&(x, y)| (x0..=x1).contains(&x) && (y0..=y1).contains(&y))
                 .count()
         };
+        let candidates: Vec<_> = named.into_iter().chain(grid).collect();
         let best = candidates.iter().map(covered).min().unwrap_or(0);
         let (position, _, _) = candidates
             .into_iter()
             .find(|c| covered(c) == best)
             .expect("candidates are not empty");
-        position
+        (position, best)
     }
 }
 
-/// Samples per line segment when placing the legend.
-const LEGEND_SAMPLES: usize = 20;
+/// Pixels between the samples of a line when placing the legend.
+const LEGEND_SAMPLE_SPACING: f64 = 3.0;
+/// Pixels a line keeps clear of the legend box where it can.
+const LEGEND_CLEARANCE: f64 = 6.0;
+/// Positions along each axis of the grid the legend may be placed on.
+const LEGEND_GRID_STEPS: usize = 20;
+
+/// The legend box plotters draws for `labels` at `font_size`, in pixels:
+/// the text, the marker column (30) and a margin of 10 on each side.
+fn legend_size(labels: &[&str], font_size: u32) -> Result<(i32, i32)> {
+    let mut text = MultiLineText::<(i32, i32), &str>::new((0, 0), (FONT_FAMILY, font_size));
+    for label in labels {
+        text.push_line(*label);
+    }
+    let (w, h) = text
+        .estimate_dimension()
+        .map_err(|e| anyhow!("measuring the legend: {e:?}"))?;
+    Ok((w + 30 + 20, h + 20))
+}
 
 impl Scene for LineScene<'_> {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<()> {
@@ -1032,26 +1077,65 @@ mod tests {
         }
     }
 
-    /// The legend goes where the lines are not: fig5's shape (lines along
-    /// the top and the bottom) leaves only the middle of an edge free.
+    /// The legend goes where the lines are not, in the pixels it is drawn
+    /// in: an empty corner when there is one; fig5's shape (lines along the
+    /// top and the bottom) leaves the middle of an edge; and in the quick
+    /// Fig. 3(a)'s (lines along the top, ML's along the bottom, one falling
+    /// between with wide error bars) the legend covers no point, where a
+    /// box of the wrong size put it on ML's line.
     #[test]
     fn legend_avoids_the_lines() {
-        let position = |log_x, series| {
+        ensure_font().unwrap();
+        let place = |log_x, series| {
             let fig = line_figure(log_x, series);
-            format!("{:?}", LineScene::new(&fig).unwrap().legend_position())
+            let scene = LineScene::new(&fig).unwrap();
+            let labels: Vec<&str> = scene.curves.iter().map(|c| c.method.as_str()).collect();
+            let size = legend_size(&labels, LEGEND_FONT_SIZE).unwrap();
+            let (position, covered) = scene.legend_position((880, 560), size);
+            (format!("{position:?}"), covered)
         };
         let top = |m: &str| series(m, &[(10.0, -5.0, 0.0), (316.0, -5.0, 0.0)]);
         let bottom = series("ml-tabular", &[(10.0, -495.0, 0.0), (316.0, -490.0, 0.0)]);
         assert_eq!(
-            position(true, vec![top("ml"), top("rbms"), bottom]),
-            "MiddleRight"
+            place(true, vec![top("ml"), top("rbms"), bottom]),
+            ("MiddleRight".into(), 0)
         );
         // A curve falling from the upper left to the lower right.
         let falling = series("rbms", &[(0.0, -10.0, 0.0), (1.0, -490.0, 0.0)]);
-        assert_eq!(position(false, vec![falling]), "UpperRight");
-        // Nothing in the way: the upper left, as before.
+        assert_eq!(place(false, vec![falling]), ("UpperRight".into(), 0));
+        // Nothing in the way: the upper left.
         let flat = series("ml", &[(0.0, -250.0, 0.0), (1.0, -250.0, 0.0)]);
-        assert_eq!(position(false, vec![flat]), "UpperLeft");
+        assert_eq!(place(false, vec![flat]), ("UpperLeft".into(), 0));
+        let near_top = |m: &str, at_end: f64| {
+            series(
+                m,
+                &[(0.0, -100.0, 1.4), (0.01, -108.0, 0.3), (0.03, at_end, 1.5)],
+            )
+        };
+        let quick_fig3a = vec![
+            near_top("true-model", -130.0),
+            series(
+                "ml",
+                &[(0.0, -500.0, 0.0), (0.01, -500.0, 0.0), (0.03, -500.0, 0.0)],
+            ),
+            near_top("ml-trimmed", -192.0),
+            near_top("rbms", -137.0),
+            near_top("rbms-safe", -137.0),
+            series(
+                "rbms-ps",
+                &[
+                    (0.0, -113.5, 0.9),
+                    (0.01, -203.6, 36.5),
+                    (0.03, -365.2, 8.9),
+                ],
+            ),
+            near_top("ml-tabular", -136.6),
+        ];
+        let (position, covered) = place(false, quick_fig3a);
+        assert_eq!(
+            covered, 0,
+            "the legend at {position} covers {covered} points"
+        );
     }
 
     #[test]
