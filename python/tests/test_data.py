@@ -128,6 +128,35 @@ def test_an_episode_id_reused_after_its_end_is_refused():
     assert rbms.Dataset.from_arrays(**both).episodes == 8
 
 
+def test_data_of_one_domain_are_not_fitted_on_another_with_other_actions_or_states(tmp_path):
+    """Data collected with five actions, handed to a domain of 21: index 1
+    would mean -0.9 instead of -0.5, so fitting, estimating and writing
+    them are refused, naming both action sets; and so are data of another
+    state space of the same dimension. Data read for the domain itself
+    pass."""
+    five = rbms.Domain("hydro-cart-pole", actions=[-1.0, -0.5, 0.0, 0.5, 1.0])
+    full = rbms.Domain("hydro-cart-pole")
+    data = five.collect(3, seed=1)
+    says = r"domain `hydro-cart-pole`, with actions \[-1, -0.5, 0, 0.5, 1\]; domain `hydro-cart-pole` has actions \[-1, -0.9"
+    with pytest.raises(rbms.DataError, match=says):
+        rbms.fit(full, data, method="ml")
+    with pytest.raises(rbms.DataError, match=says):
+        data.to_csv(tmp_path / "x.csv", full)
+    assert not (tmp_path / "x.csv").exists()
+    assert rbms.fit(five, data, method="ml").method == "ml"
+    pole = rbms.Domain("cart-pole").collect(2, seed=1)
+    with pytest.raises(rbms.DataError, match=r"domain `cart-pole`, with actions \[-5, 5\]; domain `hydro-cart-pole`"):
+        rbms.fit(full, pole, method="ml")
+    # The point mass's task with its states renamed: the same actions.
+    point, renamed = point_task(), point_task()
+    renamed.state_names = ["p", "q"]
+    arrays = _random_arrays(np.random.default_rng(4), n=8, d=2, actions=2)
+    arrays["actions"] = np.array([-1.0, 1.0])[arrays["actions"]]  # action values
+    logged = rbms.Dataset.from_arrays(**arrays, domain=rbms.Domain.custom(renamed, PointMass(), grid=[5, 5], name="pq"))
+    with pytest.raises(rbms.DataError, match=r"domain `pq`, with states \[p, q\]; domain `point` has states \[x, v\]"):
+        rbms.fit(rbms.Domain.custom(point, PointMass(), grid=[5, 5], name="point"), logged, method="ml")
+
+
 def test_default_episode_ids_match_collected(car, car_data):
     """Dropping a collected dataset's episode ids and letting from_arrays
     infer them recovers the same episodes (collected episodes end only by

@@ -37,8 +37,12 @@ impl PyDataset {
     }
 
     /// The transitions checked against `domain`: the state dimension must
-    /// match and every action index must exist there.
+    /// match and every action index must exist there; data collected from
+    /// or read for a domain must also have `domain`'s state names and
+    /// action values, or an index would mean another action (as a CSV
+    /// file's header and action declaration are checked).
     pub fn for_domain(&self, domain: &PyDomain) -> PyResult<Arc<Dataset>> {
+        let join = |v: &[f64]| v.iter().map(f64::to_string).collect::<Vec<_>>().join(", ");
         let task = domain.domain().task();
         let (d, actions) = (task.state_dim(), task.actions().len());
         let data = &self.data;
@@ -48,6 +52,28 @@ impl PyDataset {
                 data.dim(),
                 domain.built.name
             )));
+        }
+        if let Some(own) = &self.domain {
+            let own = own.get();
+            let theirs = own.domain().task();
+            let (names, values) = (&task.state_space().names, task.actions().values());
+            let (own_names, own_values) = (&theirs.state_space().names, theirs.actions().values());
+            let differ = if own_names != names {
+                Some(("states", own_names.join(", "), names.join(", ")))
+            } else if own_values != values {
+                Some(("actions", join(own_values), join(values)))
+            } else {
+                None
+            };
+            if let Some((what, own_has, target_has)) = differ {
+                return Err(DataError::new_err(format!(
+                    "the dataset was collected from or read for domain `{}`, with {what} \
+                     [{own_has}]; domain `{}` has {what} [{target_has}], so the data's action \
+                     indices or states would mean other ones. Collect or read the data for this \
+                     domain, or pass them to `Dataset.from_arrays(..., domain=)` with action values",
+                    own.built.name, domain.built.name
+                )));
+            }
         }
         if data.action_count() == actions {
             return Ok(data.clone());
