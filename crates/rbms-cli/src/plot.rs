@@ -212,8 +212,7 @@ trait Scene {
 /// Render `scene` into `<stem>.png` and `<stem>.svg`, each atomically.
 fn write_both(stem: &Path, size: (u32, u32), scene: &impl Scene) -> Result<[PathBuf; 2]> {
     ensure_font()?;
-    let png = with_extension_appended(stem, "png");
-    let svg = with_extension_appended(stem, "svg");
+    let [png, svg] = figure_paths(stem);
     write_png(&png, size, scene).with_context(|| format!("writing {}", png.display()))?;
     write_svg(&svg, size, scene).with_context(|| format!("writing {}", svg.display()))?;
     Ok([png, svg])
@@ -252,6 +251,11 @@ fn write_svg(path: &Path, size: (u32, u32), scene: &impl Scene) -> Result<()> {
 
 /// `<stem>.<ext>`, keeping every dot of the stem (`Path::with_extension`
 /// would turn experiment `fig5-b0.1`'s CSV into `fig5-b0.csv`).
+/// The files a figure of `stem` is written to: `<stem>.png`, `<stem>.svg`.
+pub fn figure_paths(stem: &Path) -> [PathBuf; 2] {
+    ["png", "svg"].map(|ext| with_extension_appended(stem, ext))
+}
+
 pub(crate) fn with_extension_appended(stem: &Path, ext: &str) -> PathBuf {
     let mut s: OsString = stem.as_os_str().to_owned();
     s.push(".");

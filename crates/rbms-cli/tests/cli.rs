@@ -1939,3 +1939,62 @@ fn out_at_a_fifo_writes_through_and_keeps_it() {
     let plain = std::fs::read(dir.path().join("plain.csv")).unwrap();
     assert_eq!(reader.join().unwrap(), plain);
 }
+
+/// An output that names the input dataset would replace it (writes are
+/// atomic renames, so they always succeed): `fit --out` and `sensitivity
+/// --csv` refuse it before any work, and the dataset is left as it was;
+/// an output in a missing folder is refused before the work, not after.
+#[test]
+fn outputs_that_are_the_input_or_lie_in_missing_folders_are_refused_first() {
+    let d = tempdir();
+    collect_small(d.path(), "rig.csv");
+    let before = read(d.path(), "rig.csv");
+    fails(
+        d.path(),
+        &[
+            "fit",
+            "--set",
+            ROCK,
+            "--data",
+            "rig.csv",
+            "--out",
+            "./rig.csv",
+        ],
+        &["--out ./rig.csv is the input --data rig.csv"],
+    );
+    fails(
+        d.path(),
+        &[
+            "sensitivity",
+            "--set",
+            ROCK,
+            "--data",
+            "rig.csv",
+            "--draws",
+            "2",
+            "--csv",
+            "rig.csv",
+        ],
+        &["--csv rig.csv is the input --data rig.csv"],
+    );
+    assert_eq!(read(d.path(), "rig.csv"), before, "the dataset was touched");
+    fails(
+        d.path(),
+        &[
+            "fit",
+            "--set",
+            ROCK,
+            "--data",
+            "rig.csv",
+            "--out",
+            "nodir/m.json",
+        ],
+        &["--out nodir/m.json: the folder nodir does not exist"],
+    );
+    fails(
+        d.path(),
+        &["collect", "--episodes", "2", "--out", "nodir/c.csv"],
+        &["--out nodir/c.csv: the folder nodir does not exist"],
+    );
+    assert_eq!(entries(d.path()), ["rig.csv"]);
+}

@@ -24,6 +24,7 @@ pub fn run(registry: &Registry, a: CollectArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
+    super::check_outputs(&[], &[("--out", &a.out)])?;
     let built = settings::build(registry, &a.domain)?;
     let d = built.domain.as_ref();
     let data = training_data(d, a.episodes, a.seed)?;

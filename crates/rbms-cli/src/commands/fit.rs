@@ -29,6 +29,8 @@ struct FitOutput<'a> {
 pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
     let methods = distinct_learners(&a.methods)?;
     let outs = out_paths(&a.out, &methods)?;
+    let outputs: Vec<_> = outs.iter().map(|o| ("--out", o.as_path())).collect();
+    super::check_outputs(&[("--data", &a.data)], &outputs)?;
     let method_settings = a.method_settings()?;
     let built = settings::build_for_data(registry, &a.domain, &a.data)?;
     let d = built.domain.as_ref();

@@ -18,7 +18,7 @@ use rbms_io::{dataset_file, write_atomically};
 use serde::Serialize;
 
 use crate::args::SensitivityArgs;
-use crate::plot::{write_histogram, HistogramFigure, HistogramSeries};
+use crate::plot::{figure_paths, write_histogram, HistogramFigure, HistogramSeries};
 use crate::render::{print_json, progress_bar};
 use crate::settings;
 
@@ -289,6 +289,15 @@ pub fn run(registry: &Registry, a: SensitivityArgs) -> Result<()> {
         None => settings::build(registry, &a.domain)?,
     };
     let d = built.domain.as_ref();
+    let inputs: Vec<_> = a.data.iter().map(|p| ("--data", p.as_path())).collect();
+    let plots: Vec<_> = a.plot.iter().flat_map(|stem| figure_paths(stem)).collect();
+    let outputs: Vec<_> = a
+        .csv
+        .iter()
+        .map(|p| ("--csv", p.as_path()))
+        .chain(plots.iter().map(|p| ("--plot", p.as_path())))
+        .collect();
+    super::check_outputs(&inputs, &outputs)?;
     let settings = SensitivitySettings::from_named(settings::given_flags(&a.settings))?;
     if a.data.is_none() && settings.rollouts == 0 {
         bail!("--rollouts 0 needs --data: nothing else can score the draws");
