@@ -191,9 +191,9 @@ impl ExperimentSpec {
             if let Some(seed) = first_repeat(&p.seeds) {
                 bail!("{} lists seed {seed} twice", field("seeds"));
             }
-            let bits: Vec<u64> = p.values.iter().map(|v| v.to_bits()).collect();
-            if let Some(&v) = first_repeat(&bits) {
-                bail!("{} lists {} twice", field("values"), f64::from_bits(v));
+            // By value: 0 and -0 are one condition (one point of the figure).
+            if let Some(&v) = first_repeat(&p.values) {
+                bail!("{} lists {} twice", field("values"), v + 0.0);
             }
             if p.settings.contains_key(&self.x) {
                 bail!(
@@ -252,7 +252,15 @@ impl ExperimentSpec {
             t.insert(k.clone(), v.clone());
         }
         if self.x != "episodes" {
-            t.insert(self.x.clone(), toml::Value::Float(x));
+            // An integral x goes in as an integer, so that integer settings
+            // (a grid size, the horizon) can be swept; float settings read
+            // integers as well.
+            let value = if x.fract() == 0.0 && x.abs() <= 2f64.powi(53) {
+                toml::Value::Integer(x as i64)
+            } else {
+                toml::Value::Float(x)
+            };
+            t.insert(self.x.clone(), value);
         }
         t
     }
@@ -302,6 +310,34 @@ mod tests {
         assert!(e.contains("rmbs"), "{e}");
     }
 
+    /// An integral `x` goes to the domain as an integer, so integer
+    /// settings (here the planner grid's size) can be swept, and a float
+    /// setting takes it as well; any other `x` is a float.
+    #[test]
+    fn integral_values_of_x_are_integer_settings() {
+        let text = "name = \"g\"\ndomain = \"mountain-car\"\nx = \"grid_x\"\ntitle = \"t\"\n\
+                    x_label = \"n\"\nmethods = [\"ml\"]\n\
+                    [profiles.quick]\nvalues = [40, 60]\nepisodes = 10\nseeds = [1]\n";
+        let spec = ExperimentSpec::parse(text, "g.toml").unwrap();
+        let profile = &spec.profiles["quick"];
+        let registry = rbms_core::domains::registry::Registry::builtin();
+        let build = |x: &str, v: f64| {
+            let mut spec = spec.clone();
+            spec.x = x.into();
+            let table = spec.condition_settings(profile, v);
+            let value = table[x].clone();
+            let built = registry.build("mountain-car", crate::settings::from_toml(table).unwrap());
+            (value, built.map(|b| b.settings[x].to_string()))
+        };
+        let (value, built) = build("grid_x", 40.0);
+        assert_eq!(value, toml::Value::Integer(40));
+        assert_eq!(built.unwrap(), "40");
+        let (value, built) = build("rock", 0.0);
+        assert_eq!(value, toml::Value::Integer(0));
+        assert_eq!(built.unwrap(), "0.0");
+        assert_eq!(build("rock", 0.005).0, toml::Value::Float(0.005));
+    }
+
     /// A list that names one thing twice, and a setting of the swept `x`
     /// (which its `values` would silently override), are errors naming
     /// them.
@@ -317,6 +353,13 @@ mod tests {
             (
                 "[0.0, 0.01]",
                 "[0.0, 0.01, 0.0]",
+                "`profiles.quick.values` lists 0 twice",
+            ),
+            // 0 and -0 are one value: two of its conditions would be one
+            // point, its seeds counted twice.
+            (
+                "[0.0, 0.01]",
+                "[0.0, 0.01, -0.0]",
                 "`profiles.quick.values` lists 0 twice",
             ),
             (
