@@ -32,6 +32,17 @@ pub enum RolloutError {
         /// Its non-finite value.
         value: f64,
     },
+    /// More episodes than a dataset can number (its ids are 32-bit), or
+    /// than this machine can hold the results of.
+    #[error("{count} {what} are more than {limit}")]
+    TooMany {
+        /// The count asked for.
+        count: usize,
+        /// `episodes` or `rollouts`.
+        what: &'static str,
+        /// What bounds it.
+        limit: String,
+    },
     /// Every episode ended before its first step.
     #[error("the {episodes} episodes collected hold no transition: every start state is terminal")]
     NoTransitions {
@@ -241,20 +252,37 @@ pub fn run_episode(
     })
 }
 
-/// `episode(i)` for `i` in `0..n`, in index order: in parallel when the
+/// `episode(i)` for `i` in `range`, in index order: in parallel when the
 /// system may be stepped concurrently ([`TrueSystem::concurrent`]), else one
-/// after another on this thread.
+/// after another on this thread; the first error (by index) if any.
+/// `what` names the episodes in the error when their results cannot be
+/// held, which is said before any is run.
 pub fn in_rollout_order<T: Send>(
     system: &dyn TrueSystem,
-    n: usize,
-    episode: impl Fn(usize) -> T + Send + Sync,
-) -> Vec<T> {
-    if system.concurrent() {
-        (0..n).into_par_iter().map(episode).collect()
+    range: std::ops::Range<usize>,
+    what: &'static str,
+    episode: impl Fn(usize) -> Result<T, RolloutError> + Send + Sync,
+) -> Result<Vec<T>, RolloutError> {
+    Vec::<Result<T, RolloutError>>::new()
+        .try_reserve_exact(range.len())
+        .map_err(|_| RolloutError::TooMany {
+            count: range.len(),
+            what,
+            limit: "this machine's memory can hold".into(),
+        })?;
+    // Each episode's result, then the first error by index (rayon's own
+    // collection into a `Result` would return any one of them).
+    let results: Vec<Result<T, RolloutError>> = if system.concurrent() {
+        range.into_par_iter().map(episode).collect()
     } else {
-        (0..n).map(episode).collect()
-    }
+        range.map(episode).collect()
+    };
+    results.into_iter().collect()
 }
+
+/// Episodes collected side by side before they join the dataset, so a
+/// collection holds its transitions and at most this many episodes apart.
+const COLLECT_CHUNK: usize = 4096;
 
 /// Collect `episodes` episodes of `behaviour` on `system`, from `starts`.
 pub fn collect(
@@ -266,7 +294,39 @@ pub fn collect(
 ) -> Result<Dataset, RolloutError> {
     let task = system.task();
     let (dim, actions) = (task.state_dim(), task.actions().len());
-    let parts = in_rollout_order(system, episodes, |e| {
+    let ids = u32::MAX as usize + 1;
+    if episodes > ids {
+        return Err(RolloutError::TooMany {
+            count: episodes,
+            what: "episodes",
+            limit: format!("a dataset can number ({ids}: its episode ids are 32-bit)"),
+        });
+    }
+    let mut data = Dataset::new(dim, actions);
+    for first in (0..episodes).step_by(COLLECT_CHUNK) {
+        let chunk = first..(first + COLLECT_CHUNK).min(episodes);
+        for part in collect_episodes(system, starts, behaviour, chunk, seed)? {
+            data.extend(&part)
+                .expect("every collected episode has its own id");
+        }
+    }
+    if data.is_empty() && episodes > 0 {
+        return Err(RolloutError::NoTransitions { episodes });
+    }
+    Ok(data)
+}
+
+/// Episodes `range` of [`collect`], each its own dataset.
+fn collect_episodes(
+    system: &dyn TrueSystem,
+    starts: &dyn StartDistribution,
+    behaviour: &dyn BehaviourPolicy,
+    range: std::ops::Range<usize>,
+    seed: u64,
+) -> Result<Vec<Dataset>, RolloutError> {
+    let task = system.task();
+    let (dim, actions) = (task.state_dim(), task.actions().len());
+    in_rollout_order(system, range, "episodes", |e| {
         let mut rng = rng_for(seed, Stream::Data, e as u64);
         let mut s0 = vec![0.0; dim];
         starts.sample(&mut rng, &mut s0);
@@ -293,16 +353,7 @@ pub fn collect(
             },
         )?;
         Ok(part)
-    });
-    let mut data = Dataset::new(dim, actions);
-    for p in parts {
-        data.extend(&p?)
-            .expect("every collected episode has its own id");
-    }
-    if data.is_empty() && episodes > 0 {
-        return Err(RolloutError::NoTransitions { episodes });
-    }
-    Ok(data)
+    })
 }
 
 /// True-system performance of a policy.
@@ -334,7 +385,7 @@ pub fn evaluate(
 ) -> Result<Evaluation, RolloutError> {
     let task = system.task();
     let dim = task.state_dim();
-    let episodes = in_rollout_order(system, rollouts, |i| {
+    let episodes = in_rollout_order(system, 0..rollouts, "rollouts", |i| {
         let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
         let mut s0 = vec![0.0; dim];
         task.sample_start(&mut rng, &mut s0);
@@ -346,9 +397,7 @@ pub fn evaluate(
             |s, _| policy.act(s),
             |_, _, _, _, _, _, _| {},
         )
-    })
-    .into_iter()
-    .collect::<Result<Vec<EpisodeSummary>, RolloutError>>()?;
+    })?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
     let (mean_return, standard_error) = mean_and_standard_error(&returns);
     Ok(Evaluation {
@@ -422,6 +471,70 @@ mod tests {
     /// A system that leaves the finite numbers is an error naming the
     /// episode, the step and the state component, for collecting and for
     /// scoring alike (never a panic, never a return computed from inf).
+    /// More episodes than ids, or rollouts than memory, are refused before
+    /// any is run (this system would diverge in the first).
+    #[test]
+    fn too_many_episodes_are_refused_before_any_runs() {
+        let system = blowup(1.0);
+        let uniform = UniformRandom { actions: 2 };
+        let err = collect(&system, &system, &uniform, u32::MAX as usize + 2, 1).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                RolloutError::TooMany {
+                    what: "episodes",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert!(
+            err.to_string().contains("its episode ids are 32-bit"),
+            "{err}"
+        );
+        struct Idle;
+        impl Policy for Idle {
+            fn act(&self, _s: &[f64]) -> usize {
+                0
+            }
+        }
+        let err = evaluate(&system, &Idle, usize::MAX, 1).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                RolloutError::TooMany {
+                    what: "rollouts",
+                    ..
+                }
+            ),
+            "{err}"
+        );
+    }
+
+    /// A collection joins its episodes a chunk at a time: across a chunk's
+    /// end every episode is there, in order, and each is the one a
+    /// collection of it alone gives.
+    #[test]
+    fn a_collection_across_chunks_keeps_every_episode_in_order() {
+        use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
+        use crate::domains::Domain;
+        let d = MountainCarDomain::new(MountainCarConfig {
+            horizon: 2,
+            grid_x: 20,
+            grid_v: 20,
+            ..Default::default()
+        })
+        .unwrap();
+        let sim = d.simulator().unwrap();
+        let n = COLLECT_CHUNK + 3;
+        let data = sim.collect(n, 5).unwrap();
+        assert_eq!(data.episode_count(), n);
+        let ids: Vec<u32> = data.iter().map(|t| t.episode).collect();
+        assert!(ids.windows(2).all(|w| w[0] <= w[1]) && ids[ids.len() - 1] as usize == n - 1);
+        let first = sim.collect(COLLECT_CHUNK + 1, 5).unwrap();
+        assert_eq!(data.first_episodes(COLLECT_CHUNK + 1), first);
+    }
+
     #[test]
     fn a_diverging_system_is_an_error_naming_where() {
         let system = blowup(1.0);

@@ -173,9 +173,14 @@ impl ExperimentSpec {
                 );
             }
             if self.x == "episodes" {
-                if p.values.iter().any(|v| *v < 1.0 || v.fract() != 0.0) {
+                // A dataset numbers its episodes with 32-bit ids.
+                let most = f64::from(u32::MAX) + 1.0;
+                if p.values
+                    .iter()
+                    .any(|v| *v < 1.0 || v.fract() != 0.0 || *v > most)
+                {
                     bail!(
-                        "{}: episode counts must be positive integers",
+                        "{}: episode counts must be integers from 1 to {most}",
                         field("values")
                     );
                 }
@@ -308,6 +313,31 @@ mod tests {
         let bad = text.replacen("\"rbms\"", "\"rmbs\"", 1);
         let e = format!("{:#}", ExperimentSpec::parse(&bad, "f.toml").unwrap_err());
         assert!(e.contains("rmbs"), "{e}");
+    }
+
+    /// Episode counts are whole numbers a dataset can number (32-bit
+    /// ids): 1e19 is refused when the file is read, not by a worker's
+    /// allocation mid-run.
+    #[test]
+    fn episode_counts_are_refused_outside_the_ids() {
+        let text = |values: &str| {
+            format!(
+                "name = \"e\"\ndomain = \"mountain-car\"\nx = \"episodes\"\ntitle = \"t\"\n\
+                 x_label = \"n\"\nmethods = [\"ml\"]\n\
+                 [profiles.quick]\nvalues = {values}\nseeds = [1]\n"
+            )
+        };
+        assert!(ExperimentSpec::parse(&text("[10, 4294967296]"), "e.toml").is_ok());
+        for bad in ["[1e19]", "[4294967297]", "[0]", "[2.5]"] {
+            let e = format!(
+                "{:#}",
+                ExperimentSpec::parse(&text(bad), "e.toml").unwrap_err()
+            );
+            assert!(
+                e.contains("episode counts must be integers from 1 to 4294967296"),
+                "{bad}: {e}"
+            );
+        }
     }
 
     /// An integral `x` goes to the domain as an integer, so integer
