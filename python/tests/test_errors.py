@@ -178,8 +178,9 @@ def test_non_finite_prediction_everywhere_is_a_value_error(car_data):
 
 
 def test_bad_model_class_is_rejected_when_the_domain_is_built():
-    """A model class without predict, without params, or with an empty or
-    inverted parameter box is a CallbackError at Domain(...)."""
+    """A model class without predict, without params, or with an empty,
+    inverted or infinitely wide parameter box is a CallbackError at
+    Domain(...)."""
 
     class NoPredict:
         name = "no-predict"
@@ -199,9 +200,17 @@ def test_bad_model_class_is_rejected_when_the_domain_is_built():
         name = "log-at-zero"
         params = [rbms.Param("a", 0.0, 1.0, log=True)]
 
+    class Unbounded(NoParams):
+        """Finite ends, but a width of infinity: no point can be drawn in it."""
+
+        name = "unbounded"
+        params = [rbms.Param("a", -1e308, 1e308)]
+
     with pytest.raises(rbms.CallbackError, match="predict"):
         rbms.Domain("mountain-car", model_class=NoPredict())
-    for cls in (NoParams, Inverted, LogAtZero):
+    with pytest.raises(rbms.CallbackError, match="finite width"):
+        rbms.Domain("mountain-car", model_class=Unbounded())
+    for cls in (NoParams, Inverted, LogAtZero, Unbounded):
         with pytest.raises(rbms.CallbackError, match=cls.name):
             rbms.Domain("mountain-car", model_class=cls())
 

@@ -173,8 +173,9 @@ pub struct Column {
     /// Minimum, 10 %, 25 %, 50 %, 75 %, 90 % quantiles and maximum.
     pub quantiles: [f64; 7],
     /// What a poor draw (the 10 % quantile) achieves as a share of the best
-    /// draw, both measured from the lowest possible return:
-    /// `(q10 - lo) / (max - lo)` (1 when even the best is at `lo`). Near 1,
+    /// of the draws and ML's fit, both measured from the lowest possible
+    /// return: `(q10 - lo) / (best - lo)` (1 when even the best is at
+    /// `lo`). Near 1,
     /// even a badly chosen parameter vector does about as well as the best,
     /// so the choice hardly matters; near 0, it matters a great deal.
     pub poor_share: f64,
@@ -214,10 +215,11 @@ impl SensitivityReport {
             scored: n,
             mean: mean_and_standard_error(&scores).0,
             quantiles,
-            poor_share: if quantiles[6] > lo {
-                (quantiles[1] - lo) / (quantiles[6] - lo)
-            } else {
-                1.0
+            // The best includes ML's fit, a point of the box too: draws
+            // that all fail where ML succeeds show that the choice matters.
+            poor_share: match ml.map_or(quantiles[6], |m| m.max(quantiles[6])) {
+                best if best > lo => (quantiles[1] - lo) / (best - lo),
+                _ => 1.0,
             },
             ml,
             above_ml: ml.map(|m| scores.iter().filter(|&&s| s > m).count()),
@@ -489,6 +491,39 @@ impl Scorer<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A poor draw's share is of the best of the draws and ML's fit: draws
+    /// that all fail where ML succeeds mean the parameters matter (share
+    /// 0), not that they hardly do; with ML failing too it is 1.
+    #[test]
+    fn a_poor_draws_share_counts_mls_fit_among_the_best() {
+        let scored = |mean: f64| Draw {
+            model: Model::Parametric(vec![0.0]),
+            mfmc: None,
+            corrected: None,
+            true_return: Some(Score {
+                mean,
+                standard_error: 0.0,
+            }),
+            error: None,
+        };
+        let report = |ml: f64| SensitivityReport {
+            class: "c".into(),
+            params: vec![ParamSpec::new("p", 0.0, 1.0, false)],
+            draws: vec![scored(-500.0); 4],
+            ml: Some(scored(ml)),
+            lack_of_fit: None,
+            return_range: (-500.0, 0.0),
+        };
+        let share = |ml| {
+            report(ml)
+                .column(Judge::TrueSystem, None)
+                .unwrap()
+                .poor_share
+        };
+        assert_eq!(share(-160.0), 0.0);
+        assert_eq!(share(-500.0), 1.0);
+    }
 
     #[test]
     fn mid_ranks_share_ties() {

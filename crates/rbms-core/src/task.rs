@@ -461,7 +461,7 @@ impl ParamSpec {
     /// A parameter with box `[lo, hi]`. Panics unless `lo < hi` and, on a
     /// log scale, `lo > 0` (domain code, not user data).
     pub fn new(name: &str, lo: f64, hi: f64, log_scale: bool) -> Self {
-        assert!(lo < hi && (!log_scale || lo > 0.0));
+        assert!(lo < hi && (hi - lo).is_finite() && (!log_scale || lo > 0.0));
         Self {
             name: name.to_string(),
             lo,

@@ -146,9 +146,12 @@ pub fn param_specs(owner: &str, params: &Bound<'_, PyAny>) -> PyResult<Vec<Param
         let lo: f64 = field("lo")?.extract()?;
         let hi: f64 = field("hi")?.extract()?;
         let log: bool = field("log")?.extract()?;
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) || (log && lo <= 0.0) {
+        // The width too must be finite: points are drawn in the box by it.
+        if !(lo.is_finite() && hi.is_finite() && lo < hi && (hi - lo).is_finite())
+            || (log && lo <= 0.0)
+        {
             return Err(CallbackError::new_err(format!(
-                "{owner}.params[{i}] `{name}`: need finite lo < hi (and lo > 0 for log), got lo={lo}, hi={hi}, log={log}"
+                "{owner}.params[{i}] `{name}`: need finite lo < hi with a finite width hi - lo (and lo > 0 for log), got lo={lo}, hi={hi}, log={log}"
             )));
         }
         if let Some(j) = specs.iter().position(|s: &ParamSpec| s.name == name) {

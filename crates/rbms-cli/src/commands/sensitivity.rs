@@ -140,7 +140,13 @@ fn findings(
     let mut out = Vec::new();
     if let Some(t) = truth {
         let share = 100.0 * t.poor_share;
-        if t.poor_share >= FLAT_SHARE {
+        let best = t.ml.map_or(t.quantiles[6], |m| m.max(t.quantiles[6]));
+        if t.quantiles[0] == best {
+            let and_ml = if t.ml.is_some() { " and ML's fit" } else { "" };
+            out.push(format!(
+                "every draw{and_ml} gets the same true return ({best:.2}): these draws cannot tell the parameters apart (try more draws, or a box that holds a working model)"
+            ));
+        } else if t.poor_share >= FLAT_SHARE {
             out.push(format!(
                 "the parameters hardly matter for this task: a poor draw (10 % quantile) gets {share:.0} % of the best draw's true return, so no fit can do much better or worse than another"
             ));
@@ -443,6 +449,15 @@ mod tests {
         assert!(first(0.75, 0.9)[0].starts_with("the parameters hardly matter"));
         assert!(first(0.7499, 0.9)[0].starts_with("the parameters matter:"));
         assert!(first(0.75, 0.9)[0].contains("75 %"));
+        // Every draw, and ML, at one return: said as such, not "hardly matter".
+        let same = Column {
+            quantiles: [-500.0; 7],
+            ml: Some(-500.0),
+            poor_share: 1.0,
+            ..truth(1.0)
+        };
+        assert!(findings(Some(&same), None, None, 0)[0]
+            .starts_with("every draw and ML's fit gets the same true return (-500.00)"));
         assert_eq!(
             first(0.2, 0.9)[1],
             "3 of 8 draws plan a policy truly better than ML's (-90.00)"
