@@ -361,13 +361,25 @@ fn a_store_refuses_an_experiment_whose_settings_changed() {
         ("budget = 6", "budget = 7", "rbms.budget 6 -> 7"),
     ] {
         std::fs::write(d.join("t.toml"), spec.replace(from, to)).unwrap();
-        let out = rbms(d, &run, "2");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(
-            !out.status.success() && err.contains("other settings") && err.contains(says),
-            "{to}: {err}"
-        );
+        // Neither a run nor a report takes the old records for the new file.
+        for command in [&run[..], &REPORT_T[..]] {
+            let out = rbms(d, command, "2");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                !out.status.success() && err.contains("other settings") && err.contains(says),
+                "{to}: {err}"
+            );
+        }
     }
+    // Seeds the file no longer lists are left out of its report, and said.
+    std::fs::write(d.join("t.toml"), one_value(&[2])).unwrap();
+    let out = rbms(d, &REPORT_T, "2");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "nothing of seed 2 is stored: {err}");
+    assert!(
+        err.contains("holds 3 records of profile `quick` that are not jobs of the experiment file"),
+        "{err}"
+    );
 }
 
 /// A report of a store that holds only part of a profile's jobs (here one

@@ -22,7 +22,8 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                 })?;
             }
             let summary = runner::run(registry, &spec, &a.profile, &a.store, a.shard, a.quiet)?;
-            let records = Store::open(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
+            let records =
+                Store::open_to_read(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
             if !a.quiet {
                 if spec.kind == spec::Kind::Sweep {
                     print!("{}", report::summary_table(&spec, &records));
@@ -38,7 +39,7 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
                 );
             }
             if let Some(out) = &a.report {
-                warn_if_incomplete(&spec, &a.profile, &records, &a.store);
+                let records = current_records(registry, &spec, &a.profile, records, &a.store)?;
                 for path in report::write_report(&spec, &records, out)? {
                     println!("wrote {}", path.display());
                 }
@@ -73,7 +74,7 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
             }
             let records =
                 Store::open_to_read(&a.store)?.records(Some(&spec.name), Some(&a.profile))?;
-            warn_if_incomplete(&spec, &a.profile, &records, &a.store);
+            let records = current_records(registry, &spec, &a.profile, records, &a.store)?;
             for path in report::write_report(&spec, &records, &a.out)? {
                 println!("wrote {}", path.display());
             }
@@ -146,6 +147,29 @@ pub fn run(registry: &Registry, c: ExperimentCommand) -> Result<()> {
             None => bail!("no built-in experiment `{name}`"),
         },
     }
+}
+
+/// The store's records of the profile that are its jobs as the file gives
+/// them now (an error for one stored under other settings), saying on
+/// stderr what is left out or missing.
+fn current_records(
+    registry: &Registry,
+    spec: &spec::ExperimentSpec,
+    profile: &str,
+    records: Vec<Record>,
+    store: &Path,
+) -> Result<Vec<Record>> {
+    let (records, others) = runner::current_records(registry, spec, profile, records, store)?;
+    if others > 0 {
+        eprintln!(
+            "warning: {} holds {others} records of profile `{profile}` that are not jobs of the \
+             experiment file as it is now (values, seeds or methods it no longer lists): the \
+             report leaves them out",
+            store.display()
+        );
+    }
+    warn_if_incomplete(spec, profile, &records, store);
+    Ok(records)
 }
 
 /// Say on stderr when the store holds fewer of the profile's jobs than it

@@ -108,6 +108,93 @@ fn record_key(spec: &ExperimentSpec, profile: &str, x: f64, method: &str, seed: 
     format!("{}/{profile}/{}/{method}/{seed}", spec.name, x_key(x))
 }
 
+/// Each of the profile's values with the condition its jobs run under,
+/// the domain built for it (so every setting is checked).
+fn conditions(
+    registry: &Registry,
+    spec: &ExperimentSpec,
+    profile: &Profile,
+) -> Result<Vec<(f64, String)>> {
+    profile
+        .values
+        .iter()
+        .map(|&x| {
+            let built = registry
+                .build(
+                    &spec.domain,
+                    from_toml(spec.condition_settings(profile, x))?,
+                )
+                .with_context(|| format!("experiment `{}`, {} = {x}", spec.name, spec.x))?;
+            Ok((x, condition(spec, profile, x, &built)))
+        })
+        .collect()
+}
+
+fn condition_of(conditions: &[(f64, String)], x: f64) -> &str {
+    conditions
+        .iter()
+        .find(|(v, _)| v.to_bits() == x.to_bits())
+        .map(|(_, c)| c.as_str())
+        .expect("every value's condition is built")
+}
+
+/// A stored job computed under other settings than the file gives it.
+fn stale(store: &Path, key: &str, what: &str) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: job `{key}` is stored from a run with other settings than the experiment gives it \
+         now ({what}); report the store with the experiment file it was run with, or run the \
+         changed experiment into a new store",
+        store.display()
+    )
+}
+
+/// The records of `records` that are jobs of the profile as the experiment
+/// file gives them now, and how many others it holds (of values, seeds or
+/// methods the file no longer lists); an error if a job is stored under
+/// other settings than the file gives it, as for a run into the store.
+pub fn current_records(
+    registry: &Registry,
+    spec: &ExperimentSpec,
+    profile_name: &str,
+    records: Vec<Record>,
+    store: &Path,
+) -> Result<(Vec<Record>, usize)> {
+    let profile = spec.profile(profile_name)?;
+    let conditions = conditions(registry, spec, profile)?;
+    let methods: Vec<String> = match spec.kind {
+        Kind::Sweep => spec
+            .methods(profile)
+            .iter()
+            .map(|m| m.name().to_string())
+            .collect(),
+        Kind::MfmcTrace => vec!["mfmc-trace".to_string()],
+    };
+    let mut jobs = std::collections::HashMap::new();
+    for &(x, ref condition) in &conditions {
+        for &seed in &profile.seeds {
+            for m in &methods {
+                jobs.insert(
+                    record_key(spec, profile_name, x, m, seed),
+                    condition.as_str(),
+                );
+            }
+        }
+    }
+    let (mut kept, mut others) = (Vec::new(), 0);
+    for r in records {
+        match jobs.get(r.key.as_str()) {
+            None => others += 1,
+            Some(condition) => {
+                if let Some(what) = changed(&r.condition, condition) {
+                    return Err(stale(store, &r.key, &what));
+                }
+                kept.push(r);
+            }
+        }
+    }
+    Ok((kept, others))
+}
+
 /// What a run did.
 pub struct RunSummary {
     pub ran: usize,
@@ -145,23 +232,8 @@ pub fn run(
         .map(|(_, g)| g)
         .collect();
     // Check every condition's settings before any work.
-    let mut conditions = Vec::with_capacity(profile.values.len());
-    for x in &profile.values {
-        let built = registry
-            .build(
-                &spec.domain,
-                from_toml(spec.condition_settings(profile, *x))?,
-            )
-            .with_context(|| format!("experiment `{}`, {} = {x}", spec.name, spec.x))?;
-        conditions.push((x.to_bits(), condition(spec, profile, *x, &built)));
-    }
-    let condition_at = |x: f64| {
-        conditions
-            .iter()
-            .find(|(bits, _)| *bits == x.to_bits())
-            .map(|(_, c)| c.as_str())
-            .expect("every value's condition is built")
-    };
+    let conditions = conditions(registry, spec, profile)?;
+    let condition_at = |x: f64| condition_of(&conditions, x);
     let total = groups.len() * methods.len();
     let bar = if quiet {
         ProgressBar::hidden()
@@ -191,12 +263,7 @@ pub fn run(
                 None => pending.push(m),
                 Some(stored) => {
                     if let Some(what) = changed(&stored, condition_at(group.x)) {
-                        bail!(
-                            "{}: job `{key}` is stored from a run with other settings than \
-                             the experiment gives it now ({what}); report the store as it is, \
-                             or run the changed experiment into a new store",
-                            store_path.display()
-                        );
+                        return Err(stale(store_path, &key, &what));
                     }
                 }
             }
