@@ -706,6 +706,47 @@ fn bad_experiments_and_stores_are_clear_errors() {
     )
     .unwrap();
     fails(&["experiment", "run", "setting.toml"], "rok");
+    // A figure that cannot be drawn is refused before any job runs, not
+    // after them with a half-written report: a log-scale x through 0, and
+    // a time metric on a domain without a time step.
+    std::fs::write(
+        d.join("log.toml"),
+        SPEC.replace("x_label = \"rock\"", "x_label = \"rock\"\nlog_x = true"),
+    )
+    .unwrap();
+    fails(
+        &[
+            "experiment",
+            "run",
+            "log.toml",
+            "--store",
+            "log.db",
+            "--report",
+            "log",
+        ],
+        "a log-scale x (`log_x = true`) needs every value > 0",
+    );
+    std::fs::write(
+        d.join("timed.toml"),
+        SPEC.replace(
+            "x_label = \"rock\"",
+            "x_label = \"rock\"\nmetric = \"time-stabilised\"",
+        ),
+    )
+    .unwrap();
+    fails(
+        &[
+            "experiment",
+            "run",
+            "timed.toml",
+            "--store",
+            "timed.db",
+            "--report",
+            "timed",
+        ],
+        "needs a domain with a time step, and `mountain-car` has none",
+    );
+    assert!(!d.join("log").exists() && !d.join("timed.db").exists());
     fails(
         &["experiment", "run", "tiny.toml", "--profile", "huge"],
         "huge",

@@ -17,7 +17,7 @@ use rbms_core::experiment::{run_job, training_data, JobOutcome, JobSettings};
 use rbms_core::method::{mfmc_trace, Learner, MethodSettings};
 use rbms_core::{Domain, Method};
 
-use super::spec::{ExperimentSpec, Kind, Profile};
+use super::spec::{ExperimentSpec, Kind, Metric, Profile};
 use super::store::{host_name, utc_timestamp, Record, Status, Store};
 use crate::settings::from_toml;
 
@@ -125,6 +125,16 @@ fn conditions(
                     from_toml(spec.condition_settings(profile, x))?,
                 )
                 .with_context(|| format!("experiment `{}`, {} = {x}", spec.name, spec.x))?;
+            if spec.metric == Metric::TimeStabilised
+                && built.domain.options().seconds_per_step.is_none()
+            {
+                bail!(
+                    "experiment `{}`: `metric = \"time-stabilised\"` needs a domain with a time \
+                     step, and `{}` has none (use the default metric, the return)",
+                    spec.name,
+                    spec.domain
+                );
+            }
             Ok((x, condition(spec, profile, x, &built)))
         })
         .collect()
@@ -214,6 +224,9 @@ pub fn run(
     quiet: bool,
 ) -> Result<RunSummary> {
     let profile = spec.profile(profile_name)?;
+    // Check every condition's settings before any work (or store).
+    let conditions = conditions(registry, spec, profile)?;
+    let condition_at = |x: f64| condition_of(&conditions, x);
     let mut store = Store::open(store_path)?;
     let methods: Vec<String> = match spec.kind {
         Kind::Sweep => spec
@@ -231,9 +244,6 @@ pub fn run(
         .filter(|(g, _)| shard.is_none_or(|s| g % s.count == s.index))
         .map(|(_, g)| g)
         .collect();
-    // Check every condition's settings before any work.
-    let conditions = conditions(registry, spec, profile)?;
-    let condition_at = |x: f64| condition_of(&conditions, x);
     let total = groups.len() * methods.len();
     let bar = if quiet {
         ProgressBar::hidden()

@@ -196,6 +196,12 @@ impl ExperimentSpec {
             if let Some(seed) = first_repeat(&p.seeds) {
                 bail!("{} lists seed {seed} twice", field("seeds"));
             }
+            if self.log_x && p.values.iter().any(|v| *v <= 0.0) {
+                bail!(
+                    "{}: a log-scale x (`log_x = true`) needs every value > 0",
+                    field("values")
+                );
+            }
             // By value: 0 and -0 are one condition (one point of the figure).
             if let Some(&v) = first_repeat(&p.values) {
                 bail!("{} lists {} twice", field("values"), v + 0.0);
