@@ -294,7 +294,9 @@ class Domain:
     ) -> Domain:
         """A domain from an :class:`rbms.Task`, a model class and grid point
         counts per state dimension (a periodic dimension of the task, see
-        :class:`rbms.Task`, wraps: its last grid point is its first).
+        :class:`rbms.Task`, wraps: its last grid point is its first). The
+        planner's grid has 2 to 4 axes, so the task's state 2 to 4
+        dimensions.
         ``distance_weights`` weigh the state dimensions in the MFMC distance
         (default: each by the inverse of its range).
         ``true_step(state, action_value, rng)`` makes :meth:`collect` and

@@ -51,6 +51,16 @@ def test_a_policy_fit_saves_loads_and_evaluates_the_same(car, car_data, tmp_path
     np.testing.assert_array_equal(car.evaluate(back, rollouts=5).returns, car.evaluate(ps, rollouts=5).returns)
 
 
+def test_a_policy_fit_on_a_domain_of_another_policy_class_names_the_policy_classes(car, car_data):
+    """A policy search's answer holds a policy class's parameters: another
+    domain's policy class refuses it, and the error names the two policy
+    classes (not the model classes, which are the same)."""
+    ps = rbms.fit(car, car_data, method="rbms-ps", seed=1, **QUICK)
+    other = rbms.Domain("mountain-car", policy_class=SwitchingLinePolicy(), **CAR)
+    with pytest.raises(rbms.MethodError, match=r"\(policy class `[^`]+`\), not `mountain-car` \(policy class `numpy-switching-line`\)"):
+        other.evaluate(ps, rollouts=1)
+
+
 class Broken(rbms.PolicyClass):
     """A threshold policy for the point mass whose `act` misbehaves as told."""
 

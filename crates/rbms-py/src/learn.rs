@@ -52,18 +52,22 @@ fn model_of(domain: &Bound<'_, PyDomain>, fit: &Bound<'_, PyAny>) -> PyResult<Mo
     if !fit.domain.bind(domain.py()).is(domain) {
         let theirs = fit.domain.get();
         let ours = domain.get();
-        let policy_name = |d: &PyDomain| d.domain().policy_class().map(|p| p.name().to_string());
-        if theirs.built.name != ours.built.name
-            || theirs.domain().model_class().name() != ours.domain().model_class().name()
-            || (matches!(fit.fit.model, Model::Policy(_))
-                && policy_name(theirs) != policy_name(ours))
-        {
+        // The class a fit's parameters belong to: the policy class for a
+        // policy search's answer, else the model class.
+        let class = |d: &PyDomain| match fit.fit.model {
+            Model::Policy(_) => (
+                "policy class",
+                d.domain()
+                    .policy_class()
+                    .map_or("none".to_string(), |p| p.name().to_string()),
+            ),
+            _ => ("class", d.domain().model_class().name().to_string()),
+        };
+        let ((kind, their_class), (_, our_class)) = (class(theirs), class(ours));
+        if theirs.built.name != ours.built.name || their_class != our_class {
             return Err(MethodError::new_err(format!(
-                "the fit is for domain `{}` (class `{}`), not `{}` (class `{}`)",
-                theirs.built.name,
-                theirs.domain().model_class().name(),
-                ours.built.name,
-                ours.domain().model_class().name()
+                "the fit is for domain `{}` ({kind} `{their_class}`), not `{}` ({kind} `{our_class}`)",
+                theirs.built.name, ours.built.name
             )));
         }
     }

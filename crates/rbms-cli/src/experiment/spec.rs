@@ -152,6 +152,13 @@ impl ExperimentSpec {
         if let Some(m) = first_repeat(&methods) {
             bail!("`methods` lists `{}` twice", m.name());
         }
+        // A trace's panels and CSV rows are per data size.
+        if self.kind == Kind::MfmcTrace && self.x != "episodes" {
+            bail!(
+                "`kind = \"mfmc-trace\"` traces MFMC per data size: its `x` must be `episodes`, not `{}`",
+                self.x
+            );
+        }
         if self.settings.contains_key(&self.x) {
             bail!(
                 "`settings.{x}` is the swept `x`: its values are each profile's `values`",
@@ -344,6 +351,25 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+    }
+
+    /// An MFMC trace is drawn per data size: another `x` (whose values
+    /// its CSV would label as episode counts) is refused.
+    #[test]
+    fn a_trace_sweeps_the_data_size_only() {
+        let text = |x: &str| {
+            format!(
+                "name = \"t\"\nkind = \"mfmc-trace\"\ndomain = \"mountain-car\"\nx = \"{x}\"\n\
+                 title = \"t\"\nx_label = \"n\"\n\
+                 [profiles.quick]\nvalues = [10]\nepisodes = 10\nseeds = [1]\n"
+            )
+        };
+        assert!(ExperimentSpec::parse(&text("episodes"), "t.toml").is_ok());
+        let e = format!(
+            "{:#}",
+            ExperimentSpec::parse(&text("rock"), "t.toml").unwrap_err()
+        );
+        assert!(e.contains("its `x` must be `episodes`, not `rock`"), "{e}");
     }
 
     /// An integral `x` goes to the domain as an integer, so integer
