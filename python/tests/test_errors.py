@@ -178,8 +178,8 @@ def test_non_finite_prediction_everywhere_is_a_value_error(car_data):
 
 
 def test_bad_model_class_is_rejected_when_the_domain_is_built():
-    """A model class without predict, without params, or with an empty,
-    inverted or infinitely wide parameter box is a CallbackError at
+    """A model class without predict, without params or a name, or with an
+    empty, inverted or infinitely wide parameter box is a CallbackError at
     Domain(...)."""
 
     class NoPredict:
@@ -210,6 +210,21 @@ def test_bad_model_class_is_rejected_when_the_domain_is_built():
         rbms.Domain("mountain-car", model_class=NoPredict())
     with pytest.raises(rbms.CallbackError, match="finite width"):
         rbms.Domain("mountain-car", model_class=Unbounded())
+
+    class Nameless(rbms.ModelClass):
+        """The base class's empty name: model files could not tell it apart."""
+
+        params = [rbms.Param("a", 0.0, 1.0)]
+
+        def predict(self, theta, states, actions):
+            return states
+
+    class Numbered(Nameless):
+        name = 5
+
+    for cls, shown in ((Nameless, "''"), (Numbered, "5")):
+        with pytest.raises(rbms.CallbackError, match=f"`name` must be a non-empty string .*got {shown}$"):
+            rbms.Domain("mountain-car", model_class=cls())
     for cls in (NoParams, Inverted, LogAtZero, Unbounded):
         with pytest.raises(rbms.CallbackError, match=cls.name):
             rbms.Domain("mountain-car", model_class=cls())

@@ -179,10 +179,19 @@ fn class_header(
             "the {kind} has no `{method}` method"
         )));
     }
-    let name: String = object
+    let name = object
         .getattr("name")
-        .map_err(|_| CallbackError::new_err(format!("the {kind} has no `name`")))?
-        .extract()?;
+        .map_err(|_| CallbackError::new_err(format!("the {kind} has no `name`")))?;
+    // Model files record the name, and a loaded fit is checked against it.
+    let name: String = match name.extract::<String>() {
+        Ok(n) if !n.trim().is_empty() => n,
+        _ => {
+            return Err(CallbackError::new_err(format!(
+                "the {kind}'s `name` must be a non-empty string (model files record it), got {}",
+                name.repr()?
+            )))
+        }
+    };
     let params = param_specs(&format!("{kind} `{name}`"), &object.getattr("params")?)?;
     Ok((name, params))
 }
