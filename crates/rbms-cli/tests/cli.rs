@@ -912,6 +912,31 @@ fn policy_files_are_written_read_and_checked() {
         json(&estimate)["against"]["difference"].is_f64(),
         "{estimate}"
     );
+    // Twenty episodes hold fewer than the p T = 15,000 transitions of each
+    // action that 30 full-horizon episodes can need: alpha_pT and its bound
+    // are infinite, written as model files write them, not as `null`
+    // (which reads as "not computed").
+    let sparse = json(&ok(
+        d,
+        &[
+            "mfmc",
+            "--set",
+            ROCK,
+            "--data",
+            "data.csv",
+            "--model",
+            "true",
+            "--episodes-p",
+            "30",
+            "--on-exhausted",
+            "pessimistic",
+            "--lipschitz",
+            "1",
+            "--json",
+        ],
+    ));
+    assert_eq!(sparse["sparsity_alpha_pT"], "Infinity", "{sparse}");
+    assert_eq!(sparse["bias_bound"], "Infinity", "{sparse}");
 
     let edit = |name: &str, f: &dyn Fn(&mut Value)| {
         let mut p = policy.clone();

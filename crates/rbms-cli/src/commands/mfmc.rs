@@ -28,9 +28,15 @@ struct MfmcOutput<'a> {
     first: Estimate<'a>,
     episodes_p: usize,
     dataset_transitions: usize,
-    #[serde(rename = "sparsity_alpha_pT")]
+    /// Infinite where an action's pool holds fewer than `p T` transitions:
+    /// written `"Infinity"`, as in model files (`null` is "not computed").
+    #[serde(
+        rename = "sparsity_alpha_pT",
+        with = "rbms_core::float_encoding::option"
+    )]
     sparsity_alpha_pt: Option<f64>,
     /// `C alpha_pT`, with `--lipschitz`.
+    #[serde(with = "rbms_core::float_encoding::option")]
     bias_bound: Option<f64>,
     /// The fewest transitions any action can be matched to, and the `p T`
     /// a full-horizon estimate needs there.
