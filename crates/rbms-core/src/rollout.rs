@@ -412,6 +412,14 @@ mod tests {
     use super::*;
     use crate::task::{ActionSet, StateSpace, Task};
 
+    /// A policy that always takes the first action.
+    struct Idle;
+    impl Policy for Idle {
+        fn act(&self, _s: &[f64]) -> usize {
+            0
+        }
+    }
+
     /// `x' = 10 x`: finite for a few steps from `x = 1`, then past
     /// `f64::MAX` (its reward is `x`, so the reward is the first to go when
     /// `start` is already infinite).
@@ -492,12 +500,6 @@ mod tests {
             err.to_string().contains("its episode ids are 32-bit"),
             "{err}"
         );
-        struct Idle;
-        impl Policy for Idle {
-            fn act(&self, _s: &[f64]) -> usize {
-                0
-            }
-        }
         let err = evaluate(&system, &Idle, usize::MAX, 1).unwrap_err();
         assert!(
             matches!(
@@ -553,12 +555,6 @@ mod tests {
             text.contains("episode 0") && text.contains("`height` = inf"),
             "{text}"
         );
-        struct Idle;
-        impl Policy for Idle {
-            fn act(&self, _s: &[f64]) -> usize {
-                0
-            }
-        }
         assert_eq!(evaluate(&system, &Idle, 2, 1).unwrap_err(), expected);
         let at_start = evaluate(&blowup(f64::NAN), &Idle, 1, 1).unwrap_err();
         assert!(

@@ -140,6 +140,19 @@ fn conditions(
         .collect()
 }
 
+/// The names the profile's jobs store as their method (one per sweep
+/// method, `mfmc-trace` for a trace).
+fn method_names(spec: &ExperimentSpec, profile: &Profile) -> Vec<String> {
+    match spec.kind {
+        Kind::Sweep => spec
+            .methods(profile)
+            .iter()
+            .map(|m| m.name().to_string())
+            .collect(),
+        Kind::MfmcTrace => vec!["mfmc-trace".to_string()],
+    }
+}
+
 fn condition_of(conditions: &[(f64, String)], x: f64) -> &str {
     conditions
         .iter()
@@ -171,14 +184,7 @@ pub fn current_records(
 ) -> Result<(Vec<Record>, usize)> {
     let profile = spec.profile(profile_name)?;
     let conditions = conditions(registry, spec, profile)?;
-    let methods: Vec<String> = match spec.kind {
-        Kind::Sweep => spec
-            .methods(profile)
-            .iter()
-            .map(|m| m.name().to_string())
-            .collect(),
-        Kind::MfmcTrace => vec!["mfmc-trace".to_string()],
-    };
+    let methods = method_names(spec, profile);
     let mut jobs = std::collections::HashMap::new();
     for &(x, ref condition) in &conditions {
         for &seed in &profile.seeds {
@@ -228,14 +234,7 @@ pub fn run(
     let conditions = conditions(registry, spec, profile)?;
     let condition_at = |x: f64| condition_of(&conditions, x);
     let mut store = Store::open(store_path)?;
-    let methods: Vec<String> = match spec.kind {
-        Kind::Sweep => spec
-            .methods(profile)
-            .iter()
-            .map(|m| m.name().to_string())
-            .collect(),
-        Kind::MfmcTrace => vec!["mfmc-trace".to_string()],
-    };
+    let methods = method_names(spec, profile);
     let groups: Vec<Group> = profile
         .values
         .iter()
