@@ -117,7 +117,8 @@ class Param:
 class ModelClass:
     """Base class of a user's model class.
 
-    Set ``name`` (written to model files) and ``params`` (a list of
+    Set ``name`` (written to model files; default: the class's own name)
+    and ``params`` (a list of
     :class:`Param`), and implement :meth:`predict`. rbms calls ``predict``
     with large batches: the planner grid and the dataset in blocks of up to
     65,536 rows, and all actions of one state when a policy acts. ``predict`` must be a function of its arguments: it is never
@@ -140,7 +141,8 @@ class PolicyClass:
     search (``method="rbms-ps"``): RBMS's search and MFMC objective over
     the policy's parameters, with no model and no planning.
 
-    Set ``name`` (written to policy files) and ``params`` (a list of
+    Set ``name`` (written to policy files; default: the class's own name)
+    and ``params`` (a list of
     :class:`Param`), and implement :meth:`act`; pass an instance as
     ``policy_class=`` to :class:`Domain` or :meth:`Domain.custom`. ``act``
     must be deterministic and act on each row alone (a row's action may not

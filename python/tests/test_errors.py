@@ -178,9 +178,9 @@ def test_non_finite_prediction_everywhere_is_a_value_error(car_data):
 
 
 def test_bad_model_class_is_rejected_when_the_domain_is_built():
-    """A model class without predict, without params or a name, or with an
-    empty, inverted or infinitely wide parameter box is a CallbackError at
-    Domain(...)."""
+    """A model class without predict or params, with a name that is not a
+    string, or with an empty, inverted or infinitely wide parameter box is
+    a CallbackError at Domain(...)."""
 
     class NoPredict:
         name = "no-predict"
@@ -212,7 +212,7 @@ def test_bad_model_class_is_rejected_when_the_domain_is_built():
         rbms.Domain("mountain-car", model_class=Unbounded())
 
     class Nameless(rbms.ModelClass):
-        """The base class's empty name: model files could not tell it apart."""
+        """The base class's empty name: model files record the type's name."""
 
         params = [rbms.Param("a", 0.0, 1.0)]
 
@@ -222,9 +222,10 @@ def test_bad_model_class_is_rejected_when_the_domain_is_built():
     class Numbered(Nameless):
         name = 5
 
-    for cls, shown in ((Nameless, "''"), (Numbered, "5")):
-        with pytest.raises(rbms.CallbackError, match=f"`name` must be a non-empty string .*got {shown}$"):
-            rbms.Domain("mountain-car", model_class=cls())
+    with pytest.raises(rbms.CallbackError, match="`name` must be a string .*got 5$"):
+        rbms.Domain("mountain-car", model_class=Numbered())
+    # A class that keeps the base class's empty name is named by its type.
+    assert rbms.Domain("mountain-car", model_class=Nameless()).model_class.endswith("Nameless")
     for cls in (NoParams, Inverted, LogAtZero, Unbounded):
         with pytest.raises(rbms.CallbackError, match=cls.name):
             rbms.Domain("mountain-car", model_class=cls())

@@ -182,12 +182,14 @@ fn class_header(
     let name = object
         .getattr("name")
         .map_err(|_| CallbackError::new_err(format!("the {kind} has no `name`")))?;
-    // Model files record the name, and a loaded fit is checked against it.
+    // Model files record the name, and a loaded fit is checked against it:
+    // a class that leaves the base class's empty name is named by its type.
     let name: String = match name.extract::<String>() {
         Ok(n) if !n.trim().is_empty() => n,
-        _ => {
+        Ok(_) => object.get_type().qualname()?.to_string(),
+        Err(_) => {
             return Err(CallbackError::new_err(format!(
-                "the {kind}'s `name` must be a non-empty string (model files record it), got {}",
+                "the {kind}'s `name` must be a string (model files record it), got {}",
                 name.repr()?
             )))
         }
