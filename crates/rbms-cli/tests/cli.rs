@@ -1974,52 +1974,28 @@ fn outputs_that_are_the_input_or_lie_in_missing_folders_are_refused_first() {
     let d = tempdir();
     collect_small(d.path(), "rig.csv");
     let before = read(d.path(), "rig.csv");
-    fails(
-        d.path(),
-        &[
-            "fit",
-            "--set",
-            ROCK,
-            "--data",
-            "rig.csv",
-            "--out",
-            "./rig.csv",
-        ],
-        &["--out ./rig.csv is the input --data rig.csv"],
-    );
-    fails(
-        d.path(),
-        &[
-            "sensitivity",
-            "--set",
-            ROCK,
-            "--data",
-            "rig.csv",
-            "--draws",
-            "2",
-            "--csv",
-            "rig.csv",
-        ],
-        &["--csv rig.csv is the input --data rig.csv"],
-    );
+    let fit = |out: &str| format!("fit --set {ROCK} --data rig.csv --out {out}");
+    for (args, says) in [
+        (
+            fit("./rig.csv"),
+            "--out ./rig.csv is the input --data rig.csv",
+        ),
+        (
+            format!("sensitivity --set {ROCK} --data rig.csv --draws 2 --csv rig.csv"),
+            "--csv rig.csv is the input --data rig.csv",
+        ),
+        (
+            fit("nodir/m.json"),
+            "--out nodir/m.json: the folder nodir does not exist",
+        ),
+        (
+            "collect --episodes 2 --out nodir/c.csv".to_string(),
+            "--out nodir/c.csv: the folder nodir does not exist",
+        ),
+    ] {
+        let args: Vec<&str> = args.split(' ').collect();
+        fails(d.path(), &args, &[says]);
+    }
     assert_eq!(read(d.path(), "rig.csv"), before, "the dataset was touched");
-    fails(
-        d.path(),
-        &[
-            "fit",
-            "--set",
-            ROCK,
-            "--data",
-            "rig.csv",
-            "--out",
-            "nodir/m.json",
-        ],
-        &["--out nodir/m.json: the folder nodir does not exist"],
-    );
-    fails(
-        d.path(),
-        &["collect", "--episodes", "2", "--out", "nodir/c.csv"],
-        &["--out nodir/c.csv: the folder nodir does not exist"],
-    );
     assert_eq!(entries(d.path()), ["rig.csv"]);
 }
