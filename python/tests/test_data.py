@@ -181,6 +181,20 @@ def test_csv_round_trip(tmp_path, car, car_data):
     assert len(rbms.Dataset.from_csv(str(path), car)) == len(car_data)
 
 
+def test_a_csv_line_given_twice_is_refused_at_its_line_and_step(tmp_path, car, car_data):
+    """A line copied twice into a log would be one transition counted twice
+    (twice the weight in ML's fit, two MFMC matches); it is refused naming
+    the file, the copy's line and the `step` column."""
+    path = tmp_path / "car.csv"
+    car_data.to_csv(path, car)
+    lines = path.read_text().splitlines(keepends=True)
+    # Lines: declaration, header, then transitions; copy the third one.
+    lines.insert(5, lines[4])
+    path.write_text("".join(lines))
+    with pytest.raises(rbms.DataError, match=r"car\.csv: line 6: column `step`: episode 0's step 2 comes after its step 2"):
+        rbms.Dataset.from_csv(path, car)
+
+
 def test_csv_round_trip_four_dimensional(tmp_path):
     """The CSV round trip holds for a 4-D domain (cart-pole) too."""
     pole = rbms.Domain("cart-pole")

@@ -17,6 +17,9 @@ const BIN: &str = env!("CARGO_BIN_EXE_rbms");
 const HEADER: &str = "episode,step,x,v,action,reward,next_x,next_v,terminated,truncated";
 /// A valid transition row.
 const ROW: &str = "0,0,-0.5,0.01,1,-1,-0.49,0.011,0,0";
+/// The same episode's next two steps.
+const ROW1: &str = "0,1,-0.5,0.01,1,-1,-0.49,0.011,0,0";
+const ROW2: &str = "0,2,-0.5,0.01,1,-1,-0.49,0.011,0,0";
 /// The domain setting used by the happy-path tests.
 const ROCK: &str = "rock=0.005";
 
@@ -547,7 +550,7 @@ fn fit_rejects_bad_datasets_with_file_line_and_column() {
     fit_fails(
         d,
         "truncated.csv",
-        &format!("{HEADER}\n{ROW}\n{ROW}\n0,2,-0.5,0.01,1,-1,-0.49"),
+        &format!("{HEADER}\n{ROW}\n{ROW1}\n0,2,-0.5,0.01,1,-1,-0.49"),
         &["line 4", "expected 10 columns, found 7"],
     );
     fit_fails(
@@ -559,7 +562,7 @@ fn fit_rejects_bad_datasets_with_file_line_and_column() {
     fit_fails(
         d,
         "nan.csv",
-        &format!("{HEADER}\n{ROW}\n{ROW}\n0,2,NaN,0.01,1,-1,-0.49,0.011,0,0\n"),
+        &format!("{HEADER}\n{ROW}\n{ROW1}\n0,2,NaN,0.01,1,-1,-0.49,0.011,0,0\n"),
         &["line 4", "`x`", "not finite"],
     );
     fit_fails(
@@ -583,8 +586,31 @@ fn fit_rejects_bad_datasets_with_file_line_and_column() {
     fit_fails(
         d,
         "negative-action.csv",
-        &format!("{HEADER}\n{ROW}\n{ROW}\n{ROW}\n0,3,-0.5,0.01,-1,-1,-0.49,0.011,0,0\n"),
+        &format!("{HEADER}\n{ROW}\n{ROW1}\n{ROW2}\n0,3,-0.5,0.01,-1,-1,-0.49,0.011,0,0\n"),
         &["line 5", "`action`", "`-1`"],
+    );
+    // A line given twice (a copy-paste, two logs merged) would be two
+    // transitions; a step out of order is refused the same way.
+    fit_fails(
+        d,
+        "twice.csv",
+        &format!("{HEADER}\n{ROW}\n{ROW1}\n{ROW1}\n"),
+        &[
+            "line 4",
+            "`step`",
+            "step 1 comes after its step 1",
+            "given twice",
+        ],
+    );
+    fit_fails(
+        d,
+        "backwards.csv",
+        &format!("{HEADER}\n{ROW}\n{ROW2}\n1,0,-0.5,0.01,1,-1,-0.49,0.011,0,0\n{ROW1}\n"),
+        &[
+            "line 5",
+            "`step`",
+            "episode 0's step 1 comes after its step 2",
+        ],
     );
     fit_fails(
         d,
@@ -705,7 +731,7 @@ fn fit_line_numbers_count_blank_lines_and_crlf() {
     fit_fails(
         d,
         "crlf5.csv",
-        &format!("{HEADER}\r\n{ROW}\r\n{ROW}\r\n{ROW}\r\n{bad}\r\n"),
+        &format!("{HEADER}\r\n{ROW}\r\n{ROW1}\r\n{ROW2}\r\n{bad}\r\n"),
         &["line 5", "`v`"],
     );
 }

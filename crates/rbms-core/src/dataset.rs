@@ -55,6 +55,22 @@ pub enum DatasetError {
         /// How it ended: `terminated` or `truncated`.
         flag: &'static str,
     },
+    /// A transition's step is not after its episode's previous one: a
+    /// row given twice, or rows out of order.
+    #[error(
+        "transition {index}: episode {episode}'s step {step} comes after its step {previous}; \
+         steps must increase within an episode (a row given twice, or out of order?)"
+    )]
+    StepOrder {
+        /// Position of the rejected transition.
+        index: usize,
+        /// The episode id.
+        episode: u32,
+        /// The rejected transition's step.
+        step: u32,
+        /// The step of the episode's transition before it.
+        previous: u32,
+    },
     /// An operation that needs data got none (see
     /// [`Dataset::require_nonempty`]).
     #[error("the dataset has no transitions")]
@@ -83,67 +99,112 @@ pub struct Transition<'a> {
     pub truncated: bool,
 }
 
-/// The episodes that have ended so far in a stream of transitions (their
-/// last transition terminated or truncated), so that none is continued:
-/// an id that comes back after its end is another episode under a reused
-/// id, which MFMC's bootstrap, [`Dataset::episode_count`] and
-/// [`Dataset::first_episodes`] would take for one.
+/// Where each episode of a stream of transitions stands: its last step so
+/// far and whether it has ended. A transition must come after its
+/// episode's last one (a larger `step`), and none may come after the
+/// episode's end: a repeated or reordered row, or an id that comes back
+/// after its end (another episode under a reused id, which MFMC's
+/// bootstrap, [`Dataset::episode_count`] and [`Dataset::first_episodes`]
+/// would take for one), would otherwise be counted as data.
+///
+/// The state is a function of the transitions taken (so that two datasets
+/// of the same transitions compare equal): `current` holds the last
+/// transition's episode while it goes on, and `seen` every other episode.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct EpisodeEnds {
-    /// Each ended episode's last step and how it ended.
-    ended: HashMap<u32, (u32, &'static str)>,
-    /// The episode of the last transition, while it has not ended: the
-    /// common case (episodes in runs) then needs no lookup.
-    open: Option<u32>,
+pub struct EpisodeOrder {
+    /// Every episode taken but `current`'s: its last step, and how it
+    /// ended if it has.
+    seen: HashMap<u32, (u32, Option<&'static str>)>,
+    /// The last transition's episode and step, while that episode goes
+    /// on: the common case (episodes in runs) then needs no lookup.
+    current: Option<(u32, u32)>,
 }
 
-impl EpisodeEnds {
+impl EpisodeOrder {
     /// Error if `t`, transition `index` of the stream, continues an
-    /// episode that has ended.
+    /// episode that has ended or does not come after its episode's last
+    /// transition.
     pub fn check(&self, index: usize, t: &Transition<'_>) -> Result<(), DatasetError> {
-        if self.open == Some(t.episode) {
-            return Ok(());
-        }
-        match self.ended.get(&t.episode) {
-            Some(&(step, flag)) => Err(DatasetError::AfterEnd {
+        let (last, end) = match self.current {
+            Some((episode, step)) if episode == t.episode => (step, None),
+            _ => match self.seen.get(&t.episode) {
+                Some(&known) => known,
+                None => return Ok(()),
+            },
+        };
+        if let Some(flag) = end {
+            return Err(DatasetError::AfterEnd {
                 index,
                 episode: t.episode,
-                step,
+                step: last,
                 flag,
-            }),
-            None => Ok(()),
+            });
         }
+        if t.step <= last {
+            return Err(DatasetError::StepOrder {
+                index,
+                episode: t.episode,
+                step: t.step,
+                previous: last,
+            });
+        }
+        Ok(())
     }
 
     /// Take `t` (checked) as the stream's next transition.
     pub fn record(&mut self, t: &Transition<'_>) {
-        let flag = if t.terminated {
-            "terminated"
+        match self.current {
+            Some((episode, _)) if episode == t.episode => {}
+            left => {
+                if let Some((episode, step)) = left {
+                    self.seen.insert(episode, (step, None));
+                }
+                self.seen.remove(&t.episode);
+            }
+        }
+        let end = if t.terminated {
+            Some("terminated")
         } else if t.truncated {
-            "truncated"
+            Some("truncated")
         } else {
-            self.open = Some(t.episode);
-            return;
+            None
         };
-        self.open = None;
-        self.ended.insert(t.episode, (t.step, flag));
+        self.current = match end {
+            None => Some((t.episode, t.step)),
+            Some(_) => {
+                self.seen.insert(t.episode, (t.step, end));
+                None
+            }
+        };
+    }
+
+    /// Take a whole stream `later` whose every transition this one would
+    /// take (checked where each of its episodes first appears).
+    fn append(&mut self, later: &EpisodeOrder) {
+        if let Some((episode, step)) = self.current.take() {
+            self.seen.insert(episode, (step, None));
+        }
+        self.seen.extend(later.seen.iter().map(|(&k, &v)| (k, v)));
+        self.current = later.current;
+        if let Some((episode, _)) = self.current {
+            self.seen.remove(&episode);
+        }
     }
 }
 
 /// Check one transition for a dataset of `dim`-dimensional states and
 /// `actions` actions, where it would be transition `index` of a stream
-/// whose episodes have `ends`: dimensions, finite values, the action's
-/// range, and that it does not continue an ended episode (what
+/// whose episodes stand at `order`: dimensions, finite values, the action's
+/// range, and that it comes after its episode's last transition (what
 /// [`Dataset::push`] checks, for readers that stream transitions
-/// elsewhere; they [`EpisodeEnds::record`] each one they take).
+/// elsewhere; they [`EpisodeOrder::record`] each one they take).
 pub fn check_transition(
     dim: usize,
     actions: usize,
     index: usize,
-    ends: &EpisodeEnds,
+    order: &EpisodeOrder,
     t: &Transition<'_>,
 ) -> Result<(), DatasetError> {
-    ends.check(index, t)?;
     for (s, name) in [(t.state, "state"), (t.next_state, "next state")] {
         if s.len() != dim {
             return Err(DatasetError::Dimension {
@@ -174,7 +235,7 @@ pub fn check_transition(
             actions,
         });
     }
-    Ok(())
+    order.check(index, t)
 }
 
 /// A set of transitions over a state of fixed dimension.
@@ -190,8 +251,8 @@ pub struct Dataset {
     next_states: Vec<f64>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
-    /// The episodes the transitions so far ended, for [`Dataset::push`].
-    ends: EpisodeEnds,
+    /// Where the transitions' episodes stand, for [`Dataset::push`].
+    order: EpisodeOrder,
 }
 
 impl Dataset {
@@ -208,7 +269,7 @@ impl Dataset {
             next_states: Vec::new(),
             terminated: Vec::new(),
             truncated: Vec::new(),
-            ends: EpisodeEnds::default(),
+            order: EpisodeOrder::default(),
         }
     }
 
@@ -243,8 +304,8 @@ impl Dataset {
     /// Append one transition after validating it ([`check_transition`]);
     /// on error nothing is added.
     pub fn push(&mut self, t: Transition<'_>) -> Result<(), DatasetError> {
-        check_transition(self.dim, self.actions, self.len(), &self.ends, &t)?;
-        self.ends.record(&t);
+        check_transition(self.dim, self.actions, self.len(), &self.order, &t)?;
+        self.order.record(&t);
         self.episode.push(t.episode);
         self.step.push(t.step);
         self.states.extend_from_slice(t.state);
@@ -258,21 +319,21 @@ impl Dataset {
 
     /// Append every transition of `other` (same dimension and actions);
     /// an error, and nothing appended, if `other` goes on with an episode
-    /// that ended here.
+    /// that ended here or at a step not after this dataset's last one of
+    /// that episode.
     pub fn extend(&mut self, other: &Dataset) -> Result<(), DatasetError> {
         assert_eq!((self.dim, self.actions), (other.dim, other.actions));
-        // `other` is consistent in itself, so only an id that ended here
-        // can break the invariant; look ids up where they change.
+        // `other` is consistent in itself, so only where one of its
+        // episodes first appears can it break the order here; every run
+        // of an id is checked against this dataset's state before the
+        // extension, which is exact since a later run's steps are larger.
         for i in 0..other.len() {
             if i == 0 || other.episode[i] != other.episode[i - 1] {
-                self.ends.check(self.len() + i, &other.get(i))?;
+                self.order.check(self.len() + i, &other.get(i))?;
             }
         }
-        self.ends
-            .ended
-            .extend(other.ends.ended.iter().map(|(&k, &v)| (k, v)));
         if !other.is_empty() {
-            self.ends.open = other.ends.open;
+            self.order.append(&other.order);
         }
         self.episode.extend_from_slice(&other.episode);
         self.step.extend_from_slice(&other.step);
@@ -413,10 +474,10 @@ impl StateFilter for StateAtLeast {
 mod tests {
     use super::*;
 
-    fn t<'a>(ep: u32, s: &'a [f64], a: usize, s2: &'a [f64]) -> Transition<'a> {
+    fn t<'a>(ep: u32, step: u32, s: &'a [f64], a: usize, s2: &'a [f64]) -> Transition<'a> {
         Transition {
             episode: ep,
-            step: 0,
+            step,
             state: s,
             action: a,
             reward: -1.0,
@@ -429,18 +490,18 @@ mod tests {
     #[test]
     fn push_validates_and_filters() {
         let mut d = Dataset::new(2, 2);
-        d.push(t(0, &[0.0, 1.0], 1, &[0.5, 1.0])).unwrap();
-        d.push(t(1, &[-2.0, 1.0], 0, &[0.5, 1.0])).unwrap();
+        d.push(t(0, 0, &[0.0, 1.0], 1, &[0.5, 1.0])).unwrap();
+        d.push(t(1, 0, &[-2.0, 1.0], 0, &[0.5, 1.0])).unwrap();
         assert!(matches!(
-            d.push(t(0, &[0.0], 0, &[0.0, 0.0])),
+            d.push(t(0, 1, &[0.0], 0, &[0.0, 0.0])),
             Err(DatasetError::Dimension { index: 2, .. })
         ));
         assert!(matches!(
-            d.push(t(0, &[0.0, f64::NAN], 0, &[0.0, 0.0])),
+            d.push(t(0, 1, &[0.0, f64::NAN], 0, &[0.0, 0.0])),
             Err(DatasetError::NonFinite { .. })
         ));
         assert!(matches!(
-            d.push(t(0, &[0.0, 0.0], 2, &[0.0, 0.0])),
+            d.push(t(0, 1, &[0.0, 0.0], 2, &[0.0, 0.0])),
             Err(DatasetError::Action { action: 2, .. })
         ));
         assert_eq!(d.len(), 2);
@@ -458,8 +519,8 @@ mod tests {
     #[test]
     fn first_episodes_counts_distinct_ids_when_interleaved() {
         let mut d = Dataset::new(2, 2);
-        for ep in [0, 1, 0, 2, 1] {
-            d.push(t(ep, &[0.0, 1.0], 1, &[0.5, 1.0])).unwrap();
+        for (ep, step) in [(0, 0), (1, 0), (0, 1), (2, 0), (1, 1)] {
+            d.push(t(ep, step, &[0.0, 1.0], 1, &[0.5, 1.0])).unwrap();
         }
         let first = d.first_episodes(2);
         assert_eq!(first.len(), 4);
@@ -470,55 +531,78 @@ mod tests {
         assert_eq!(d.first_episodes(0).len(), 0);
     }
 
-    /// A transition `(id, end)`: `end` 0 goes on, 1 terminates, 2 truncates.
-    fn ended(ep: u32, end: u8) -> Transition<'static> {
+    /// A transition `(id, step, end)`: `end` 0 goes on, 1 terminates, 2
+    /// truncates.
+    fn ended(ep: u32, step: u32, end: u8) -> Transition<'static> {
         Transition {
             terminated: end == 1,
             truncated: end == 2,
-            ..t(ep, &[0.0, 1.0], 0, &[0.5, 1.0])
+            ..t(ep, step, &[0.0, 1.0], 0, &[0.5, 1.0])
         }
     }
 
     proptest::proptest! {
-        /// An episode's transitions may interleave with others', but none
-        /// comes after its end: `push` takes a transition exactly when no
-        /// transition taken before it, of its id, ended (the brute-force
-        /// definition), and `extend` of two datasets takes the second
-        /// exactly when pushing its transitions one by one would.
+        /// An episode's transitions may interleave with others', but each
+        /// comes after its episode's last one and none after its end:
+        /// `push` takes a transition exactly when no transition taken
+        /// before it, of its id, ended or had a step as large (the
+        /// brute-force definition), and its error says which; `extend` of
+        /// two datasets takes the second exactly when pushing its
+        /// transitions one by one would, and gives the same error.
         #[test]
-        fn no_episode_goes_on_after_it_ended(
-            stream in proptest::collection::vec((0u32..4, 0u8..6), 0..40),
+        fn each_transition_follows_its_episode_and_none_its_end(
+            stream in proptest::collection::vec((0u32..4, 0u32..8, 0u8..6), 0..40),
             split in 0usize..40,
         ) {
             let mut d = Dataset::new(2, 2);
-            let mut taken: Vec<(u32, u8)> = Vec::new();
-            for &(ep, end) in &stream {
+            let mut taken: Vec<(u32, u32, u8)> = Vec::new();
+            for &(ep, step, end) in &stream {
                 let end = end % 3 * u8::from(end >= 3); // two in three go on
-                let over = taken.iter().any(|&(e, x)| e == ep && x != 0);
-                let pushed = d.push(ended(ep, end));
-                proptest::prop_assert_eq!(pushed.is_err(), over);
-                if let Err(e) = pushed {
-                    let names_it = matches!(e, DatasetError::AfterEnd { episode, .. } if episode == ep);
-                    proptest::prop_assert!(names_it, "{}", e);
-                } else {
-                    taken.push((ep, end));
+                let before: Vec<_> = taken.iter().filter(|&&(e, ..)| e == ep).collect();
+                let over = before.iter().any(|&&(.., x)| x != 0);
+                let behind = before.iter().any(|&&(_, s, _)| s >= step);
+                match d.push(ended(ep, step, end)) {
+                    Ok(()) => {
+                        proptest::prop_assert!(!over && !behind);
+                        taken.push((ep, step, end));
+                    }
+                    Err(DatasetError::AfterEnd { episode, .. }) => {
+                        proptest::prop_assert!(over && episode == ep);
+                    }
+                    Err(DatasetError::StepOrder { episode, step: got, .. }) => {
+                        proptest::prop_assert!(!over && behind && episode == ep && got == step);
+                    }
+                    Err(e) => proptest::prop_assert!(false, "{}", e),
                 }
             }
             let split = split.min(taken.len());
             let (mut head, mut tail) = (Dataset::new(2, 2), Dataset::new(2, 2));
             let mut one_by_one = Dataset::new(2, 2);
-            for (k, &(ep, end)) in taken.iter().enumerate() {
-                one_by_one.push(ended(ep, end)).unwrap();
+            for (k, &(ep, step, end)) in taken.iter().enumerate() {
+                one_by_one.push(ended(ep, step, end)).unwrap();
                 if k < split {
-                    head.push(ended(ep, end)).unwrap();
+                    head.push(ended(ep, step, end)).unwrap();
                 }
             }
             // The tail alone is a dataset whenever it is a suffix of one.
-            for &(ep, end) in &taken[split..] {
-                tail.push(ended(ep, end)).unwrap();
+            for &(ep, step, end) in &taken[split..] {
+                tail.push(ended(ep, step, end)).unwrap();
             }
+            let before = head.clone();
             head.extend(&tail).unwrap();
             proptest::prop_assert_eq!(&head, &one_by_one);
+            // Joined the other way round, or the tail twice, the parts are
+            // a dataset only sometimes: `extend` refuses exactly where
+            // pushing one by one would, and then leaves the dataset as it
+            // was.
+            for (first, second) in [(&tail, &before), (&one_by_one, &tail)] {
+                let mut extended = first.clone();
+                let result = extended.extend(second);
+                let mut by_push = first.clone();
+                let expected = second.iter().try_for_each(|t| by_push.push(t));
+                proptest::prop_assert_eq!(&result, &expected);
+                proptest::prop_assert_eq!(&extended, if result.is_ok() { &by_push } else { first });
+            }
         }
     }
 
@@ -528,19 +612,35 @@ mod tests {
     fn a_reused_episode_id_is_refused() {
         let log = || {
             let mut d = Dataset::new(2, 2);
-            for (ep, end) in [(0, 0), (0, 2), (1, 0), (1, 1)] {
-                d.push(ended(ep, end)).unwrap();
+            for (ep, step, end) in [(0, 0, 0), (0, 1, 2), (1, 0, 0), (1, 1, 1)] {
+                d.push(ended(ep, step, end)).unwrap();
             }
             d
         };
         let mut both = log();
-        let e = both.push(ended(0, 0)).unwrap_err();
+        let e = both.push(ended(0, 0, 0)).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "transition 4: episode 0 goes on after it ended (`truncated` is 1 at its step 0); \
+            "transition 4: episode 0 goes on after it ended (`truncated` is 1 at its step 1); \
              give each episode its own id"
         );
         assert_eq!(both.extend(&log()), Err(e));
         assert_eq!(both.len(), 4);
+    }
+
+    /// A row given twice is refused at the copy, naming both steps.
+    #[test]
+    fn a_repeated_row_is_refused() {
+        let mut d = Dataset::new(2, 2);
+        d.push(ended(7, 0, 0)).unwrap();
+        d.push(ended(7, 1, 0)).unwrap();
+        let e = d.push(ended(7, 1, 0)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "transition 2: episode 7's step 1 comes after its step 1; steps must increase within \
+             an episode (a row given twice, or out of order?)"
+        );
+        d.push(ended(7, 5, 1)).unwrap();
+        assert_eq!(d.len(), 3);
     }
 }

@@ -352,10 +352,12 @@ mod tests {
     fn probabilities_are_normalised_counts_and_unvisited_rules_apply() {
         let (task, vi) = setup();
         let mut data = Dataset::new(2, 3);
+        let mut step = 0;
         let mut push = |s: [f64; 2], a: usize, n: [f64; 2]| {
+            step += 1;
             data.push(Transition {
                 episode: 0,
-                step: 0,
+                step,
                 state: &s,
                 action: a,
                 reward: -1.0,

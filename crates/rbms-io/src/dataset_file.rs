@@ -22,7 +22,7 @@ use std::rc::Rc;
 
 use rayon::prelude::*;
 
-use rbms_core::dataset::{check_transition, EpisodeEnds};
+use rbms_core::dataset::{check_transition, EpisodeOrder};
 use rbms_core::{Dataset, DatasetError, Task, Transition};
 
 use crate::atomic::{write_atomically, WriteError};
@@ -239,10 +239,10 @@ pub fn read_each(
     let (dim, actions) = (task.state_dim(), task.actions().len());
     let mut count = 0;
     let mut each = each;
-    let mut ends = EpisodeEnds::default();
+    let mut order = EpisodeOrder::default();
     parse_each(path, open(path)?, task, |t| {
-        check_transition(dim, actions, count, &ends, &t)?;
-        ends.record(&t);
+        check_transition(dim, actions, count, &order, &t)?;
+        order.record(&t);
         count += 1;
         each(t);
         Ok(())
@@ -737,6 +737,19 @@ impl Fields<'_> {
                     r.line,
                     2 + dim,
                     format!("action index {action} is out of range (the domain has {actions} actions: 0..{})", actions - 1),
+                ),
+                DatasetError::StepOrder {
+                    episode,
+                    step,
+                    previous,
+                    ..
+                } => self.field_error(
+                    r.line,
+                    1,
+                    format!(
+                        "episode {episode}'s step {step} comes after its step {previous}; steps \
+                         must increase within an episode (a line given twice, or out of order?)"
+                    ),
                 ),
                 other => self.field_error(r.line, 0, other.to_string()),
             })?;
