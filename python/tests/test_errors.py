@@ -413,6 +413,12 @@ def test_fit_of_another_domain_is_refused(car, car_data):
 def _interrupted_fit(domain, data):
     """Run an RBMS fit that would take hours, send SIGINT 0.5 s in; return
     the seconds from the signal to the fit's return."""
+    return _interrupted(lambda: rbms.fit(domain, data, method="rbms", budget=1_000_000, restarts=10))
+
+
+def _interrupted(call):
+    """Run `call` (which must take far longer than a second), send SIGINT
+    0.5 s in; return the seconds from the signal to its KeyboardInterrupt."""
     sent = []
 
     def interrupt():
@@ -423,11 +429,11 @@ def _interrupted_fit(domain, data):
     timer.start()
     try:
         with pytest.raises(KeyboardInterrupt):
-            rbms.fit(domain, data, method="rbms", budget=1_000_000, restarts=10)
+            call()
         returned = time.perf_counter()
     finally:
         timer.cancel()
-    assert sent, "the fit ended before the signal"
+    assert sent, "the call ended before the signal"
     return returned - sent[0]
 
 
@@ -449,6 +455,20 @@ def test_ctrl_c_stops_a_long_rbms_fit(default_sigint):
     latency = _interrupted_fit(domain, data)
     assert latency < INTERRUPT_LATENCY, f"the fit returned {latency:.2f} s after Ctrl-C"
     assert rbms.fit(domain, data, method="ml").theta is not None
+
+
+def test_ctrl_c_stops_a_long_evaluation_of_a_built_in_system(default_sigint):
+    """With no Python callback to stop, the core itself is asked between
+    chunks of episodes: evaluating twenty million rollouts (minutes of
+    work) raises KeyboardInterrupt within INTERRUPT_LATENCY seconds of
+    Ctrl-C (it used to finish first), and the domain works afterwards.
+    (Collecting is stopped the same way; it is tested in the core, since
+    minutes of collected data would not fit in memory.)"""
+    domain = rbms.Domain("mountain-car", **CAR)
+    fit = rbms.fit(domain, domain.collect(40, seed=1), method="ml")
+    latency = _interrupted(lambda: domain.evaluate(fit, rollouts=20_000_000))
+    assert latency < INTERRUPT_LATENCY, f"evaluate returned {latency:.2f} s after Ctrl-C"
+    assert domain.evaluate(fit, rollouts=5).rollouts == 5
 
 
 def test_ctrl_c_stops_a_long_rbms_fit_with_a_numpy_class(default_sigint):

@@ -11,6 +11,7 @@ mod common;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rbms_core::fit::MlFit;
+use rbms_core::monitor::SILENT;
 use rbms_core::task::DEFAULT_BATCH_ROWS;
 use rbms_core::Domain;
 
@@ -18,7 +19,7 @@ fn fit(c: &mut Criterion) {
     let (d, data) = common::mountain_car_with_data(2500);
     let class = d.model_class();
     let fit = MlFit::default();
-    let result = fit.fit(class, &data).unwrap();
+    let result = fit.fit(class, &data, SILENT).unwrap();
     eprintln!(
         "theta_ML = {:?}; residual evaluations per start: {:?}",
         result.theta,
@@ -39,7 +40,7 @@ fn fit(c: &mut Criterion) {
             .unwrap();
         g.bench_function(
             format!("ml_mountain_car_2500_episodes/{threads}_threads"),
-            |b| b.iter(|| pool.install(|| fit.fit(class, &data).unwrap())),
+            |b| b.iter(|| pool.install(|| fit.fit(class, &data, SILENT).unwrap())),
         );
     }
     // One pass of predictions over the data, in the fit's block size.

@@ -91,6 +91,7 @@ use rbms_core::domains::{Domain, Simulator};
 use rbms_core::grid::{Axis, GridSpec};
 use rbms_core::method::{self, FitReport, Method, MethodSettings, MfmcSettings};
 use rbms_core::mfmc::Exhaustion;
+use rbms_core::monitor::SILENT;
 use rbms_core::rollout::{StartDistribution, UniformRandom};
 use rbms_core::task::{ActionSet, Dynamics, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
 use rbms_core::SimRng;
@@ -438,7 +439,7 @@ fn main() -> Result<(), Box<dyn Error>> {
             );
         }
         let policy = fit.model.plan(&domain)?;
-        let scored = method::evaluate(&domain, &policy, ROLLOUTS, EVAL_SEED)?;
+        let scored = method::evaluate(&domain, &policy, ROLLOUTS, EVAL_SEED, SILENT)?;
         let swung_up = scored.episodes.iter().filter(|e| e.terminated).count();
         rows.push(Row {
             method: m,

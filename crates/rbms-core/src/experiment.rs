@@ -9,7 +9,7 @@ use crate::dataset::Dataset;
 use crate::domains::Domain;
 use crate::method::{self, Learner, Method, MethodError, MethodSettings};
 use crate::mfmc::MfmcEstimate;
-use crate::monitor::Monitor;
+use crate::monitor::{Monitor, StopOnly};
 use crate::rollout::Evaluation;
 use crate::task::Named;
 
@@ -70,7 +70,8 @@ pub fn run_job(
     let fitted = learner.fit(method, &settings.methods, seed, monitor)?;
     let (domain, data) = (learner.domain(), learner.data());
     let policy = fitted.model.plan(domain)?;
-    let evaluation = method::evaluate(domain, &policy, settings.rollouts, seed)?;
+    let evaluation =
+        method::evaluate(domain, &policy, settings.rollouts, seed, &StopOnly(monitor))?;
     let mfmc = if data.is_empty() {
         None
     } else {

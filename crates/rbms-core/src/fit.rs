@@ -23,6 +23,7 @@ use rayon::prelude::*;
 
 use crate::config::{check, ConfigError};
 use crate::dataset::Dataset;
+use crate::monitor::{Interrupted, Monitor};
 use crate::rng::{rng_for, Stream};
 use crate::task::{ModelClass, ParamSpec, StateSpace};
 
@@ -39,6 +40,9 @@ pub enum FitError {
     /// The [`MlFit`] settings are invalid.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The caller's [`Monitor`] asked the fit to stop.
+    #[error(transparent)]
+    Interrupted(#[from] Interrupted),
 }
 
 /// Settings of the ML fit.
@@ -128,8 +132,15 @@ impl MlFit {
     /// Fit `class` to `data`: screen every start (in parallel), refine the
     /// best on all the data. Deterministic for a given seed and dataset.
     /// Every state dimension is on a line; see [`MlFit::fit_in`].
-    pub fn fit(&self, class: &dyn ModelClass, data: &Dataset) -> Result<FitResult, FitError> {
-        self.fit_wrapping(class, data, None)
+    /// `monitor` is asked before each Levenberg-Marquardt step whether to
+    /// stop ([`FitError::Interrupted`]).
+    pub fn fit(
+        &self,
+        class: &dyn ModelClass,
+        data: &Dataset,
+        monitor: &dyn Monitor,
+    ) -> Result<FitResult, FitError> {
+        self.fit_wrapping(class, data, None, monitor)
     }
 
     /// [`MlFit::fit`] in the state space `space` (the task's): residuals
@@ -141,8 +152,14 @@ impl MlFit {
         space: &StateSpace,
         class: &dyn ModelClass,
         data: &Dataset,
+        monitor: &dyn Monitor,
     ) -> Result<FitResult, FitError> {
-        self.fit_wrapping(class, data, Some(space).filter(|s| s.any_periodic()))
+        self.fit_wrapping(
+            class,
+            data,
+            Some(space).filter(|s| s.any_periodic()),
+            monitor,
+        )
     }
 
     /// The fit, with `periodic` the state space when it has a periodic
@@ -152,6 +169,7 @@ impl MlFit {
         class: &dyn ModelClass,
         data: &Dataset,
         periodic: Option<&StateSpace>,
+        monitor: &dyn Monitor,
     ) -> Result<FitResult, FitError> {
         self.validate()?;
         if data.is_empty() {
@@ -192,8 +210,8 @@ impl MlFit {
         };
         let starts: Vec<FitStart> = initials
             .into_par_iter()
-            .map(|initial| screening.solve(initial, self))
-            .collect();
+            .map(|initial| screening.solve(initial, self, monitor))
+            .collect::<Result<_, _>>()?;
         let best = starts
             .iter()
             .enumerate()
@@ -203,7 +221,7 @@ impl MlFit {
             .ok_or(FitError::Diverged)?;
         // A start screened on all the data has already converged there.
         let refined = if screened_on_subset {
-            problem.solve(starts[best].theta.clone(), self)
+            problem.solve(starts[best].theta.clone(), self, monitor)?
         } else {
             starts[best].clone()
         };
@@ -435,8 +453,14 @@ impl Residuals<'_> {
     /// squares, or after `max_evaluations` residual passes (Jacobians not
     /// counted). Only steps that lower the residual are taken, so a
     /// non-finite trial point just shrinks the step and the result is the
-    /// best point seen.
-    fn solve(&self, initial: Vec<f64>, settings: &MlFit) -> FitStart {
+    /// best point seen. `monitor` is asked before each step (a Jacobian
+    /// and at least one trial pass) whether to stop.
+    fn solve(
+        &self,
+        initial: Vec<f64>,
+        settings: &MlFit,
+        monitor: &dyn Monitor,
+    ) -> Result<FitStart, Interrupted> {
         let specs = self.class.params();
         let n = specs.len();
         let mut u = u_of(specs, &initial);
@@ -449,6 +473,9 @@ impl Residuals<'_> {
         // Marquardt's scale: the largest diagonal of `J^T J` seen so far.
         let mut scale = vec![0.0f64; n];
         'steps: while let Some((cost, r)) = &current {
+            if monitor.should_stop() {
+                return Err(Interrupted);
+            }
             let Some((jtj, jtr)) = self.normal_equations(&u, r) else {
                 break;
             };
@@ -503,12 +530,12 @@ impl Residuals<'_> {
         }
         let theta = theta_of(specs, &u);
         let mse = current.map_or(f64::INFINITY, |(cost, r)| cost / r.len() as f64);
-        FitStart {
+        Ok(FitStart {
             initial,
             theta,
             mse,
             evaluations,
-        }
+        })
     }
 }
 
@@ -553,6 +580,7 @@ fn cholesky_solve(mut a: Vec<f64>, b: &[f64]) -> Option<Vec<f64>> {
 mod tests {
     use super::*;
     use crate::dataset::Transition;
+    use crate::monitor::SILENT;
     use crate::task::ParamSpec;
     use crate::Domain;
 
@@ -595,7 +623,7 @@ mod tests {
             })
             .unwrap();
         }
-        let fit = MlFit::default().fit(&class, &data).unwrap();
+        let fit = MlFit::default().fit(&class, &data, SILENT).unwrap();
         assert!(
             (fit.theta[0] - 0.3).abs() < 1e-6 && (fit.theta[1] + 0.2).abs() < 1e-6,
             "{:?}",
@@ -604,9 +632,90 @@ mod tests {
         assert!(fit.mse < 1e-12);
         assert_eq!(fit.starts.len(), 6);
         assert!(matches!(
-            MlFit::default().fit(&class, &Dataset::new(1, 2)),
+            MlFit::default().fit(&class, &Dataset::new(1, 2), SILENT),
             Err(FitError::Empty)
         ));
+    }
+
+    /// Answers "stop" from its `after`-th question on, counting them.
+    struct StopAt {
+        after: usize,
+        asked: std::sync::atomic::AtomicUsize,
+    }
+
+    impl Monitor for StopAt {
+        fn should_stop(&self) -> bool {
+            self.asked
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+                + 1
+                >= self.after
+        }
+    }
+
+    /// [`Quadratic`], counting its predictions.
+    struct Counting(Quadratic, std::sync::atomic::AtomicUsize);
+
+    impl ModelClass for Counting {
+        fn name(&self) -> &str {
+            "counting"
+        }
+        fn params(&self) -> &[ParamSpec] {
+            self.0.params()
+        }
+        fn predict(&self, t: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+            self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            self.0.predict(t, s, a, next)
+        }
+    }
+
+    /// A stop request ends the fit at its next Levenberg-Marquardt step:
+    /// asked at once, it makes no step; asked at its second question, it
+    /// has predicted a small part of what the whole fit predicts.
+    #[test]
+    fn a_stop_request_ends_the_fit_at_its_next_step() {
+        let class = Counting(
+            Quadratic(vec![
+                ParamSpec::new("gain", 0.01, 10.0, true),
+                ParamSpec::new("curv", -1.0, 1.0, false),
+            ]),
+            Default::default(),
+        );
+        let mut data = Dataset::new(1, 2);
+        for i in 0..200 {
+            let s = [-1.0 + i as f64 / 100.0];
+            let next = [s[0] + 0.3 * (i % 2) as f64 + 0.1 * s[0].powi(3)];
+            data.push(Transition {
+                episode: 0,
+                step: i as u32,
+                state: &s,
+                action: i % 2,
+                reward: 0.0,
+                next_state: &next,
+                terminated: false,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let fit = MlFit {
+            starts: 1,
+            ..MlFit::default()
+        };
+        let predictions = || class.1.swap(0, std::sync::atomic::Ordering::Relaxed);
+        fit.fit(&class, &data, SILENT).unwrap();
+        let whole = predictions();
+        for after in [1, 2] {
+            let monitor = StopAt {
+                after,
+                asked: Default::default(),
+            };
+            let out = fit.fit(&class, &data, &monitor);
+            assert!(matches!(out, Err(FitError::Interrupted(_))), "{out:?}");
+            let made = predictions();
+            assert!(
+                made * 3 < whole,
+                "stopped at question {after}: {made} of {whole} predictions"
+            );
+        }
     }
 
     /// `s' = s + theta`, undefined (NaN) above 7: the fit must return the
@@ -647,7 +756,7 @@ mod tests {
             starts: 1,
             ..MlFit::default()
         }
-        .fit(&class, &data)
+        .fit(&class, &data, SILENT)
         .unwrap();
         assert!(fit.theta[0] <= 7.0 && fit.theta[0] > 6.0, "{:?}", fit.theta);
         assert!(fit.mse.is_finite());
@@ -694,12 +803,12 @@ mod tests {
             screening_transitions: usize::MAX,
             ..MlFit::default()
         };
-        let loose = default.fit(d.model_class(), &data).unwrap();
+        let loose = default.fit(d.model_class(), &data, SILENT).unwrap();
         let tight = MlFit {
             reduction_tolerance: 0.0,
             ..default.clone()
         }
-        .fit(d.model_class(), &data)
+        .fit(d.model_class(), &data, SILENT)
         .unwrap();
         let used = |f: &FitResult| f.starts.iter().map(|s| s.evaluations).sum::<usize>();
         assert!(

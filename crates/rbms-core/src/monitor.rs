@@ -47,6 +47,17 @@ impl Monitor for After<'_> {
     }
 }
 
+/// Another computation's stop requests without its progress: for work
+/// whose units `monitor` does not count (a job's evaluation rollouts
+/// beside its search's evaluations).
+pub struct StopOnly<'m>(pub &'m dyn Monitor);
+
+impl Monitor for StopOnly<'_> {
+    fn should_stop(&self) -> bool {
+        self.0.should_stop()
+    }
+}
+
 /// A computation stopped because its [`Monitor`] asked it to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error("interrupted")]
@@ -81,5 +92,22 @@ mod tests {
             before: 0
         }
         .should_stop());
+    }
+
+    /// `StopOnly` passes a stop request on and no progress.
+    #[test]
+    fn stop_only_passes_stops_and_no_progress() {
+        let heard = AtomicUsize::new(0);
+        let whole = |done: usize| heard.store(done, Ordering::SeqCst);
+        StopOnly(&whole).advance(7);
+        assert_eq!(heard.load(Ordering::SeqCst), 0);
+        assert!(!StopOnly(&whole).should_stop());
+        struct Stop;
+        impl Monitor for Stop {
+            fn should_stop(&self) -> bool {
+                true
+            }
+        }
+        assert!(StopOnly(&Stop).should_stop());
     }
 }

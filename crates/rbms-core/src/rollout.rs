@@ -9,6 +9,7 @@
 use rayon::prelude::*;
 
 use crate::dataset::{Dataset, Transition};
+use crate::monitor::{Interrupted, Monitor};
 use crate::rng::{rng_for, SimRng, Stream};
 use crate::stats::mean_and_standard_error;
 use crate::task::{Policy, TrueSystem};
@@ -43,6 +44,9 @@ pub enum RolloutError {
         /// What bounds it.
         limit: String,
     },
+    /// The caller's [`Monitor`] asked the episodes to stop.
+    #[error(transparent)]
+    Interrupted(#[from] Interrupted),
     /// Every episode ended before its first step.
     #[error("the {episodes} episodes collected hold no transition: every start state is terminal")]
     NoTransitions {
@@ -113,6 +117,7 @@ pub trait StartDistribution: Send + Sync {
 /// ```
 /// use rand::Rng;
 /// use rbms_core::rng::SimRng;
+/// use rbms_core::monitor::SILENT;
 /// use rbms_core::rollout::{collect, BehaviourPolicy, StartDistribution};
 /// use rbms_core::task::{ActionSet, StateSpace, Task, TrueSystem};
 ///
@@ -143,7 +148,7 @@ pub trait StartDistribution: Send + Sync {
 ///     fn act(&self, episode: &[f64], _s: &[f64], _rng: &mut SimRng) -> usize { episode[0] as usize }
 /// }
 /// let line = Line { space: StateSpace::new(&["x"], &[-10.0], &[10.0]), actions: ActionSet::new(vec![-1.0, 1.0]) };
-/// let data = collect(&line, &line, &Committed, 20, 5).unwrap();
+/// let data = collect(&line, &line, &Committed, 20, 5, SILENT).unwrap();
 /// assert_eq!((data.len(), data.episode_count()), (200, 20));
 /// // The settings reach every `act` of their episode: one action per episode.
 /// let first: Vec<usize> = data.iter().filter(|t| t.step == 0).map(|t| t.action).collect();
@@ -252,45 +257,56 @@ pub fn run_episode(
     })
 }
 
-/// `episode(i)` for `i` in `range`, in index order: in parallel when the
-/// system may be stepped concurrently ([`TrueSystem::concurrent`]), else one
-/// after another on this thread; the first error (by index) if any.
-/// `what` names the episodes in the error when their results cannot be
-/// held, which is said before any is run.
+/// Episodes run side by side between two questions to the monitor: a
+/// stop is heard within one such chunk (about a second of mountain-car
+/// episodes), and a collection holds its transitions and at most this many
+/// episodes apart.
+const ROLLOUT_CHUNK: usize = 4096;
+
+/// `episode(i)` for `i` in `range`, handed to `take` in index order, run a
+/// chunk at a time: in parallel when the system may be stepped
+/// concurrently ([`TrueSystem::concurrent`]), else one after another on
+/// this thread. Stops at the first error (by index) or when `monitor`
+/// asks, which it is asked before each chunk; it hears the episodes done
+/// after each.
 pub fn in_rollout_order<T: Send>(
     system: &dyn TrueSystem,
     range: std::ops::Range<usize>,
-    what: &'static str,
+    monitor: &dyn Monitor,
     episode: impl Fn(usize) -> Result<T, RolloutError> + Send + Sync,
-) -> Result<Vec<T>, RolloutError> {
-    Vec::<Result<T, RolloutError>>::new()
-        .try_reserve_exact(range.len())
-        .map_err(|_| RolloutError::TooMany {
-            count: range.len(),
-            what,
-            limit: "this machine's memory can hold".into(),
-        })?;
-    // Each episode's result, then the first error by index (rayon's own
-    // collection into a `Result` would return any one of them).
-    let results: Vec<Result<T, RolloutError>> = if system.concurrent() {
-        range.into_par_iter().map(episode).collect()
-    } else {
-        range.map(episode).collect()
-    };
-    results.into_iter().collect()
+    mut take: impl FnMut(T),
+) -> Result<(), RolloutError> {
+    for first in range.clone().step_by(ROLLOUT_CHUNK) {
+        if monitor.should_stop() {
+            return Err(Interrupted.into());
+        }
+        let chunk = first..(first + ROLLOUT_CHUNK).min(range.end);
+        let end = chunk.end;
+        // Each episode's result, then the first error by index (rayon's
+        // own collection into a `Result` would return any one of them).
+        let results: Vec<Result<T, RolloutError>> = if system.concurrent() {
+            chunk.into_par_iter().map(&episode).collect()
+        } else {
+            chunk.map(&episode).collect()
+        };
+        for result in results {
+            take(result?);
+        }
+        monitor.advance(end - range.start);
+    }
+    Ok(())
 }
 
-/// Episodes collected side by side before they join the dataset, so a
-/// collection holds its transitions and at most this many episodes apart.
-const COLLECT_CHUNK: usize = 4096;
-
-/// Collect `episodes` episodes of `behaviour` on `system`, from `starts`.
+/// Collect `episodes` episodes of `behaviour` on `system`, from `starts`;
+/// `monitor` hears the episodes collected and may stop the collection
+/// ([`RolloutError::Interrupted`]).
 pub fn collect(
     system: &dyn TrueSystem,
     starts: &dyn StartDistribution,
     behaviour: &dyn BehaviourPolicy,
     episodes: usize,
     seed: u64,
+    monitor: &dyn Monitor,
 ) -> Result<Dataset, RolloutError> {
     let task = system.task();
     let (dim, actions) = (task.state_dim(), task.actions().len());
@@ -303,57 +319,47 @@ pub fn collect(
         });
     }
     let mut data = Dataset::new(dim, actions);
-    for first in (0..episodes).step_by(COLLECT_CHUNK) {
-        let chunk = first..(first + COLLECT_CHUNK).min(episodes);
-        for part in collect_episodes(system, starts, behaviour, chunk, seed)? {
+    in_rollout_order(
+        system,
+        0..episodes,
+        monitor,
+        |e| {
+            let mut rng = rng_for(seed, Stream::Data, e as u64);
+            let mut s0 = vec![0.0; dim];
+            starts.sample(&mut rng, &mut s0);
+            let settings = behaviour.begin_episode(&mut rng);
+            let mut part = Dataset::new(dim, actions);
+            run_episode(
+                system,
+                e,
+                &s0,
+                &mut rng,
+                |s, rng| behaviour.act(&settings, s, rng),
+                |step, s, a, r, s2, terminated, truncated| {
+                    part.push(Transition {
+                        episode: e as u32,
+                        step: step as u32,
+                        state: s,
+                        action: a,
+                        reward: r,
+                        next_state: s2,
+                        terminated,
+                        truncated,
+                    })
+                    .expect("run_episode passes finite states only");
+                },
+            )?;
+            Ok(part)
+        },
+        |part| {
             data.extend(&part)
-                .expect("every collected episode has its own id");
-        }
-    }
+                .expect("every collected episode has its own id")
+        },
+    )?;
     if data.is_empty() && episodes > 0 {
         return Err(RolloutError::NoTransitions { episodes });
     }
     Ok(data)
-}
-
-/// Episodes `range` of [`collect`], each its own dataset.
-fn collect_episodes(
-    system: &dyn TrueSystem,
-    starts: &dyn StartDistribution,
-    behaviour: &dyn BehaviourPolicy,
-    range: std::ops::Range<usize>,
-    seed: u64,
-) -> Result<Vec<Dataset>, RolloutError> {
-    let task = system.task();
-    let (dim, actions) = (task.state_dim(), task.actions().len());
-    in_rollout_order(system, range, "episodes", |e| {
-        let mut rng = rng_for(seed, Stream::Data, e as u64);
-        let mut s0 = vec![0.0; dim];
-        starts.sample(&mut rng, &mut s0);
-        let settings = behaviour.begin_episode(&mut rng);
-        let mut part = Dataset::new(dim, actions);
-        run_episode(
-            system,
-            e,
-            &s0,
-            &mut rng,
-            |s, rng| behaviour.act(&settings, s, rng),
-            |step, s, a, r, s2, terminated, truncated| {
-                part.push(Transition {
-                    episode: e as u32,
-                    step: step as u32,
-                    state: s,
-                    action: a,
-                    reward: r,
-                    next_state: s2,
-                    terminated,
-                    truncated,
-                })
-                .expect("run_episode passes finite states only");
-            },
-        )?;
-        Ok(part)
-    })
 }
 
 /// True-system performance of a policy.
@@ -376,28 +382,45 @@ impl Evaluation {
 }
 
 /// Mean return and standard error of `rollouts` episodes of `policy`, from the
-/// task's evaluation start distribution, seeded by `seed` alone.
+/// task's evaluation start distribution, seeded by `seed` alone; `monitor`
+/// hears the rollouts done and may stop them ([`RolloutError::Interrupted`]).
 pub fn evaluate(
     system: &dyn TrueSystem,
     policy: &dyn Policy,
     rollouts: usize,
     seed: u64,
+    monitor: &dyn Monitor,
 ) -> Result<Evaluation, RolloutError> {
     let task = system.task();
     let dim = task.state_dim();
-    let episodes = in_rollout_order(system, 0..rollouts, "rollouts", |i| {
-        let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
-        let mut s0 = vec![0.0; dim];
-        task.sample_start(&mut rng, &mut s0);
-        run_episode(
-            system,
-            i,
-            &s0,
-            &mut rng,
-            |s, _| policy.act(s),
-            |_, _, _, _, _, _, _| {},
-        )
-    })?;
+    // Said before any episode runs, rather than an abort after them all.
+    let mut episodes = Vec::new();
+    episodes
+        .try_reserve_exact(rollouts)
+        .map_err(|_| RolloutError::TooMany {
+            count: rollouts,
+            what: "rollouts",
+            limit: "this machine's memory can hold".into(),
+        })?;
+    in_rollout_order(
+        system,
+        0..rollouts,
+        monitor,
+        |i| {
+            let mut rng = rng_for(seed, Stream::Evaluation, i as u64);
+            let mut s0 = vec![0.0; dim];
+            task.sample_start(&mut rng, &mut s0);
+            run_episode(
+                system,
+                i,
+                &s0,
+                &mut rng,
+                |s, _| policy.act(s),
+                |_, _, _, _, _, _, _| {},
+            )
+        },
+        |summary| episodes.push(summary),
+    )?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
     let (mean_return, standard_error) = mean_and_standard_error(&returns);
     Ok(Evaluation {
@@ -410,6 +433,7 @@ pub fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::monitor::SILENT;
     use crate::task::{ActionSet, StateSpace, Task};
 
     /// A policy that always takes the first action.
@@ -485,7 +509,8 @@ mod tests {
     fn too_many_episodes_are_refused_before_any_runs() {
         let system = blowup(1.0);
         let uniform = UniformRandom { actions: 2 };
-        let err = collect(&system, &system, &uniform, u32::MAX as usize + 2, 1).unwrap_err();
+        let err =
+            collect(&system, &system, &uniform, u32::MAX as usize + 2, 1, SILENT).unwrap_err();
         assert!(
             matches!(
                 err,
@@ -500,7 +525,7 @@ mod tests {
             err.to_string().contains("its episode ids are 32-bit"),
             "{err}"
         );
-        let err = evaluate(&system, &Idle, usize::MAX, 1).unwrap_err();
+        let err = evaluate(&system, &Idle, usize::MAX, 1, SILENT).unwrap_err();
         assert!(
             matches!(
                 err,
@@ -511,6 +536,98 @@ mod tests {
             ),
             "{err}"
         );
+    }
+
+    /// One step from 0 to 0, counting the episodes it starts.
+    struct Counted {
+        space: StateSpace,
+        actions: ActionSet,
+        started: std::sync::atomic::AtomicUsize,
+    }
+
+    impl Task for Counted {
+        fn state_space(&self) -> &StateSpace {
+            &self.space
+        }
+        fn actions(&self) -> &ActionSet {
+            &self.actions
+        }
+        fn reward(&self, _s: &[f64]) -> f64 {
+            -1.0
+        }
+        fn reward_bounds(&self) -> (f64, f64) {
+            (-1.0, -1.0)
+        }
+        fn is_terminal(&self, _s: &[f64]) -> bool {
+            false
+        }
+        fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
+            self.started
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            s[0] = 0.0;
+        }
+        fn horizon(&self) -> usize {
+            1
+        }
+    }
+
+    impl TrueSystem for Counted {
+        fn task(&self) -> &dyn Task {
+            self
+        }
+        fn step(&self, s: &[f64], _h: &mut [f64], _a: usize, _r: &mut SimRng, next: &mut [f64]) {
+            next[0] = s[0];
+        }
+    }
+
+    impl StartDistribution for Counted {
+        fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
+            self.sample_start(rng, s)
+        }
+    }
+
+    /// Asks to stop once it has heard of any progress; keeps the last count.
+    #[derive(Default)]
+    struct StopAfterFirstChunk(std::sync::atomic::AtomicUsize);
+
+    impl Monitor for StopAfterFirstChunk {
+        fn advance(&self, done: usize) {
+            self.0.store(done, std::sync::atomic::Ordering::Relaxed);
+        }
+        fn should_stop(&self) -> bool {
+            self.0.load(std::sync::atomic::Ordering::Relaxed) > 0
+        }
+    }
+
+    /// A stop request ends a collection or an evaluation within one chunk
+    /// of episodes (so Ctrl-C in Python is heard in about a second however
+    /// many episodes were asked for), and the monitor hears the episodes
+    /// done.
+    #[test]
+    fn a_stop_request_ends_rollouts_within_one_chunk() {
+        let system = Counted {
+            space: StateSpace::new(&["x"], &[-1.0], &[1.0]),
+            actions: ActionSet::new(vec![0.0, 1.0]),
+            started: Default::default(),
+        };
+        let asked = 3 * ROLLOUT_CHUNK + 5;
+        let uniform = UniformRandom { actions: 2 };
+        let monitor = StopAfterFirstChunk::default();
+        let err = collect(&system, &system, &uniform, asked, 1, &monitor).unwrap_err();
+        assert_eq!(err, RolloutError::Interrupted(Interrupted));
+        let started = |s: &Counted| s.started.swap(0, std::sync::atomic::Ordering::Relaxed);
+        assert_eq!(started(&system), ROLLOUT_CHUNK);
+        assert_eq!(
+            monitor.0.load(std::sync::atomic::Ordering::Relaxed),
+            ROLLOUT_CHUNK
+        );
+        let monitor = StopAfterFirstChunk::default();
+        let err = evaluate(&system, &Idle, asked, 1, &monitor).unwrap_err();
+        assert_eq!(err, RolloutError::Interrupted(Interrupted));
+        assert_eq!(started(&system), ROLLOUT_CHUNK);
+        // Never asked to stop, every episode runs.
+        let all = collect(&system, &system, &uniform, asked, 1, SILENT).unwrap();
+        assert_eq!((all.len(), started(&system)), (asked, asked));
     }
 
     /// A collection joins its episodes a chunk at a time: across a chunk's
@@ -528,13 +645,13 @@ mod tests {
         })
         .unwrap();
         let sim = d.simulator().unwrap();
-        let n = COLLECT_CHUNK + 3;
+        let n = ROLLOUT_CHUNK + 3;
         let data = sim.collect(n, 5).unwrap();
         assert_eq!(data.episode_count(), n);
         let ids: Vec<u32> = data.iter().map(|t| t.episode).collect();
         assert!(ids.windows(2).all(|w| w[0] <= w[1]) && ids[ids.len() - 1] as usize == n - 1);
-        let first = sim.collect(COLLECT_CHUNK + 1, 5).unwrap();
-        assert_eq!(data.first_episodes(COLLECT_CHUNK + 1), first);
+        let first = sim.collect(ROLLOUT_CHUNK + 1, 5).unwrap();
+        assert_eq!(data.first_episodes(ROLLOUT_CHUNK + 1), first);
     }
 
     #[test]
@@ -548,15 +665,18 @@ mod tests {
             field: "height".into(),
             value: f64::INFINITY,
         };
-        let err = collect(&system, &system, &uniform, 3, 1).unwrap_err();
+        let err = collect(&system, &system, &uniform, 3, 1, SILENT).unwrap_err();
         assert_eq!(err, expected);
         let text = err.to_string();
         assert!(
             text.contains("episode 0") && text.contains("`height` = inf"),
             "{text}"
         );
-        assert_eq!(evaluate(&system, &Idle, 2, 1).unwrap_err(), expected);
-        let at_start = evaluate(&blowup(f64::NAN), &Idle, 1, 1).unwrap_err();
+        assert_eq!(
+            evaluate(&system, &Idle, 2, 1, SILENT).unwrap_err(),
+            expected
+        );
+        let at_start = evaluate(&blowup(f64::NAN), &Idle, 1, 1, SILENT).unwrap_err();
         assert!(
             matches!(at_start, RolloutError::Diverged { ref at, .. } if at == "the start state")
         );
@@ -595,11 +715,14 @@ mod tests {
         }
         let done = Done(blowup(1.0));
         assert_eq!(
-            collect(&done, &system, &uniform, 4, 1).unwrap_err(),
+            collect(&done, &system, &uniform, 4, 1, SILENT).unwrap_err(),
             RolloutError::NoTransitions { episodes: 4 }
         );
         // A short horizon stays finite and collects every step.
         let tame = blowup(1e-300);
-        assert_eq!(collect(&tame, &tame, &uniform, 2, 1).unwrap().len(), 800);
+        assert_eq!(
+            collect(&tame, &tame, &uniform, 2, 1, SILENT).unwrap().len(),
+            800
+        );
     }
 }

@@ -698,6 +698,7 @@ pub enum ParamError {
 ///
 /// ```
 /// use rbms_core::rng::SimRng;
+/// use rbms_core::monitor::SILENT;
 /// use rbms_core::rollout::evaluate;
 /// use rbms_core::task::{ActionSet, Policy, StateSpace, Task, TrueSystem};
 ///
@@ -727,10 +728,10 @@ pub enum ParamError {
 ///     space: StateSpace::new(&["x"], &[0.0], &[3.0]),
 ///     actions: ActionSet::new(vec![-1.0, 1.0]),
 /// };
-/// let goal = evaluate(&walk, &Toward(10.0), 5, 0).unwrap();
+/// let goal = evaluate(&walk, &Toward(10.0), 5, 0, SILENT).unwrap();
 /// assert_eq!((goal.mean_return, goal.standard_error), (-3.0, 0.0));
 /// // Hovering around 0 never reaches the goal: the full horizon's cost.
-/// assert_eq!(evaluate(&walk, &Toward(0.0), 5, 0).unwrap().mean_return, -20.0);
+/// assert_eq!(evaluate(&walk, &Toward(0.0), 5, 0, SILENT).unwrap().mean_return, -20.0);
 /// ```
 pub trait Policy: Send + Sync {
     /// The action index (below the task's action count) to take in `s`.

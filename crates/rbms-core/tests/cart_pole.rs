@@ -3,6 +3,7 @@
 use rbms_core::domains::cart_pole::{CartPoleConfig, CartPoleDomain};
 use rbms_core::fit::MlFit;
 use rbms_core::method::{evaluate, Model};
+use rbms_core::monitor::SILENT;
 use rbms_core::Domain;
 
 #[test]
@@ -14,7 +15,9 @@ fn well_specified_ml_recovers_unit_masses_and_length() {
     })
     .unwrap();
     let data = d.simulator().unwrap().collect(400, 7).unwrap();
-    let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
+    let fit = MlFit::default()
+        .fit(d.model_class(), &data, SILENT)
+        .unwrap();
     for (name, v) in ["m_c", "m_p", "l"].iter().zip(&fit.theta) {
         assert!(
             (v - 1.0).abs() < 0.02,
@@ -28,7 +31,7 @@ fn well_specified_ml_recovers_unit_masses_and_length() {
 fn true_model_planner_balances_for_the_whole_horizon_without_wind() {
     let d = CartPoleDomain::new(CartPoleConfig::default()).unwrap();
     let policy = Model::TrueModel.plan(&d).unwrap();
-    let e = evaluate(&d, &policy, 20, 3).unwrap();
+    let e = evaluate(&d, &policy, 20, 3, SILENT).unwrap();
     assert!(
         e.episodes
             .iter()

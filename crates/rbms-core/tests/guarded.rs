@@ -17,6 +17,7 @@ use rbms_core::lack_of_fit::FitVerdict;
 use rbms_core::method::{
     evaluate, Acceptance, Fit, FitReport, Learner, Method, MethodSettings, RbmsReport, RbmsSettings,
 };
+use rbms_core::monitor::SILENT;
 use rbms_core::rng::SimRng;
 use rbms_core::rollout::{StartDistribution, UniformRandom};
 use rbms_core::task::{ActionSet, ModelClass, ParamSpec, StateSpace, Task, TrueSystem};
@@ -236,7 +237,7 @@ fn guarded_keeps_mls_exact_fit_where_mfmc_is_biased_and_confident_does_not() {
             let f = shared
                 .fit(method, &settings(accept), seed, &|_| {})
                 .unwrap();
-            let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed).unwrap();
+            let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed, SILENT).unwrap();
             (f, true_return)
         };
         let (ml, ml_true) = run(Method::Ml, Acceptance::default());
@@ -303,7 +304,7 @@ fn guarded_is_never_worse_than_ml_with_the_small_angle_class() {
                 ..MethodSettings::default()
             };
             let f = shared.fit(method, &settings, seed, &|_| {}).unwrap();
-            let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed).unwrap();
+            let true_return = evaluate(&d, &f.model.plan(&d).unwrap(), 64, seed, SILENT).unwrap();
             (f, true_return)
         };
         let (_, ml_true) = run(Method::Ml, Acceptance::default());

@@ -4,6 +4,7 @@
 use rbms_core::dataset::{StateAtLeast, StateFilter};
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::fit::MlFit;
+use rbms_core::monitor::SILENT;
 use rbms_core::planner::ValueIteration;
 use rbms_core::rollout::evaluate;
 use rbms_core::task::Bound;
@@ -27,7 +28,9 @@ fn well_specified_ml_recovers_the_right_valley() {
     }
     .apply(&data);
     assert!(right.len() > 10_000);
-    let fit = MlFit::default().fit(d.model_class(), &right).unwrap();
+    let fit = MlFit::default()
+        .fit(d.model_class(), &right, SILENT)
+        .unwrap();
     let (t1, t2) = (fit.theta[0], fit.theta[1]);
     assert!(((t1 + 0.0025) / 0.0025).abs() < 0.01, "theta1 = {t1}");
     assert!(((t2 - 3.0) / 3.0).abs() < 0.01, "theta2 = {t2}");
@@ -43,7 +46,7 @@ fn true_right_valley_model_reaches_the_goal() {
         theta: &truth,
     };
     let plan = vi.plan(d.task(), &model).unwrap();
-    let eval = evaluate(&d.system, &plan.policy(d.task(), &model), 100, 5).unwrap();
+    let eval = evaluate(&d.system, &plan.policy(d.task(), &model), 100, 5, SILENT).unwrap();
     assert!(
         (-115.0..=-95.0).contains(&eval.mean_return),
         "mean return {} +- {}",
@@ -57,11 +60,15 @@ fn true_right_valley_model_reaches_the_goal() {
 fn ml_on_all_data_is_pulled_off_by_the_left_valley() {
     let d = domain(0.005);
     let data = d.simulator().unwrap().collect(2500, 3).unwrap();
-    let fit = MlFit::default().fit(d.model_class(), &data).unwrap();
+    let fit = MlFit::default()
+        .fit(d.model_class(), &data, SILENT)
+        .unwrap();
     // The left valley is four times steeper: the fit lands far from -0.0025.
     assert!(fit.theta[0] < -0.004, "theta = {:?}", fit.theta);
     let trimmed = d.options().relevant_region.unwrap().apply(&data);
-    let fit_trimmed = MlFit::default().fit(d.model_class(), &trimmed).unwrap();
+    let fit_trimmed = MlFit::default()
+        .fit(d.model_class(), &trimmed, SILENT)
+        .unwrap();
     assert!(
         (fit_trimmed.theta[0] + 0.0025).abs() < 0.0005,
         "trimmed theta = {:?}",

@@ -12,6 +12,7 @@ use rbms_core::distance::DistanceSpec;
 use rbms_core::fit::MlFit;
 use rbms_core::grid::{Axis, GridSpec};
 use rbms_core::mfmc::{sparsity, Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+use rbms_core::monitor::SILENT;
 use rbms_core::planner::{Plan, ValueIteration};
 use rbms_core::rng::SimRng;
 use rbms_core::task::{ActionSet, Dynamics, ModelClass, ParamSpec, Policy, StateSpace, Task};
@@ -402,14 +403,18 @@ fn ml_measures_residuals_round_the_circle() {
     assert!(crossings >= 5, "only {crossings} transitions cross the cut");
     let fit = MlFit::default();
     let exact = PendulumClass::new(false);
-    let circle = fit.fit_in(&truth.space, &exact, &turned).unwrap();
+    let circle = fit.fit_in(&truth.space, &exact, &turned, SILENT).unwrap();
     assert!((circle.theta[0] - 15.0).abs() < 1e-6, "{:?}", circle.theta);
     assert!((circle.theta[1] - 3.0).abs() < 1e-6, "{:?}", circle.theta);
-    let line = fit.fit(&exact, &turned).unwrap();
+    let line = fit.fit(&exact, &turned, SILENT).unwrap();
     assert!((line.theta[0] - 15.0).abs() > 1e-5, "{:?}", line.theta);
     let small_angle = PendulumClass::new(true);
-    let on_turned = fit.fit_in(&truth.space, &small_angle, &turned).unwrap();
-    let on_wrapped = fit.fit_in(&truth.space, &small_angle, &wrapped).unwrap();
+    let on_turned = fit
+        .fit_in(&truth.space, &small_angle, &turned, SILENT)
+        .unwrap();
+    let on_wrapped = fit
+        .fit_in(&truth.space, &small_angle, &wrapped, SILENT)
+        .unwrap();
     for (a, b) in on_turned.theta.iter().zip(&on_wrapped.theta) {
         assert!(
             (a - b).abs() < 1e-9,

@@ -8,6 +8,7 @@ use rbms_core::domains::Domain;
 use rbms_core::method::{
     evaluate, fit, Acceptance, FitReport, Method, MethodError, MethodSettings, Model, RbmsSettings,
 };
+use rbms_core::monitor::SILENT;
 
 fn settings(accept: Acceptance, budget: usize) -> MethodSettings {
     MethodSettings {
@@ -23,7 +24,7 @@ fn settings(accept: Acceptance, budget: usize) -> MethodSettings {
 
 /// The true return of a fitted model or policy (100 rollouts).
 fn true_return(d: &dyn Domain, model: &Model) -> f64 {
-    evaluate(d, &model.plan(d).unwrap(), 100, 7)
+    evaluate(d, &model.plan(d).unwrap(), 100, 7, SILENT)
         .unwrap()
         .mean_return
 }

@@ -3,6 +3,7 @@
 
 use rbms_core::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
 use rbms_core::method::{evaluate, fit, FitReport, Method, MethodSettings, RbmsSettings};
+use rbms_core::monitor::SILENT;
 use rbms_core::search::SearchKind;
 use rbms_core::task::named;
 use rbms_core::Domain;
@@ -107,7 +108,7 @@ fn rbms_policy_beats_ml_on_the_true_mountain_car() {
         let data = d.simulator().unwrap().collect(300, seed).unwrap();
         let true_return = |method| {
             let f = fit(&d, method, &data, &settings, seed, &|_| {}).unwrap();
-            evaluate(&d, &f.model.plan(&d).unwrap(), 20, seed).unwrap()
+            evaluate(&d, &f.model.plan(&d).unwrap(), 20, seed, SILENT).unwrap()
         };
         let ml = true_return(Method::Ml);
         let rbms = true_return(Method::Rbms);
@@ -197,7 +198,6 @@ fn only_the_ml_start_widens_its_probes_on_a_plateau() {
 #[test]
 fn points_computed_ahead_are_charged_as_if_computed_when_asked() {
     use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
-    use rbms_core::monitor::SILENT;
     use rbms_core::planner::ValueIteration;
     use rbms_core::search::{Rbms, RbmsConfig, RbmsObjective};
 
@@ -339,8 +339,8 @@ fn a_coarsened_search_is_judged_on_the_domains_grid_and_still_beats_ml() {
     assert_eq!(r.value, Some(on_domain_grid(&coarsened.model)));
     assert!(r.value >= r.value_ml);
 
-    let ml = evaluate(&d, &ml_model.plan(&d).unwrap(), 20, seed).unwrap();
-    let rbms = evaluate(&d, &coarsened.model.plan(&d).unwrap(), 20, seed).unwrap();
+    let ml = evaluate(&d, &ml_model.plan(&d).unwrap(), 20, seed, SILENT).unwrap();
+    let rbms = evaluate(&d, &coarsened.model.plan(&d).unwrap(), 20, seed, SILENT).unwrap();
     assert_eq!(ml.mean_return, -500.0, "ML's policy never reaches the goal");
     assert!(
         rbms.mean_return > ml.mean_return + 250.0,

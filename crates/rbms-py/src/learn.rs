@@ -690,7 +690,9 @@ impl PyDomain {
         })?;
         let data = d
             .guard
-            .run(py, || sim.collect(episodes, seed))?
+            .run(py, || {
+                sim.collect_monitored(episodes, seed, d.guard.as_ref())
+            })?
             .map_err(|e| method_error(e.into()))?;
         Ok(PyDataset::new(data, None, Some(slf.clone().unbind())))
     }
@@ -714,7 +716,7 @@ impl PyDomain {
             .guard
             .run(py, || {
                 let policy = model.plan(d.domain())?;
-                method::evaluate(d.domain(), &policy, rollouts, seed)
+                method::evaluate(d.domain(), &policy, rollouts, seed, d.guard.as_ref())
             })?
             .map_err(method_error)?;
         Ok(PyEvaluation {

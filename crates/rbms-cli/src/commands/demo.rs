@@ -5,6 +5,7 @@ use anyhow::{bail, Result};
 use rbms_core::domains::registry::Registry;
 use rbms_core::experiment::training_data;
 use rbms_core::method::{self, Method, MethodSettings};
+use rbms_core::monitor::SILENT;
 use rbms_core::task::Named;
 use serde::Serialize;
 
@@ -41,8 +42,8 @@ pub fn run(registry: &Registry, a: DemoArgs) -> Result<()> {
     }
     let mut rows = Vec::new();
     for m in methods {
-        let fit = method::fit(d, m, &data, &MethodSettings::default(), a.seed, &|_| {})?;
-        let e = method::evaluate(d, &fit.model.plan(d)?, a.rollouts, a.seed)?;
+        let fit = method::fit(d, m, &data, &MethodSettings::default(), a.seed, SILENT)?;
+        let e = method::evaluate(d, &fit.model.plan(d)?, a.rollouts, a.seed, SILENT)?;
         rows.push(DemoRow {
             method: m,
             parameters: fit.model.named_theta(d)?,

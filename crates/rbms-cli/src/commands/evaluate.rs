@@ -3,6 +3,7 @@
 use anyhow::Result;
 use rbms_core::domains::registry::Registry;
 use rbms_core::method;
+use rbms_core::monitor::SILENT;
 use rbms_core::rollout::Evaluation;
 use rbms_io::model_file;
 use serde::Serialize;
@@ -44,7 +45,7 @@ pub fn run(registry: &Registry, a: EvaluateArgs) -> Result<()> {
     }
     let model = model_file::load(&a.model, registry, &built)?;
     let policy = model.plan(d)?;
-    let eval = method::evaluate(d, &policy, a.rollouts, a.seed)?;
+    let eval = method::evaluate(d, &policy, a.rollouts, a.seed, SILENT)?;
     let report = EvaluateReport::new(a.model.clone(), &eval, a.seed);
     if a.output.json {
         return print_json(&report);

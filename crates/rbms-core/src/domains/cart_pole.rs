@@ -498,6 +498,7 @@ mod tests {
 
     #[test]
     fn the_feedback_class_contains_a_policy_that_balances_the_pole() {
+        use crate::monitor::SILENT;
         use crate::rollout::evaluate;
         use crate::task::BoundPolicy;
         use rand::Rng;
@@ -515,7 +516,9 @@ mod tests {
                 class: &d.policies,
                 theta: &theta,
             };
-            let r = evaluate(&d.system, &policy, 10, 1).unwrap().mean_return;
+            let r = evaluate(&d.system, &policy, 10, 1, SILENT)
+                .unwrap()
+                .mean_return;
             best = best.max(r);
             good += usize::from(r >= 400.0);
         }

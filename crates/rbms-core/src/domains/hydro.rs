@@ -950,6 +950,7 @@ impl Domain for HydroDomain {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::monitor::SILENT;
     use crate::rng::{rng_for, Stream};
     use crate::rollout::{evaluate, run_episode};
     use crate::task::Policy;
@@ -1176,12 +1177,12 @@ mod tests {
         // The spec's gains; in this module's conventions as well, u > 0
         // accelerates the cart toward +x, which turns psi > 0 back.
         let good = linear([37.6, 7.8, -35.9, -50.7]);
-        let eval = evaluate(&h, &good, 50, 11).unwrap();
+        let eval = evaluate(&h, &good, 50, 11, SILENT).unwrap();
         let full = eval.episodes.iter().filter(|e| e.steps == 500).count();
         println!("linear feedback: {full} / 50 runs stabilised for 10 s");
         assert!(full >= 45, "{full} / 50");
         // The same gains with the signs flipped fall at once.
-        let bad = evaluate(&h, &linear([-37.6, -7.8, 35.9, 50.7]), 10, 11).unwrap();
+        let bad = evaluate(&h, &linear([-37.6, -7.8, 35.9, 50.7]), 10, 11, SILENT).unwrap();
         assert!(h.time_stabilised(bad.mean_steps() as usize) < 1.0);
     }
 

@@ -20,6 +20,7 @@ pub mod registry;
 use crate::dataset::StateFilter;
 use crate::distance::DistanceSpec;
 use crate::grid::GridSpec;
+use crate::monitor::{Monitor, SILENT};
 use crate::rollout::{BehaviourPolicy, StartDistribution};
 use crate::tabular::Unvisited;
 use crate::task::{Dynamics, ModelClass, PolicyClass, Task, TrueSystem};
@@ -146,12 +147,24 @@ impl Simulator<'_> {
         episodes: usize,
         seed: u64,
     ) -> Result<crate::Dataset, crate::rollout::RolloutError> {
+        self.collect_monitored(episodes, seed, SILENT)
+    }
+
+    /// [`Simulator::collect`], telling `monitor` the episodes collected
+    /// and stopping when it asks.
+    pub fn collect_monitored(
+        &self,
+        episodes: usize,
+        seed: u64,
+        monitor: &dyn Monitor,
+    ) -> Result<crate::Dataset, crate::rollout::RolloutError> {
         crate::rollout::collect(
             self.system,
             self.training_starts,
             self.behaviour,
             episodes,
             seed,
+            monitor,
         )
     }
 
@@ -163,6 +176,18 @@ impl Simulator<'_> {
         rollouts: usize,
         seed: u64,
     ) -> Result<crate::rollout::Evaluation, crate::rollout::RolloutError> {
-        crate::rollout::evaluate(self.system, policy, rollouts, seed)
+        self.evaluate_monitored(policy, rollouts, seed, SILENT)
+    }
+
+    /// [`Simulator::evaluate`], telling `monitor` the rollouts done and
+    /// stopping when it asks.
+    pub fn evaluate_monitored(
+        &self,
+        policy: &dyn crate::task::Policy,
+        rollouts: usize,
+        seed: u64,
+        monitor: &dyn Monitor,
+    ) -> Result<crate::rollout::Evaluation, crate::rollout::RolloutError> {
+        crate::rollout::evaluate(self.system, policy, rollouts, seed, monitor)
     }
 }

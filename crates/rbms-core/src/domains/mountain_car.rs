@@ -466,6 +466,7 @@ impl Domain for MountainCarDomain {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::monitor::SILENT;
     use crate::rollout::evaluate;
     use crate::task::BoundPolicy;
 
@@ -514,7 +515,9 @@ mod tests {
                     class: &d.policies,
                     theta: &theta,
                 };
-                let r = evaluate(&d.system, &policy, 20, 3).unwrap().mean_return;
+                let r = evaluate(&d.system, &policy, 20, 3, SILENT)
+                    .unwrap()
+                    .mean_return;
                 if r > best.1 {
                     best = (theta.to_vec(), r);
                 }

@@ -125,7 +125,7 @@ impl<'a> Learner<'a> {
                 (Model::TrueModel, FitReport::TrueModel)
             }
             Method::Ml => {
-                let (theta, report) = self.ml_fit(space, class, &settings.ml, seed)?;
+                let (theta, report) = self.ml_fit(space, class, &settings.ml, seed, monitor)?;
                 (Model::Parametric(theta), FitReport::Ml(report))
             }
             Method::MlTrimmed => {
@@ -137,7 +137,7 @@ impl<'a> Learner<'a> {
                 if kept.is_empty() && !data.is_empty() {
                     return Err(MethodError::EmptyAfterTrim);
                 }
-                let (theta, report) = ml_fit(space, class, &kept, &settings.ml, seed)?;
+                let (theta, report) = ml_fit(space, class, &kept, &settings.ml, seed, monitor)?;
                 (Model::Parametric(theta), FitReport::Ml(report))
             }
             Method::Rbms | Method::RbmsSafe | Method::RbmsPs => {
@@ -151,7 +151,7 @@ impl<'a> Learner<'a> {
                     },
                     seed,
                 };
-                let (start, ml_report) = self.ml_fit(space, class, &settings.ml, seed)?;
+                let (start, ml_report) = self.ml_fit(space, class, &settings.ml, seed, monitor)?;
                 let (model, report) = rbms::run(&request, start, ml_report, monitor)?;
                 (model, FitReport::Rbms(Box::new(report)))
             }
@@ -191,17 +191,21 @@ impl<'a> Learner<'a> {
     }
 
     /// ML's fit of `class` to the whole dataset: the kept one when it was
-    /// computed for the same class, settings and seed.
+    /// computed for the same class, settings and seed (a fit `monitor`
+    /// stopped is not kept).
     pub(super) fn ml_fit(
         &self,
         space: &StateSpace,
         class: &dyn ModelClass,
         settings: &MlSettings,
         seed: u64,
+        monitor: &dyn Monitor,
     ) -> Result<(Vec<f64>, MlReport), MethodError> {
         let key = (class.name().to_string(), settings.clone(), seed);
         self.ml
-            .get_or_compute(key, || ml_fit(space, class, self.data, settings, seed))
+            .get_or_compute(key, || {
+                ml_fit(space, class, self.data, settings, seed, monitor)
+            })
             .map(Cow::into_owned)
     }
 

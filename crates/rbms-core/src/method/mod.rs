@@ -244,7 +244,7 @@ pub enum MethodError {
     NoSimulator(String, &'static str),
     /// The least-squares fit failed.
     #[error(transparent)]
-    Fit(#[from] FitError),
+    Fit(FitError),
     /// MFMC failed.
     #[error(transparent)]
     Mfmc(#[from] MfmcError),
@@ -259,7 +259,27 @@ pub enum MethodError {
     Interrupted(#[from] Interrupted),
     /// An episode on the true system could not be run.
     #[error(transparent)]
-    Rollout(#[from] RolloutError),
+    Rollout(RolloutError),
+}
+
+// A stop asked for in any part of a method is the method's
+// `Interrupted`, so callers test for one variant.
+impl From<FitError> for MethodError {
+    fn from(e: FitError) -> Self {
+        match e {
+            FitError::Interrupted(e) => Self::Interrupted(e),
+            e => Self::Fit(e),
+        }
+    }
+}
+
+impl From<RolloutError> for MethodError {
+    fn from(e: RolloutError) -> Self {
+        match e {
+            RolloutError::Interrupted(e) => Self::Interrupted(e),
+            e => Self::Rollout(e),
+        }
+    }
 }
 
 impl From<SearchError> for MethodError {
@@ -315,8 +335,9 @@ fn ml_fit(
     data: &Dataset,
     settings: &MlSettings,
     seed: u64,
+    monitor: &dyn Monitor,
 ) -> Result<(Vec<f64>, MlReport), MethodError> {
-    let fit = settings.fit(seed).fit_in(space, class, data)?;
+    let fit = settings.fit(seed).fit_in(space, class, data, monitor)?;
     let report = MlReport {
         mse: fit.mse,
         transitions: fit.transitions,
@@ -408,13 +429,16 @@ fn true_dynamics(domain: &dyn Domain) -> Result<&dyn Dynamics, MethodError> {
 pub const DEFAULT_ROLLOUTS: usize = 100;
 
 /// Mean return of `rollouts` episodes of `policy` on the domain's true
-/// system, seeded by `seed` alone.
+/// system, seeded by `seed` alone; `monitor` hears the rollouts done and
+/// may stop them.
 pub fn evaluate(
     domain: &dyn Domain,
     policy: &dyn Policy,
     rollouts: usize,
     seed: u64,
+    monitor: &dyn Monitor,
 ) -> Result<Evaluation, MethodError> {
     check(rollouts >= 1, "rollouts", "must be >= 1")?;
-    Ok(simulator(domain, "evaluate a policy on")?.evaluate(policy, rollouts, seed)?)
+    Ok(simulator(domain, "evaluate a policy on")?
+        .evaluate_monitored(policy, rollouts, seed, monitor)?)
 }
