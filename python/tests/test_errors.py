@@ -457,17 +457,23 @@ def test_ctrl_c_stops_a_long_rbms_fit(default_sigint):
     assert rbms.fit(domain, data, method="ml").theta is not None
 
 
-def test_ctrl_c_stops_a_long_evaluation_of_a_built_in_system(default_sigint):
+def test_ctrl_c_stops_long_rollouts_and_bootstraps_of_a_built_in_system(default_sigint):
     """With no Python callback to stop, the core itself is asked between
-    chunks of episodes: evaluating twenty million rollouts (minutes of
-    work) raises KeyboardInterrupt within INTERRUPT_LATENCY seconds of
-    Ctrl-C (it used to finish first), and the domain works afterwards.
-    (Collecting is stopped the same way; it is tested in the core, since
-    minutes of collected data would not fit in memory.)"""
+    chunks of episodes and between bootstrap resamples: evaluating twenty
+    million rollouts, or ten million MFMC bootstrap resamples (minutes of
+    work each), raises KeyboardInterrupt within INTERRUPT_LATENCY seconds
+    of Ctrl-C (both used to finish first), and the domain works afterwards.
+    (Collecting and ML's fit are stopped the same way; they are tested in
+    the core, since minutes of collected data would not fit in memory.)"""
     domain = rbms.Domain("mountain-car", **CAR)
-    fit = rbms.fit(domain, domain.collect(40, seed=1), method="ml")
-    latency = _interrupted(lambda: domain.evaluate(fit, rollouts=20_000_000))
-    assert latency < INTERRUPT_LATENCY, f"evaluate returned {latency:.2f} s after Ctrl-C"
+    data = domain.collect(40, seed=1)
+    fit = rbms.fit(domain, data, method="ml")
+    for name, call in [
+        ("evaluate", lambda: domain.evaluate(fit, rollouts=20_000_000)),
+        ("mfmc", lambda: rbms.mfmc(domain, data, fit, bootstrap=10_000_000)),
+    ]:
+        latency = _interrupted(call)
+        assert latency < INTERRUPT_LATENCY, f"{name} returned {latency:.2f} s after Ctrl-C"
     assert domain.evaluate(fit, rollouts=5).rollouts == 5
 
 

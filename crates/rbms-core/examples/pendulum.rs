@@ -444,7 +444,7 @@ fn main() -> Result<(), Box<dyn Error>> {
         rows.push(Row {
             method: m,
             theta: fit.model.theta().map(<[f64]>::to_vec),
-            mfmc: method::estimate(&domain, &data, &policy, &mfmc)?
+            mfmc: method::estimate(&domain, &data, &policy, &mfmc, SILENT)?
                 .estimate
                 .mean_return,
             mean: scored.mean_return,

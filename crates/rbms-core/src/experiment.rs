@@ -76,7 +76,11 @@ pub fn run_job(
         None
     } else {
         let mfmc = settings.methods.rbms.record_estimate(seed);
-        Some(learner.estimate(&policy, &mfmc)?.estimate)
+        Some(
+            learner
+                .estimate(&policy, &mfmc, &StopOnly(monitor))?
+                .estimate,
+        )
     };
     let (evaluations, selection) = match &fitted.report {
         method::FitReport::Rbms(r) => (Some(r.evaluations), r.selection.clone()),

@@ -29,6 +29,7 @@ use crate::dataset::Dataset;
 use crate::distance::{ActionTerm, DistanceSpec};
 use crate::kdtree::{KdTree, Removals};
 use crate::lack_of_fit::OneStepResiduals;
+use crate::monitor::{Interrupted, Monitor};
 use crate::rng::{rng_for, SimRng, Stream};
 use crate::stats::mean_and_standard_error;
 use crate::task::{Dynamics, Policy, StateSpace, Task, DEFAULT_BATCH_ROWS};
@@ -124,6 +125,9 @@ pub enum MfmcError {
     /// No transitions to index or probe.
     #[error("the dataset has no transitions")]
     Empty,
+    /// The caller's [`Monitor`] asked a bootstrap to stop.
+    #[error(transparent)]
+    Interrupted(#[from] Interrupted),
     /// Model-corrected MFMC: the correcting model predicted a non-finite
     /// state from an episode's state.
     #[error(
@@ -533,14 +537,17 @@ impl<'a> MfmcEstimator<'a> {
     /// difference. A transition drawn `m` times can be matched `m` times;
     /// the kd-trees are reused (undrawn transitions are skipped, not
     /// removed). Resample `b` draws from stream `(seed, b)` alone, so the
-    /// result does not depend on the thread count.
+    /// result does not depend on the thread count. `monitor` is asked
+    /// before each resample whether to stop ([`MfmcError::Interrupted`]).
     pub fn bootstrap(
         &self,
         policies: &[&dyn Policy],
         resamples: usize,
         seed: u64,
+        monitor: &dyn Monitor,
     ) -> Result<Vec<Vec<f64>>, MfmcError> {
-        self.bootstrapper(policies, seed).replicates(0..resamples)
+        self.bootstrapper(policies, seed, monitor)
+            .replicates(0..resamples)
     }
 
     /// [`MfmcEstimator::bootstrap`] a range of resamples at a time: a
@@ -551,6 +558,7 @@ impl<'a> MfmcEstimator<'a> {
         &'b self,
         policies: &'b [&'b dyn Policy],
         seed: u64,
+        monitor: &'b dyn Monitor,
     ) -> Bootstrapper<'b> {
         let runs = episode_runs(self.data);
         // Resamples revisit the same logged states: each policy's action at
@@ -569,6 +577,7 @@ impl<'a> MfmcEstimator<'a> {
             run_of: self.run_of(&runs),
             runs: runs.len(),
             seed,
+            monitor,
         }
     }
 
@@ -965,6 +974,9 @@ pub struct Bootstrapper<'b> {
     run_of: Vec<Vec<u32>>,
     runs: usize,
     seed: u64,
+    /// Asked before each resample (each chunk of them, corrected) whether
+    /// to stop.
+    monitor: &'b dyn Monitor,
 }
 
 impl Bootstrapper<'_> {
@@ -978,6 +990,9 @@ impl Bootstrapper<'_> {
         let by_resample: Vec<Vec<f64>> = resamples
             .into_par_iter()
             .map(|b| {
+                if self.monitor.should_stop() {
+                    return Err(Interrupted.into());
+                }
                 let (draws, starts) = mfmc.resample(self.seed, b, self.runs);
                 self.policies
                     .iter()
@@ -1018,6 +1033,9 @@ impl Bootstrapper<'_> {
         let chunk_means = passes
             .into_par_iter()
             .map(|(p, chunk)| {
+                if self.monitor.should_stop() {
+                    return Err(Interrupted.into());
+                }
                 let mut lanes: Vec<Lane<'_, '_>> = chunk
                     .iter()
                     .map(|(draws, starts)| Lane {
@@ -1333,6 +1351,7 @@ pub fn sparsity(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::monitor::SILENT;
 
     /// With `C = 0` the bound is 0 even on data too sparse for a finite
     /// `alpha_pT` (not `0 x inf`, which is NaN); otherwise it is `C alpha`.
@@ -1449,7 +1468,7 @@ mod tests {
                 .build()
                 .unwrap()
                 .install(|| {
-                    mfmc.bootstrapper(&[&WithVelocity], 3)
+                    mfmc.bootstrapper(&[&WithVelocity], 3, SILENT)
                         .corrected_replicates(&correction, 0..40)
                         .unwrap()
                 })
@@ -1459,7 +1478,7 @@ mod tests {
         assert_eq!(one[0].len(), 40);
         assert!(one[0].iter().any(|&m| m != one[0][0]), "resamples differ");
         // Drawn in rounds (as a gain test draws them), the same replicates.
-        let bootstrapper = mfmc.bootstrapper(&[&WithVelocity], 3);
+        let bootstrapper = mfmc.bootstrapper(&[&WithVelocity], 3, SILENT);
         let round = |r| bootstrapper.corrected_replicates(&correction, r).unwrap();
         let mut rounds = round(0..15);
         rounds[0].extend(round(15..40).remove(0));
@@ -1474,7 +1493,7 @@ mod tests {
             residuals: &single_residuals,
         };
         let replicate = single_mfmc
-            .bootstrapper(&[&WithVelocity], 9)
+            .bootstrapper(&[&WithVelocity], 9, SILENT)
             .corrected_replicates(&single_correction, 0..1)
             .unwrap()[0][0];
         // The resample's start states, as `resample` draws them.
@@ -1508,7 +1527,9 @@ mod tests {
         let index = MfmcIndex::new(&data, task, d.distance()).unwrap();
         let mfmc = MfmcEstimator::new(task, &data, &index, config.clone()).unwrap();
         let (resamples, seed) = (12, 7);
-        let fast = mfmc.bootstrap(&[&WithVelocity], resamples, seed).unwrap();
+        let fast = mfmc
+            .bootstrap(&[&WithVelocity], resamples, seed, SILENT)
+            .unwrap();
         let runs = episode_runs(&data);
         let mut repeated = 0;
         for (b, &replicate) in fast[0].iter().enumerate() {

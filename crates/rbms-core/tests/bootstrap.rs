@@ -8,6 +8,7 @@ use rand_distr::{Distribution, Normal};
 use rbms_core::dataset::{Dataset, Transition};
 use rbms_core::distance::DistanceSpec;
 use rbms_core::mfmc::{Exhaustion, MfmcConfig, MfmcEstimator, MfmcIndex};
+use rbms_core::monitor::SILENT;
 use rbms_core::rng::{rng_for, SimRng, Stream};
 use rbms_core::stats::{percentile_interval, recentred_interval};
 use rbms_core::task::{ActionSet, Policy, StateSpace, Task};
@@ -114,7 +115,7 @@ fn the_percentile_interval_covers_the_true_return_at_about_its_nominal_rate() {
         let index = index(&d, &task);
         let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
         let estimate = mfmc.estimate(&Always0).unwrap().mean_return;
-        let reps = mfmc.bootstrap(&[&Always0], 200, t).unwrap();
+        let reps = mfmc.bootstrap(&[&Always0], 200, t, SILENT).unwrap();
         let i = recentred_interval(estimate, &reps[0], confidence);
         covered += usize::from(i.lo <= MEAN && MEAN <= i.hi);
         let p = percentile_interval(&reps[0], confidence);
@@ -142,7 +143,7 @@ fn a_transition_drawn_m_times_can_be_matched_m_times_and_undrawn_ones_never() {
     let d = data(2, 1);
     let index = index(&d, &task);
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(2)).unwrap();
-    let reps = mfmc.bootstrap(&[&Always0], 64, 5).unwrap();
+    let reps = mfmc.bootstrap(&[&Always0], 64, 5, SILENT).unwrap();
     let (r0, r1) = (d.reward(0), d.reward(1));
     let allowed = [r0, r1, (r0 + r1) / 2.0];
     assert!(reps[0]
@@ -165,7 +166,10 @@ fn paired_replicates_of_one_policy_are_equal_and_thread_count_independent() {
             .num_threads(threads)
             .build()
             .unwrap()
-            .install(|| mfmc.bootstrap(&[&Always0, &Always0], 50, 9).unwrap())
+            .install(|| {
+                mfmc.bootstrap(&[&Always0, &Always0], 50, 9, SILENT)
+                    .unwrap()
+            })
     };
     let one = run(1);
     assert_eq!(one[0], one[1], "paired: the same resample and starts");
@@ -210,7 +214,7 @@ fn resamples_ask_a_policy_once_per_logged_state() {
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
     let policy = Counted(Default::default());
     let (resamples, p) = (100, 10);
-    let reps = mfmc.bootstrap(&[&policy], resamples, 1).unwrap();
+    let reps = mfmc.bootstrap(&[&policy], resamples, 1, SILENT).unwrap();
     assert_eq!(reps[0].len(), resamples);
     let calls = policy.0.load(std::sync::atomic::Ordering::Relaxed);
     // Every start state is asked once per resample; a logged next state at
@@ -233,10 +237,55 @@ fn resamples_drawn_in_rounds_are_one_calls_resamples() {
     let index = index(&d, &task);
     let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
     let policies: [&dyn Policy; 1] = [&Always0];
-    let whole = mfmc.bootstrap(&policies, 40, 9).unwrap();
-    let rounds = mfmc.bootstrapper(&policies, 9);
+    let whole = mfmc.bootstrap(&policies, 40, 9, SILENT).unwrap();
+    let rounds = mfmc.bootstrapper(&policies, 9, SILENT);
     let mut joined = rounds.replicates(0..10).unwrap();
     joined[0].extend(rounds.replicates(10..40).unwrap().remove(0));
     assert_eq!(joined, whole);
     assert!(rounds.replicates(5..5).unwrap()[0].is_empty());
+}
+
+/// Stops from its `after`-th question on, counting the questions.
+struct StopAt {
+    after: usize,
+    asked: std::sync::atomic::AtomicUsize,
+}
+
+impl rbms_core::monitor::Monitor for StopAt {
+    fn should_stop(&self) -> bool {
+        self.asked
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed)
+            + 1
+            >= self.after
+    }
+}
+
+/// A bootstrap asks its monitor before each resample, and one asked to
+/// stop returns `Interrupted` instead of replicates; never asked, it is
+/// asked once per resample and gives the unmonitored replicates.
+#[test]
+fn a_bootstrap_stops_between_resamples_when_asked() {
+    let task = OneStep::new();
+    let d = data(300, 2);
+    let index = index(&d, &task);
+    let mfmc = MfmcEstimator::new(&task, &d, &index, config(10)).unwrap();
+    let stop = StopAt {
+        after: 3,
+        asked: Default::default(),
+    };
+    let out = mfmc.bootstrap(&[&Always0], 10_000, 9, &stop);
+    assert!(
+        matches!(out, Err(rbms_core::mfmc::MfmcError::Interrupted(_))),
+        "{out:?}"
+    );
+    // Resamples run side by side, so a few in flight may still ask.
+    let asked = stop.asked.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(asked < 100, "asked {asked} times after the stop");
+    let never = StopAt {
+        after: usize::MAX,
+        asked: Default::default(),
+    };
+    let watched = mfmc.bootstrap(&[&Always0], 40, 9, &never).unwrap();
+    assert_eq!(never.asked.into_inner(), 40);
+    assert_eq!(watched, mfmc.bootstrap(&[&Always0], 40, 9, SILENT).unwrap());
 }

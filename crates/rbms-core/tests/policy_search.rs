@@ -427,8 +427,8 @@ fn a_policy_that_pays_per_call_is_asked_once_per_estimate() {
         episodes_p: 10,
         ..MfmcSettings::default()
     };
-    let want = estimate(&d, &data, &stepwise, &settings).unwrap();
-    let got = estimate(&d, &data, &batched, &settings).unwrap();
+    let want = estimate(&d, &data, &stepwise, &settings, SILENT).unwrap();
+    let got = estimate(&d, &data, &batched, &settings, SILENT).unwrap();
     assert_eq!(got.estimate, want.estimate);
     assert!(want.estimate.transitions_used > 1000, "long episodes");
     let (calls, rows) = (

@@ -514,7 +514,7 @@ pub fn mfmc(
         .guard
         .run(py, || {
             let policy = model.plan(d.domain())?;
-            method::estimate(d.domain(), &set, &policy, &settings)
+            method::estimate(d.domain(), &set, &policy, &settings, d.guard.as_ref())
         })?
         .map_err(method_error)?;
     Ok(report.into())
@@ -567,7 +567,7 @@ pub fn compare(
         .guard
         .run(py, || {
             let (pa, pb) = (a.plan(d.domain())?, b.plan(d.domain())?);
-            method::compare(d.domain(), &set, &pa, &pb, &settings)
+            method::compare(d.domain(), &set, &pa, &pb, &settings, d.guard.as_ref())
         })?
         .map_err(method_error)?;
     Ok(PyComparison {

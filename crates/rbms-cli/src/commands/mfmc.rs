@@ -6,6 +6,7 @@ use anyhow::Result;
 use rbms_core::domains::registry::Registry;
 use rbms_core::method::{self, MfmcReport};
 use rbms_core::mfmc::MfmcEstimate;
+use rbms_core::monitor::SILENT;
 use rbms_core::stats::Interval;
 use rbms_io::{dataset_file, model_file};
 use serde::Serialize;
@@ -92,11 +93,14 @@ pub fn run(registry: &Registry, a: MfmcCmdArgs) -> Result<()> {
     let model = model_file::load(&a.model, registry, &built)?;
     let policy = model.plan(d)?;
     let (first, against) = match &a.against {
-        None => (method::estimate(d, &data, &policy, &mfmc_settings)?, None),
+        None => (
+            method::estimate(d, &data, &policy, &mfmc_settings, SILENT)?,
+            None,
+        ),
         Some(spec) => {
             let other = model_file::load(spec, registry, &built)?;
             let other_policy = other.plan(d)?;
-            let c = method::compare(d, &data, &policy, &other_policy, &mfmc_settings)?;
+            let c = method::compare(d, &data, &policy, &other_policy, &mfmc_settings, SILENT)?;
             (
                 c.first,
                 Some((spec.as_str(), c.second, c.difference, c.difference_interval)),

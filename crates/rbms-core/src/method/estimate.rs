@@ -4,6 +4,7 @@
 use crate::dataset::Dataset;
 use crate::domains::Domain;
 use crate::mfmc::{bias_bound, sparsity, MfmcEstimate, MfmcEstimator};
+use crate::monitor::{Monitor, SILENT};
 use crate::stats::{recentred_interval, Interval};
 use crate::task::Policy;
 
@@ -43,26 +44,30 @@ pub struct Comparison {
 }
 
 /// The MFMC estimate of `policy`'s return from `data` (one estimate:
-/// [`Learner::estimate`] for several over one dataset).
+/// [`Learner::estimate`] for several over one dataset); `monitor` is asked
+/// between bootstrap resamples whether to stop.
 pub fn estimate(
     domain: &dyn Domain,
     data: &Dataset,
     policy: &dyn Policy,
     settings: &MfmcSettings,
+    monitor: &dyn Monitor,
 ) -> Result<MfmcReport, MethodError> {
-    Learner::new(domain, data).estimate(policy, settings)
+    Learner::new(domain, data).estimate(policy, settings, monitor)
 }
 
 /// Estimate `first` and `second` on the same start states (and, with
-/// `bootstrap`, the same resamples), with their paired difference.
+/// `bootstrap`, the same resamples), with their paired difference;
+/// `monitor` is asked between resamples whether to stop.
 pub fn compare(
     domain: &dyn Domain,
     data: &Dataset,
     first: &dyn Policy,
     second: &dyn Policy,
     settings: &MfmcSettings,
+    monitor: &dyn Monitor,
 ) -> Result<Comparison, MethodError> {
-    Learner::new(domain, data).compare(first, second, settings)
+    Learner::new(domain, data).compare(first, second, settings, monitor)
 }
 
 impl Comparison {
@@ -95,6 +100,7 @@ pub(super) fn estimate_all(
     learner: &Learner<'_>,
     policies: &[&dyn Policy],
     settings: &MfmcSettings,
+    monitor: &dyn Monitor,
 ) -> Result<(Vec<MfmcReport>, Option<Vec<Vec<f64>>>), MethodError> {
     settings.validate()?;
     let (domain, data) = (learner.domain(), learner.data());
@@ -118,7 +124,7 @@ pub(super) fn estimate_all(
         .zip(settings.lipschitz)
         .map(|(a, c)| bias_bound(c, a));
     let replicates = (settings.bootstrap > 0)
-        .then(|| mfmc.bootstrap(policies, settings.bootstrap, settings.seed))
+        .then(|| mfmc.bootstrap(policies, settings.bootstrap, settings.seed, monitor))
         .transpose()?;
     let reports = policies
         .iter()
@@ -158,5 +164,6 @@ pub fn mfmc_trace(
         trace: true,
         ..MfmcSettings::default()
     };
-    Ok(estimate(domain, data, &policy, &settings)?.estimate)
+    // No bootstrap: nothing to stop between.
+    Ok(estimate(domain, data, &policy, &settings, SILENT)?.estimate)
 }

@@ -168,25 +168,29 @@ impl<'a> Learner<'a> {
     }
 
     /// The MFMC estimate of `policy`'s return from the data, over the kept
-    /// index.
+    /// index; `monitor` is asked between bootstrap resamples whether to
+    /// stop.
     pub fn estimate(
         &self,
         policy: &dyn Policy,
         settings: &MfmcSettings,
+        monitor: &dyn Monitor,
     ) -> Result<MfmcReport, MethodError> {
-        let (mut reports, _) = estimate_all(self, &[policy], settings)?;
+        let (mut reports, _) = estimate_all(self, &[policy], settings, monitor)?;
         Ok(reports.remove(0))
     }
 
     /// `first` and `second` estimated on the same start states (and, with
-    /// `bootstrap`, the same resamples), with their paired difference.
+    /// `bootstrap`, the same resamples), with their paired difference;
+    /// `monitor` as for [`Learner::estimate`].
     pub fn compare(
         &self,
         first: &dyn Policy,
         second: &dyn Policy,
         settings: &MfmcSettings,
+        monitor: &dyn Monitor,
     ) -> Result<Comparison, MethodError> {
-        let (reports, replicates) = estimate_all(self, &[first, second], settings)?;
+        let (reports, replicates) = estimate_all(self, &[first, second], settings, monitor)?;
         Ok(Comparison::of(reports, replicates, settings.confidence))
     }
 
@@ -227,6 +231,7 @@ mod tests {
     use super::*;
     use crate::domains::mountain_car::{MountainCarConfig, MountainCarDomain};
     use crate::method::{estimate, fit, Acceptance};
+    use crate::monitor::SILENT;
 
     /// The methods of one group estimate over one index of their data
     /// (the RBMS lines' searches and every job's record): asking again with the same distance and actions returns the
@@ -282,8 +287,8 @@ mod tests {
                 ..MfmcSettings::default()
             };
             assert_eq!(
-                shared.estimate(&policy, &mfmc).unwrap(),
-                estimate(&d, &data, &policy, &mfmc).unwrap(),
+                shared.estimate(&policy, &mfmc, SILENT).unwrap(),
+                estimate(&d, &data, &policy, &mfmc, SILENT).unwrap(),
                 "{method:?}"
             );
         }

@@ -247,7 +247,7 @@ pub enum MethodError {
     Fit(FitError),
     /// MFMC failed.
     #[error(transparent)]
-    Mfmc(#[from] MfmcError),
+    Mfmc(MfmcError),
     /// Planning failed.
     #[error(transparent)]
     Plan(#[from] PlanError),
@@ -269,6 +269,15 @@ impl From<FitError> for MethodError {
         match e {
             FitError::Interrupted(e) => Self::Interrupted(e),
             e => Self::Fit(e),
+        }
+    }
+}
+
+impl From<MfmcError> for MethodError {
+    fn from(e: MfmcError) -> Self {
+        match e {
+            MfmcError::Interrupted(e) => Self::Interrupted(e),
+            e => Self::Mfmc(e),
         }
     }
 }

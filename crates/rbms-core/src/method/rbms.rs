@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use crate::lack_of_fit::{lack_of_fit, LackOfFit, OneStepResiduals};
 use crate::mfmc::{self, sparsity, Correction, MfmcConfig, MfmcEstimate, MfmcEstimator, MfmcIndex};
-use crate::monitor::{After, Monitor};
+use crate::monitor::{After, Monitor, StopOnly};
 use crate::planner::ValueIteration;
 use crate::rng::{derive_seed, Stream};
 use crate::search::{
@@ -91,6 +91,7 @@ pub(super) fn run(
         mfmc_seed,
         margin,
         alpha_pt,
+        monitor,
     };
     let search = search(&cx, &start, monitor)?;
     let judges = finalist_judges(&cx)?;
@@ -201,6 +202,9 @@ struct Context<'a> {
     margin: f64,
     /// `alpha_pT`, where the rule uses the bias bound.
     alpha_pt: Option<f64>,
+    /// The fit's monitor, asked by the acceptance rule's tests whether to
+    /// stop.
+    monitor: &'a dyn Monitor,
 }
 
 /// The answer, the rule's selection, and the diagnostics every report
@@ -269,6 +273,7 @@ fn choose(
         margin: cx.margin,
         settings: cx.req.settings,
         mfmc_seed: cx.mfmc_seed,
+        monitor: &StopOnly(cx.monitor),
     };
     let selection = decide(cx, &evidence, candidate == baseline)?;
     let (candidate_corrected, ml_corrected) =

@@ -18,7 +18,7 @@ impl AcceptanceRule for Confident {
 
     fn decide(&self, e: &Evidence<'_>, selection: &mut Selection) -> Result<(), MethodError> {
         let policies = e.policies();
-        let bootstrapper = e.mfmc.bootstrapper(&policies, e.mfmc_seed);
+        let bootstrapper = e.mfmc.bootstrapper(&policies, e.mfmc_seed, e.monitor);
         bootstrap_test(self.name(), e, &bootstrapper, selection).map(drop)
     }
 }

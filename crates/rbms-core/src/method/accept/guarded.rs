@@ -31,7 +31,7 @@ impl AcceptanceRule for Guarded {
         // One bootstrapper for both tests: the same resamples, drawn over
         // one episode table.
         let policies = e.policies();
-        let bootstrapper = e.mfmc.bootstrapper(&policies, e.mfmc_seed);
+        let bootstrapper = e.mfmc.bootstrapper(&policies, e.mfmc_seed, e.monitor);
         let bound = bootstrap_test(name, e, &bootstrapper, selection)?;
         if !selection.accepted {
             return Ok(());

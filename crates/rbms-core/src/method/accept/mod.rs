@@ -13,6 +13,7 @@ mod confident;
 mod guarded;
 mod margin;
 
+use crate::monitor::Monitor;
 use serde::{Deserialize, Serialize};
 
 use crate::lack_of_fit::LackOfFit;
@@ -154,6 +155,8 @@ pub(crate) struct Evidence<'a> {
     pub settings: &'a RbmsSettings,
     /// Seed of the resamples' start states.
     pub mfmc_seed: u64,
+    /// Asked by the bootstrap tests, between resamples, whether to stop.
+    pub monitor: &'a dyn Monitor,
 }
 
 impl<'a> Evidence<'a> {
