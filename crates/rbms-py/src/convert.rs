@@ -233,3 +233,12 @@ pub fn check_flags(
         },
     )
 }
+
+/// What a `__reduce__` returns: the module function that rebuilds the
+/// object (looked up by [`rebuilder`]) and its arguments.
+pub type Reduced<'py, A> = (Bound<'py, PyAny>, A);
+
+/// The `rbms._native` function `name`, which unpickling calls.
+pub fn rebuilder<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("rbms._native")?.getattr(name)
+}

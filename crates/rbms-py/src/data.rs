@@ -11,7 +11,7 @@ use pyo3::types::{PyDict, PyMapping};
 use rbms_core::dataset::{Dataset, Transition};
 use rbms_core::task::ACTION_COUNT_RANGE;
 
-use crate::convert::check_flags;
+use crate::convert::{check_flags, rebuilder, Reduced};
 use crate::domain::PyDomain;
 use crate::errors::{deprecated, DataError, RaiseAs};
 
@@ -270,6 +270,12 @@ struct Columns<'a, 'py> {
     terminated: &'a Bound<'py, PyAny>,
     truncated: &'a Bound<'py, PyAny>,
     episode_ids: Option<&'a Bound<'py, PyAny>>,
+    /// Each transition's step; by default each episode's rows are
+    /// numbered from 0.
+    steps: Option<&'a Bound<'py, PyAny>>,
+    /// Without a domain, the number of actions; by default one more than
+    /// the largest index (at least 2).
+    action_count: Option<usize>,
 }
 
 impl PyDataset {
@@ -288,6 +294,8 @@ impl PyDataset {
             terminated,
             truncated,
             episode_ids,
+            steps,
+            action_count,
         } = columns;
         let (n, d, states) =
             matrix_rows("observations", &as_floats("observations", observations)?)?;
@@ -308,7 +316,8 @@ impl PyDataset {
             ),
             None => {
                 let indices = action_indices(&actions)?;
-                let count = (indices.iter().copied().max().unwrap_or(0) + 1).max(2);
+                let count = action_count
+                    .unwrap_or_else(|| (indices.iter().copied().max().unwrap_or(0) + 1).max(2));
                 (indices, count)
             }
         };
@@ -317,6 +326,19 @@ impl PyDataset {
         let truncated = flags("truncated", truncated, n)?;
         let episodes: Option<Vec<i64>> = episode_ids
             .map(|e| integers("episode_ids", e, n).map(|v| v.iter().map(|&x| x as i64).collect()))
+            .transpose()?;
+        let steps: Option<Vec<u32>> = steps
+            .map(|s| {
+                integers("steps", s, n)?
+                    .iter()
+                    .enumerate()
+                    .map(|(i, &x)| {
+                        u32::try_from(x as i64).map_err(|_| {
+                            DataError::new_err(format!("steps[{i}] = {x} is out of range"))
+                        })
+                    })
+                    .collect()
+            })
             .transpose()?;
         let mut data = Dataset::new(d, count);
         // Without ids, a new episode starts after each end flag.
@@ -333,7 +355,7 @@ impl PyDataset {
             let id = u32::try_from(id).map_err(|_| {
                 DataError::new_err(format!("episode_ids[{i}] = {id} is out of range"))
             })?;
-            let step = match current {
+            let counted = match current {
                 Some((c, s)) if c == id => s,
                 _ => {
                     if let Some((c, s)) = current {
@@ -342,6 +364,7 @@ impl PyDataset {
                     next_step.get(&id).copied().unwrap_or(0)
                 }
             };
+            let step = steps.as_ref().map_or(counted, |s| s[i]);
             data.push(Transition {
                 episode: id,
                 step,
@@ -353,7 +376,7 @@ impl PyDataset {
                 truncated: truncated[i],
             })
             .raise_as::<DataError>()?;
-            current = Some((id, step + 1));
+            current = Some((id, counted + 1));
             if episodes.is_none() && (terminated[i] || truncated[i]) {
                 episode += 1;
             }
@@ -397,6 +420,8 @@ impl PyDataset {
             terminated,
             truncated,
             episode_ids,
+            steps: None,
+            action_count: None,
         };
         Self::from_columns(columns, domain, "Dataset.from_arrays")
     }
@@ -484,6 +509,8 @@ impl PyDataset {
             terminated: &cat(4)?,
             truncated: &cat(5)?,
             episode_ids: Some(&cat(6)?),
+            steps: None,
+            action_count: None,
         };
         Self::from_columns(columns, domain, "Dataset.from_episodes")
     }
@@ -563,6 +590,16 @@ impl PyDataset {
         Ok(out)
     }
 
+    /// Pickling: the columns (steps and the number of actions included),
+    /// the file read and the domain, checked again when unpickled.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py, (Bound<'py, PyDict>,)>> {
+        let state = self.to_arrays(py)?;
+        state.set_item("action_count", self.data.action_count())?;
+        state.set_item("source", self.source.clone())?;
+        state.set_item("domain", self.domain.as_ref().map(|d| d.clone_ref(py)))?;
+        Ok((rebuilder(py, "_dataset_from_state")?, (state,)))
+    }
+
     /// Transitions.
     fn __len__(&self) -> usize {
         self.data.len()
@@ -588,4 +625,30 @@ impl PyDataset {
             self.data.dim()
         )
     }
+}
+
+/// A pickled dataset back (see `Dataset.__reduce__`), validated as
+/// `Dataset.from_arrays` validates its arrays.
+#[pyfunction]
+pub fn _dataset_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyDataset> {
+    let get = |key: &str| -> PyResult<Bound<'_, PyAny>> {
+        state
+            .get_item(key)?
+            .ok_or_else(|| DataError::new_err(format!("a pickled dataset without `{key}`")))
+    };
+    let columns = Columns {
+        observations: &get("observations")?,
+        actions: &get("actions")?,
+        rewards: &get("rewards")?,
+        next_observations: &get("next_observations")?,
+        terminated: &get("terminated")?,
+        truncated: &get("truncated")?,
+        episode_ids: Some(&get("episode_ids")?),
+        steps: Some(&get("steps")?),
+        action_count: Some(get("action_count")?.extract()?),
+    };
+    let mut data = PyDataset::from_columns(columns, None, "pickle")?;
+    data.source = get("source")?.extract()?;
+    data.domain = get("domain")?.extract()?;
+    Ok(data)
 }

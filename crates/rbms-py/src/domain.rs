@@ -17,7 +17,7 @@ use rbms_core::rollout::{StartDistribution, UniformRandom};
 use rbms_core::task::{ModelClass, ParamSpec, PolicyClass, StateSpace, Task};
 
 use crate::callbacks::{PyModelClass, PyPolicyClass, PyTask, PyTrueSystem, TaskParts};
-use crate::convert::{integer, kwargs_to_map, to_py, wide_int, wide_ints};
+use crate::convert::{integer, kwargs_to_map, rebuilder, to_py, wide_int, wide_ints, Reduced};
 use crate::errors::{CallbackError, RaiseAs, SettingsError};
 use crate::guard::Guard;
 
@@ -146,6 +146,16 @@ pub struct PyDomain {
     class: Option<Arc<PyModelClass>>,
     policies: Option<Arc<PyPolicyClass>>,
     task: Option<Arc<PyTask>>,
+    /// How it was made, for pickling: `Domain(**kwargs)` or
+    /// `Domain.custom(**kwargs)`, the user's objects as they were given.
+    recipe: (Constructor, Py<PyDict>),
+}
+
+/// The constructor a domain came from.
+#[derive(Clone, Copy)]
+enum Constructor {
+    Builtin,
+    Custom,
 }
 
 impl PyDomain {
@@ -369,6 +379,7 @@ impl PyDomain {
     #[new]
     #[pyo3(signature = (name, model_class=None, policy_class=None, thread_safe=false, **settings))]
     fn new(
+        py: Python<'_>,
         name: &str,
         model_class: Option<&Bound<'_, PyAny>>,
         policy_class: Option<&Bound<'_, PyAny>>,
@@ -378,6 +389,15 @@ impl PyDomain {
         let built = Registry::builtin()
             .build(name, kwargs_to_map(settings)?)
             .raise_as::<SettingsError>()?;
+        let kwargs = match settings {
+            Some(s) => s.copy()?,
+            None => PyDict::new(py),
+        };
+        kwargs.set_item("name", name)?;
+        kwargs.set_item("model_class", model_class)?;
+        kwargs.set_item("policy_class", policy_class)?;
+        kwargs.set_item("thread_safe", thread_safe)?;
+        let recipe = (Constructor::Builtin, kwargs.unbind());
         let guard = Arc::new(Guard::new(thread_safe));
         if model_class.is_none() && policy_class.is_none() {
             return Ok(Self {
@@ -386,6 +406,7 @@ impl PyDomain {
                 class: None,
                 policies: None,
                 task: None,
+                recipe,
             });
         }
         let task = built.domain.task();
@@ -420,6 +441,7 @@ impl PyDomain {
             class,
             policies,
             task: None,
+            recipe,
         })
     }
 
@@ -464,6 +486,16 @@ impl PyDomain {
         policy_class: Option<&Bound<'_, PyAny>>,
         thread_safe: bool,
     ) -> PyResult<Self> {
+        let kwargs = PyDict::new(task.py());
+        kwargs.set_item("task", task)?;
+        kwargs.set_item("model_class", model_class)?;
+        kwargs.set_item("grid", grid.clone())?;
+        kwargs.set_item("distance_weights", distance_weights)?;
+        kwargs.set_item("true_step", true_step)?;
+        kwargs.set_item("name", name)?;
+        kwargs.set_item("policy_class", policy_class)?;
+        kwargs.set_item("thread_safe", thread_safe)?;
+        let recipe = (Constructor::Custom, kwargs.unbind());
         let space = state_space(task)?;
         if grid.len() != space.dim() {
             return Err(SettingsError::new_err(format!(
@@ -538,7 +570,22 @@ impl PyDomain {
             class: Some(class),
             policies,
             task: Some(task),
+            recipe,
         })
+    }
+
+    /// Pickling: the constructor called and its arguments, so the user's
+    /// classes (and task and ``true_step``) must pickle too; unpickling
+    /// builds the domain afresh.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py, (bool, Py<PyDict>)>> {
+        let (constructor, kwargs) = &self.recipe;
+        Ok((
+            rebuilder(py, "_domain_from_recipe")?,
+            (
+                matches!(constructor, Constructor::Custom),
+                kwargs.clone_ref(py),
+            ),
+        ))
     }
 
     /// The registered name (or the custom domain's).
@@ -659,5 +706,21 @@ impl PyDomain {
             self.built.name,
             self.domain().model_class().name()
         )
+    }
+}
+
+/// A pickled domain back (see `Domain.__reduce__`): `Domain.custom(**kwargs)`
+/// when `custom`, else `Domain(**kwargs)`.
+#[pyfunction]
+pub fn _domain_from_recipe<'py>(
+    py: Python<'py>,
+    custom: bool,
+    kwargs: &Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let domain = py.get_type::<PyDomain>();
+    if custom {
+        domain.getattr("custom")?.call((), Some(kwargs))
+    } else {
+        domain.call((), Some(kwargs))
     }
 }

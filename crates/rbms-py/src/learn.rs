@@ -17,7 +17,8 @@ use serde_json::Value;
 use std::path::PathBuf;
 
 use crate::convert::{
-    finite, given, integer, integer_or_none, kwargs_to_map, to_py, wide_int, wide_int_or_none,
+    finite, given, integer, integer_or_none, kwargs_to_map, rebuilder, to_py, wide_int,
+    wide_int_or_none, Reduced,
 };
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
@@ -195,21 +196,66 @@ fn fit_each(
 /// class, action set and parameter box).
 #[pyfunction]
 pub fn load_fit(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<PyFit> {
-    let d = domain.get();
     let file = ModelFile::read(&path).raise_as::<ModelFileError>()?;
-    let model = d
-        .guard
-        .run(py, || file.model(&path, &Registry::builtin(), &d.built))?
-        .raise_as::<ModelFileError>()?;
-    Ok(PyFit {
-        fit: Fit {
-            method: file.method,
-            model,
-            report: file.fit.report.clone(),
-        },
-        data: file.data.clone(),
-        domain: domain.unbind(),
-    })
+    PyFit::of_file(py, &file, &path, domain)
+}
+
+/// A pickled fit back (see `Fit.__reduce__`): its model file's JSON,
+/// checked against `domain` as :func:`load_fit` checks a file.
+#[pyfunction]
+pub fn _fit_from_model_file(
+    py: Python<'_>,
+    json: &str,
+    domain: Bound<'_, PyDomain>,
+) -> PyResult<PyFit> {
+    let file: ModelFile = serde_json::from_str(json)
+        .map_err(|e| ModelFileError::new_err(format!("a pickled fit: {e}")))?;
+    PyFit::of_file(py, &file, std::path::Path::new(""), domain)
+}
+
+impl PyFit {
+    /// The fit a model file (read from `path`) describes, checked against
+    /// `domain`; a tabular model is rebuilt from its dataset file.
+    fn of_file(
+        py: Python<'_>,
+        file: &ModelFile,
+        path: &std::path::Path,
+        domain: Bound<'_, PyDomain>,
+    ) -> PyResult<Self> {
+        let d = domain.get();
+        let model = d
+            .guard
+            .run(py, || file.model(path, &Registry::builtin(), &d.built))?
+            .raise_as::<ModelFileError>()?;
+        Ok(PyFit {
+            fit: Fit {
+                method: file.method,
+                model,
+                report: file.fit.report.clone(),
+            },
+            data: file.data.clone(),
+            domain: domain.unbind(),
+        })
+    }
+
+    /// The fit as a model file (what :meth:`Fit.save` writes); `doing`
+    /// says what for in the error of a tabular model of arrays, whose
+    /// table is rebuilt from its dataset file.
+    fn model_file(&self, doing: &str) -> PyResult<ModelFile> {
+        if matches!(self.fit.model, Model::Tabular(_)) && self.data.path == "<arrays>" {
+            return Err(ModelFileError::new_err(format!(
+                "a tabular model is {doing} against its dataset file: read the data with \
+                 Dataset.from_csv"
+            )));
+        }
+        ModelFile::of_fit(
+            &self.domain.get().built,
+            &self.fit,
+            self.fit.report.clone(),
+            self.data.clone(),
+        )
+        .raise_as::<ModelFileError>()
+    }
 }
 
 #[pymethods]
@@ -262,23 +308,19 @@ impl PyFit {
     /// model is rebuilt from its dataset file when loaded, so its data must
     /// come from :meth:`Dataset.from_csv`.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
-        let d = self.domain.get();
-        if matches!(self.fit.model, Model::Tabular(_)) && self.data.path == "<arrays>" {
-            return Err(ModelFileError::new_err(
-                "a tabular model is saved against its dataset file: read the data with Dataset.from_csv",
-            ));
-        }
-        py.allow_threads(|| {
-            ModelFile::of_fit(
-                &d.built,
-                &self.fit,
-                self.fit.report.clone(),
-                self.data.clone(),
-            )
-            .raise_as::<ModelFileError>()?
-            .write(&path)
-            .raise_as::<ModelFileError>()
-        })
+        let file = self.model_file("saved")?;
+        py.allow_threads(|| file.write(&path).raise_as::<ModelFileError>())
+    }
+
+    /// Pickling: the model file :meth:`save` would write, and the domain;
+    /// unpickling checks it against the domain as :func:`load_fit` does.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py, (String, Py<PyDomain>)>> {
+        let json = serde_json::to_string(&self.model_file("pickled")?)
+            .map_err(|e| PyRuntimeError::new_err(format!("internal error in rbms: {e}")))?;
+        Ok((
+            rebuilder(py, "_fit_from_model_file")?,
+            (json, self.domain.clone_ref(py)),
+        ))
     }
 
     fn __repr__(&self) -> String {

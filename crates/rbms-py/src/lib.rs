@@ -76,5 +76,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(learn::mfmc, m)?)?;
     m.add_function(wrap_pyfunction!(learn::compare, m)?)?;
     m.add_function(wrap_pyfunction!(sensitivity::sensitivity, m)?)?;
+    m.add_function(wrap_pyfunction!(data::_dataset_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(domain::_domain_from_recipe, m)?)?;
+    m.add_function(wrap_pyfunction!(learn::_fit_from_model_file, m)?)?;
     Ok(())
 }

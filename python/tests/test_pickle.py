@@ -1,0 +1,134 @@
+"""Domains, datasets and fits pickle, so they cross process boundaries
+(`multiprocessing`, `concurrent.futures`, joblib) and caches: what comes
+back is the same domain, the same transitions and the same fit, checked
+again on the way in as a file would be."""
+
+from __future__ import annotations
+
+import multiprocessing
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+import rbms
+from conftest import CAR, assert_arrays_equal, point_domain
+
+
+def _round_trip(obj):
+    return pickle.loads(pickle.dumps(obj))
+
+
+def test_a_built_in_domain_and_its_data_and_fits_come_back_the_same(car, car_data):
+    """Settings, transitions (steps and action count included) and each
+    fit's method, parameters and report survive; the unpickled fit plans
+    the same policy, so its true return is the original's to the bit."""
+    fits = rbms.fit_methods(car, car_data, ["ml", "rbms"], budget=8)
+    domain, data, back = _round_trip((car, car_data, fits))
+    assert domain.settings == car.settings
+    assert domain.name == car.name
+    assert_arrays_equal(data.to_arrays(), car_data.to_arrays())
+    assert (len(data), data.episodes, data.dim) == (len(car_data), car_data.episodes, car_data.dim)
+    for method, fit in fits.items():
+        again = back[method]
+        assert (again.method, again.theta, again.report) == (fit.method, fit.theta, fit.report)
+        assert again.trace == fit.trace
+        assert domain.evaluate(again, rollouts=5, seed=3).returns.tolist() == car.evaluate(fit, rollouts=5, seed=3).returns.tolist()
+    # One pickle keeps one domain: the data and the fits refer to it.
+    assert rbms.fit(domain, data, method="ml").theta == fits["ml"].theta
+
+
+def test_steps_and_the_action_count_are_kept_exactly(tmp_path, car):
+    """Steps that do not start at 0 or skip (a log with dropped frames)
+    come back as they were, not renumbered; data that use a few of a
+    domain's actions stay that domain's data."""
+    base = car.collect(3, seed=2).to_arrays()
+    n = len(base["rewards"])
+    arrays = {k: base[k] for k in ("observations", "rewards", "next_observations", "terminated", "truncated", "episode_ids")}
+    data = rbms.Dataset.from_arrays(actions=np.zeros(n, int), **arrays)
+    path = tmp_path / "gaps.csv"
+    data.to_csv(path, car)
+    lines = path.read_text().splitlines()
+    # Renumber every step to 10 + 3 k: gaps, and no step 0.
+    out, per_episode = lines[:2], {}
+    for line in lines[2:]:
+        fields = line.split(",")
+        k = per_episode.get(fields[0], 0)
+        per_episode[fields[0]] = k + 1
+        fields[1] = str(10 + 3 * k)
+        out.append(",".join(fields))
+    path.write_text("\n".join(out) + "\n")
+    read = rbms.Dataset.from_csv(path, car)
+    back = _round_trip(read)
+    assert_arrays_equal(back.to_arrays(), read.to_arrays())
+    assert back.to_arrays()["steps"][0] == 10
+    # Data for a 21-action domain that log only its first action.
+    hydro = rbms.Domain("hydro-cart-pole")
+    logged = hydro.collect(2, seed=1).to_arrays()
+    first = np.full(len(logged["rewards"]), hydro.action_values[0])
+    columns = {k: logged[k] for k in ("observations", "rewards", "next_observations", "terminated", "truncated", "episode_ids")}
+    few = rbms.Dataset.from_arrays(actions=first, domain=hydro, **columns)
+    back = _round_trip(few)
+    assert_arrays_equal(back.to_arrays(), few.to_arrays())
+    assert rbms.fit(hydro, back, method="ml").theta == rbms.fit(hydro, few, method="ml").theta
+
+
+def test_a_custom_domain_pickles_with_its_numpy_classes():
+    """A custom domain is rebuilt from the task, classes and functions it
+    was made with (module-level objects, pickled by reference): the
+    unpickled one collects the same data and fits the same parameters."""
+    point = point_domain()
+    data = point.collect(20, seed=4)
+    again = _round_trip(point)
+    assert again.name == "point-mass"
+    assert_arrays_equal(again.collect(20, seed=4).to_arrays(), data.to_arrays())
+    assert rbms.fit(again, data, method="ml").theta == rbms.fit(point, data, method="ml").theta
+
+
+def test_a_domain_whose_class_does_not_pickle_says_so():
+    """A class defined in a function cannot be pickled by reference:
+    pickling its domain raises pickle's own error naming it."""
+
+    class Local(rbms.ModelClass):
+        name = "local"
+        params = [rbms.Param("gain", 0.1, 3.0)]
+
+        def predict(self, theta, states, actions):
+            return states
+
+    domain = point_domain(model_class=Local())
+    with pytest.raises((pickle.PicklingError, AttributeError), match="Local"):
+        pickle.dumps(domain)
+
+
+def test_a_tabular_fit_of_arrays_is_refused_naming_its_dataset_file(car, car_data):
+    """A tabular model is rebuilt from its dataset file, which arrays do
+    not have: pickling it is refused as saving it is."""
+    tabular = rbms.fit(car, car_data, method="ml-tabular")
+    with pytest.raises(rbms.ModelFileError, match="pickled against its dataset file"):
+        pickle.dumps(tabular)
+
+
+def test_a_tampered_pickle_is_checked_like_arrays():
+    """Unpickling validates the transitions: a pickled dataset whose row
+    is given twice is refused as `from_arrays` would refuse it."""
+    data = rbms.Domain("mountain-car", **CAR).collect(2, seed=1)
+    rebuild, (state,) = data.__reduce__()
+    state = {k: (np.concatenate([v[:1], v]) if isinstance(v, np.ndarray) else v) for k, v in state.items()}
+    with pytest.raises(rbms.DataError, match="step 0 comes after its step 0"):
+        rebuild(state)
+
+
+def _fit_in_worker(domain, data):
+    return rbms.fit(domain, data, method="ml")
+
+
+def test_a_fit_made_in_a_worker_process_comes_back(car, car_data):
+    """The use pickling is for: a domain and data sent to a fresh (spawned)
+    process, and the Fit it returns, equal to one made here."""
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+        fit = pool.submit(_fit_in_worker, car, car_data).result(timeout=120)
+    here = rbms.fit(car, car_data, method="ml")
+    assert (fit.method, fit.theta) == (here.method, here.theta)
