@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Optional, Sequence, T
 
 import numpy as np
 
-from ._errors import CallbackError, DataError, Error, MethodError, ModelFileError, SettingsError
+from ._errors import CallbackError, DataError, Error, FitWarning, MethodError, ModelFileError, SettingsError
 from ._native import (
     Comparison,
     Dataset,
@@ -59,6 +59,7 @@ __all__ = [
     "Error",
     "Evaluation",
     "Fit",
+    "FitWarning",
     "MethodError",
     "MfmcEstimate",
     "ModelClass",

@@ -1,4 +1,4 @@
-"""The exceptions rbms raises. Every one is an :class:`Error`; each
+"""The exceptions rbms raises (and the one warning it gives of a fit). Every one is an :class:`Error`; each
 subclass is also a ``ValueError``, so ``except ValueError`` catches them as
 well. An exception raised in a user's own callback (``predict``, ``act``,
 ``reward``, ``is_terminal``, ``true_step``) comes back as itself, not as
@@ -45,7 +45,15 @@ class MethodError(Error, ValueError):
     diverged."""
 
 
-for _error in (Error, SettingsError, DataError, ModelFileError, CallbackError, MethodError):
+class FitWarning(UserWarning):
+    """A fit that ran but that the data support only in part: ML's fit left
+    a parameter undetermined (changing it at the fitted value changes none
+    of the data's predictions, so the fit never moved it). The fit is
+    returned; its ``report`` says which parameters, and RBMS's search
+    started from there."""
+
+
+for _error in (Error, SettingsError, DataError, ModelFileError, CallbackError, MethodError, FitWarning):
     _error.__module__ = "rbms"
 
 del _error

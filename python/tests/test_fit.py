@@ -4,12 +4,13 @@ numpy mountain-car class against the built-in one it re-implements."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
 
 import rbms
-from conftest import CAR
+from conftest import CAR, PointMass, point_domain, point_task, point_true_step
 from rbms.examples import MountainCarModel
 
 
@@ -333,3 +334,34 @@ def test_fit_methods_keys_are_the_names_given(car, car_data):
     fits = rbms.fit_methods(car, car_data, ["tabular", "ml"])
     assert list(fits) == ["tabular", "ml"]
     assert fits["tabular"].method == "ml-tabular" and fits["ml"].method == "ml"
+
+
+class _LogGain(rbms.ModelClass):
+    """The point mass with its gain searched on a log scale over a hundred
+    decades: almost all of that box is gains too small to change a
+    prediction."""
+
+    name = "log-gain"
+    params = [rbms.Param("gain", 1e-100, 3.0, log=True)]
+
+    def predict(self, theta, states, actions):
+        return PointMass().predict(theta, states, actions)
+
+
+def test_a_parameter_the_data_do_not_determine_is_warned_of_once():
+    """ML's fit from the log box's centre (a gain of 1.7e-50) cannot move:
+    no prediction changes there. The fit is returned, with a FitWarning
+    naming the parameter and its value (once for ML and RBMS, which share
+    the fit), and the report lists it; a fit the data determine warns of
+    nothing."""
+    domain = rbms.Domain.custom(point_task(), _LogGain(), grid=[21, 21], true_step=point_true_step)
+    data = domain.collect(20, seed=1)
+    with pytest.warns(rbms.FitWarning, match=r"does not determine `gain` \(at 1\.7321e-50\)") as caught:
+        fits = rbms.fit_methods(domain, data, ["ml", "rbms"], budget=4)
+    assert len(caught) == 1
+    assert fits["ml"].report["undetermined"] == {"gain": fits["ml"].theta["gain"]}
+    assert fits["rbms"].report["ml_undetermined"] == {"gain": fits["ml"].theta["gain"]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = rbms.fit(point_domain(), data, method="ml")
+    assert "undetermined" not in fit.report

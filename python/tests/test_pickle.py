@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import rbms
-from conftest import CAR, assert_arrays_equal, point_domain
+from conftest import CAR, POINT_HORIZON, PointMass, assert_arrays_equal, point_domain, point_task, point_true_step
 
 
 def _round_trip(obj):
@@ -35,14 +35,13 @@ def test_a_built_in_domain_and_its_data_and_fits_come_back_the_same(car, car_dat
         assert (again.method, again.theta, again.report) == (fit.method, fit.theta, fit.report)
         assert again.trace == fit.trace
         assert domain.evaluate(again, rollouts=5, seed=3).returns.tolist() == car.evaluate(fit, rollouts=5, seed=3).returns.tolist()
-    # One pickle keeps one domain: the data and the fits refer to it.
+    # The unpickled data fit on the unpickled domain as the originals do.
     assert rbms.fit(domain, data, method="ml").theta == fits["ml"].theta
 
 
-def test_steps_and_the_action_count_are_kept_exactly(tmp_path, car):
+def test_steps_are_kept_exactly(tmp_path, car):
     """Steps that do not start at 0 or skip (a log with dropped frames)
-    come back as they were, not renumbered; data that use a few of a
-    domain's actions stay that domain's data."""
+    come back as they were, not renumbered."""
     base = car.collect(3, seed=2).to_arrays()
     n = len(base["rewards"])
     arrays = {k: base[k] for k in ("observations", "rewards", "next_observations", "terminated", "truncated", "episode_ids")}
@@ -63,15 +62,6 @@ def test_steps_and_the_action_count_are_kept_exactly(tmp_path, car):
     back = _round_trip(read)
     assert_arrays_equal(back.to_arrays(), read.to_arrays())
     assert back.to_arrays()["steps"][0] == 10
-    # Data for a 21-action domain that log only its first action.
-    hydro = rbms.Domain("hydro-cart-pole")
-    logged = hydro.collect(2, seed=1).to_arrays()
-    first = np.full(len(logged["rewards"]), hydro.action_values[0])
-    columns = {k: logged[k] for k in ("observations", "rewards", "next_observations", "terminated", "truncated", "episode_ids")}
-    few = rbms.Dataset.from_arrays(actions=first, domain=hydro, **columns)
-    back = _round_trip(few)
-    assert_arrays_equal(back.to_arrays(), few.to_arrays())
-    assert rbms.fit(hydro, back, method="ml").theta == rbms.fit(hydro, few, method="ml").theta
 
 
 def test_a_custom_domain_pickles_with_its_numpy_classes():
@@ -102,12 +92,37 @@ def test_a_domain_whose_class_does_not_pickle_says_so():
         pickle.dumps(domain)
 
 
-def test_a_tabular_fit_of_arrays_is_refused_naming_its_dataset_file(car, car_data):
-    """A tabular model is rebuilt from its dataset file, which arrays do
-    not have: pickling it is refused as saving it is."""
+def test_a_domain_pickles_as_it_was_built_not_as_its_arguments_are_now():
+    """Arguments changed after a domain was made (a settings list, a task's
+    field, a weights array) change nothing of the live domain, and so
+    nothing of the one that unpickles."""
+    actions = [-1.0, 0.0, 1.0]
+    hydro = rbms.Domain("hydro-cart-pole", actions=actions)
+    actions[0] = -0.5
+    assert _round_trip(hydro).action_values == hydro.action_values == [-1.0, 0.0, 1.0]
+    task = point_task()
+    weights = np.array([1.0, 2.0])
+    point = rbms.Domain.custom(task, PointMass(), grid=[41, 41], distance_weights=weights, true_step=point_true_step)
+    task.horizon, weights[1] = 5, 50.0
+    again = _round_trip(point)
+    assert again.horizon == point.horizon == POINT_HORIZON
+    data = point.collect(10, seed=2)
+    fit = rbms.fit(point, data, method="ml")
+    assert rbms.mfmc(again, data, fit).returns.tolist() == rbms.mfmc(point, data, fit).returns.tolist()
+
+
+def test_a_tabular_fit_is_refused_saying_why(tmp_path, car, car_data):
+    """A tabular model is rebuilt from its dataset file, which another
+    process may not see as it was fitted (or, for arrays, at all): pickling
+    one is refused with the reason and what to do instead."""
     tabular = rbms.fit(car, car_data, method="ml-tabular")
-    with pytest.raises(rbms.ModelFileError, match="pickled against its dataset file"):
+    with pytest.raises(rbms.ModelFileError, match="tabular fit cannot be pickled.*pickle the Dataset"):
         pickle.dumps(tabular)
+    path = tmp_path / "car.csv"
+    car_data.to_csv(path, car)
+    from_file = rbms.fit(car, rbms.Dataset.from_csv(path, car), method="ml-tabular")
+    with pytest.raises(rbms.ModelFileError, match="tabular fit cannot be pickled"):
+        pickle.dumps(from_file)
 
 
 def test_a_tampered_pickle_is_checked_like_arrays():

@@ -129,9 +129,20 @@ fn selection() -> impl Strategy<Value = Selection> {
         )
 }
 
+/// Parameters by name at finite fitted values (they lie in a box).
+fn fitted_values() -> impl Strategy<Value = BTreeMap<String, f64>> {
+    prop::collection::btree_map("[a-z]{1,6}", -1e6..1e6f64, 0..3)
+}
+
 fn rbms_report() -> impl Strategy<Value = RbmsReport> {
     (
-        (maybe_number(), maybe_number(), named(), number()),
+        (
+            maybe_number(),
+            maybe_number(),
+            named(),
+            number(),
+            fitted_values(),
+        ),
         (
             prop_oneof![Just(SearchKind::Gradient), Just(SearchKind::Compass)],
             0..5usize,
@@ -171,7 +182,7 @@ fn rbms_report() -> impl Strategy<Value = RbmsReport> {
     )
         .prop_map(
             |(
-                (value, value_ml, ml_parameters, ml_mse),
+                (value, value_ml, ml_parameters, ml_mse, ml_undetermined),
                 (search, restarts, budget, evaluations, failed_evaluations, episodes_p),
                 (mfmc_seed, mfmc, seed, wall_seconds),
                 trace,
@@ -183,6 +194,7 @@ fn rbms_report() -> impl Strategy<Value = RbmsReport> {
                 value_ml,
                 ml_parameters,
                 ml_mse,
+                ml_undetermined,
                 search,
                 restarts,
                 budget,
@@ -238,17 +250,19 @@ fn report() -> impl Strategy<Value = FitReport> {
             number(),
             0..1000usize,
             prop::collection::vec(number(), 0..4),
-            any::<u64>()
+            any::<u64>(),
+            fitted_values(),
         )
-            .prop_map(|(mse, transitions, residual_scales, seed)| FitReport::Ml(
-                MlReport {
+            .prop_map(|(mse, transitions, residual_scales, seed, undetermined)| {
+                FitReport::Ml(MlReport {
                     mse,
                     transitions,
                     residual_scales,
                     starts: 3,
                     seed,
-                }
-            )),
+                    undetermined,
+                })
+            }),
         (0..100usize, maybe_number()).prop_map(|(pairs, secs)| FitReport::Tabular(TabularReport {
             unvisited: Unvisited::Pessimistic,
             visited_pairs: pairs,

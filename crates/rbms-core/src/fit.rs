@@ -94,6 +94,10 @@ pub struct FitStart {
     /// Residual evaluations (the passes of the finite-difference
     /// Jacobians are not counted).
     pub evaluations: usize,
+    /// The parameters (indices) whose change at `theta` changes no
+    /// prediction of the data: their Jacobian column is exactly zero, so
+    /// the data say nothing of them there and the fit never moved them.
+    pub undetermined: Vec<usize>,
 }
 
 /// The best start's parameters and the residual they leave.
@@ -105,6 +109,9 @@ pub struct FitResult {
     pub mse: f64,
     /// The per-dimension scales the residuals were divided by.
     pub scales: Vec<f64>,
+    /// The parameters the data do not determine at `theta` (see
+    /// [`FitStart::undetermined`]), on all the data.
+    pub undetermined: Vec<usize>,
     /// Transitions the refined fit used (all of the dataset).
     pub transitions: usize,
     /// Every start as run on the screening subset (all the data when it is
@@ -231,6 +238,7 @@ impl MlFit {
         Ok(FitResult {
             theta: refined.theta,
             mse: refined.mse,
+            undetermined: refined.undetermined,
             scales,
             transitions: data.len(),
             starts,
@@ -472,13 +480,18 @@ impl Residuals<'_> {
         let mut growth = 2.0;
         // Marquardt's scale: the largest diagonal of `J^T J` seen so far.
         let mut scale = vec![0.0f64; n];
+        // The parameters with no effect at the current point: the loop
+        // below ends at a point whose `J^T J` it has just formed.
+        let mut undetermined = Vec::new();
         'steps: while let Some((cost, r)) = &current {
             if monitor.should_stop() {
                 return Err(Interrupted);
             }
             let Some((jtj, jtr)) = self.normal_equations(&u, r) else {
+                undetermined.clear();
                 break;
             };
+            undetermined = (0..n).filter(|&j| jtj[j * n + j] == 0.0).collect();
             for (j, s) in scale.iter_mut().enumerate() {
                 *s = s.max(jtj[j * n + j]);
             }
@@ -535,6 +548,7 @@ impl Residuals<'_> {
             theta,
             mse,
             evaluations,
+            undetermined,
         })
     }
 }
@@ -716,6 +730,53 @@ mod tests {
                 "stopped at question {after}: {made} of {whole} predictions"
             );
         }
+    }
+
+    /// [`Quadratic`] with a third parameter its predictions never read.
+    struct Unused(Quadratic);
+
+    impl ModelClass for Unused {
+        fn name(&self) -> &str {
+            "unused"
+        }
+        fn params(&self) -> &[ParamSpec] {
+            self.0.params()
+        }
+        fn predict(&self, t: &[f64], s: &[f64], a: usize, next: &mut [f64]) {
+            self.0.predict(&t[..2], s, a, next)
+        }
+    }
+
+    /// A parameter no prediction depends on is reported undetermined (the
+    /// fit cannot move it), and those the data determine are not.
+    #[test]
+    fn a_parameter_the_data_cannot_see_is_reported_undetermined() {
+        let class = Unused(Quadratic(vec![
+            ParamSpec::new("gain", 0.01, 10.0, true),
+            ParamSpec::new("curv", -1.0, 1.0, false),
+            ParamSpec::new("idle", -1.0, 1.0, false),
+        ]));
+        let mut data = Dataset::new(1, 2);
+        for i in 0..100 {
+            let s = [-1.0 + i as f64 / 50.0];
+            let next = [s[0] + 0.3 * (i % 2) as f64 - 0.15 - 0.2 * s[0] * s[0]];
+            data.push(Transition {
+                episode: 0,
+                step: i as u32,
+                state: &s,
+                action: i % 2,
+                reward: 0.0,
+                next_state: &next,
+                terminated: false,
+                truncated: false,
+            })
+            .unwrap();
+        }
+        let fit = MlFit::default().fit(&class, &data, SILENT).unwrap();
+        assert_eq!(fit.undetermined, [2]);
+        assert!((fit.theta[0] - 0.3).abs() < 1e-6, "{:?}", fit.theta);
+        // The centre start never moved the unused parameter.
+        assert_eq!(fit.theta[2], 0.0);
     }
 
     /// `s' = s + theta`, undefined (NaN) above 7: the fit must return the

@@ -146,16 +146,24 @@ pub struct PyDomain {
     class: Option<Arc<PyModelClass>>,
     policies: Option<Arc<PyPolicyClass>>,
     task: Option<Arc<PyTask>>,
-    /// How it was made, for pickling: `Domain(**kwargs)` or
-    /// `Domain.custom(**kwargs)`, the user's objects as they were given.
-    recipe: (Constructor, Py<PyDict>),
+    /// How to make it again, for pickling.
+    recipe: Recipe,
 }
 
-/// The constructor a domain came from.
-#[derive(Clone, Copy)]
-enum Constructor {
-    Builtin,
-    Custom,
+/// The call that makes a domain again, from what it was built from (not
+/// from the user's arguments, which may have changed since): the
+/// arguments are the user's classes and callables, and otherwise values
+/// the domain parsed.
+enum Recipe {
+    /// `Domain(name, model_class=, policy_class=, thread_safe=,
+    /// **settings)`, with the domain's effective settings.
+    Builtin {
+        model_class: Option<Py<PyAny>>,
+        policy_class: Option<Py<PyAny>>,
+    },
+    /// `Domain.custom(**kwargs)`, the task an `rbms.Task` of the values
+    /// read from the user's.
+    Custom(Py<PyDict>),
 }
 
 impl PyDomain {
@@ -372,6 +380,36 @@ fn task_parts(task: &Bound<'_, PyAny>, space: StateSpace, spec: &GridSpec) -> Py
     })
 }
 
+/// The task of a custom domain as the domain read it: an `rbms.Task` of
+/// the parsed values (the reward range too, so the rebuilt domain need not
+/// compute it again) and the user's callables.
+fn task_as_read<'py>(py: Python<'py>, parts: &TaskParts) -> PyResult<Bound<'py, PyAny>> {
+    let space = &parts.space;
+    let d = space.dim();
+    let periodic: Vec<&String> = space
+        .names
+        .iter()
+        .zip(&space.periodic)
+        .filter(|(_, &p)| p)
+        .map(|(n, _)| n)
+        .collect();
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("state_names", &space.names)?;
+    kwargs.set_item("low", &space.lo)?;
+    kwargs.set_item("high", &space.hi)?;
+    kwargs.set_item("action_values", &parts.action_values)?;
+    kwargs.set_item("horizon", parts.horizon)?;
+    kwargs.set_item("reward", &parts.reward)?;
+    kwargs.set_item("is_terminal", &parts.is_terminal)?;
+    kwargs.set_item(
+        "start_states",
+        PyArray1::from_slice(py, &parts.starts).reshape([parts.starts.len() / d, d])?,
+    )?;
+    kwargs.set_item("reward_range", parts.reward_bounds)?;
+    kwargs.set_item("periodic", periodic)?;
+    py.import("rbms")?.getattr("Task")?.call((), Some(&kwargs))
+}
+
 #[pymethods]
 impl PyDomain {
     /// A built-in domain, optionally with the user's classes (the class
@@ -379,7 +417,6 @@ impl PyDomain {
     #[new]
     #[pyo3(signature = (name, model_class=None, policy_class=None, thread_safe=false, **settings))]
     fn new(
-        py: Python<'_>,
         name: &str,
         model_class: Option<&Bound<'_, PyAny>>,
         policy_class: Option<&Bound<'_, PyAny>>,
@@ -389,15 +426,10 @@ impl PyDomain {
         let built = Registry::builtin()
             .build(name, kwargs_to_map(settings)?)
             .raise_as::<SettingsError>()?;
-        let kwargs = match settings {
-            Some(s) => s.copy()?,
-            None => PyDict::new(py),
+        let recipe = Recipe::Builtin {
+            model_class: model_class.map(|c| c.clone().unbind()),
+            policy_class: policy_class.map(|c| c.clone().unbind()),
         };
-        kwargs.set_item("name", name)?;
-        kwargs.set_item("model_class", model_class)?;
-        kwargs.set_item("policy_class", policy_class)?;
-        kwargs.set_item("thread_safe", thread_safe)?;
-        let recipe = (Constructor::Builtin, kwargs.unbind());
         let guard = Arc::new(Guard::new(thread_safe));
         if model_class.is_none() && policy_class.is_none() {
             return Ok(Self {
@@ -486,16 +518,7 @@ impl PyDomain {
         policy_class: Option<&Bound<'_, PyAny>>,
         thread_safe: bool,
     ) -> PyResult<Self> {
-        let kwargs = PyDict::new(task.py());
-        kwargs.set_item("task", task)?;
-        kwargs.set_item("model_class", model_class)?;
-        kwargs.set_item("grid", grid.clone())?;
-        kwargs.set_item("distance_weights", distance_weights)?;
-        kwargs.set_item("true_step", true_step)?;
-        kwargs.set_item("name", name)?;
-        kwargs.set_item("policy_class", policy_class)?;
-        kwargs.set_item("thread_safe", thread_safe)?;
-        let recipe = (Constructor::Custom, kwargs.unbind());
+        let py = task.py();
         let space = state_space(task)?;
         if grid.len() != space.dim() {
             return Err(SettingsError::new_err(format!(
@@ -519,6 +542,14 @@ impl PyDomain {
         let spec = GridSpec::new(axes, space.lo.clone());
         let guard = Arc::new(Guard::new(thread_safe));
         let parts = task_parts(task, space, &spec)?;
+        let recipe = PyDict::new(py);
+        recipe.set_item("task", task_as_read(py, &parts)?)?;
+        recipe.set_item("model_class", model_class)?;
+        recipe.set_item("grid", grid.clone())?;
+        recipe.set_item("true_step", true_step)?;
+        recipe.set_item("name", name)?;
+        recipe.set_item("policy_class", policy_class)?;
+        recipe.set_item("thread_safe", thread_safe)?;
         let task = Arc::new(PyTask::new(parts, guard.clone()));
         let class = Arc::new(PyModelClass::new(
             model_class,
@@ -537,6 +568,7 @@ impl PyDomain {
                         task.state_dim()
                     )));
                 }
+                recipe.set_item("distance_weights", weights.clone())?;
                 DistanceSpec {
                     weights,
                     action: ActionTerm::Exact,
@@ -570,22 +602,33 @@ impl PyDomain {
             class: Some(class),
             policies,
             task: Some(task),
-            recipe,
+            recipe: Recipe::Custom(recipe.unbind()),
         })
     }
 
-    /// Pickling: the constructor called and its arguments, so the user's
-    /// classes (and task and ``true_step``) must pickle too; unpickling
+    /// Pickling: the constructor call that makes the domain again, from
+    /// the values it was built from and the user's classes (and task
+    /// callables and ``true_step``), which must pickle too; unpickling
     /// builds the domain afresh.
-    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py, (bool, Py<PyDict>)>> {
-        let (constructor, kwargs) = &self.recipe;
-        Ok((
-            rebuilder(py, "_domain_from_recipe")?,
-            (
-                matches!(constructor, Constructor::Custom),
-                kwargs.clone_ref(py),
-            ),
-        ))
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<Reduced<'py, (bool, Bound<'py, PyDict>)>> {
+        let (custom, kwargs) = match &self.recipe {
+            Recipe::Builtin {
+                model_class,
+                policy_class,
+            } => {
+                let kwargs = to_py(py, &self.built.settings)?.downcast_into::<PyDict>()?;
+                kwargs.set_item("name", &self.built.name)?;
+                kwargs.set_item("model_class", model_class)?;
+                kwargs.set_item("policy_class", policy_class)?;
+                kwargs.set_item("thread_safe", self.guard.thread_safe())?;
+                (false, kwargs)
+            }
+            Recipe::Custom(kwargs) => (true, kwargs.bind(py).clone()),
+        };
+        Ok((rebuilder(py, "_domain_from_recipe")?, (custom, kwargs)))
     }
 
     /// The registered name (or the custom domain's).

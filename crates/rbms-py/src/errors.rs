@@ -1,6 +1,7 @@
 //! The exceptions the extension raises: `rbms.Error`'s subclasses, defined
 //! in Python (`python/rbms/_errors.py`, each also a `ValueError`), the
-//! core's typed errors as them, and the warning of a deprecated use.
+//! core's typed errors as them, and the warnings (a deprecated use, a fit
+//! the data support only in part).
 
 use std::ffi::CString;
 
@@ -16,6 +17,7 @@ pyo3::import_exception!(rbms._errors, DataError);
 pyo3::import_exception!(rbms._errors, ModelFileError);
 pyo3::import_exception!(rbms._errors, CallbackError);
 pyo3::import_exception!(rbms._errors, MethodError);
+pyo3::import_exception!(rbms._errors, FitWarning);
 
 /// `e`'s message with its whole cause chain on one line (each cause once).
 pub fn message(e: &dyn std::error::Error) -> String {
@@ -66,7 +68,17 @@ pub fn method_error(e: CoreMethodError) -> PyErr {
 /// Warn the caller that what it did is deprecated (`message` says what to
 /// do instead); an error if warnings are errors.
 pub fn deprecated(py: Python<'_>, message: &str) -> PyResult<()> {
+    warn::<PyDeprecationWarning>(py, message)
+}
+
+/// Warn the caller of a fit the data support only in part
+/// (`rbms.FitWarning`); an error if warnings are errors.
+pub fn fit_warning(py: Python<'_>, message: &str) -> PyResult<()> {
+    warn::<FitWarning>(py, message)
+}
+
+fn warn<W: PyTypeInfo>(py: Python<'_>, message: &str) -> PyResult<()> {
     // Without NUL bytes (a message has none) the conversion cannot fail.
     let text = CString::new(message.replace('\0', "")).unwrap_or_default();
-    PyErr::warn(py, &py.get_type::<PyDeprecationWarning>(), &text, 1)
+    PyErr::warn(py, &py.get_type::<W>(), &text, 1)
 }

@@ -23,7 +23,7 @@ use crate::convert::{
 use crate::data::PyDataset;
 use crate::domain::PyDomain;
 use crate::errors::{
-    deprecated, method_error, MethodError, ModelFileError, RaiseAs, SettingsError,
+    deprecated, fit_warning, method_error, MethodError, ModelFileError, RaiseAs, SettingsError,
 };
 
 /// A fitted model of one domain: the answer of :func:`fit` or
@@ -173,6 +173,14 @@ fn fit_each(
             .collect::<Result<Vec<Fit>, _>>()
     })?;
     let fitted = fitted.map_err(method_error)?;
+    // Methods that share ML's fit share its warning: given once.
+    let mut warned: Vec<String> = Vec::new();
+    for w in fitted.iter().filter_map(|f| f.report.warning()) {
+        if !warned.contains(&w) {
+            fit_warning(py, &w)?;
+            warned.push(w);
+        }
+    }
     let source = DataSource {
         path: data
             .source
@@ -210,7 +218,7 @@ pub fn _fit_from_model_file(
 ) -> PyResult<PyFit> {
     let file: ModelFile = serde_json::from_str(json)
         .map_err(|e| ModelFileError::new_err(format!("a pickled fit: {e}")))?;
-    PyFit::of_file(py, &file, std::path::Path::new(""), domain)
+    PyFit::of_file(py, &file, std::path::Path::new("<pickled fit>"), domain)
 }
 
 impl PyFit {
@@ -238,15 +246,13 @@ impl PyFit {
         })
     }
 
-    /// The fit as a model file (what :meth:`Fit.save` writes); `doing`
-    /// says what for in the error of a tabular model of arrays, whose
-    /// table is rebuilt from its dataset file.
-    fn model_file(&self, doing: &str) -> PyResult<ModelFile> {
+    /// The fit as a model file (what :meth:`Fit.save` writes).
+    fn model_file(&self) -> PyResult<ModelFile> {
         if matches!(self.fit.model, Model::Tabular(_)) && self.data.path == "<arrays>" {
-            return Err(ModelFileError::new_err(format!(
-                "a tabular model is {doing} against its dataset file: read the data with \
-                 Dataset.from_csv"
-            )));
+            return Err(ModelFileError::new_err(
+                "a tabular model is saved against its dataset file: read the data with \
+                 Dataset.from_csv",
+            ));
         }
         ModelFile::of_fit(
             &self.domain.get().built,
@@ -308,14 +314,23 @@ impl PyFit {
     /// model is rebuilt from its dataset file when loaded, so its data must
     /// come from :meth:`Dataset.from_csv`.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {
-        let file = self.model_file("saved")?;
+        let file = self.model_file()?;
         py.allow_threads(|| file.write(&path).raise_as::<ModelFileError>())
     }
 
     /// Pickling: the model file :meth:`save` would write, and the domain;
     /// unpickling checks it against the domain as :func:`load_fit` does.
+    /// A tabular model is refused: its table is rebuilt from its dataset
+    /// file, which the unpickling process may not see as it was fitted.
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py, (String, Py<PyDomain>)>> {
-        let json = serde_json::to_string(&self.model_file("pickled")?)
+        if matches!(self.fit.model, Model::Tabular(_)) {
+            return Err(ModelFileError::new_err(
+                "a tabular fit cannot be pickled: its table is rebuilt from its dataset file, \
+                 which another process may not see as it was fitted; pickle the Dataset and fit \
+                 it where it is needed",
+            ));
+        }
+        let json = serde_json::to_string(&self.model_file()?)
             .map_err(|e| PyRuntimeError::new_err(format!("internal error in rbms: {e}")))?;
         Ok((
             rebuilder(py, "_fit_from_model_file")?,

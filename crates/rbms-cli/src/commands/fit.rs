@@ -80,6 +80,14 @@ pub fn run(registry: &Registry, a: FitArgs) -> Result<()> {
         }
         fits
     };
+    // Methods that share ML's fit share its warning: said once.
+    let mut warned: Vec<String> = Vec::new();
+    for w in fits.iter().filter_map(|(fit, _)| fit.report.warning()) {
+        if !warned.contains(&w) {
+            eprintln!("warning: {w}");
+            warned.push(w);
+        }
+    }
     let mut outputs = Vec::with_capacity(fits.len());
     for ((fit, source), out) in fits.into_iter().zip(&outs) {
         // `--json` output is the same on every run: no wall times.

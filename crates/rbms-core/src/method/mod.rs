@@ -347,12 +347,18 @@ fn ml_fit(
     monitor: &dyn Monitor,
 ) -> Result<(Vec<f64>, MlReport), MethodError> {
     let fit = settings.fit(seed).fit_in(space, class, data, monitor)?;
+    let params = class.params();
     let report = MlReport {
         mse: fit.mse,
         transitions: fit.transitions,
         residual_scales: fit.scales.clone(),
         starts: settings.starts,
         seed,
+        undetermined: fit
+            .undetermined
+            .iter()
+            .map(|&j| (params[j].name.clone(), fit.theta[j]))
+            .collect(),
     };
     Ok((fit.theta, report))
 }

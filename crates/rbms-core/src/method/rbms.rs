@@ -158,6 +158,7 @@ fn report(
         value_ml: ml.value(),
         ml_parameters: named(domain.model_class(), start),
         ml_mse: ml_report.mse,
+        ml_undetermined: ml_report.undetermined.clone(),
         search: rbms.search_for(req.policies.is_some()),
         restarts: rbms.restarts,
         budget: rbms.budget,

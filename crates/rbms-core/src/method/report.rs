@@ -1,6 +1,8 @@
 //! What a fit reports, by method: typed, serialisable (a model file's
 //! `fit` section), and stable across runs once timings are dropped.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 use crate::lack_of_fit::LackOfFit;
@@ -27,6 +29,31 @@ pub struct MlReport {
     pub starts: usize,
     /// Seed of the random starts.
     pub seed: u64,
+    /// The parameters the data do not determine, by name, at their
+    /// fitted values: changing one there changes none of the data's
+    /// predictions, so the fit never moved it (a box far wider than the
+    /// data can tell, or a parameter of an action never logged). Left out
+    /// when empty.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub undetermined: BTreeMap<String, f64>,
+}
+
+/// What to warn of when ML's fit leaves some parameters `undetermined`
+/// (by name, at their fitted values), else `None`.
+fn undetermined_warning(undetermined: &BTreeMap<String, f64>) -> Option<String> {
+    if undetermined.is_empty() {
+        return None;
+    }
+    let at: Vec<String> = undetermined
+        .iter()
+        .map(|(name, value)| format!("`{name}` (at {value:.4e})"))
+        .collect();
+    Some(format!(
+        "ML's fit does not determine {}: changing it there changes none of the data's \
+         predictions, so the fit never moved it; narrow its box (a log-scale box over many \
+         decades is flat almost everywhere), or log data where it matters",
+        at.join(", ")
+    ))
 }
 
 /// One evaluated point of an RBMS search, with its parameters by name.
@@ -59,6 +86,10 @@ pub struct RbmsReport {
     /// Its residual.
     #[serde(with = "crate::float_encoding")]
     pub ml_mse: f64,
+    /// The parameters ML's fit leaves undetermined (see
+    /// [`MlReport::undetermined`]); left out when empty.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub ml_undetermined: BTreeMap<String, f64>,
     /// The search strategy.
     pub search: SearchKind,
     /// Random restarts.
@@ -261,6 +292,16 @@ pub enum FitReport {
 }
 
 impl FitReport {
+    /// A warning the fit's numbers call for (ML's fit, alone or as RBMS's
+    /// start, left parameters undetermined), else `None`.
+    pub fn warning(&self) -> Option<String> {
+        match self {
+            FitReport::Ml(r) => undetermined_warning(&r.undetermined),
+            FitReport::Rbms(r) => undetermined_warning(&r.ml_undetermined),
+            FitReport::Tabular(_) | FitReport::TrueModel => None,
+        }
+    }
+
     /// Drop wall times, so that output is the same on every run.
     pub fn without_timings(mut self) -> Self {
         match &mut self {
