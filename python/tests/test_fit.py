@@ -244,6 +244,30 @@ def test_tabular_fit_is_saved_against_its_csv(tmp_path, car, car_data):
     np.testing.assert_array_equal(car.evaluate(back, rollouts=5).returns, car.evaluate(fit, rollouts=5).returns)
 
 
+def test_a_tabular_fit_is_not_saved_against_a_file_that_changed(tmp_path, car, car_data, monkeypatch):
+    """The saved file records its dataset's hash, and loading rebuilds the
+    table from the dataset: had the CSV changed since it was read, the
+    file would describe another model. Saving is then refused; a loaded
+    tabular fit keeps the dataset's real path (recorded relative to the
+    model file), so saving it elsewhere, from another directory, still
+    names the right data."""
+    csv = tmp_path / "d.csv"
+    car_data.to_csv(csv, car)
+    fit = rbms.fit(car, rbms.Dataset.from_csv(csv, car), method="tabular")
+    car.collect(5, seed=9).to_csv(csv, car)
+    with pytest.raises(rbms.ModelFileError, match="has changed since it was read"):
+        fit.save(tmp_path / "t.json")
+    models = tmp_path / "models"
+    models.mkdir()
+    car_data.to_csv(models / "d.csv", car)
+    rbms.fit(car, rbms.Dataset.from_csv(models / "d.csv", car), method="tabular").save(models / "t.json")
+    monkeypatch.chdir(tmp_path)
+    loaded = rbms.load_fit("models/t.json", car)
+    loaded.save("again.json")
+    again = rbms.load_fit("again.json", car)
+    np.testing.assert_array_equal(car.evaluate(again, rollouts=5).returns, car.evaluate(loaded, rollouts=5).returns)
+
+
 def test_evaluation_statistics(car):
     """Evaluation reports `rollouts` returns (a float64 array) with mean =
     their mean, stderr = their standard error, mean_steps = the mean

@@ -408,7 +408,7 @@ impl ModelFile {
         }
         match (self.method, &self.fit.report) {
             (Method::MlTabular, FitReport::Tabular(report)) => {
-                let data_path = &dataset_beside(path, &self.data.path);
+                let data_path = &self.dataset_path(path);
                 let hash = file_hash(data_path).map_err(|e| ModelFileError::Rebuild {
                     path: p(),
                     source: Box::new(e),
@@ -443,6 +443,12 @@ impl ModelFile {
                 Ok(Model::Parametric(theta))
             }
         }
+    }
+
+    /// Where the dataset this file records is, for the file read from
+    /// `path` (see [`ModelFile::write`]).
+    pub fn dataset_path(&self, path: &Path) -> PathBuf {
+        dataset_beside(path, &self.data.path)
     }
 
     pub fn read(path: &Path) -> Result<Self, ModelFileError> {

@@ -13,7 +13,7 @@ use rbms_core::task::ACTION_COUNT_RANGE;
 
 use crate::convert::{check_flags, rebuilder, Reduced};
 use crate::domain::PyDomain;
-use crate::errors::{deprecated, DataError, RaiseAs};
+use crate::errors::{deprecated, DataError, ModelFileError, RaiseAs};
 
 /// Logged transitions ``(s, a, r, s', terminated, truncated)`` grouped in
 /// episodes; ``a`` is an index into the domain's action values.
@@ -21,14 +21,57 @@ use crate::errors::{deprecated, DataError, RaiseAs};
 pub struct PyDataset {
     pub data: Arc<Dataset>,
     /// The CSV file it was read from: a tabular fit is saved against it.
-    pub source: Option<PathBuf>,
+    pub source: Option<SourceFile>,
     /// The domain it was collected from or read for, if any: the default
     /// of `to_csv`.
     domain: Option<Py<PyDomain>>,
 }
 
+/// A dataset file as it was when read: a tabular model saved against it
+/// is rebuilt from it, so a file that has changed since must not be named.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SourceFile {
+    pub path: PathBuf,
+    /// Its length and modification time (nanoseconds since the epoch)
+    /// when read.
+    stamp: (u64, u128),
+}
+
+impl SourceFile {
+    /// `path` as it is now.
+    pub fn now(path: PathBuf) -> PyResult<Self> {
+        let stamp = Self::stamp_of(&path)
+            .map_err(|e| DataError::new_err(format!("{}: {e}", path.display())))?;
+        Ok(Self { path, stamp })
+    }
+
+    fn stamp_of(path: &std::path::Path) -> std::io::Result<(u64, u128)> {
+        let meta = std::fs::metadata(path)?;
+        let modified = meta.modified()?;
+        let since = modified.duration_since(std::time::UNIX_EPOCH);
+        Ok((meta.len(), since.map_or(0, |d| d.as_nanos())))
+    }
+
+    /// Whether the file is still as it was (an error if it changed or is
+    /// gone), for a model that will be rebuilt from it.
+    pub fn unchanged(&self) -> PyResult<()> {
+        match Self::stamp_of(&self.path) {
+            Ok(stamp) if stamp == self.stamp => Ok(()),
+            Ok(_) => Err(ModelFileError::new_err(format!(
+                "{} has changed since it was read, so a tabular model rebuilt from it would \
+                 not be this one: read it again with Dataset.from_csv and fit again",
+                self.path.display()
+            ))),
+            Err(e) => Err(ModelFileError::new_err(format!(
+                "{}: {e} (a tabular model is rebuilt from its dataset file)",
+                self.path.display()
+            ))),
+        }
+    }
+}
+
 impl PyDataset {
-    pub fn new(data: Dataset, source: Option<PathBuf>, domain: Option<Py<PyDomain>>) -> Self {
+    pub fn new(data: Dataset, source: Option<SourceFile>, domain: Option<Py<PyDomain>>) -> Self {
         Self {
             data: Arc::new(data),
             source,
@@ -520,10 +563,12 @@ impl PyDataset {
     #[staticmethod]
     fn from_csv(py: Python<'_>, path: PathBuf, domain: Bound<'_, PyDomain>) -> PyResult<Self> {
         let task = domain.get().domain().task();
+        // Stamped before reading: a change during the read shows later.
+        let source = SourceFile::now(path)?;
         let data = py
-            .allow_threads(|| rbms_io::dataset_file::read(&path, task))
+            .allow_threads(|| rbms_io::dataset_file::read(&source.path, task))
             .raise_as::<DataError>()?;
-        Ok(Self::new(data, Some(path), Some(domain.unbind())))
+        Ok(Self::new(data, Some(source), Some(domain.unbind())))
     }
 
     /// Write the command line's CSV format to ``path``, with the column
@@ -595,7 +640,11 @@ impl PyDataset {
     fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py, (Bound<'py, PyDict>,)>> {
         let state = self.to_arrays(py)?;
         state.set_item("action_count", self.data.action_count())?;
-        state.set_item("source", self.source.clone())?;
+        let source = self
+            .source
+            .as_ref()
+            .map(|s| (&s.path, s.stamp.0, s.stamp.1));
+        state.set_item("source", source)?;
         state.set_item("domain", self.domain.as_ref().map(|d| d.clone_ref(py)))?;
         Ok((rebuilder(py, "_dataset_from_state")?, (state,)))
     }
@@ -648,7 +697,11 @@ pub fn _dataset_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyDataset> {
         action_count: Some(get("action_count")?.extract()?),
     };
     let mut data = PyDataset::from_columns(columns, None, "pickle")?;
-    data.source = get("source")?.extract()?;
+    let source: Option<(PathBuf, u64, u128)> = get("source")?.extract()?;
+    data.source = source.map(|(path, len, modified)| SourceFile {
+        path,
+        stamp: (len, modified),
+    });
     data.domain = get("domain")?.extract()?;
     Ok(data)
 }

@@ -20,7 +20,7 @@ use crate::convert::{
     finite, given, integer, integer_or_none, kwargs_to_map, rebuilder, to_py, wide_int,
     wide_int_or_none, Reduced,
 };
-use crate::data::PyDataset;
+use crate::data::{PyDataset, SourceFile};
 use crate::domain::PyDomain;
 use crate::errors::{
     deprecated, fit_warning, method_error, MethodError, ModelFileError, RaiseAs, SettingsError,
@@ -34,6 +34,9 @@ pub struct PyFit {
     fit: Fit,
     domain: Py<PyDomain>,
     data: DataSource,
+    /// The dataset file as it was when read, which a tabular model is
+    /// saved against (`None` for data not read from a file).
+    source: Option<SourceFile>,
 }
 
 /// The model a call should plan: a `Fit` of this domain, or `"true"`.
@@ -181,18 +184,19 @@ fn fit_each(
             warned.push(w);
         }
     }
-    let source = DataSource {
+    let described = DataSource {
         path: data
             .source
             .as_ref()
-            .map_or_else(|| "<arrays>".into(), |p| p.display().to_string()),
+            .map_or_else(|| "<arrays>".into(), |s| s.path.display().to_string()),
         transitions: set.len(),
         episodes: set.episode_count(),
     };
     Ok(fitted
         .into_iter()
         .map(|fit| PyFit {
-            data: source.clone(),
+            data: described.clone(),
+            source: data.source.clone(),
             fit,
             domain: domain.clone().unbind(),
         })
@@ -235,24 +239,43 @@ impl PyFit {
             .guard
             .run(py, || file.model(path, &Registry::builtin(), &d.built))?
             .raise_as::<ModelFileError>()?;
+        let mut data = file.data.clone();
+        // A tabular model was just rebuilt from its dataset, named relative
+        // to the model file: kept by the path it was found at, as it is now.
+        let source = match model {
+            Model::Tabular(_) => {
+                let found = file.dataset_path(path);
+                data.path = found.display().to_string();
+                Some(SourceFile::now(found)?)
+            }
+            _ => None,
+        };
         Ok(PyFit {
             fit: Fit {
                 method: file.method,
                 model,
                 report: file.fit.report.clone(),
             },
-            data: file.data.clone(),
+            data,
+            source,
             domain: domain.unbind(),
         })
     }
 
     /// The fit as a model file (what :meth:`Fit.save` writes).
     fn model_file(&self) -> PyResult<ModelFile> {
-        if matches!(self.fit.model, Model::Tabular(_)) && self.data.path == "<arrays>" {
-            return Err(ModelFileError::new_err(
-                "a tabular model is saved against its dataset file: read the data with \
-                 Dataset.from_csv",
-            ));
+        if matches!(self.fit.model, Model::Tabular(_)) {
+            // The file records the dataset's hash as it is now, which must
+            // be the data the table was counted from.
+            self.source
+                .as_ref()
+                .ok_or_else(|| {
+                    ModelFileError::new_err(
+                        "a tabular model is saved against its dataset file: read the data \
+                         with Dataset.from_csv",
+                    )
+                })?
+                .unchanged()?;
         }
         ModelFile::of_fit(
             &self.domain.get().built,
