@@ -312,3 +312,44 @@ impl FitReport {
         self
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ML's report warns of exactly the parameters its fit left
+    /// undetermined, by name and value, in name order; a determined fit,
+    /// and a method that fits no parameters, warn of nothing. (RBMS's
+    /// report, which carries its start's, is held end to end in
+    /// `python/tests/test_fit.py`.)
+    #[test]
+    fn a_fit_warns_of_the_parameters_it_left_undetermined() {
+        let ml = |undetermined: &[(&str, f64)]| MlReport {
+            mse: 0.5,
+            transitions: 10,
+            residual_scales: vec![1.0],
+            starts: 1,
+            seed: 0,
+            undetermined: undetermined
+                .iter()
+                .map(|&(name, value)| (name.to_string(), value))
+                .collect(),
+        };
+        let warning = FitReport::Ml(ml(&[("gain", 1.7320508e-50)]))
+            .warning()
+            .unwrap();
+        assert!(
+            warning.starts_with("ML's fit does not determine `gain` (at 1.7321e-50):"),
+            "{warning}"
+        );
+        assert_eq!(FitReport::Ml(ml(&[])).warning(), None);
+        assert_eq!(FitReport::TrueModel.warning(), None);
+        let two = FitReport::Ml(ml(&[("b", 2.0), ("a", 1.0)]))
+            .warning()
+            .unwrap();
+        assert!(
+            two.contains("`a` (at 1.0000e0), `b` (at 2.0000e0)"),
+            "{two}"
+        );
+    }
+}
