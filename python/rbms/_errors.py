@@ -1,4 +1,4 @@
-"""The exceptions rbms raises (and the one warning it gives of a fit). Every one is an :class:`Error`; each
+"""The exceptions rbms raises, and :class:`FitWarning`. Every one is an :class:`Error`; each
 subclass is also a ``ValueError``, so ``except ValueError`` catches them as
 well. An exception raised in a user's own callback (``predict``, ``act``,
 ``reward``, ``is_terminal``, ``true_step``) comes back as itself, not as
@@ -50,7 +50,8 @@ class FitWarning(UserWarning):
     a parameter undetermined (changing it at the fitted value changes none
     of the data's predictions, so the fit never moved it). The fit is
     returned; its ``report`` says which parameters, and RBMS's search
-    started from there."""
+    started from there. A warning, not an :class:`Error`: where warnings
+    are errors (``-W error``), the fit raises it and returns nothing."""
 
 
 for _error in (Error, SettingsError, DataError, ModelFileError, CallbackError, MethodError, FitWarning):

@@ -255,7 +255,7 @@ def test_a_tabular_fit_is_not_saved_against_a_file_that_changed(tmp_path, car, c
     car_data.to_csv(csv, car)
     fit = rbms.fit(car, rbms.Dataset.from_csv(csv, car), method="tabular")
     car.collect(5, seed=9).to_csv(csv, car)
-    with pytest.raises(rbms.ModelFileError, match="has changed since it was read"):
+    with pytest.raises(rbms.ModelFileError, match="written to since it was read"):
         fit.save(tmp_path / "t.json")
     models = tmp_path / "models"
     models.mkdir()
@@ -266,6 +266,13 @@ def test_a_tabular_fit_is_not_saved_against_a_file_that_changed(tmp_path, car, c
     loaded.save("again.json")
     again = rbms.load_fit("again.json", car)
     np.testing.assert_array_equal(car.evaluate(again, rollouts=5).returns, car.evaluate(loaded, rollouts=5).returns)
+    # Read by a relative path, then saved from another directory: the
+    # dataset is still found.
+    relative = rbms.fit(car, rbms.Dataset.from_csv("models/d.csv", car), method="tabular")
+    monkeypatch.chdir(models)
+    relative.save("from-inside.json")
+    inside = rbms.load_fit("from-inside.json", car)
+    np.testing.assert_array_equal(car.evaluate(inside, rollouts=5).returns, car.evaluate(loaded, rollouts=5).returns)
 
 
 def test_evaluation_statistics(car):

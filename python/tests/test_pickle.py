@@ -5,6 +5,7 @@ again on the way in as a file would be."""
 
 from __future__ import annotations
 
+import copy
 import multiprocessing
 import pickle
 from concurrent.futures import ProcessPoolExecutor
@@ -123,6 +124,13 @@ def test_a_tabular_fit_is_refused_saying_why(tmp_path, car, car_data):
     from_file = rbms.fit(car, rbms.Dataset.from_csv(path, car), method="ml-tabular")
     with pytest.raises(rbms.ModelFileError, match="tabular fit cannot be pickled"):
         pickle.dumps(from_file)
+    # A copy in this process needs no file: it copies, and plans the same.
+    for fit in (tabular, from_file):
+        shallow = copy.copy(fit)
+        domain, deep = copy.deepcopy((car, fit))
+        want = car.evaluate(fit, rollouts=3).returns.tolist()
+        assert car.evaluate(shallow, rollouts=3).returns.tolist() == want
+        assert domain.evaluate(deep, rollouts=3).returns.tolist() == want
 
 
 def test_a_tampered_pickle_is_checked_like_arrays():

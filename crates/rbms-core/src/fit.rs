@@ -94,9 +94,10 @@ pub struct FitStart {
     /// Residual evaluations (the passes of the finite-difference
     /// Jacobians are not counted).
     pub evaluations: usize,
-    /// The parameters (indices) whose change at `theta` changes no
-    /// prediction of the data: their Jacobian column is exactly zero, so
-    /// the data say nothing of them there and the fit never moved them.
+    /// The parameters (indices) whose Jacobian column in the solver's
+    /// coordinate is exactly zero at `theta`: the fit could not move them
+    /// there (no prediction changed, or `theta` is at the box's edge,
+    /// where the coordinate's map is flat).
     pub undetermined: Vec<usize>,
 }
 
@@ -109,8 +110,10 @@ pub struct FitResult {
     pub mse: f64,
     /// The per-dimension scales the residuals were divided by.
     pub scales: Vec<f64>,
-    /// The parameters the data do not determine at `theta` (see
-    /// [`FitStart::undetermined`]), on all the data.
+    /// The parameters the data do not determine at `theta`: moving one
+    /// there (by a millionth of its box, inward) changes none of the
+    /// data's predictions. Those of [`FitStart::undetermined`] that are
+    /// not merely at the box's edge.
     pub undetermined: Vec<usize>,
     /// Transitions the refined fit used (all of the dataset).
     pub transitions: usize,
@@ -236,9 +239,9 @@ impl MlFit {
             return Err(FitError::Diverged);
         }
         Ok(FitResult {
+            undetermined: problem.without_effect(&refined.theta, &refined.undetermined),
             theta: refined.theta,
             mse: refined.mse,
-            undetermined: refined.undetermined,
             scales,
             transitions: data.len(),
             starts,
@@ -368,6 +371,37 @@ impl Residuals<'_> {
             .enumerate()
             .all(|(b, chunk)| self.block_at(theta, b, &scales, chunk));
         ok.then_some(r)
+    }
+
+    /// Of the `candidates` (parameters whose Jacobian column in `u` is
+    /// zero at `theta`), those that still change no prediction when moved
+    /// by [`JACOBIAN_STEP`] of their box's unit coordinate, inward: at the
+    /// box's edge the sine map's derivative vanishes, so a zero column
+    /// there says nothing of the data. A move that makes a prediction
+    /// non-finite is an effect.
+    fn without_effect(&self, theta: &[f64], candidates: &[usize]) -> Vec<usize> {
+        if candidates.is_empty() {
+            return Vec::new();
+        }
+        let Some(center) = self.at(theta) else {
+            return Vec::new();
+        };
+        let specs = self.class.params();
+        candidates
+            .iter()
+            .copied()
+            .filter(|&j| {
+                let unit = specs[j].to_unit(theta[j]);
+                let moved = if unit + JACOBIAN_STEP <= 1.0 {
+                    unit + JACOBIAN_STEP
+                } else {
+                    unit - JACOBIAN_STEP
+                };
+                let mut probe = theta.to_vec();
+                probe[j] = specs[j].from_unit(moved);
+                self.at(&probe).is_some_and(|r| r == center)
+            })
+            .collect()
     }
 
     /// `J^T J` (row-major, n x n) and `J^T r` at `u`, where `r` are the
@@ -613,30 +647,41 @@ mod tests {
         }
     }
 
-    #[test]
-    fn recovers_the_parameters_of_a_well_specified_class() {
-        let class = Quadratic(vec![
-            ParamSpec::new("gain", 0.01, 10.0, true),
-            ParamSpec::new("curv", -1.0, 1.0, false),
-        ]);
-        let truth = [0.3, -0.2];
+    /// One episode of `points` transitions from states evenly spaced over
+    /// `[-1, 1)`, actions alternating 0, 1, next states `next(s, a)`.
+    fn line_data(points: usize, next: impl Fn(f64, usize) -> f64) -> Dataset {
         let mut data = Dataset::new(1, 2);
-        let mut next = [0.0];
-        for i in 0..200 {
-            let s = [-1.0 + i as f64 / 100.0];
-            class.predict(&truth, &s, i % 2, &mut next);
+        for i in 0..points {
+            let s = [-1.0 + 2.0 * i as f64 / points as f64];
             data.push(Transition {
                 episode: 0,
                 step: i as u32,
                 state: &s,
                 action: i % 2,
                 reward: 0.0,
-                next_state: &next,
+                next_state: &[next(s[0], i % 2)],
                 terminated: false,
                 truncated: false,
             })
             .unwrap();
         }
+        data
+    }
+
+    /// `class`'s prediction at `theta` from the one-dimensional state `s`.
+    fn predicted(class: &dyn ModelClass, theta: &[f64], s: f64, a: usize) -> f64 {
+        let mut next = [0.0];
+        class.predict(theta, &[s], a, &mut next);
+        next[0]
+    }
+
+    #[test]
+    fn recovers_the_parameters_of_a_well_specified_class() {
+        let class = Quadratic(vec![
+            ParamSpec::new("gain", 0.01, 10.0, true),
+            ParamSpec::new("curv", -1.0, 1.0, false),
+        ]);
+        let data = line_data(200, |s, a| predicted(&class, &[0.3, -0.2], s, a));
         let fit = MlFit::default().fit(&class, &data, SILENT).unwrap();
         assert!(
             (fit.theta[0] - 0.3).abs() < 1e-6 && (fit.theta[1] + 0.2).abs() < 1e-6,
@@ -694,22 +739,7 @@ mod tests {
             ]),
             Default::default(),
         );
-        let mut data = Dataset::new(1, 2);
-        for i in 0..200 {
-            let s = [-1.0 + i as f64 / 100.0];
-            let next = [s[0] + 0.3 * (i % 2) as f64 + 0.1 * s[0].powi(3)];
-            data.push(Transition {
-                episode: 0,
-                step: i as u32,
-                state: &s,
-                action: i % 2,
-                reward: 0.0,
-                next_state: &next,
-                terminated: false,
-                truncated: false,
-            })
-            .unwrap();
-        }
+        let data = line_data(200, |s, a| s + 0.3 * a as f64 + 0.1 * s.powi(3));
         let fit = MlFit {
             starts: 1,
             ..MlFit::default()
@@ -756,27 +786,35 @@ mod tests {
             ParamSpec::new("curv", -1.0, 1.0, false),
             ParamSpec::new("idle", -1.0, 1.0, false),
         ]));
-        let mut data = Dataset::new(1, 2);
-        for i in 0..100 {
-            let s = [-1.0 + i as f64 / 50.0];
-            let next = [s[0] + 0.3 * (i % 2) as f64 - 0.15 - 0.2 * s[0] * s[0]];
-            data.push(Transition {
-                episode: 0,
-                step: i as u32,
-                state: &s,
-                action: i % 2,
-                reward: 0.0,
-                next_state: &next,
-                terminated: false,
-                truncated: false,
-            })
-            .unwrap();
-        }
+        let data = line_data(100, |s, a| s + 0.3 * a as f64 - 0.15 - 0.2 * s * s);
         let fit = MlFit::default().fit(&class, &data, SILENT).unwrap();
         assert_eq!(fit.undetermined, [2]);
         assert!((fit.theta[0] - 0.3).abs() < 1e-6, "{:?}", fit.theta);
         // The centre start never moved the unused parameter.
         assert_eq!(fit.theta[2], 0.0);
+    }
+
+    /// A parameter the data push against its box's edge is determined:
+    /// the solver's coordinate is flat there (its Jacobian column is zero),
+    /// but moving it inward changes the predictions, and the fit does not
+    /// call it undetermined.
+    #[test]
+    fn a_parameter_at_its_box_edge_is_not_reported_undetermined() {
+        let class = Quadratic(vec![
+            ParamSpec::new("gain", 0.5, 10.0, false),
+            ParamSpec::new("curv", -1.0, 1.0, false),
+        ]);
+        // The truth's gain, 0.3, lies below the box.
+        let data = line_data(200, |s, a| predicted(&class, &[0.3, -0.2], s, a));
+        // Screened on a subset, the best start ends on the edge itself,
+        // and its refinement starts there, where the coordinate is flat.
+        let fit = MlFit {
+            screening_transitions: 50,
+            ..MlFit::default()
+        };
+        let fit = fit.fit(&class, &data, SILENT).unwrap();
+        assert_eq!(fit.theta[0], 0.5, "{:?}", fit.theta);
+        assert!(fit.undetermined.is_empty(), "{:?}", fit.undetermined);
     }
 
     /// `s' = s + theta`, undefined (NaN) above 7: the fit must return the

@@ -31,7 +31,11 @@ pub struct PyDataset {
 /// is rebuilt from it, so a file that has changed since must not be named.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SourceFile {
+    /// The path as given (what reports show).
     pub path: PathBuf,
+    /// The same file from the root, so a later change of working
+    /// directory does not lose it.
+    pub absolute: PathBuf,
     /// Its length and modification time (nanoseconds since the epoch)
     /// when read.
     stamp: (u64, u128),
@@ -40,9 +44,14 @@ pub struct SourceFile {
 impl SourceFile {
     /// `path` as it is now.
     pub fn now(path: PathBuf) -> PyResult<Self> {
-        let stamp = Self::stamp_of(&path)
-            .map_err(|e| DataError::new_err(format!("{}: {e}", path.display())))?;
-        Ok(Self { path, stamp })
+        let error = |e: std::io::Error| DataError::new_err(format!("{}: {e}", path.display()));
+        let absolute = std::fs::canonicalize(&path).map_err(error)?;
+        let stamp = Self::stamp_of(&absolute).map_err(error)?;
+        Ok(Self {
+            path,
+            absolute,
+            stamp,
+        })
     }
 
     fn stamp_of(path: &std::path::Path) -> std::io::Result<(u64, u128)> {
@@ -55,16 +64,17 @@ impl SourceFile {
     /// Whether the file is still as it was (an error if it changed or is
     /// gone), for a model that will be rebuilt from it.
     pub fn unchanged(&self) -> PyResult<()> {
-        match Self::stamp_of(&self.path) {
+        match Self::stamp_of(&self.absolute) {
             Ok(stamp) if stamp == self.stamp => Ok(()),
             Ok(_) => Err(ModelFileError::new_err(format!(
-                "{} has changed since it was read, so a tabular model rebuilt from it would \
-                 not be this one: read it again with Dataset.from_csv and fit again",
-                self.path.display()
+                "{} was written to since it was read (its size or modification time differ), \
+                 so a tabular model rebuilt from it might not be this one: read it again with \
+                 Dataset.from_csv and fit again",
+                self.absolute.display()
             ))),
             Err(e) => Err(ModelFileError::new_err(format!(
                 "{}: {e} (a tabular model is rebuilt from its dataset file)",
-                self.path.display()
+                self.absolute.display()
             ))),
         }
     }
@@ -643,7 +653,7 @@ impl PyDataset {
         let source = self
             .source
             .as_ref()
-            .map(|s| (&s.path, s.stamp.0, s.stamp.1));
+            .map(|s| (&s.path, &s.absolute, s.stamp.0, s.stamp.1));
         state.set_item("source", source)?;
         state.set_item("domain", self.domain.as_ref().map(|d| d.clone_ref(py)))?;
         Ok((rebuilder(py, "_dataset_from_state")?, (state,)))
@@ -697,9 +707,10 @@ pub fn _dataset_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyDataset> {
         action_count: Some(get("action_count")?.extract()?),
     };
     let mut data = PyDataset::from_columns(columns, None, "pickle")?;
-    let source: Option<(PathBuf, u64, u128)> = get("source")?.extract()?;
-    data.source = source.map(|(path, len, modified)| SourceFile {
+    let source: Option<(PathBuf, PathBuf, u64, u128)> = get("source")?.extract()?;
+    data.source = source.map(|(path, absolute, len, modified)| SourceFile {
         path,
+        absolute,
         stamp: (len, modified),
     });
     data.domain = get("domain")?.extract()?;

@@ -244,9 +244,9 @@ impl PyFit {
         // to the model file: kept by the path it was found at, as it is now.
         let source = match model {
             Model::Tabular(_) => {
-                let found = file.dataset_path(path);
-                data.path = found.display().to_string();
-                Some(SourceFile::now(found)?)
+                let found = SourceFile::now(file.dataset_path(path))?;
+                data.path = found.path.display().to_string();
+                Some(found)
             }
             _ => None,
         };
@@ -262,26 +262,36 @@ impl PyFit {
         })
     }
 
+    /// This fit of `domain` (the same one, or a copy of it).
+    fn with_domain(&self, domain: Py<PyDomain>) -> Self {
+        PyFit {
+            fit: self.fit.clone(),
+            domain,
+            data: self.data.clone(),
+            source: self.source.clone(),
+        }
+    }
+
     /// The fit as a model file (what :meth:`Fit.save` writes).
     fn model_file(&self) -> PyResult<ModelFile> {
+        let mut data = self.data.clone();
         if matches!(self.fit.model, Model::Tabular(_)) {
             // The file records the dataset's hash as it is now, which must
-            // be the data the table was counted from.
-            self.source
-                .as_ref()
-                .ok_or_else(|| {
-                    ModelFileError::new_err(
-                        "a tabular model is saved against its dataset file: read the data \
-                         with Dataset.from_csv",
-                    )
-                })?
-                .unchanged()?;
+            // be the data the table was counted from, and where it is.
+            let source = self.source.as_ref().ok_or_else(|| {
+                ModelFileError::new_err(
+                    "a tabular model is saved against its dataset file: read the data with \
+                     Dataset.from_csv",
+                )
+            })?;
+            source.unchanged()?;
+            data.path = source.absolute.display().to_string();
         }
         ModelFile::of_fit(
             &self.domain.get().built,
             &self.fit,
             self.fit.report.clone(),
-            self.data.clone(),
+            data,
         )
         .raise_as::<ModelFileError>()
     }
@@ -359,6 +369,22 @@ impl PyFit {
             rebuilder(py, "_fit_from_model_file")?,
             (json, self.domain.clone_ref(py)),
         ))
+    }
+
+    /// A copy sharing the domain.
+    fn __copy__(&self, py: Python<'_>) -> Self {
+        self.with_domain(self.domain.clone_ref(py))
+    }
+
+    /// A copy whose domain is the deep copy's copy of this one's (made
+    /// once per deep copy, so a domain and its fits stay together). Unlike
+    /// a pickle, it needs no file: a tabular fit copies too.
+    fn __deepcopy__(&self, py: Python<'_>, memo: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let domain = py
+            .import("copy")?
+            .call_method1("deepcopy", (self.domain.clone_ref(py), memo))?
+            .extract()?;
+        Ok(self.with_domain(domain))
     }
 
     fn __repr__(&self) -> String {
