@@ -444,13 +444,17 @@ mod tests {
         }
     }
 
-    /// `x' = 10 x`: finite for a few steps from `x = 1`, then past
-    /// `f64::MAX` (its reward is `x`, so the reward is the first to go when
-    /// `start` is already infinite).
+    /// `x' = growth x` from `start`, counting the episodes it starts. With
+    /// `growth = 10` ([`blowup`]) it is finite for a few steps from `x = 1`,
+    /// then past `f64::MAX` (its reward is `x`, so the reward is the first
+    /// to go when `start` is already infinite).
     struct Blowup {
         space: StateSpace,
         actions: ActionSet,
         start: f64,
+        growth: f64,
+        horizon: usize,
+        started: std::sync::atomic::AtomicUsize,
     }
 
     impl Task for Blowup {
@@ -470,10 +474,12 @@ mod tests {
             false
         }
         fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
+            self.started
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             s[0] = self.start;
         }
         fn horizon(&self) -> usize {
-            400
+            self.horizon
         }
     }
 
@@ -482,7 +488,7 @@ mod tests {
             self
         }
         fn step(&self, s: &[f64], _h: &mut [f64], _a: usize, _r: &mut SimRng, next: &mut [f64]) {
-            next[0] = 10.0 * s[0];
+            next[0] = self.growth * s[0];
         }
     }
 
@@ -497,6 +503,9 @@ mod tests {
             space: StateSpace::new(&["height"], &[0.0], &[1.0]),
             actions: ActionSet::new(vec![0.0, 1.0]),
             start,
+            growth: 10.0,
+            horizon: 400,
+            started: Default::default(),
         }
     }
 
@@ -538,54 +547,6 @@ mod tests {
         );
     }
 
-    /// One step from 0 to 0, counting the episodes it starts.
-    struct Counted {
-        space: StateSpace,
-        actions: ActionSet,
-        started: std::sync::atomic::AtomicUsize,
-    }
-
-    impl Task for Counted {
-        fn state_space(&self) -> &StateSpace {
-            &self.space
-        }
-        fn actions(&self) -> &ActionSet {
-            &self.actions
-        }
-        fn reward(&self, _s: &[f64]) -> f64 {
-            -1.0
-        }
-        fn reward_bounds(&self) -> (f64, f64) {
-            (-1.0, -1.0)
-        }
-        fn is_terminal(&self, _s: &[f64]) -> bool {
-            false
-        }
-        fn sample_start(&self, _rng: &mut SimRng, s: &mut [f64]) {
-            self.started
-                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            s[0] = 0.0;
-        }
-        fn horizon(&self) -> usize {
-            1
-        }
-    }
-
-    impl TrueSystem for Counted {
-        fn task(&self) -> &dyn Task {
-            self
-        }
-        fn step(&self, s: &[f64], _h: &mut [f64], _a: usize, _r: &mut SimRng, next: &mut [f64]) {
-            next[0] = s[0];
-        }
-    }
-
-    impl StartDistribution for Counted {
-        fn sample(&self, rng: &mut SimRng, s: &mut [f64]) {
-            self.sample_start(rng, s)
-        }
-    }
-
     /// Asks to stop once it has heard of any progress; keeps the last count.
     #[derive(Default)]
     struct StopAfterFirstChunk(std::sync::atomic::AtomicUsize);
@@ -605,17 +566,19 @@ mod tests {
     /// done.
     #[test]
     fn a_stop_request_ends_rollouts_within_one_chunk() {
-        let system = Counted {
-            space: StateSpace::new(&["x"], &[-1.0], &[1.0]),
-            actions: ActionSet::new(vec![0.0, 1.0]),
-            started: Default::default(),
+        // One step from 0 to 0.
+        let system = Blowup {
+            start: 0.0,
+            growth: 1.0,
+            horizon: 1,
+            ..blowup(0.0)
         };
         let asked = 3 * ROLLOUT_CHUNK + 5;
         let uniform = UniformRandom { actions: 2 };
         let monitor = StopAfterFirstChunk::default();
         let err = collect(&system, &system, &uniform, asked, 1, &monitor).unwrap_err();
         assert_eq!(err, RolloutError::Interrupted(Interrupted));
-        let started = |s: &Counted| s.started.swap(0, std::sync::atomic::Ordering::Relaxed);
+        let started = |s: &Blowup| s.started.swap(0, std::sync::atomic::Ordering::Relaxed);
         assert_eq!(started(&system), ROLLOUT_CHUNK);
         assert_eq!(
             monitor.0.load(std::sync::atomic::Ordering::Relaxed),
