@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import rbms
+from rbms.examples import MountainCarModel, SwitchingLinePolicy
 from conftest import CAR, POINT_HORIZON, PointMass, assert_arrays_equal, point_domain, point_task, point_true_step
 
 
@@ -75,6 +76,18 @@ def test_a_custom_domain_pickles_with_its_numpy_classes():
     assert again.name == "point-mass"
     assert_arrays_equal(again.collect(20, seed=4).to_arrays(), data.to_arrays())
     assert rbms.fit(again, data, method="ml").theta == rbms.fit(point, data, method="ml").theta
+
+
+def test_a_built_in_domain_with_your_classes_pickles_with_them():
+    """A built-in domain with a numpy model class and a policy class swapped
+    in comes back with the same classes, and fits as the original does."""
+    car = rbms.Domain(
+        "mountain-car", model_class=MountainCarModel(), policy_class=SwitchingLinePolicy(), **CAR
+    )
+    again = _round_trip(car)
+    assert (again.model_class, again.policy_class) == (car.model_class, car.policy_class)
+    data = car.collect(10, seed=3)
+    assert rbms.fit(again, data, method="ml").theta == rbms.fit(car, data, method="ml").theta
 
 
 def test_a_domain_whose_class_does_not_pickle_says_so():

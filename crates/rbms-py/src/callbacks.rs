@@ -211,6 +211,11 @@ pub struct PyModelClass {
 }
 
 impl PyModelClass {
+    /// The user's object (what a pickled domain is rebuilt with).
+    pub fn object(&self) -> &Py<PyAny> {
+        &self.object
+    }
+
     /// Read `name` and `params` from `object` for a task of state
     /// dimension `dim` and these action values.
     pub fn new(
@@ -301,6 +306,11 @@ pub struct PyPolicyClass {
 }
 
 impl PyPolicyClass {
+    /// The user's object (what a pickled domain is rebuilt with).
+    pub fn object(&self) -> &Py<PyAny> {
+        &self.object
+    }
+
     /// Read `name` and `params` from `object` for a task of state
     /// dimension `dim` with `actions` actions.
     pub fn new(

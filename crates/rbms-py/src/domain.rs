@@ -156,11 +156,9 @@ pub struct PyDomain {
 /// the domain parsed.
 enum Recipe {
     /// `Domain(name, model_class=, policy_class=, thread_safe=,
-    /// **settings)`, with the domain's effective settings.
-    Builtin {
-        model_class: Option<Py<PyAny>>,
-        policy_class: Option<Py<PyAny>>,
-    },
+    /// **settings)`, with the domain's effective settings and the classes
+    /// it holds.
+    Builtin,
     /// `Domain.custom(**kwargs)`, the task an `rbms.Task` of the values
     /// read from the user's.
     Custom(Py<PyDict>),
@@ -426,10 +424,7 @@ impl PyDomain {
         let built = Registry::builtin()
             .build(name, kwargs_to_map(settings)?)
             .raise_as::<SettingsError>()?;
-        let recipe = Recipe::Builtin {
-            model_class: model_class.map(|c| c.clone().unbind()),
-            policy_class: policy_class.map(|c| c.clone().unbind()),
-        };
+        let recipe = Recipe::Builtin;
         let guard = Arc::new(Guard::new(thread_safe));
         if model_class.is_none() && policy_class.is_none() {
             return Ok(Self {
@@ -615,14 +610,11 @@ impl PyDomain {
         py: Python<'py>,
     ) -> PyResult<Reduced<'py, (bool, Bound<'py, PyDict>)>> {
         let (custom, kwargs) = match &self.recipe {
-            Recipe::Builtin {
-                model_class,
-                policy_class,
-            } => {
+            Recipe::Builtin => {
                 let kwargs = to_py(py, &self.built.settings)?.downcast_into::<PyDict>()?;
                 kwargs.set_item("name", &self.built.name)?;
-                kwargs.set_item("model_class", model_class)?;
-                kwargs.set_item("policy_class", policy_class)?;
+                kwargs.set_item("model_class", self.class.as_ref().map(|c| c.object()))?;
+                kwargs.set_item("policy_class", self.policies.as_ref().map(|p| p.object()))?;
                 kwargs.set_item("thread_safe", self.guard.thread_safe())?;
                 (false, kwargs)
             }
